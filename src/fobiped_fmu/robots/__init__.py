@@ -1,0 +1,56 @@
+"""Robot models of fobiped_fmu: planar bipeds described as data (EQUATIONS.md §1).
+
+    two_link(**overrides) -> RobotModel       compass-gait walker (§1a), e.g. two_link(a=0.6, b=0.4)
+    rabbit(**overrides)   -> RobotModel       five-link RABBIT (§1b)
+    get_robot(name, **overrides)              name in {"two_link", "rabbit"}
+
+A description (robots/descriptions.py) is derived once, symbolically, by scripts/derive_robots.py
+into plain-Python modules in robots/_generated (math only); the parameters stay symbols there and
+are bound at build time, so every physical parameter can be overridden here. No sympy at run time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+
+from ..errors import ParameterError
+from .description import Joint, Link, PointMass, RobotDescription, description_hash
+from .descriptions import DESCRIPTIONS, RABBIT, TWO_LINK, RabbitParams, TwoLinkParams
+from .model import ImpactResult, RobotModel
+
+ROBOTS = tuple(DESCRIPTIONS)
+
+
+def get_robot(name: str, params=None, **overrides) -> RobotModel:
+    """Build the named robot; ``params`` (its parameter dataclass) and/or keyword overrides."""
+    if name not in DESCRIPTIONS:
+        raise ParameterError(f"robot = {name!r} is not one of {ROBOTS}")
+    desc, cls = DESCRIPTIONS[name]
+    if params is None:
+        params = cls()
+    elif not isinstance(params, cls):
+        raise ParameterError(f"params = {params!r} is not a {cls.__name__}")
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        raise ParameterError(f"{name}: unknown parameter(s) {unknown}; known: {sorted(known)}")
+    if overrides:
+        params = dataclasses.replace(params, **overrides)
+    generated = importlib.import_module(f"{__name__}._generated.{name}")
+    return RobotModel(desc, params, generated)
+
+
+def two_link(params: TwoLinkParams | None = None, **overrides) -> RobotModel:
+    """Compass-gait walker (EQUATIONS.md §1a); overrides: a, b, m, m_H, g, slope, mu."""
+    return get_robot("two_link", params, **overrides)
+
+
+def rabbit(params: RabbitParams | None = None, **overrides) -> RobotModel:
+    """RABBIT (EQUATIONS.md §1b); overrides: any RabbitParams field."""
+    return get_robot("rabbit", params, **overrides)
+
+
+__all__ = ["two_link", "rabbit", "get_robot", "RobotModel", "ImpactResult", "TwoLinkParams",
+           "RabbitParams", "RobotDescription", "Link", "Joint", "PointMass", "description_hash",
+           "TWO_LINK", "RABBIT", "ROBOTS"]

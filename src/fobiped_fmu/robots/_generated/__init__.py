@@ -1,0 +1,1 @@
+"""Generated plain-Python robot functions (see scripts/derive_robots.py). Do not edit."""

@@ -1,0 +1,223 @@
+"""Symbolic derivation of a planar biped from its description, and plain-numpy code generation.
+
+Used only offline (``scripts/derive_robots.py``) and by the regeneration test: the run-time model
+imports the generated modules in ``robots/_generated``, never sympy.
+
+Derivation (EQUATIONS.md §1), with the physical parameters kept as symbols:
+every point and COM is r = sum_k s_k e(theta_k) (s_k signed offsets, theta_k link angles), so with
+e'(theta) = (-cos theta, -sin theta) the velocities are v = sum_k s_k e'(theta_k) dtheta_k and
+
+    T = 1/2 sum_links [m |v_com|^2 + I omega^2] + 1/2 sum_point-masses m |v|^2
+        + 1/2 sum_joints I_rotor (d joint/dt)^2,            M = d^2 T / dqdot^2
+    V = g sum m y_com,   G = dV/dq,   dM[k] = dM/dq_k,
+    grad_qH = -1/2 qdot^T dM[k] qdot + G_k  (at fixed p, with qdot = M^-1 p)
+
+The extended (floating-base) mass matrix M_e adds the stance-foot position (x, y) as two more
+coordinates; the swing-foot Jacobian J_e = [d r_swing/dq, I_2] gives the impact map.
+"""
+
+from __future__ import annotations
+
+import sympy as sp
+from sympy.printing.pycode import PythonCodePrinter
+
+from .description import RobotDescription, description_hash
+
+
+class _Printer(PythonCodePrinter):
+    def __init__(self):
+        super().__init__({"fully_qualified_modules": False, "standard": "python3"})
+
+
+def _vec_terms(desc, params_syms, qs):
+    """Positions of all points and COMs as lists of (offset, angle) terms."""
+    ns = dict(params_syms)
+    ns["pi"] = sp.pi
+
+    def expr(s):
+        return sp.sympify(s, locals=ns)
+
+    points = {"stance_foot": []}
+    coms = []
+    angles = []
+    for link in desc.links:
+        th = sum((sp.nsimplify(c) * q for c, q in zip(link.angle, qs)), sp.Integer(0)) + sp.nsimplify(link.angle_offset)
+        angles.append(th)
+        base = points[link.proximal]
+        points[link.distal_point] = base + [(expr(link.distal), th)]
+        coms.append((expr(link.mass), expr(link.inertia), base + [(expr(link.com), th)], th))
+    pms = [(expr(pm.mass), points[pm.point]) for pm in desc.point_masses]
+    rotors = [(expr(j.rotor), sum((sp.nsimplify(c) * q for c, q in zip(j.angle, qs)), sp.Integer(0)))
+              for j in desc.joints]
+    return points, coms, pms, rotors, angles
+
+
+def _pos(terms):
+    x = sum((-s * sp.sin(th) for s, th in terms), sp.Integer(0))
+    y = sum((s * sp.cos(th) for s, th in terms), sp.Integer(0))
+    return x, y
+
+
+def _vel_sq_matrix(terms, qs):
+    """|v|^2 = qdot^T A qdot with A_ij = sum_kl s_k s_l cos(th_k - th_l) dth_k/dq_i dth_l/dq_j."""
+    n = len(qs)
+    A = sp.zeros(n, n)
+    for s1, t1 in terms:
+        c1 = [sp.diff(t1, q) for q in qs]
+        for s2, t2 in terms:
+            c2 = [sp.diff(t2, q) for q in qs]
+            w = s1 * s2 * sp.cos(sp.expand(t1 - t2))
+            for i in range(n):
+                if c1[i] == 0:
+                    continue
+                for j in range(n):
+                    if c2[j] != 0:
+                        A[i, j] += w * c1[i] * c2[j]
+    return A
+
+
+def _base_coupling(terms, qs):
+    """d v / d(xdot, ydot) coupling: v = (xdot, ydot) + sum s e'(th) dth; returns (cx, cy) per q."""
+    cx = [sp.Integer(0)] * len(qs)
+    cy = [sp.Integer(0)] * len(qs)
+    for s, th in terms:
+        for i, q in enumerate(qs):
+            c = sp.diff(th, q)
+            if c != 0:
+                cx[i] += -s * sp.cos(th) * c
+                cy[i] += -s * sp.sin(th) * c
+    return cx, cy
+
+
+def derive(desc: RobotDescription) -> dict:
+    """Symbolic quantities of a description: M, Me, V, G, dM, grad_qH, points, coms, swing-foot J."""
+    n = desc.n
+    qs = sp.symbols(f"q0:{n}", real=True)
+    qds = sp.symbols(f"qd0:{n}", real=True)
+    psyms = {name: sp.Symbol(name, real=True) for name in desc.params}
+    points, coms, pms, rotors, angles = _vec_terms(desc, psyms, qs)
+    g = psyms[desc.gravity]
+
+    M = sp.zeros(n, n)
+    Me = sp.zeros(n + 2, n + 2)
+    V = sp.Integer(0)
+    total_mass = sp.Integer(0)
+    bodies = [(mass, terms) for mass, _, terms, _ in coms] + pms
+    for mass, terms in bodies:
+        M += mass * _vel_sq_matrix(terms, qs)
+        cx, cy = _base_coupling(terms, qs)
+        for i in range(n):
+            Me[i, n] += mass * cx[i]
+            Me[i, n + 1] += mass * cy[i]
+        total_mass += mass
+        V += g * mass * _pos(terms)[1]
+    for mass, inertia, terms, th in coms:
+        c = sp.Matrix([sp.diff(th, q) for q in qs])
+        M += inertia * (c * c.T)
+    for inertia, ang in rotors:
+        c = sp.Matrix([sp.diff(ang, q) for q in qs])
+        M += inertia * (c * c.T)
+    M = M.applyfunc(lambda e: sp.factor_terms(sp.expand(e)))
+    Me[:n, :n] = M
+    for i in range(n):
+        Me[n, i] = Me[i, n]
+        Me[n + 1, i] = Me[i, n + 1]
+    Me[n, n] = total_mass
+    Me[n + 1, n + 1] = total_mass
+    Me = Me.applyfunc(lambda e: sp.factor_terms(sp.expand(e)))
+    G = sp.Matrix([sp.diff(V, q) for q in qs])
+    dM = [M.diff(q) for q in qs]
+    qd = sp.Matrix(qds)
+    gradH = sp.Matrix([-sp.Rational(1, 2) * (qd.T * dM[k] * qd)[0, 0] + G[k] for k in range(n)])
+    names = desc.point_names()
+    pts = [_pos(points[name]) for name in names]
+    com_pos = [_pos(terms) for _, _, terms, _ in coms]
+    sw = sp.Matrix(_pos(points[desc.swing_foot]))
+    Jsw = sw.jacobian(sp.Matrix(qs))
+    return dict(qs=qs, qds=qds, psyms=psyms, M=M, Me=Me, V=V, G=G, dM=dM, gradH=gradH,
+                points=pts, coms=com_pos, swing=sw, Jsw=Jsw, point_names=names)
+
+
+def _emit(name, args, prologue, assigns, ret=None, header=""):
+    """One function body with cse over all assigned expressions."""
+    printer = _Printer()
+    exprs = [e for _, e in assigns] + ([ret] if ret is not None else [])
+    repl, red = sp.cse(exprs, symbols=sp.numbered_symbols("x"), optimizations="basic")
+    lines = [f"def {name}({args}):"]
+    if header:
+        lines.append(f'    """{header}"""')
+    lines += ["    " + s for s in prologue]
+    for sym, e in repl:
+        lines.append(f"    {sym} = {printer.doprint(e)}")
+    for (target, _), e in zip(assigns, red[: len(assigns)]):
+        lines.append(f"    {target} = {printer.doprint(e)}")
+    if ret is not None:
+        lines.append(f"    return {printer.doprint(red[-1])}")
+    return "\n".join(lines) + "\n"
+
+
+def generate(desc: RobotDescription) -> str:
+    """Source of the plain-Python module for a description (math.sin/cos on floats only)."""
+    d = derive(desc)
+    n = desc.n
+    qn = ", ".join(str(q) for q in d["qs"])
+    qdn = ", ".join(str(q) for q in d["qds"])
+    pn = ", ".join(desc.params)
+    out = []
+    h = description_hash(desc)
+    out.append(f'"""Generated by scripts/derive_robots.py from the "{desc.name}" description. Do not edit.\n\n'
+               "Plain Python on floats (math only, no sympy, no numpy): q, qd are sequences of floats, P the\n"
+               "parameter tuple in the order PARAMS, out a preallocated zeroed numpy array that is filled\n"
+               "(only its non-zero entries are written).\n"
+               '"""\n')
+    out.append("from math import cos, sin\n")
+    out.append(f'DESCRIPTION_HASH = "{h}"\nNAME = "{desc.name}"\nN = {n}\nPARAMS = {tuple(desc.params)!r}\n'
+               f"POINTS = {tuple(d['point_names'])!r}\n")
+
+    def unpack(with_qd):
+        ls = [f"{qn}{',' if n == 1 else ''} = q"]
+        if with_qd:
+            ls.append(f"{qdn}{',' if n == 1 else ''} = qd")
+        ls.append(f"{pn}, = P" if len(desc.params) == 1 else f"{pn} = P")
+        return ls
+
+    def mat_assigns(Mx, target="out", sym=False):
+        res = []
+        for i in range(Mx.rows):
+            for j in range(Mx.cols):
+                if sym and j < i:
+                    continue
+                e = Mx[i, j]
+                if e != 0:
+                    res.append((f"{target}[{i}, {j}]" + (f" = {target}[{j}, {i}]" if sym and i != j else ""), e))
+        return res
+
+    u0 = unpack(False)
+    out.append(_emit("mass", "q, P, out", u0, mat_assigns(d["M"], sym=True), header="M(q) (n, n)."))
+    out.append(_emit("mass_ext", "q, P, out", u0, mat_assigns(d["Me"], sym=True),
+                     header="Floating-base mass matrix M_e(q) (n+2, n+2), last two coordinates the stance-foot x, y."))
+    dm_assigns = []
+    for k in range(n):
+        for i in range(n):
+            for j in range(i, n):
+                e = d["dM"][k][i, j]
+                if e != 0:
+                    t = f"out[{k}, {i}, {j}]" + (f" = out[{k}, {j}, {i}]" if i != j else "")
+                    dm_assigns.append((t, e))
+    out.append(_emit("dmass", "q, P, out", u0, dm_assigns, header="dM[k] = dM/dq_k, shape (n, n, n)."))
+    out.append(_emit("potential", "q, P", u0, [], ret=d["V"], header="V(q) (J)."))
+    out.append(_emit("gravity", "q, P, out", u0, [(f"out[{k}]", e) for k, e in enumerate(d["G"]) if e != 0],
+                     header="G(q) = dV/dq."))
+    out.append(_emit("points", "q, P, out", u0,
+                     [(f"out[{i}, {c}]", e) for i, pt in enumerate(d["points"]) for c, e in enumerate(pt) if e != 0],
+                     header="Positions (k, 2) of POINTS, stance foot at the origin."))
+    out.append(_emit("coms", "q, P, out", u0,
+                     [(f"out[{i}, {c}]", e) for i, pt in enumerate(d["coms"]) for c, e in enumerate(pt) if e != 0],
+                     header="Link centre-of-mass positions (links, 2)."))
+    out.append(_emit("swing_foot", "q, P, out", u0, [(f"out[{c}]", e) for c, e in enumerate(d["swing"]) if e != 0],
+                     header="Swing-foot position (2,)."))
+    out.append(_emit("swing_jacobian", "q, P, out", u0, mat_assigns(d["Jsw"]), header="d(swing foot)/dq (2, n)."))
+    u1 = unpack(True)
+    out.append(_emit("grad_qH", "q, qd, P, out", u1, [(f"out[{k}]", e) for k, e in enumerate(d["gradH"]) if e != 0],
+                     header="dH/dq at fixed p = -1/2 qd^T dM[k] qd + G_k, with qd = M^-1 p."))
+    return "\n\n".join(out)
