@@ -185,8 +185,12 @@ class RobotModel:
         f = self.B @ check_vector("tau", tau, self.m) + check_vector("d", d, n)
         return self.rhs_fast(xv.tolist(), f.tolist())
 
-    def rhs_fast(self, x: list, f: list) -> np.ndarray:
-        """Unchecked rhs on plain lists: x = (q, p), f = B tau + d (generalised forces)."""
+    def rhs_fast(self, x: list, f, grad_scale: float = 1.0) -> np.ndarray:
+        """Unchecked rhs on plain lists: x = (q, p), f = B tau + d (generalised forces, array or list).
+
+        pdot = f - grad_scale * grad_q H (the plant's model error kappa * grad_q H enters as
+        grad_scale = 1 - kappa).
+        """
         n = self.n
         q = x[:n]
         Mq = np.zeros((n, n))
@@ -197,8 +201,15 @@ class RobotModel:
         out = np.empty(2 * n)
         out[:n] = qd
         out[n:] = f
-        out[n:] -= gH
+        out[n:] -= gH if grad_scale == 1.0 else grad_scale * gH
         return out
+
+    def contact_fast(self, q: list) -> tuple[float, float]:
+        """Unchecked (guard h, swing foot ahead along the ground) at q given as a list."""
+        sw = np.zeros(2)
+        self._gen.swing_foot(q, self._P, sw)
+        x, y = sw.tolist()
+        return y + x * self._tan, x * self._t_dir[0] + y * self._t_dir[1]
 
     # ---- geometry ------------------------------------------------------------------------------
     def named_points(self, q) -> np.ndarray:

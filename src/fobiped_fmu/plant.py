@@ -1,0 +1,344 @@
+"""HybridPlant: the hybrid port-Hamiltonian biped as an integrating block (EQUATIONS.md §1).
+
+Continuous phase (flow), with x = (q, p) and the inputs held over the communication step:
+
+    qdot = M(q)^-1 p,     pdot = -grad_q H + B tau + d_x + d_ext,     d_x = kappa grad_q H
+
+(kappa is the plant's model error; the controllers use the nominal model, kappa = 0).
+
+Jump (impact): when the guard h(q) (swing-foot height above the ground line) crosses zero from
+above while the swing foot is ahead of the stance foot by more than ``min_swing_ahead`` and moving
+down, q+ = Delta_n q-, qdot+ = Delta_s(q-) qdot-, p+ = M(q+) qdot+ (RobotModel.impact, the
+floating-base map). The mid-stance scuff (h = 0 with the legs side by side, or the trailing foot
+dipping just after lift-off) is not an impact: there the swing foot is not ahead of the stance foot.
+For RABBIT this is DESIGN.md's "ignore the first half of the step": in the first half the swing
+foot is behind the stance foot.
+
+Numerics: classical RK4 with equal substeps of at most ``substep`` (default 1 ms) inside each
+communication step (substep times t + h j / N, never accumulated). The guard is checked at every
+substep end; a sign change is located by Brent's method on the guard along RK4 re-integrations of
+variable length from the substep start (event time to 1e-13 s in the bracket), the impact map is
+applied there and the rest of the substep is integrated from the post-impact state, so any number
+of impacts per communication step is handled.
+
+Falls (non-finite state, hip below ``fall_height`` above the ground, a point other than the feet
+below the ground) set ``fallen`` and ``fall_reason``; the plant then keeps its last valid state.
+World positions: the robot frame is the world frame translated to the stance foot; the stance
+foot's world position moves to the impact point at each impact; ``stance_leg`` names the physical
+leg (1 or 2) across relabellings.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import brentq
+
+from .core import Port, check_step, check_vector, require_positive, to_jsonable
+from .errors import InputError, ParameterError, StateError
+from .robots import RobotModel
+
+# Default initial states per robot (data, not code): two-link just after an impact of the paper's
+# gait (q1 = 12.5 deg, q2 = -27.5 deg); RABBIT standing on a straight stance leg, swing foot lifted
+# behind.
+DEFAULT_Q0 = {
+    "two_link": (math.radians(12.5), math.radians(-27.5)),
+    "rabbit": (math.pi, math.pi - 0.1, 0.0, -0.3, 0.0),
+}
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Plant options (the robot's physical parameters live in RobotModel.params).
+
+    kappa: model-error factor, d_x = kappa grad_q H (1).
+    substep: largest RK4 substep (s).
+    fall_height: hip height above the ground below which the robot has fallen (m); None = half the
+    hip height of the initial posture q0.
+    min_swing_ahead: the swing foot must be this far ahead of the stance foot for an impact (m).
+    stance_leg: physical leg (1 or 2) on the ground at t0.
+    t0: start time (s), the initial last_impact_time.
+    foot0: world position (x, y) of the initial stance foot (m).
+    """
+
+    kappa: float = 0.0
+    substep: float = 1e-3
+    fall_height: float | None = None
+    min_swing_ahead: float = 0.0
+    stance_leg: int = 1
+    t0: float = 0.0
+    foot0: tuple[float, float] = (0.0, 0.0)
+
+
+class HybridPlant:
+    """Integrating block for a :class:`RobotModel`; see the module docstring.
+
+    HybridPlant(model, kappa=0.0, q0=None, qdot0=None, substep=1e-3, fall_height=None,
+                min_swing_ahead=0.0, stance_leg=1, t0=0.0, foot0=(0, 0))
+    """
+
+    def __init__(self, model: RobotModel, kappa: float = 0.0, q0=None, qdot0=None, *,
+                 params: PlantParams | None = None, **overrides):
+        if not isinstance(model, RobotModel):
+            raise ParameterError(f"model = {model!r} is not a RobotModel")
+        self.model = model
+        n = model.n
+        base = params or PlantParams()
+        opts = dict(overrides)
+        opts["kappa"] = kappa if kappa is not None else base.kappa
+        try:
+            base = PlantParams(**{**base.__dict__, **opts})
+        except TypeError as exc:
+            raise ParameterError(f"HybridPlant: {exc}") from None
+        k = float(base.kappa)
+        if not math.isfinite(k):
+            raise ParameterError(f"kappa = {base.kappa!r} is not finite")
+        require_positive("substep", base.substep)
+        if base.stance_leg not in (1, 2):
+            raise ParameterError(f"stance_leg = {base.stance_leg!r} is not 1 or 2")
+        if q0 is None:
+            if model.name not in DEFAULT_Q0:
+                raise ParameterError(f"q0 is required for robot {model.name!r}")
+            q0 = DEFAULT_Q0[model.name]
+        self.q0 = check_vector("q0", q0, n).copy()
+        self.qdot0 = check_vector("qdot0", np.zeros(n) if qdot0 is None else qdot0, n).copy()
+        fh = base.fall_height
+        if fh is None:
+            fh = max(0.0, 0.5 * float(model.height(model.hip(self.q0))))
+        if not (math.isfinite(fh) and fh >= 0.0):
+            raise ParameterError(f"fall_height = {base.fall_height!r} must be >= 0")
+        if not math.isfinite(base.min_swing_ahead):
+            raise ParameterError(f"min_swing_ahead = {base.min_swing_ahead!r} is not finite")
+        foot0 = check_vector("foot0", base.foot0, 2)
+        self.params = PlantParams(kappa=k, substep=float(base.substep), fall_height=float(fh),
+                                  min_swing_ahead=float(base.min_swing_ahead),
+                                  stance_leg=int(base.stance_leg), t0=float(base.t0),
+                                  foot0=(float(foot0[0]), float(foot0[1])))
+        self.kappa = k
+        self.feedthrough = {}
+        self.fall_reason = ""
+        self.reset()
+
+    # ---- ports ---------------------------------------------------------------------------------
+    def input_ports(self) -> list[Port]:
+        m, n = self.model.m, self.model.n
+        return [Port("tau", m, "Real", "N.m", "actuator torques (B tau enters pdot)"),
+                Port("d_ext", n, "Real", "N.m", "external generalised disturbance d_t")]
+
+    def output_ports(self) -> list[Port]:
+        n = self.model.n
+        return [
+            Port("q", n, "Real", "rad", "generalised coordinates"),
+            Port("qdot", n, "Real", "rad/s", "generalised velocities"),
+            Port("p", n, "Real", "kg.m2/s", "generalised momenta M(q) qdot"),
+            Port("H", 0, "Real", "J", "Hamiltonian (nominal model)"),
+            Port("guard", 0, "Real", "m", "swing-foot height above the ground"),
+            Port("impact_count", 0, "Integer", "", "number of impacts so far"),
+            Port("last_impact_time", 0, "Real", "s", "time of the last impact (t0 before any)"),
+            Port("stance_leg", 0, "Integer", "", "physical leg on the ground (1 or 2)", 1),
+            Port("hip_x", 0, "Real", "m", "hip x, world"),
+            Port("hip_y", 0, "Real", "m", "hip y, world"),
+            Port("foot_x", 0, "Real", "m", "stance foot x, world"),
+            Port("foot_y", 0, "Real", "m", "stance foot y, world"),
+            Port("fallen", 0, "Boolean", "", "the robot has fallen; the plant no longer advances"),
+            Port("d_model", n, "Real", "N.m", "model error kappa grad_q H"),
+            Port("impulse_n", 0, "Real", "N.s", "normal ground impulse of the last impact"),
+            Port("impulse_t", 0, "Real", "N.s", "tangential ground impulse of the last impact"),
+            Port("friction_violation", 0, "Boolean", "",
+                 "an impact had a non-positive normal impulse or left the friction cone"),
+        ]
+
+    # ---- protocol ------------------------------------------------------------------------------
+    def reset(self) -> None:
+        model = self.model
+        p0 = model.M(self.q0) @ self.qdot0
+        self._x = np.concatenate([self.q0, p0])
+        self._foot = np.array(self.params.foot0, dtype=float)
+        self._count = 0
+        self._last_impact = self.params.t0
+        self._stance = self.params.stance_leg
+        self._fallen = False
+        self.fall_reason = ""
+        self._impulse = np.zeros(2)
+        self._friction_violation = False
+        self._update_outputs()
+        self._check_fall(self._x)
+        self._update_outputs()
+
+    def step(self, t: float, h: float, inputs: dict) -> dict:
+        """Advance over [t, t+h] with tau and d_ext held; return the outputs at t + h."""
+        check_step(t, h)
+        m, n = self.model.m, self.model.n
+        if "tau" not in inputs:
+            raise InputError("inputs: 'tau' is missing")
+        tau = check_vector("tau", inputs["tau"], m)
+        d_ext = check_vector("d_ext", inputs.get("d_ext", np.zeros(n)), n)
+        if self._fallen:
+            return self.outputs
+        f = self.model.B @ tau + d_ext
+        N = max(1, math.ceil(h / self.params.substep - 1e-9))
+        x = self._x
+        g_old = self.model.contact_fast(x[:n].tolist())[0]
+        for j in range(N):
+            ta = t + h * j / N
+            tb = t + h * (j + 1) / N
+            x, g_old = self._advance(x, g_old, ta, tb, f)
+            if self._fallen:
+                break
+        if not self._fallen:
+            self._x = x
+        self._update_outputs()
+        return self.outputs
+
+    def get_state(self) -> dict:
+        return to_jsonable({
+            "robot": self.model.name, "x": self._x, "foot": self._foot, "impact_count": self._count,
+            "last_impact_time": self._last_impact, "stance_leg": self._stance,
+            "fallen": self._fallen, "fall_reason": self.fall_reason, "impulse": self._impulse,
+            "friction_violation": self._friction_violation,
+        })
+
+    def set_state(self, state: dict) -> None:
+        try:
+            if state["robot"] != self.model.name:
+                raise StateError(f"state robot = {state['robot']!r}, this plant is {self.model.name!r}")
+            x = np.array(state["x"], dtype=float)
+            foot = np.array(state["foot"], dtype=float)
+            impulse = np.array(state["impulse"], dtype=float)
+            if x.shape != (2 * self.model.n,) or foot.shape != (2,) or impulse.shape != (2,):
+                raise StateError(f"state shapes x {x.shape}, foot {foot.shape}, impulse {impulse.shape} do not fit")
+            stance = int(state["stance_leg"])
+            if stance not in (1, 2):
+                raise StateError(f"stance_leg = {stance!r} is not 1 or 2")
+            self._x, self._foot, self._impulse = x, foot, impulse
+            self._count = int(state["impact_count"])
+            self._last_impact = float(state["last_impact_time"])
+            self._stance = stance
+            self._fallen = bool(state["fallen"])
+            self.fall_reason = str(state["fall_reason"])
+            self._friction_violation = bool(state["friction_violation"])
+        except (KeyError, TypeError, ValueError) as exc:
+            if isinstance(exc, StateError):
+                raise
+            raise StateError(f"bad plant state: {exc!r}") from None
+        self._update_outputs()
+
+    # ---- the three pieces of the hybrid system (Drake's CompassGait style) ----------------------
+    def dynamics(self, x: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """Flow: dx/dt with generalised forces f = B tau + d_ext and the model error kappa grad_q H."""
+        return self.model.rhs_fast(x.tolist(), f, 1.0 - self.kappa)
+
+    def guard(self, x: np.ndarray) -> float:
+        """Event indicator h(q): swing-foot height above the ground (m)."""
+        return self.model.contact_fast(x[: self.model.n].tolist())[0]
+
+    def is_impact(self, x: np.ndarray) -> bool:
+        """A zero of the guard is an impact iff the swing foot is ahead and moving down."""
+        n = self.model.n
+        q = x[:n]
+        _, ahead = self.model.contact_fast(q.tolist())
+        if ahead <= self.params.min_swing_ahead:
+            return False
+        qdot = self.model.solve(q, x[n:])
+        return self.model.guard_rate(q, qdot) < 0.0
+
+    def reset_map(self, x: np.ndarray):
+        """Jump: (x+, ImpactResult) for the pre-impact state x-."""
+        n = self.model.n
+        q = x[:n]
+        qdot = self.model.solve(q, x[n:])
+        res = self.model.impact(q, qdot)
+        return np.concatenate([res.q_plus, res.p_plus]), res
+
+    # ---- integration ---------------------------------------------------------------------------
+    def _rk4(self, x: np.ndarray, dt: float, f: np.ndarray) -> np.ndarray:
+        k1 = self.dynamics(x, f)
+        k2 = self.dynamics(x + (0.5 * dt) * k1, f)
+        k3 = self.dynamics(x + (0.5 * dt) * k2, f)
+        k4 = self.dynamics(x + dt * k3, f)
+        return x + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+
+    def _advance(self, x, g_old, ta, tb, f):
+        """One substep [ta, tb] from x (guard g_old there), with event location; returns (x, g)."""
+        dt = tb - ta
+        x_new = self._rk4(x, dt, f)
+        if not np.all(np.isfinite(x_new)):
+            self._fall(x, "non-finite state")
+            return x, g_old
+        g_new = self.guard(x_new)
+        if g_old > 0.0 and g_new <= 0.0:
+            def g_of(s):
+                return self.guard(self._rk4(x, s, f))
+
+            s = dt if g_new == 0.0 else brentq(g_of, 0.0, dt, xtol=1e-13, maxiter=200)
+            x_ev = self._rk4(x, s, f)
+            if self.is_impact(x_ev):
+                t_ev = ta + s
+                x_plus = self._apply_impact(x_ev, t_ev)
+                if self._check_fall(x_plus):
+                    return x_plus, 0.0
+                if s < dt:
+                    return self._advance(x_plus, self.guard(x_plus), t_ev, tb, f)
+                return x_plus, self.guard(x_plus)
+        self._check_fall(x_new)
+        return x_new, g_new
+
+    def _apply_impact(self, x_ev: np.ndarray, t_ev: float) -> np.ndarray:
+        n = self.model.n
+        sw = self.model.swing_foot(x_ev[:n])
+        x_plus, res = self.reset_map(x_ev)
+        self._foot = self._foot + sw
+        self._count += 1
+        self._last_impact = float(t_ev)
+        self._stance = 3 - self._stance
+        self._impulse = res.impulse.copy()
+        if not res.in_friction_cone:
+            self._friction_violation = True
+        return x_plus
+
+    def _fall(self, x: np.ndarray, reason: str) -> None:
+        self._fallen = True
+        self.fall_reason = reason
+        self._x = x.copy()
+
+    def _check_fall(self, x: np.ndarray) -> bool:
+        """Set fallen (keeping x) if x is non-finite, the hip is too low or a body point is under ground."""
+        if self._fallen:
+            return True
+        model = self.model
+        if not np.all(np.isfinite(x)):
+            self._fall(self._x, "non-finite state")
+            return True
+        q = x[: model.n]
+        pts = model.named_points(q)
+        hip_h = float(model.height(pts[model._hip_index]))
+        if hip_h < self.params.fall_height:
+            self._fall(x, f"hip height {hip_h:.4g} m below fall_height = {self.params.fall_height:.4g} m")
+            return True
+        heights = model.height(pts[model._body_points])
+        if heights.size and float(heights.min()) < 0.0:
+            k = int(np.argmin(heights))
+            name = model.point_names[model._body_points[k]]
+            self._fall(x, f"{name} below the ground ({float(heights[k]):.4g} m)")
+            return True
+        return False
+
+    def _update_outputs(self) -> None:
+        model = self.model
+        n = model.n
+        x = self._x
+        q, p = x[:n].copy(), x[n:].copy()
+        qdot = model.solve(q, p)
+        hip = model.hip(q)
+        d_model = self.kappa * model.grad_qH(q, p)
+        self.outputs = {
+            "q": q, "qdot": qdot, "p": p, "H": model.H(q, p), "guard": model.guard(q),
+            "impact_count": int(self._count), "last_impact_time": float(self._last_impact),
+            "stance_leg": int(self._stance), "hip_x": float(self._foot[0] + hip[0]),
+            "hip_y": float(self._foot[1] + hip[1]), "foot_x": float(self._foot[0]),
+            "foot_y": float(self._foot[1]), "fallen": bool(self._fallen), "d_model": d_model,
+            "impulse_n": float(self._impulse[1]), "impulse_t": float(self._impulse[0]),
+            "friction_violation": bool(self._friction_violation),
+        }
