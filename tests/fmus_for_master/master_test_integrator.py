@@ -2,7 +2,7 @@
 
 x' = u + c*u2, u and u2 held over [t, t+h]; do_step(t, h) returns x(t+h). When x crosses
 `threshold` upwards inside the step, the crossing instant t* = t + (threshold - x)/(u + c*u2) is
-located exactly, x jumps to threshold - jump at t*, impact_count += 1 and last_impact_time = t*.
+located exactly (a step ending within 1e-9 below the threshold counts as crossing), x jumps to threshold - jump at t*, impact_count += 1 and last_impact_time = t*.
 No direct feedthrough: the model description declares dependencies="" for every output.
 """
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
@@ -63,7 +63,8 @@ class MasterTestIntegrator(Fmi2Slave):
     def do_step(self, current_time, step_size):
         rate = self.u + self.c * self.u2
         x_new = self.x + step_size * rate
-        if self.x < self.threshold <= x_new and rate > 0.0:
+        tol = 1e-9  # a step that ends on the guard (event-sync sub-step to t*) takes the event
+        if self.x < self.threshold - tol <= x_new and rate > 0.0:
             t_star = current_time + (self.threshold - self.x) / rate
             self.impact_count += 1
             self.last_impact_time = t_star

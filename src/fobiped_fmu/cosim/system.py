@@ -419,7 +419,7 @@ class System:
                     typ, unit = w.type, w.unit
             except SystemError_:
                 pass
-            label = "<external f(t)>" if callable(ext.value) else f"<external {ext.value!r}>"
+            label = "<external:f(t)>" if callable(ext.value) else f"<external={ext.value!r}>"
             rows.append((label, ext.target, typ, unit))
         widths = [max(len(r[i]) for r in rows) for i in range(4)]
         lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows]
