@@ -57,7 +57,8 @@ class PlantParams:
     substep: largest RK4 substep (s).
     fall_height: hip height above the ground below which the robot has fallen (m); None = half the
     hip height of the initial posture q0.
-    min_swing_ahead: the swing foot must be this far ahead of the stance foot for an impact (m).
+    min_swing_ahead: the swing foot must be this far ahead of the stance foot for an impact (m);
+    the margin keeps the mid-stance scuff (feet side by side, ahead = 0 up to rounding) out.
     stance_leg: physical leg (1 or 2) on the ground at t0.
     t0: start time (s), the initial last_impact_time.
     foot0: world position (x, y) of the initial stance foot (m).
@@ -66,7 +67,7 @@ class PlantParams:
     kappa: float = 0.0
     substep: float = 1e-3
     fall_height: float | None = None
-    min_swing_ahead: float = 0.0
+    min_swing_ahead: float = 0.01
     stance_leg: int = 1
     t0: float = 0.0
     foot0: tuple[float, float] = (0.0, 0.0)
@@ -76,7 +77,7 @@ class HybridPlant:
     """Integrating block for a :class:`RobotModel`; see the module docstring.
 
     HybridPlant(model, kappa=0.0, q0=None, qdot0=None, substep=1e-3, fall_height=None,
-                min_swing_ahead=0.0, stance_leg=1, t0=0.0, foot0=(0, 0))
+                min_swing_ahead=0.01, stance_leg=1, t0=0.0, foot0=(0, 0))
     """
 
     def __init__(self, model: RobotModel, kappa: float = 0.0, q0=None, qdot0=None, *,
