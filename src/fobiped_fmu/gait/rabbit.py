@@ -46,7 +46,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
-from importlib import resources
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -142,7 +142,7 @@ def load_rabbit_gait(path: str | None = None) -> RabbitGaitData:
         except OSError as exc:
             raise ParameterError(f"gait_file = {path!r} cannot be read: {exc}") from None
     else:
-        d = json.loads(resources.files(__package__).joinpath("data", DEFAULT_GAIT_FILE).read_text("utf-8"))
+        d = json.loads((Path(__file__).resolve().parent / "data" / DEFAULT_GAIT_FILE).read_text("utf-8"))
     return RabbitGaitData.from_dict(d)
 
 
@@ -445,3 +445,161 @@ class RabbitGait:
                             "theta": float(o["theta"]), "s_phase": float(o["s_phase"])}
         except (KeyError, TypeError, ValueError) as exc:
             raise StateError(f"RabbitGait.set_state: bad state ({exc})") from None
+
+
+# ------------------------------------------------------------------- ideal output-zeroing controller
+@dataclass(frozen=True)
+class OutputZeroingParams:
+    """Computed-torque (input-output linearising) controller on y = q_a - h_d(theta).
+
+    omega: natural frequency of the output error dynamics (rad/s); Kp = omega^2, Kd = 2 zeta omega.
+    damping: damping ratio zeta of the output error dynamics (1).
+    """
+
+    omega: float = 20.0
+    damping: float = 1.0
+
+
+class OutputZeroingController:
+    """Ideal controller enforcing the virtual constraints (a sampled block: q, qdot -> tau).
+
+        y = S q - h_d(theta),  ydot = J_y qdot,  J_y = S - h_d'(theta) c
+        yddot = J_y qddot - h_d''(theta) theta_dot^2,  qddot = M^-1 (B u - C qdot - G)
+        u = (J_y M^-1 B)^-1 [ -Kp y - Kd ydot + h_d'' theta_dot^2 + J_y M^-1 (C qdot + G) ]
+
+    It uses the nominal model; it is the yardstick that shows the gait itself is stable, not one of
+    the paper's controllers. Outside s in [-s_margin, 1 + s_margin] the polynomials are held.
+    """
+
+    feedthrough = {"tau": ("q", "qdot")}
+
+    def __init__(self, vc: VirtualConstraints, params: OutputZeroingParams | None = None, s_margin: float = 0.1,
+                 **overrides):
+        base = params if params is not None else OutputZeroingParams()
+        try:
+            self.params = OutputZeroingParams(**{**base.__dict__, **overrides})
+        except TypeError as exc:
+            raise ParameterError(f"OutputZeroingController: {exc}") from None
+        w = self.params.omega
+        if not (math.isfinite(w) and w > 0):
+            raise ParameterError(f"omega = {w!r} must be > 0")
+        if not (math.isfinite(self.params.damping) and self.params.damping > 0):
+            raise ParameterError(f"damping = {self.params.damping!r} must be > 0")
+        self.kp = w * w
+        self.kd = 2.0 * self.params.damping * w
+        self.vc = vc
+        self.model = vc.model
+        self.s_margin = float(s_margin)
+        self.B = np.asarray(self.model.B, dtype=float)
+        self.outputs = {"tau": np.zeros(self.B.shape[1])}
+
+    def input_ports(self) -> list[Port]:
+        n = self.model.n
+        return [Port("q", n, "Real", "rad", "joint coordinates"), Port("qdot", n, "Real", "rad/s", "joint velocities")]
+
+    def output_ports(self) -> list[Port]:
+        return [Port("tau", self.B.shape[1], "Real", "N.m", "actuator torques")]
+
+    def reset(self) -> None:
+        self.outputs = {"tau": np.zeros(self.B.shape[1])}
+
+    def torque(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        vc, model = self.vc, self.model
+        theta = float(vc.c @ q + vc.c0)
+        thd = float(vc.c @ qdot)
+        s = (theta - vc.theta_plus) / vc.dtheta
+        s_c = min(max(s, -self.s_margin), 1.0 + self.s_margin)
+        th = vc.theta_plus + s_c * vc.dtheta
+        inside = s_c == s
+        hd = vc.h(th)
+        dh = vc.dh(th) if inside else np.zeros_like(hd)
+        d2h = vc.d2h(th) if inside else np.zeros_like(hd)
+        Jy = vc.H0 - np.outer(dh, vc.c)
+        y = vc.H0 @ q - hd
+        yd = Jy @ qdot
+        Mq = np.asarray(model.M(q))
+        bias = coriolis(model, q, qdot) + np.asarray(model.G(q))
+        Minv_B = np.linalg.solve(Mq, self.B)
+        Minv_bias = np.linalg.solve(Mq, bias)
+        A = Jy @ Minv_B
+        rhs = -self.kp * y - self.kd * yd + d2h * thd * thd + Jy @ Minv_bias
+        return np.linalg.solve(A, rhs)
+
+    def step(self, t: float, h: float, inputs: dict) -> dict:
+        check_step(t, h)
+        n = self.model.n
+        q = check_vector("q", inputs["q"], n)
+        qdot = check_vector("qdot", inputs["qdot"], n)
+        self.outputs = {"tau": self.torque(q, qdot)}
+        return self.outputs
+
+    def get_state(self) -> dict:
+        return to_jsonable(self.outputs)
+
+    def set_state(self, state: dict) -> None:
+        try:
+            self.outputs = {"tau": np.asarray(state["tau"], dtype=float)}
+        except (KeyError, TypeError, ValueError) as exc:
+            raise StateError(f"OutputZeroingController.set_state: bad state ({exc})") from None
+
+
+# ---------------------------------------------------------------------- closed-loop check with the plant
+def simulate_ideal_walk(gait: RabbitGaitData | None = None, model=None, *, t_stop: float = 10.0, h: float = 1e-3,
+                        speed_scale: float = 1.0, omega: float = 20.0, kappa: float = 0.0) -> dict[str, Any]:
+    """Walk the full hybrid plant (HybridPlant) under :class:`OutputZeroingController`.
+
+    Starts at the gait's post-impact fixed point with the velocity scaled by ``speed_scale``.
+    Communication points t_k = k h. Returns the impact times, the friction ratios |impulse_t|/impulse_n,
+    the peak |tau|, ``zeta_mid`` = sigma^2/2 (sigma = p_u, stance-toe angular momentum) where each step
+    crosses s = 0.5 (linear interpolation between samples: the Poincare section), and ``fallen``.
+    """
+    from ..plant import HybridPlant
+
+    if model is None:
+        from ..robots import rabbit
+        model = rabbit()
+    gait = gait if gait is not None else load_rabbit_gait()
+    vc = VirtualConstraints(gait.alpha, gait.theta_plus, gait.theta_minus, model)
+    iu = [i for i in range(model.n) if i not in set(vc.controlled.tolist())][0]
+    ctl = OutputZeroingController(vc, omega=omega)
+    plant = HybridPlant(model, kappa=kappa, q0=gait.q_plus, qdot0=gait.qdot_plus * speed_scale)
+    out = plant.outputs
+    count = 0
+    impacts, ratios, zeta_mid = [], [], []
+    s_prev, z_prev = None, None
+    tau_max = 0.0
+    n_steps = int(round(t_stop / h))
+    for k in range(n_steps):
+        t = k * h
+        tau = ctl.step(t, h, out)["tau"]
+        tau_max = max(tau_max, float(np.abs(tau).max()))
+        out = plant.step(t, h, {"tau": tau, "d_ext": np.zeros(model.n)})
+        if out["fallen"]:
+            break
+        if out["impact_count"] != count:
+            count = int(out["impact_count"])
+            impacts.append(float(out["last_impact_time"]))
+            ratios.append(abs(float(out["impulse_t"])) / float(out["impulse_n"]))
+            s_prev = None
+            continue
+        s = float(vc.s(vc.c @ out["q"] + vc.c0))
+        z = 0.5 * float(out["p"][iu]) ** 2
+        if s_prev is not None and s_prev < 0.5 <= s:
+            w = (0.5 - s_prev) / (s - s_prev)
+            zeta_mid.append(z_prev + w * (z - z_prev))
+        s_prev, z_prev = s, z
+    return {"impact_times": np.array(impacts), "friction_ratio": np.array(ratios), "tau_max": tau_max,
+            "zeta_mid": np.array(zeta_mid), "fallen": bool(out["fallen"]), "fall_reason": plant.fall_reason,
+            "t_end": (k + 1) * h}
+
+
+def poincare_eigenvalue(zeta_mid: np.ndarray, skip: int = 1) -> float:
+    """Dominant eigenvalue of the step-to-step map from a converging sequence of section values.
+
+    With x_k -> x*, the differences D_k = x_{k+1} - x_k obey D_{k+1} = lambda D_k; lambda is the
+    least-squares ratio over the sequence after ``skip`` steps (no need to know x*).
+    """
+    d = np.diff(np.asarray(zeta_mid, dtype=float)[skip:])
+    if d.size < 3:
+        raise ParameterError(f"poincare_eigenvalue: need >= 4 section values after skip, got {d.size + 1}")
+    return float(d[:-1] @ d[1:] / (d[:-1] @ d[:-1]))
