@@ -167,8 +167,8 @@ def test_guard_sign_on_either_side_of_contact():
     r = rabbit()
     q = np.array([math.pi, math.pi + 0.4, -0.2, -0.2, -0.1])  # symmetric stance, both toes down
     assert abs(r.guard(q)) < 1e-15
-    assert r.guard(q + [0, 0, 0, -0.1, 0]) > 0  # swing knee bent more: shorter leg, toe in the air
-    assert r.guard(q + [0, 0, 0, +0.1, 0]) < 0  # straighter swing knee: toe through the ground
+    assert r.guard(q + [0, 0.1, 0, 0, 0]) > 0  # swing leg further forward: toe in the air
+    assert r.guard(q + [0, -0.1, 0, 0, 0]) < 0  # swing leg closer to the vertical: toe through the ground
 
 
 # ---- impact map ---------------------------------------------------------------------------------
