@@ -1,0 +1,457 @@
+"""One pythonfmu base that turns any block core into an FMI 2.0 co-simulation slave.
+
+Every FMU script in ``fmus/`` is a few lines: a subclass of :class:`CoreSlave` whose ``factory``
+names the core and its fixed dimensions/robot (see :mod:`fobiped_fmu.fmi.factories`). Everything
+else comes from the core itself (docs/architecture.md, "The Core protocol"):
+
+* **variables** from the core's Port tables: a port ``q`` of size n becomes ``q[1]`` .. ``q[n]``
+  (causality input/output, unit and description from the Port). Real inputs are continuous,
+  Integer/Boolean ones discrete; every output has ``initial="exact"`` (its value after
+  initialisation is ``core.outputs``) and Integer/Boolean outputs are ``variability="discrete"``.
+* **parameters** from the fields of the core's parameter dataclass(es): floats -> Real, ints ->
+  Integer, bools -> Boolean, strings (``method``, ``memory_policy``, ...) -> String; a vector field
+  ``q0`` of length n -> ``q0[1]`` .. ``q0[n]``; an (r, c) matrix -> ``K[i,j]``. Units and
+  descriptions come from the field metadata (``unit``, ``description``) or the factory's table.
+  Parameters are ``variability="fixed"`` (set before ``exit_initialization_mode``) unless the
+  factory lists them as tunable; a tunable parameter changed between steps rebuilds the core with
+  the new values and carries its state over (``get_state``/``set_state``).
+* **ModelStructure**: each output's ``dependencies`` are the input scalars named by the core's
+  ``feedthrough`` table (empty for integrating blocks), so a master can derive its Gauss-Seidel
+  order; no InitialUnknowns are needed because all outputs are ``initial="exact"``.
+* **FMU state** (``canGetAndSetFMUstate``/``canSerializeFMUstate``): the core's ``get_state()``
+  (fractional histories, integrators, plant solver state) plus every variable's value, as JSON.
+
+Semantics: ``exit_initialization_mode`` (re)builds the core from the parameter values and writes
+``core.outputs``; ``do_step(t, h)`` reads the inputs into the core's input dict, calls
+``core.step(t, h, inputs)`` and writes the returned outputs.
+
+Errors (measured with pythonfmu 0.7.0 + fmpy 0.3.32): pythonfmu's binary turns *any* Python
+exception into fmi2Fatal; the only other non-OK status Python can produce is fmi2Discard (do_step
+returning False). Hence:
+
+* ``do_step`` never raises. A non-finite input (``non-finite input: s[2] = nan``) or an error inside
+  the core is logged with status fmi2Error / category ``logStatusError`` (naming the variable and
+  value) and the step returns fmi2Discard. An input error leaves the instance untouched (fix the
+  input and retry); an error inside the core marks the instance failed until an FMU state is set.
+* ``exit_initialization_mode`` with an invalid parameter (``alpha = 1.5 is outside (0, 1)``) logs
+  the same way and raises, which pythonfmu reports as fmi2Fatal (the only way to fail that call);
+  the instance stays alive and the host process survives (tested).
+* a fallen robot (plant output ``fallen``) is logged once with status fmi2Warning and the reason.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import re
+from typing import Any, ClassVar
+
+import numpy as np
+from pythonfmu import Fmi2Slave
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
+from pythonfmu.default_experiment import DefaultExperiment
+from pythonfmu.variables import Boolean, Integer, Real, String
+
+from ..core import Port, to_jsonable
+from ..errors import InputError, ParameterError, StateError
+
+_KIND_CLASS = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
+_CAST = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
+STATE_FORMAT = 1  # version of the serialised FMU state
+
+
+@dataclasses.dataclass(frozen=True)
+class ParamSpec:
+    """One core parameter (a dataclass field) as one or more FMI scalar parameters."""
+
+    name: str  # field name (also the FMI name of a scalar)
+    kind: str  # "Real" | "Integer" | "Boolean" | "String"
+    shape: tuple[int, ...]  # () scalar, (k,) vector, (r, c) matrix
+    default: Any  # default value as the dataclass holds it
+    unit: str = ""
+    description: str = ""
+    tunable: bool = False
+    field: str = ""  # dataclass field / build argument when the FMI name differs ("" = name)
+
+    @property
+    def arg(self) -> str:
+        return self.field or self.name
+
+    def element_names(self) -> list[str]:
+        if self.shape == ():
+            return [self.name]
+        if len(self.shape) == 1:
+            return [f"{self.name}[{i}]" for i in range(1, self.shape[0] + 1)]
+        r, c = self.shape
+        return [f"{self.name}[{i},{j}]" for i in range(1, r + 1) for j in range(1, c + 1)]
+
+    def flat_default(self) -> list:
+        if self.shape == ():
+            return [_CAST[self.kind](self.default)]
+        return [_CAST[self.kind](v) for v in np.asarray(self.default).ravel().tolist()]
+
+    def assemble(self, flat: list) -> Any:
+        """Rebuild a field value from FMI scalars, in the container type of the default."""
+        if self.shape == ():
+            return flat[0]
+        if isinstance(self.default, np.ndarray):
+            return np.asarray(flat, dtype=self.default.dtype).reshape(self.shape)
+        if len(self.shape) == 1:
+            return type(self.default)(flat) if isinstance(self.default, (list, tuple)) else tuple(flat)
+        r, c = self.shape
+        return tuple(tuple(flat[i * c:(i + 1) * c]) for i in range(r))
+
+
+_SI = {"m", "s", "kg", "N", "rad", "J", "W", "Hz", "A", "V", "K"}
+_UNIT_RE = re.compile(r"\(([A-Za-z0-9./^]+)\)")
+
+
+def _as_unit(text: str) -> str:
+    """``text`` if it spells an SI-style unit (``m``, ``1/s``, ``kg.m2``, ``N.m.s``), else ""."""
+    parts = [p for p in re.split(r"[./^0-9]+", text) if p]
+    return text if parts and all(p in _SI for p in parts) else ""
+
+
+def field_docs(cls: type) -> dict[str, tuple[str, str]]:
+    """``{field: (description, unit)}`` from a dataclass docstring's ``name: text (unit)`` lines.
+
+    ``a, b: text`` documents several fields; the unit is the first parenthesised SI-style unit in
+    the text (``(s)``, ``(rad/s)``); continuation lines are indented further.
+    """
+    docs: dict[str, tuple[str, str]] = {}
+    current: list[str] = []
+    text: list[str] = []
+
+    def flush():
+        if current:
+            line = " ".join(text).strip()
+            units = [u for u in (_as_unit(m) for m in _UNIT_RE.findall(line)) if u]
+            for name in current:
+                docs[name] = (line, units[0] if units else "")
+
+    for raw in (cls.__doc__ or "").splitlines():
+        m = re.match(r"^\s*([A-Za-z_]\w*(?:\s*,\s*[A-Za-z_]\w*)*)\s*:\s+(.*)$", raw)
+        if m:
+            flush()
+            current, text = [n.strip() for n in m.group(1).split(",")], [m.group(2)]
+        elif raw.strip() and current:
+            text.append(raw.strip())
+        else:
+            flush()
+            current, text = [], []
+    flush()
+    return docs
+
+
+def param_spec(field: dataclasses.Field, value: Any, unit: str = "", description: str = "",
+               tunable: bool = False) -> ParamSpec | None:
+    """Describe a dataclass field holding ``value``; None for values FMI cannot carry (None, dicts).
+
+    Unit and description: the field metadata (``unit``, ``description``/``doc``), else the given ones.
+    """
+    meta = field.metadata or {}
+    unit = meta.get("unit", unit) or ""
+    description = meta.get("description", meta.get("doc", description)) or ""
+    tunable = bool(meta.get("tunable", tunable))
+    if isinstance(value, (bool, np.bool_)):
+        return ParamSpec(field.name, "Boolean", (), bool(value), unit, description, tunable)
+    if isinstance(value, (int, np.integer)):
+        return ParamSpec(field.name, "Integer", (), int(value), unit, description, tunable)
+    if isinstance(value, (float, np.floating)):
+        return ParamSpec(field.name, "Real", (), float(value), unit, description, tunable)
+    if isinstance(value, str):
+        return ParamSpec(field.name, "String", (), value, unit, description, tunable)
+    if isinstance(value, (list, tuple, np.ndarray)):
+        arr = np.asarray(value)
+        if arr.size == 0 or arr.ndim > 2 or arr.dtype.kind not in "biuf":
+            return None
+        kind = "Boolean" if arr.dtype.kind == "b" else "Real"  # numeric vectors are Real
+        return ParamSpec(field.name, kind, tuple(arr.shape), value, unit, description, tunable)
+    return None
+
+
+def _same(a: dict, b: dict) -> bool:
+    return to_jsonable(a) == to_jsonable(b)
+
+
+class CoreSlave(Fmi2Slave):
+    """Base of every fobiped FMU: a thin wrapper around one block core (see module docstring).
+
+    Subclasses set ``factory`` (a :class:`fobiped_fmu.fmi.factories.CoreFactory`) and a docstring
+    (its first line is the FMU's description). The subclass name is the model identifier.
+    """
+
+    factory: ClassVar[Any] = None
+    author = "fobiped_fmu"
+    license = "MIT"
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=1e-3)
+
+    # -- construction (cheap: one default core, no I/O) -------------------------------------------
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        from .. import __version__
+
+        self.version = __version__
+        doc = (type(self).__doc__ or "").strip().splitlines()
+        self.description = doc[0] if doc else type(self).__name__
+        if self.factory is None:
+            raise TypeError(f"{type(self).__name__}: class attribute 'factory' is not set")
+        self._core = self.factory.build({})
+        self._core_overrides: dict[str, Any] = {}
+        self._inputs: list[Port] = list(self._core.input_ports())
+        self._outputs: list[Port] = list(self._core.output_ports())
+        self._params: list[ParamSpec] = list(self.factory.parameters(self._core))
+        self._values: dict[str, Any] = {}
+        self._initialized = False
+        self._params_dirty = False
+        self._fallen_logged = False
+        self._failed: str | None = None  # reason once a step failed inside the core
+        self._start_time = 0.0
+        self._units: set[str] = set()
+        self._register_all()
+
+    def _register(self, kind: str, name: str, start: Any, causality, variability, initial,
+                  unit: str = "", description: str = "", setter=None):
+        self._values[name] = _CAST[kind](start)
+        getter = (lambda n=name: self._values[n])
+        if setter is None:
+            setter = (lambda v, n=name, c=_CAST[kind]: self._values.__setitem__(n, c(v)))
+        var = _KIND_CLASS[kind](name, causality=causality, variability=variability, initial=initial,
+                                description=description or None, getter=getter, setter=setter)
+        self.register_variable(var, nested=False)
+        if unit and kind == "Real":
+            self._units.add(unit)
+            var._fobiped_unit = unit
+
+    def _register_all(self):
+        names = set()
+
+        def unique(n):
+            if n in names:
+                raise ParameterError(f"{type(self).__name__}: variable name {n!r} is used twice")
+            names.add(n)
+
+        for port in self._inputs:
+            var = Fmi2Variability.continuous if port.kind == "Real" else Fmi2Variability.discrete
+            for n in port.element_names():
+                unique(n)
+                self._register(port.kind, n, port.start, Fmi2Causality.input, var, None,
+                               port.unit, port.description)
+        out = self._core.outputs
+        for port in self._outputs:
+            var = Fmi2Variability.continuous if port.kind == "Real" else Fmi2Variability.discrete
+            vals = self._port_values(port, out.get(port.name, port.start))
+            for n, v in zip(port.element_names(), vals):
+                unique(n)
+                self._register(port.kind, n, v, Fmi2Causality.output, var, Fmi2Initial.exact,
+                               port.unit, port.description,
+                               setter=lambda v, n=n: None)  # outputs are not settable by the host
+        for spec in self._params:
+            var = Fmi2Variability.tunable if spec.tunable else Fmi2Variability.fixed
+            for n, v in zip(spec.element_names(), spec.flat_default()):
+                unique(n)
+                self._register(spec.kind, n, v, Fmi2Causality.parameter, var, Fmi2Initial.exact,
+                               spec.unit, spec.description,
+                               setter=self._param_setter(spec, n))
+
+    def _param_setter(self, spec: ParamSpec, name: str):
+        cast = _CAST[spec.kind]
+
+        def setter(value):
+            if self._initialized and not spec.tunable:
+                if cast(value) == self._values[name]:
+                    return
+                msg = f"parameter {name} = {value!r} cannot be changed after initialisation (fixed)"
+                self.log(msg, Fmi2Status.error)
+                raise ParameterError(msg)
+            self._values[name] = cast(value)
+            if self._initialized:
+                self._params_dirty = True
+
+        return setter
+
+    # -- model description ------------------------------------------------------------------------
+    def to_xml(self, model_options: dict[str, str] = dict()):
+        """pythonfmu's description plus units and the outputs' dependencies (from ``feedthrough``)."""
+        from xml.etree.ElementTree import Element, SubElement
+
+        root = super().to_xml(model_options)
+        if self._units:
+            units = Element("UnitDefinitions")
+            for u in sorted(self._units):
+                SubElement(units, "Unit", attrib={"name": u})
+            root.insert(list(root).index(root.find("CoSimulation")) + 1, units)
+        variables = list(self.vars.values())
+        for node, var in zip(root.find("ModelVariables"), variables):
+            real = node.find("Real")
+            if real is not None and real.get("start") is not None:
+                real.set("start", repr(float(var.getter())))  # round-trip exact (pythonfmu: %.16g)
+            unit = getattr(var, "_fobiped_unit", None)
+            if unit:
+                real.set("unit", unit)
+        index = {v.name: i + 1 for i, v in enumerate(variables)}
+        in_ports = {p.name: p for p in self._inputs}
+        feed = dict(getattr(self._core, "feedthrough", {}) or {})
+        outputs = root.find("ModelStructure/Outputs")
+        if outputs is not None:
+            out_vars = [v for v in variables if v.causality == Fmi2Causality.output]
+            port_of = {n: p.name for p in self._outputs for n in p.element_names()}
+            for node, var in zip(outputs, out_vars):
+                deps = []
+                for in_name in feed.get(port_of[var.name], ()):
+                    if in_name not in in_ports:
+                        raise ParameterError(f"{type(self).__name__}: feedthrough of "
+                                             f"{port_of[var.name]!r} names unknown input {in_name!r}")
+                    deps.extend(index[n] for n in in_ports[in_name].element_names())
+                deps = sorted(set(deps))
+                node.set("dependencies", " ".join(map(str, deps)))
+                node.set("dependenciesKind", " ".join(["dependent"] * len(deps)))
+        return root
+
+    # -- values <-> core --------------------------------------------------------------------------
+    @staticmethod
+    def _port_values(port: Port, value: Any) -> list:
+        cast = _CAST[port.kind]
+        if port.size == 0:
+            return [cast(np.asarray(value).reshape(()).item()) if np.ndim(value) else cast(value)]
+        arr = np.asarray(value).ravel()
+        if arr.size != port.size:
+            raise StateError(f"output {port.name}: core returned {arr.size} values, expected {port.size}")
+        return [cast(v) for v in arr.tolist()]
+
+    def _write_outputs(self, out: dict):
+        for port in self._outputs:
+            if port.name not in out:
+                raise StateError(f"core returned no value for output {port.name!r}")
+            for n, v in zip(port.element_names(), self._port_values(port, out[port.name])):
+                self._values[n] = v
+
+    def _read_inputs(self) -> dict:
+        inputs = {}
+        for port in self._inputs:
+            names = port.element_names()
+            vals = [self._values[n] for n in names]
+            if port.kind == "Real":
+                bad = [f"{n} = {v!r}" for n, v in zip(names, vals) if not math.isfinite(v)]
+                if bad:
+                    raise InputError(f"non-finite input: {', '.join(bad)}")
+                inputs[port.name] = np.array(vals, dtype=float) if port.size else vals[0]
+            else:
+                inputs[port.name] = np.array(vals) if port.size else vals[0]
+        return inputs
+
+    def parameter_values(self) -> dict[str, Any]:
+        """Current parameter values as ``{field: value}`` (the factory's build arguments)."""
+        return {s.arg: s.assemble([self._values[n] for n in s.element_names()]) for s in self._params}
+
+    def _changed_parameters(self) -> dict[str, Any]:
+        changed = {}
+        for s in self._params:
+            flat = [self._values[n] for n in s.element_names()]
+            if flat != s.flat_default():
+                changed[s.arg] = s.assemble(flat)
+        return changed
+
+    def _build_core(self, carry_state: bool = False):
+        overrides = self._changed_parameters()
+        if _same(overrides, self._core_overrides) and not carry_state:
+            self._core.reset()
+            return
+        state = self._core.get_state() if carry_state else None
+        core = self.factory.build(overrides)
+        if state is not None:
+            core.set_state(state)
+        self._core, self._core_overrides = core, overrides
+
+    # -- FMI calls --------------------------------------------------------------------------------
+    def _label(self) -> str:
+        return f"{type(self).__name__} ({self.instance_name})"
+
+    def _fail(self, where: str, exc: BaseException):
+        self.log(f"{self._label()} {where}: {type(exc).__name__}: {exc}", Fmi2Status.error)
+
+    def setup_experiment(self, start_time: float, stop_time=None, tolerance=None):
+        self._start_time = float(start_time)
+
+    def exit_initialization_mode(self):
+        try:
+            self._build_core()
+            self._write_outputs(self._core.outputs)
+            self._initialized = True
+            self._params_dirty = False
+            self._fallen_logged = False
+            self._failed = None
+        except Exception as exc:
+            self._fail("exit_initialization_mode", exc)
+            raise
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        """One communication step; False (fmi2Discard) with an error-status log on any problem.
+
+        pythonfmu 0.7.0 turns every Python exception into fmi2Fatal, so do_step never raises: a
+        rejected step leaves the instance alive. A bad input (non-finite value) is checked before
+        the core runs, so the host may correct it and retry; an error inside the core marks the
+        instance failed (every later step is refused) until the host restores an FMU state.
+        """
+        where = f"do_step(t = {current_time!r}, h = {step_size!r})"
+        if self._failed is not None:
+            self.log(f"{self._label()} {where}: refused, the instance failed earlier: {self._failed}",
+                     Fmi2Status.error)
+            return False
+        try:
+            if not self._initialized:
+                raise StateError("do_step called before exit_initialization_mode")
+            inputs = self._read_inputs()
+        except Exception as exc:  # nothing has changed: the host may retry
+            self._fail(where, exc)
+            return False
+        try:
+            if self._params_dirty:
+                self._build_core(carry_state=True)
+                self._params_dirty = False
+            out = self._core.step(current_time, step_size, inputs)
+            self._write_outputs(out)
+        except Exception as exc:
+            self._failed = f"{where}: {type(exc).__name__}: {exc}"
+            self._fail(where, exc)
+            return False
+        if self._values.get("fallen") and not self._fallen_logged:
+            self._fallen_logged = True
+            reason = getattr(self._core, "fall_reason", None) or "the plant's fallen output is true"
+            self.log(f"{self._label()}: the robot has fallen by t = {current_time + step_size!r}: "
+                     f"{reason}", Fmi2Status.warning)
+        return True
+
+    # -- FMU state --------------------------------------------------------------------------------
+    def _get_fmu_state(self) -> dict:
+        state = {
+            "format": STATE_FORMAT,
+            "model": type(self).__name__,
+            "values": dict(self._values),
+            "initialized": self._initialized,
+            "fallen_logged": self._fallen_logged,
+            "core_overrides": to_jsonable(self._core_overrides),
+            "core": to_jsonable(self._core.get_state()) if self._initialized else None,
+        }
+        # a deep, JSON-only snapshot: later steps of the core cannot alias into it
+        return json.loads(json.dumps(state))
+
+    def _set_fmu_state(self, state: dict):
+        try:
+            if state.get("format") != STATE_FORMAT or state.get("model") != type(self).__name__:
+                raise StateError(f"FMU state of {state.get('model')!r} (format {state.get('format')!r}) "
+                                 f"does not fit {type(self).__name__}")
+            self._values.update(json.loads(json.dumps(state["values"])))
+            self._initialized = bool(state["initialized"])
+            self._fallen_logged = bool(state["fallen_logged"])
+            self._params_dirty = False
+            self._failed = None
+            if state["core"] is not None:
+                overrides = self._changed_parameters()
+                if not _same(overrides, self._core_overrides):
+                    self._core, self._core_overrides = self.factory.build(overrides), overrides
+                self._core.set_state(json.loads(json.dumps(state["core"])))
+        except Exception as exc:
+            self._fail("set_fmu_state", exc)
+            raise

@@ -1,0 +1,168 @@
+"""Build the FMUs (pythonfmu) from the scripts in fmus/, bundle the package, validate with fmpy.
+
+    build_fmus(dest=None, names=None, only_stale=False) -> list[BuildReport]
+    stale_fmus(dest=None, names=None) -> list[str]        # missing or built from other sources
+
+Each FMU carries src/fobiped_fmu in its resources (pythonfmu project files; resources/ goes to the
+front of sys.path when the FMU loads), so it runs in any host Python with numpy and scipy. The
+build stamp ``resources/fobiped_build.json`` holds a SHA-256 of the script, the bundled package and
+the pythonfmu version; an FMU is stale when its stamp differs from the current sources.
+
+After building, every FMU is checked with ``fmpy.validation.validate_fmu`` and for the declared
+capabilities; any problem raises :class:`BuildError` naming the FMU and the problem.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import tempfile
+import time
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable
+
+from ..errors import FobipedError
+from .table import FMU_NAMES
+
+PACKAGE_DIR = Path(__file__).resolve().parents[1]  # src/fobiped_fmu
+REPO_DIR = PACKAGE_DIR.parents[1]
+SCRIPTS_DIR = REPO_DIR / "fmus"
+STAMP = "fobiped_build.json"
+#: capabilities every FMU declares (and the tests hold)
+FMU_OPTIONS = {
+    "canHandleVariableCommunicationStepSize": True,
+    "canGetAndSetFMUstate": True,
+    "canSerializeFMUstate": True,
+    "canBeInstantiatedOnlyOncePerProcess": False,
+}
+
+
+class BuildError(FobipedError, RuntimeError):
+    """An FMU failed to build or to validate."""
+
+
+@dataclass
+class BuildReport:
+    name: str
+    path: Path
+    seconds: float  # build time (s), validation excluded
+    problems: list[str] = field(default_factory=list)
+    built: bool = True  # False when skipped as up to date
+
+
+def _bundled_files() -> list[Path]:
+    return sorted(p for p in PACKAGE_DIR.rglob("*")
+                  if p.is_file() and "__pycache__" not in p.parts and p.suffix not in (".pyc", ".pyo"))
+
+
+def source_hash(name: str, scripts_dir: Path | None = None) -> str:
+    """SHA-256 over the FMU script, every bundled package file and the pythonfmu version."""
+    import pythonfmu
+
+    script = Path(scripts_dir or SCRIPTS_DIR) / f"{name}.py"
+    h = hashlib.sha256()
+    h.update(f"pythonfmu {pythonfmu.__version__}\n".encode())
+    h.update(script.read_bytes())
+    for p in _bundled_files():
+        h.update(p.relative_to(PACKAGE_DIR).as_posix().encode() + b"\0")
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def _stamp_of(fmu: Path) -> dict | None:
+    try:
+        with zipfile.ZipFile(fmu) as zf:
+            return json.loads(zf.read(f"resources/{STAMP}"))
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+        return None
+
+
+def _names(names: Iterable[str] | None) -> list[str]:
+    names = list(names) if names else list(FMU_NAMES)
+    unknown = [n for n in names if n not in FMU_NAMES]
+    if unknown:
+        raise BuildError(f"unknown FMU name(s) {unknown}; known: {list(FMU_NAMES)}")
+    return names
+
+
+def stale_fmus(dest: Path | str | None = None, names: Iterable[str] | None = None,
+               scripts_dir: Path | None = None) -> list[str]:
+    """Names whose .fmu in ``dest`` is missing or was built from different sources."""
+    dest = Path(dest or SCRIPTS_DIR)
+    out = []
+    for name in _names(names):
+        stamp = _stamp_of(dest / f"{name}.fmu")
+        if stamp is None or stamp.get("source_hash") != source_hash(name, scripts_dir):
+            out.append(name)
+    return out
+
+
+def validate(path: Path | str) -> list[str]:
+    """fmpy's validation plus the capabilities of FMU_OPTIONS; returns the problems found."""
+    from fmpy import read_model_description
+    from fmpy.validation import validate_fmu
+
+    problems = list(validate_fmu(str(path)))
+    if not problems:
+        cs = read_model_description(str(path)).coSimulation
+        for option, value in FMU_OPTIONS.items():
+            if bool(getattr(cs, option)) != value:
+                problems.append(f"CoSimulation {option} is {getattr(cs, option)!r}, expected {value!r}")
+    return problems
+
+
+def build_fmu(name: str, dest: Path | str | None = None, scripts_dir: Path | None = None) -> Path:
+    """Build one FMU from ``scripts_dir/<name>.py`` into ``dest``; returns the .fmu path."""
+    from pythonfmu.builder import FmuBuilder
+
+    scripts_dir = Path(scripts_dir or SCRIPTS_DIR)
+    dest = Path(dest or SCRIPTS_DIR)
+    script = scripts_dir / f"{name}.py"
+    if not script.is_file():
+        raise BuildError(f"{name}: no FMU script {script.name} in {scripts_dir}")
+    with tempfile.TemporaryDirectory(prefix="fobiped_stamp_") as tmp:
+        stamp = Path(tmp) / STAMP
+        stamp.write_text(json.dumps({"name": name, "source_hash": source_hash(name, scripts_dir)}))
+        try:
+            return Path(FmuBuilder.build_FMU(script, dest=dest, project_files=[PACKAGE_DIR, stamp],
+                                             **FMU_OPTIONS))
+        except Exception as exc:
+            raise BuildError(f"build failed: {type(exc).__name__}: {exc}") from exc
+
+
+def build_fmus(dest: Path | str | None = None, names: Iterable[str] | None = None, *,
+               only_stale: bool = False, scripts_dir: Path | None = None,
+               check: bool = True, echo=None) -> list[BuildReport]:
+    """Build (all or the named) FMUs into ``dest`` (default fmus/) and validate each.
+
+    only_stale: skip FMUs whose stamp matches the current sources (``fobiped build``).
+    check: raise BuildError listing every FMU with a problem (after building them all).
+    echo: optional callable receiving one progress line per FMU.
+    """
+    dest = Path(dest or SCRIPTS_DIR)
+    names = _names(names)
+    todo = set(stale_fmus(dest, names, scripts_dir)) if only_stale else set(names)
+    reports = []
+    for name in names:
+        path = dest / f"{name}.fmu"
+        if name not in todo:
+            reports.append(BuildReport(name, path, 0.0, validate(path), built=False))
+        else:
+            t0 = time.perf_counter()
+            try:
+                path = build_fmu(name, dest, scripts_dir)
+                seconds = time.perf_counter() - t0
+                problems = validate(path)
+            except BuildError as exc:
+                seconds, problems = time.perf_counter() - t0, [str(exc)]
+            reports.append(BuildReport(name, path, seconds, problems))
+        if echo is not None:
+            r = reports[-1]
+            state = f"built in {r.seconds:.2f} s" if r.built else "up to date"
+            echo(f"{r.name:26s} {state}; " + ("valid" if not r.problems else "PROBLEMS: " + "; ".join(r.problems)))
+    bad = [r for r in reports if r.problems]
+    if check and bad:
+        raise BuildError("invalid FMU(s):\n" + "\n".join(f"  {r.name}: {p}" for r in bad for p in r.problems))
+    return reports
