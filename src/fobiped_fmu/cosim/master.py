@@ -205,11 +205,19 @@ class Master:
             for typ in ("Real", "Integer", "Boolean"):
                 ins = [v for v in info.inputs if v.type == typ and f"{comp.name}.{v.name}" in source_of]
                 if ins:
+                    store = self._store[typ]
                     idx = np.array([slots[source_of[f"{comp.name}.{v.name}"]][1] for v in ins], dtype=np.intp)
-                    buf = np.zeros(len(ins), dtype=_NP_TYPES[typ])
-                    ptr = buf.ctypes.data_as(ctypes.POINTER(_C_TYPES[typ]))
                     vrs = (ctypes.c_uint * len(ins))(*[v.vr for v in ins])
-                    block.inputs.append((block.setters[typ], vrs, len(ins), self._store[typ], idx, buf, ptr, typ))
+                    if np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx))):
+                        # contiguous sources (e.g. plant.q[1..n] -> fsmc.q[1..n]): no gather
+                        take, buf = None, None
+                        ptr = ctypes.cast(store.ctypes.data + int(idx[0]) * store.itemsize,
+                                          ctypes.POINTER(_C_TYPES[typ]))
+                    else:
+                        buf = np.zeros(len(ins), dtype=_NP_TYPES[typ])
+                        take = store.take
+                        ptr = buf.ctypes.data_as(ctypes.POINTER(_C_TYPES[typ]))
+                    block.inputs.append((block.setters[typ], vrs, len(ins), take, idx, buf, ptr, typ))
                 outs = [v for v in info.outputs if v.type == typ]
                 if outs:
                     first = slots[f"{comp.name}.{outs[0].name}"][1]
@@ -296,8 +304,9 @@ class Master:
                                f"{self._messages(block.name)}")
 
     def _set_inputs(self, b: _Block, t: float):
-        for setter, vrs, n, store, idx, buf, ptr, typ in b.inputs:
-            np.take(store, idx, out=buf)
+        for setter, vrs, n, take, idx, buf, ptr, typ in b.inputs:
+            if take is not None:
+                take(idx, out=buf)
             st = setter(b.handle, vrs, n, ptr)
             if st > 1:
                 self._check(b, st, f"fmi2Set{typ}", t)
@@ -336,6 +345,7 @@ class Master:
     def _step(self, t: float, h: float, record_row) -> None:
         """One (sub-)step from t of size h in the master's algorithm; record_row(t) or None."""
         self._refresh_external(t)
+        check = self._check
         if self.algorithm == "jacobi":
             blocks = self._sampled + self._integrating
             for b in blocks:
@@ -343,25 +353,44 @@ class Master:
             for b in blocks:
                 st = b.do_step(b.handle, t, h, 1)
                 if st > 1:
-                    self._check(b, st, "fmi2DoStep", t)
+                    check(b, st, "fmi2DoStep", t)
             for b in self._sampled:
                 self._get_outputs(b, t)
-        else:
+        else:  # inlined _set_inputs / _get_outputs: this is the hot loop
             for b in self._sampled:
-                self._set_inputs(b, t)
-                st = b.do_step(b.handle, t, h, 1)
+                handle = b.handle
+                for setter, vrs, n, take, idx, buf, ptr, typ in b.inputs:
+                    if take is not None:
+                        take(idx, out=buf)
+                    st = setter(handle, vrs, n, ptr)
+                    if st > 1:
+                        check(b, st, f"fmi2Set{typ}", t)
+                st = b.do_step(handle, t, h, 1)
                 if st > 1:
-                    self._check(b, st, "fmi2DoStep", t)
-                self._get_outputs(b, t)
+                    check(b, st, "fmi2DoStep", t)
+                for getter, vrs, n, ptr, typ in b.outputs:
+                    st = getter(handle, vrs, n, ptr)
+                    if st > 1:
+                        check(b, st, f"fmi2Get{typ}", t)
             for b in self._integrating:
-                self._set_inputs(b, t)
-                st = b.do_step(b.handle, t, h, 1)
+                handle = b.handle
+                for setter, vrs, n, take, idx, buf, ptr, typ in b.inputs:
+                    if take is not None:
+                        take(idx, out=buf)
+                    st = setter(handle, vrs, n, ptr)
+                    if st > 1:
+                        check(b, st, f"fmi2Set{typ}", t)
+                st = b.do_step(handle, t, h, 1)
                 if st > 1:
-                    self._check(b, st, "fmi2DoStep", t)
+                    check(b, st, "fmi2DoStep", t)
         if record_row is not None:
             record_row()
         for b in self._integrating:
-            self._get_outputs(b, t)
+            handle = b.handle
+            for getter, vrs, n, ptr, typ in b.outputs:
+                st = getter(handle, vrs, n, ptr)
+                if st > 1:
+                    check(b, st, f"fmi2Get{typ}", t)
 
     def snapshot(self) -> dict:
         """Save every FMU's state, the value store and the step index (for restore())."""
@@ -470,10 +499,12 @@ class Master:
         row = [0]
         store = self._store
 
+        takes = [(store[t].take, idx, arr) for t, (_, idx, arr) in plan.items()]
+
         def record_row():  # may run twice for one row (event-sync rollback): writes row[0]
             r = row[0]
-            for t, (_, idx, arr) in plan.items():
-                np.take(store[t], idx, out=arr[r])
+            for take, idx, arr in takes:
+                take(idx, out=arr[r])
 
         bar = None
         if progress:
