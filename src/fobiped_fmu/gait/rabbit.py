@@ -354,10 +354,17 @@ class RabbitGaitParams:
     gait_file: path of a gait JSON file; "" = the packaged optimised gait (data/rabbit_gait.json).
     s_margin: how far (dimensionless, in s) beyond [0, 1] the Bezier polynomials are extrapolated
         before h_d is held at the value at s = -s_margin or 1 + s_margin (qdot_d = 0 there).
+    robot_params: overrides of the RABBIT parameters (name -> value) for the model whose phase(q)
+        the block evaluates (the phase only depends on the coordinates, not on these values).
     """
 
     gait_file: str = ""
     s_margin: float = 0.1
+    robot_params: Any = ()
+
+    def __post_init__(self):
+        from ..control.fsmc import _robot_params_tuple
+        object.__setattr__(self, "robot_params", _robot_params_tuple(self.robot_params))
 
 
 class RabbitGait:
@@ -376,7 +383,7 @@ class RabbitGait:
             raise ParameterError(f"s_margin = {self.params.s_margin!r} is outside [0, 0.5]")
         if model is None:
             from ..robots import rabbit
-            model = rabbit()
+            model = rabbit(**dict(self.params.robot_params))
         self.model = model
         self.gait = gait if gait is not None else load_rabbit_gait(self.params.gait_file or None)
         self.vc = VirtualConstraints(self.gait.alpha, self.gait.theta_plus, self.gait.theta_minus, model)
