@@ -333,9 +333,11 @@ class HybridPlant:
         q, p = x[:n].copy(), x[n:].copy()
         qdot = model.solve(q, p)
         hip = model.hip(q)
-        d_model = self.kappa * model.grad_qH(q, p)
+        ql, qdl = q.tolist(), qdot.tolist()
+        d_model = self.kappa * model.grad_qH_qdot(ql, qdl) if self.kappa != 0.0 else np.zeros(n)
+        H = 0.5 * float(p @ qdot) + float(model._gen.potential(ql, model._P))
         self.outputs = {
-            "q": q, "qdot": qdot, "p": p, "H": model.H(q, p), "guard": model.guard(q),
+            "q": q, "qdot": qdot, "p": p, "H": H, "guard": model.contact_fast(ql)[0],
             "impact_count": int(self._count), "last_impact_time": float(self._last_impact),
             "stance_leg": int(self._stance), "hip_x": float(self._foot[0] + hip[0]),
             "hip_y": float(self._foot[1] + hip[1]), "foot_x": float(self._foot[0]),

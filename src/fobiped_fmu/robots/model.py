@@ -45,43 +45,6 @@ class ImpactResult:
     qe_dot_plus: np.ndarray
 
 
-def cholesky_solve(A: np.ndarray, b) -> list:
-    """Solve A x = b for a small symmetric positive-definite A in plain Python floats.
-
-    Faster than np.linalg.solve for n <= 6 (no LAPACK call overhead); returns a list.
-    """
-    n = len(b)
-    a = A.tolist()
-    L = [[0.0] * n for _ in range(n)]
-    for j in range(n):
-        Lj = L[j]
-        s = a[j][j]
-        for k in range(j):
-            s -= Lj[k] * Lj[k]
-        d = math.sqrt(s)
-        Lj[j] = d
-        for i in range(j + 1, n):
-            Li = L[i]
-            s = a[i][j]
-            for k in range(j):
-                s -= Li[k] * Lj[k]
-            Li[j] = s / d
-    y = [0.0] * n
-    for i in range(n):
-        s = b[i]
-        Li = L[i]
-        for k in range(i):
-            s -= Li[k] * y[k]
-        y[i] = s / Li[i]
-    x = [0.0] * n
-    for i in range(n - 1, -1, -1):
-        s = y[i]
-        for k in range(i + 1, n):
-            s -= L[k][i] * x[k]
-        x[i] = s / L[i][i]
-    return x
-
-
 class RobotModel:
     """Numeric model of one planar biped; see the module docstring for the equations.
 
@@ -143,7 +106,7 @@ class RobotModel:
 
     def solve(self, q, p) -> np.ndarray:
         """M(q)^-1 p."""
-        return np.array(cholesky_solve(self.M(q), self._q(p, "p")))
+        return np.linalg.solve(self.M(q), check_vector("p", p, self.n))
 
     def dM(self, q) -> np.ndarray:
         out = np.zeros((self.n, self.n, self.n))
@@ -173,9 +136,13 @@ class RobotModel:
         ql = self._q(q)
         Mq = np.zeros((self.n, self.n))
         self._gen.mass(ql, self._P, Mq)
-        qd = cholesky_solve(Mq, self._q(p, "p"))
+        qd = np.linalg.solve(Mq, check_vector("p", p, self.n)).tolist()
+        return self.grad_qH_qdot(ql, qd)
+
+    def grad_qH_qdot(self, q, qdot) -> np.ndarray:
+        """grad_q H expressed with the velocity: -1/2 qdot^T dM[k] qdot + G_k (unchecked lists ok)."""
         out = np.zeros(self.n)
-        self._gen.grad_qH(ql, qd, self._P, out)
+        self._gen.grad_qH(list(q), list(qdot), self._P, out)
         return out
 
     def rhs(self, x, tau, d) -> np.ndarray:
@@ -195,7 +162,7 @@ class RobotModel:
         q = x[:n]
         Mq = np.zeros((n, n))
         self._gen.mass(q, self._P, Mq)
-        qd = cholesky_solve(Mq, x[n:])
+        qd = np.linalg.solve(Mq, x[n:]).tolist()
         gH = np.zeros(n)
         self._gen.grad_qH(q, qd, self._P, gH)
         out = np.empty(2 * n)
