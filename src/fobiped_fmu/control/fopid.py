@@ -1,0 +1,204 @@
+"""FOPID outer loop: the fractional PID filter (EQUATIONS.md §2, paper [eq:f_pid_filter]).
+
+For the controlled coordinates q_c (two-link walker: q; RABBIT: the four actuated joints):
+
+    e_x   = q_c - q_c,d
+    v     = Kp e_x + Kd D^α e_x + Ki D^-α e_x
+    q̇_r  = q̇_c,d - v                (reference velocity, the block's output)
+
+D^α is the Caputo derivative (it subtracts e_x(t0), the first sample of a segment), D^-α the
+Riemann-Liouville integral, both from ``fobiped_fmu.fractional`` (L1 / product trapezoid, "soe" or
+"full" memory). Departure from the print (EQUATIONS.md §2): the paper sets e_v = x2 - v, positive
+feedback; here q̇_r = q̇_d - v, so that with q̇ = q̇_r the error obeys
+ė_x + Kd D^α e_x + Kp e_x + Ki D^-α e_x = 0, stable for positive gains.
+
+α = 1 is accepted as the integer-order limit (classical PID): D^1 is the backward difference and
+D^-1 the trapezoid integral, the α → 1 limits of the L1 and product-trapezoid schemes.
+
+Discrete time (docs/architecture.md): a sampled block. ``step(t_k, h, u_k)`` samples e_x(t_k),
+commits it to the operators' memory and returns q̇_r(t_k), held over [t_k, t_k + h). The operators
+are stepped with the previous step's h (the time since the previous sample).
+
+Impacts (§5): when ``impact_count`` changes, before the new sample, the memory policy is applied:
+"keep" (histories stay with the joint role), "relabel" (``permute_channels(channel_perm)`` on both
+operators: the history follows the physical joint), "reset" (both operators restart; the new sample
+becomes the Caputo initial value).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..core import Port, check_step, check_vector, gain_matrix, require_open_unit, to_jsonable
+from ..errors import InputError, ParameterError, StateError
+from . import (DEFAULT_MEMORY_POLICY, BackwardDifference, TrapezoidIntegral, check_channels,
+               check_memory_policy, check_perm, is_integer_order)
+
+METHODS = ("soe", "full")
+
+
+def _freeze(value: Any) -> Any:
+    """Lists (of lists) -> tuples so that the frozen parameter object holds no mutable data."""
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if isinstance(value, (list, tuple)):
+        return tuple(_freeze(v) for v in value)
+    return value
+
+
+def check_order(name: str, value: Any) -> float:
+    """An order in (0, 1] (1 = integer order)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} = {value!r} is not a number") from None
+    if v == 1.0:
+        return v
+    return require_open_unit(name, v)
+
+
+@dataclass(frozen=True)
+class FopidParams:
+    """Parameters of the FOPID outer loop.
+
+    alpha: order α of D^α and D^-α, in (0, 1]; 1 gives the classical PID (dimensionless).
+    Kp: proportional gain (1/s): scalar (times I), per-channel vector or m x m SPD matrix.
+    Kd: gain of D^α e_x (s^(α-1)): scalar, vector or matrix, positive definite.
+    Ki: gain of D^-α e_x (s^(-α-1)): scalar, vector or matrix, positive definite.
+    method: "soe" (sum-of-exponentials memory, constant cost) or "full" (full-memory reference).
+    memory_policy: what the operators' memory does at an impact: "keep" | "relabel" | "reset".
+    channels: number m of controlled coordinates.
+    channel_perm: relabelling of the channels at an impact (0-based), the robot's ``channel_perm``.
+    """
+
+    alpha: float = 0.75
+    Kp: Any = 40.0
+    Kd: Any = 5.0
+    Ki: Any = 15.0
+    method: str = "soe"
+    memory_policy: str = DEFAULT_MEMORY_POLICY
+    channels: int = 2
+    channel_perm: tuple = (1, 0)
+
+    def __post_init__(self):
+        for name in ("Kp", "Kd", "Ki", "channel_perm"):
+            object.__setattr__(self, name, _freeze(getattr(self, name)))
+        check_order("alpha", self.alpha)
+        if self.method not in METHODS:
+            raise ParameterError(f"method = {self.method!r} is not one of {METHODS}")
+        check_memory_policy("memory_policy", self.memory_policy)
+        m = check_channels("channels", self.channels)
+        check_perm("channel_perm", self.channel_perm, m)
+        for name in ("Kp", "Kd", "Ki"):
+            gain_matrix(name, getattr(self, name), m)
+
+
+def _diag_or_matrix(mat: np.ndarray):
+    """A diagonal gain is applied as an element-wise product (faster and bit-identical)."""
+    if np.count_nonzero(mat - np.diag(np.diag(mat))) == 0:
+        return np.diag(mat).copy(), True
+    return mat, False
+
+
+class Fopid:
+    """FOPID outer loop (sampled block): inputs q, q_d, qdot_d, impact_count; outputs qdot_r, e_x."""
+
+    def __init__(self, params: FopidParams | None = None, **overrides):
+        if params is None:
+            params = FopidParams(**overrides)
+        elif overrides:
+            params = FopidParams(**{**params.__dict__, **overrides})
+        self.params = params
+        m = self.m = int(params.channels)
+        self._perm = list(params.channel_perm)
+        self._gains = {name: _diag_or_matrix(gain_matrix(name, getattr(params, name), m))
+                       for name in ("Kp", "Kd", "Ki")}
+        if is_integer_order(params.alpha):
+            self._D = BackwardDifference(m)
+            self._I = TrapezoidIntegral(m)
+        else:
+            from ..fractional import CaputoDerivative, RiemannLiouvilleIntegral
+            self._D = CaputoDerivative(params.alpha, channels=m, method=params.method)
+            self._I = RiemannLiouvilleIntegral(params.alpha, channels=m, method=params.method)
+        self.feedthrough = {"qdot_r": ("q", "q_d", "qdot_d"), "e_x": ("q", "q_d")}
+        self.reset()
+
+    # ------------------------------------------------------------------ ports
+    def input_ports(self) -> list[Port]:
+        m = self.m
+        return [Port("q", m, "Real", "rad", "controlled joint coordinates q_c"),
+                Port("q_d", m, "Real", "rad", "desired joint coordinates q_c,d"),
+                Port("qdot_d", m, "Real", "rad/s", "desired joint velocities"),
+                Port("impact_count", 0, "Integer", "", "number of impacts so far (plant)")]
+
+    def output_ports(self) -> list[Port]:
+        m = self.m
+        return [Port("qdot_r", m, "Real", "rad/s", "reference velocity qdot_d - (Kp e + Kd D^a e + Ki D^-a e)"),
+                Port("e_x", m, "Real", "rad", "position error q_c - q_c,d")]
+
+    # ------------------------------------------------------------------ protocol
+    def reset(self) -> None:
+        self._D.reset()
+        self._I.reset()
+        self._impact_count = None
+        self._h_prev = None
+        self.outputs = {"qdot_r": np.zeros(self.m), "e_x": np.zeros(self.m)}
+
+    def _apply_policy(self) -> None:
+        policy = self.params.memory_policy
+        if policy == "relabel":
+            self._D.permute_channels(self._perm)
+            self._I.permute_channels(self._perm)
+        elif policy == "reset":
+            self._D.reset()
+            self._I.reset()
+            self._h_prev = None
+
+    @staticmethod
+    def _mul(gain, x):
+        g, diagonal = gain
+        return g * x if diagonal else g @ x
+
+    def step(self, t: float, h: float, inputs: dict) -> dict:
+        check_step(t, h)
+        m = self.m
+        try:
+            q = check_vector("q", inputs["q"], m)
+            q_d = check_vector("q_d", inputs["q_d"], m)
+            qdot_d = check_vector("qdot_d", inputs["qdot_d"], m)
+        except KeyError as exc:
+            raise InputError(f"missing input {exc.args[0]!r} (inputs: q, q_d, qdot_d, impact_count)") from None
+        ic = inputs.get("impact_count", self._impact_count if self._impact_count is not None else 0)
+        ic = int(ic)
+        if self._impact_count is not None and ic != self._impact_count:
+            self._apply_policy()
+        self._impact_count = ic
+        hs = h if self._h_prev is None else self._h_prev
+        e = q - q_d
+        De = self._D.step(e, hs)
+        Ie = self._I.step(e, hs)
+        g = self._gains
+        v = self._mul(g["Kp"], e) + self._mul(g["Kd"], De) + self._mul(g["Ki"], Ie)
+        self._h_prev = float(h)
+        self.outputs = {"qdot_r": qdot_d - v, "e_x": e}
+        return self.outputs
+
+    def get_state(self) -> dict:
+        return to_jsonable({"block": "fopid", "D": self._D.get_state(), "I": self._I.get_state(),
+                            "impact_count": self._impact_count, "h_prev": self._h_prev,
+                            "outputs": self.outputs})
+
+    def set_state(self, state: dict) -> None:
+        if state.get("block") != "fopid":
+            raise StateError(f"state of block {state.get('block')!r} given to a fopid")
+        qr = np.array(state["outputs"]["qdot_r"], dtype=float)
+        if qr.shape != (self.m,):
+            raise StateError(f"fopid state has {qr.shape} outputs, expected ({self.m},)")
+        self._D.set_state(state["D"])
+        self._I.set_state(state["I"])
+        self._impact_count = state["impact_count"]
+        self._h_prev = state["h_prev"]
+        self.outputs = {"qdot_r": qr, "e_x": np.array(state["outputs"]["e_x"], dtype=float)}

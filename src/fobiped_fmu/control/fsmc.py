@@ -1,0 +1,258 @@
+"""Fractional non-singular terminal sliding-mode inner loop (EQUATIONS.md §3).
+
+With the nominal model (κ = 0) held by the block:
+
+    q̇      = M(q)^-1 p;   q̇_r* = q̇ with the controlled entries replaced by q̇_r (RABBIT: q̇5 measured)
+    p_r    = M(q) q̇_r*
+    e_v    = S (p - p_r)
+    s      = D^-(1-σ)[e_v - e_v(t0)] + K_s1 ∫ sig(e_v)^ζ dt + K_s2 ∫ sign(e_v) dt      [eq:sliding_surface]
+    B_a τ_eq = S ∇_qH - D^(1-σ)[K_s1 sig(e_v)^ζ + K_s2 sign(e_v)] + S ṗ_r - K_s3 s - K_s4 sig(s)^μ
+                                                                                  [eq:control_law_1]
+    τ      = τ_eq - B_a^-1 d̂   (use_estimate)   or   τ = τ_eq                       [eq:control_law_2]
+    V_s    = (sᵀ s)^β                                         (Lyapunov monitor, paper Theorem 2)
+
+sig(x)^a = sign(x)|x|^a element-wise. B_a = S B. Departure (§3): ṗ_r replaces the print's "-v(t)".
+
+Discretisation (a sampled block, docs/architecture.md): at t_k the block samples q, p, q̇_r, d̂,
+computes e_v(t_k), commits it to its memory and returns τ_k, held over the step.
+* D^-(1-σ): Riemann-Liouville integral of e_v - e_v(t0) (``fobiped_fmu.fractional``);
+* ∫ ... dt: trapezoid rule on the samples;
+* D^(1-σ): the Caputo derivative of the samples of K_s1 sig(e_v)^ζ + K_s2 sign(e_v) (Caputo rather
+  than Riemann-Liouville: the RL form adds f(t0) t^(σ-1)/Γ(σ), infinite at t0);
+* ṗ_r = (p_r,k - p_r,k-1) / h_(k-1): backward difference of the block's own samples, 0 at the first
+  sample of a segment; it is restarted at an impact (never differenced across p_r's jump).
+
+Impacts (§5), applied when ``impact_count`` changes, before the new sample: "keep" (memory stays
+with the joint role), "relabel" (every history, the integrator state and e_v(t0) are permuted with
+the robot's ``channel_perm``), "reset" (everything restarts: s starts again from 0 and the new
+sample becomes e_v(t0)).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..core import Port, check_step, check_vector, gain_matrix, require_open_unit, require_positive, to_jsonable
+from ..errors import InputError, ParameterError, StateError
+from . import DEFAULT_MEMORY_POLICY, TrapezoidIntegral, check_memory_policy, sig
+from .fopid import METHODS, _diag_or_matrix, _freeze
+
+
+def _robot_params_tuple(value: Any) -> tuple:
+    if value is None:
+        return ()
+    if isinstance(value, dict):
+        return tuple(sorted((str(k), float(v)) for k, v in value.items()))
+    try:
+        return tuple(sorted((str(k), float(v)) for k, v in value))
+    except (TypeError, ValueError):
+        raise ParameterError(f"robot_params = {value!r} is not a mapping name -> number") from None
+
+
+@dataclass(frozen=True)
+class FsmcParams:
+    """Parameters of the fractional sliding-mode controller.
+
+    sigma: order σ in (0, 1): s uses D^-(1-σ), the law D^(1-σ) (dimensionless).
+    beta: exponent β > 0 of the Lyapunov monitor V_s = (sᵀs)^β.
+    zeta: exponent ζ in (0, 1) of sig(e_v)^ζ.
+    mu: exponent μ in (0, 1) of sig(s)^μ.
+    Ks1, Ks2, Ks3, Ks4: positive definite gains (scalar, per-channel vector or m x m matrix);
+        units follow from s [kg.m^2/s^(σ)... per channel]; the paper gives them as numbers.
+    use_estimate: add τ_rob = -B_a^-1 d̂ (the estimator's output) to τ_eq.
+    memory_policy: "keep" | "relabel" | "reset" at an impact.
+    method: fractional operator memory, "soe" or "full".
+    robot: nominal model name ("two_link" | "rabbit"), built with ``robots.get_robot``.
+    robot_params: overrides of the robot's parameters (mapping name -> value), e.g. {"slope": 0.13}.
+    """
+
+    sigma: float = 0.85
+    beta: float = 1.75
+    zeta: float = 0.5
+    mu: float = 0.75
+    Ks1: Any = 25.0
+    Ks2: Any = 5.0
+    Ks3: Any = 15.0
+    Ks4: Any = 10.0
+    use_estimate: bool = True
+    memory_policy: str = DEFAULT_MEMORY_POLICY
+    method: str = "soe"
+    robot: str = "two_link"
+    robot_params: Any = ()
+
+    def __post_init__(self):
+        for name in ("Ks1", "Ks2", "Ks3", "Ks4"):
+            object.__setattr__(self, name, _freeze(getattr(self, name)))
+        object.__setattr__(self, "robot_params", _robot_params_tuple(self.robot_params))
+        require_open_unit("sigma", self.sigma)
+        require_positive("beta", self.beta)
+        require_open_unit("zeta", self.zeta)
+        require_open_unit("mu", self.mu)
+        if not isinstance(self.use_estimate, (bool, np.bool_)):
+            raise ParameterError(f"use_estimate = {self.use_estimate!r} is not a boolean")
+        check_memory_policy("memory_policy", self.memory_policy)
+        if self.method not in METHODS:
+            raise ParameterError(f"method = {self.method!r} is not one of {METHODS}")
+        if not isinstance(self.robot, str):
+            raise ParameterError(f"robot = {self.robot!r} is not a robot name")
+
+
+class Fsmc:
+    """Fractional sliding-mode inner loop (sampled block).
+
+    Inputs q, p (n), qdot_r (m), d_hat (m), impact_count; outputs tau, s, e_v (m), V_s.
+    ``model``: an already built nominal RobotModel (optional; default ``get_robot(robot, **robot_params)``).
+    """
+
+    def __init__(self, params: FsmcParams | None = None, model=None, **overrides):
+        if params is None:
+            params = FsmcParams(**overrides)
+        elif overrides:
+            params = FsmcParams(**{**params.__dict__, **overrides})
+        self.params = params
+        if model is None:
+            from ..robots import get_robot
+            model = get_robot(params.robot, **dict(params.robot_params))
+        self.model = model
+        self.n, self.m = int(model.n), int(model.m)
+        m = self.m
+        self._S = np.asarray(model.S, dtype=float)
+        self._B = np.asarray(model.B, dtype=float)
+        Ba = self._S @ self._B
+        self._Ba_inv = np.linalg.inv(Ba)
+        self._S_is_identity = self._S.shape == (self.n, self.n) and np.array_equal(self._S, np.eye(self.n))
+        self._controlled = np.asarray(model.controlled, dtype=int)
+        self._perm = [int(i) for i in model.channel_perm]
+        self._K = {name: _diag_or_matrix(gain_matrix(name, getattr(params, name), m))
+                   for name in ("Ks1", "Ks2", "Ks3", "Ks4")}
+        from ..fractional import CaputoDerivative, RiemannLiouvilleIntegral
+        a = 1.0 - params.sigma
+        self._I = RiemannLiouvilleIntegral(a, channels=m, method=params.method)   # D^-(1-σ)[e_v - e_v0]
+        self._D = CaputoDerivative(a, channels=m, method=params.method)           # D^(1-σ)[f]
+        self._J = TrapezoidIntegral(m)                                             # ∫ f dt
+        out = ("q", "p", "qdot_r", "d_hat")
+        self.feedthrough = {"tau": out, "s": ("q", "p", "qdot_r"), "e_v": ("q", "p", "qdot_r"),
+                            "V_s": ("q", "p", "qdot_r")}
+        self.reset()
+
+    # ------------------------------------------------------------------ ports
+    def input_ports(self) -> list[Port]:
+        n, m = self.n, self.m
+        return [Port("q", n, "Real", "rad", "generalised coordinates (plant)"),
+                Port("p", n, "Real", "kg.m2/s", "generalised momenta p = M(q) qdot (plant)"),
+                Port("qdot_r", m, "Real", "rad/s", "reference velocity of the controlled joints (FOPID)"),
+                Port("d_hat", m, "Real", "N.m", "disturbance estimate (estimator); used if use_estimate"),
+                Port("impact_count", 0, "Integer", "", "number of impacts so far (plant)")]
+
+    def output_ports(self) -> list[Port]:
+        m = self.m
+        return [Port("tau", m, "Real", "N.m", "joint torques tau_eq + tau_rob"),
+                Port("s", m, "Real", "", "fractional sliding variable"),
+                Port("e_v", m, "Real", "kg.m2/s", "momentum error S (p - p_r)"),
+                Port("V_s", 0, "Real", "", "Lyapunov monitor (s's)^beta")]
+
+    # ------------------------------------------------------------------ protocol
+    def reset(self) -> None:
+        self._I.reset()
+        self._D.reset()
+        self._J.reset()
+        self._ev0 = None
+        self._pr_prev = None
+        self._impact_count = None
+        self._h_prev = None
+        m = self.m
+        self.outputs = {"tau": np.zeros(m), "s": np.zeros(m), "e_v": np.zeros(m), "V_s": 0.0}
+
+    def _apply_policy(self) -> None:
+        policy = self.params.memory_policy
+        self._pr_prev = None           # p_r is never differenced across the impact
+        if policy == "relabel":
+            for op in (self._I, self._D, self._J):
+                op.permute_channels(self._perm)
+            self._ev0 = self._ev0[self._perm]
+        elif policy == "reset":
+            for op in (self._I, self._D, self._J):
+                op.reset()
+            self._ev0 = None
+            self._h_prev = None
+
+    @staticmethod
+    def _mul(gain, x):
+        g, diagonal = gain
+        return g * x if diagonal else g @ x
+
+    def step(self, t: float, h: float, inputs: dict) -> dict:
+        check_step(t, h)
+        n, m = self.n, self.m
+        try:
+            q = check_vector("q", inputs["q"], n)
+            p = check_vector("p", inputs["p"], n)
+            qdot_r = check_vector("qdot_r", inputs["qdot_r"], m)
+        except KeyError as exc:
+            raise InputError(f"missing input {exc.args[0]!r} (inputs: q, p, qdot_r, d_hat, impact_count)") from None
+        d_hat = check_vector("d_hat", inputs.get("d_hat", np.zeros(m)), m)
+        ic = int(inputs.get("impact_count", self._impact_count if self._impact_count is not None else 0))
+        if self._impact_count is not None and ic != self._impact_count:
+            self._apply_policy()
+        self._impact_count = ic
+        hs = h if self._h_prev is None else self._h_prev
+        P = self.params
+        K = self._K
+        model = self.model
+
+        Mq = model.M(q)
+        qdot_star = np.linalg.solve(Mq, p)
+        qdot_star[self._controlled] = qdot_r
+        p_r = Mq @ qdot_star
+        if self._S_is_identity:
+            e_v = p - p_r
+            S_grad = model.grad_qH(q, p)
+        else:
+            e_v = self._S @ (p - p_r)
+            S_grad = self._S @ model.grad_qH(q, p)
+        if self._ev0 is None:
+            self._ev0 = e_v.copy()
+        f = self._mul(K["Ks1"], sig(e_v, P.zeta)) + self._mul(K["Ks2"], np.sign(e_v))
+        s = self._I.step(e_v - self._ev0, hs) + self._J.step(f, hs)
+        Df = self._D.step(f, hs)
+        if self._pr_prev is None:
+            Spdot_r = np.zeros(m)
+        else:
+            dpr = (p_r - self._pr_prev) / hs
+            Spdot_r = dpr if self._S_is_identity else self._S @ dpr
+        self._pr_prev = p_r
+        rhs = S_grad - Df + Spdot_r - self._mul(K["Ks3"], s) - self._mul(K["Ks4"], sig(s, P.mu))
+        if P.use_estimate:
+            rhs = rhs - d_hat
+        tau = self._Ba_inv @ rhs
+        self._h_prev = float(h)
+        self.outputs = {"tau": tau, "s": s, "e_v": e_v, "V_s": float(np.dot(s, s)) ** P.beta}
+        return self.outputs
+
+    def get_state(self) -> dict:
+        return to_jsonable({"block": "fsmc", "I": self._I.get_state(), "D": self._D.get_state(),
+                            "J": self._J.get_state(),
+                            "ev0": None if self._ev0 is None else self._ev0,
+                            "pr_prev": None if self._pr_prev is None else self._pr_prev,
+                            "impact_count": self._impact_count, "h_prev": self._h_prev,
+                            "outputs": self.outputs})
+
+    def set_state(self, state: dict) -> None:
+        if state.get("block") != "fsmc":
+            raise StateError(f"state of block {state.get('block')!r} given to an fsmc")
+        tau = np.array(state["outputs"]["tau"], dtype=float)
+        if tau.shape != (self.m,):
+            raise StateError(f"fsmc state has {tau.shape} torques, expected ({self.m},)")
+        self._I.set_state(state["I"])
+        self._D.set_state(state["D"])
+        self._J.set_state(state["J"])
+        self._ev0 = None if state["ev0"] is None else np.array(state["ev0"], dtype=float)
+        self._pr_prev = None if state["pr_prev"] is None else np.array(state["pr_prev"], dtype=float)
+        self._impact_count = state["impact_count"]
+        self._h_prev = state["h_prev"]
+        o = state["outputs"]
+        self.outputs = {"tau": tau, "s": np.array(o["s"], dtype=float), "e_v": np.array(o["e_v"], dtype=float),
+                        "V_s": float(o["V_s"])}

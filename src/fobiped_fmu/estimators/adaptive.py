@@ -1,0 +1,160 @@
+"""Adaptive disturbance estimator (EQUATIONS.md §4, paper [eq:adaptive_dis_est]).
+
+    d̂ = φ + K_e1 S p
+    φ̇ = -K_e1 ( -S ∇_qH + B_a τ + d̂ ) + K_e2 sign(s)
+
+(the spec's corrected signs). Since S ṗ = -S∇_qH + B_a τ + S d, this is d̂' = K_e1 (S d - d̂) +
+K_e2 sign(s), error dynamics d̃' = -K_e1 d̃ - K_e2 sign(s) + ḋ with d̃ = S d - d̂.
+
+Discrete time: an integrating block with the measurement one sample old. The momentum increment
+over the last interval measures the mean lumped disturbance there exactly for the plant's held
+torque:
+
+    y_k = S (p_k - p_(k-1)) / h_(k-1) + S (∇_qH_(k-1) + ∇_qH_k)/2 - B_a τ_(k-1)      (≈ mean S d)
+    d̂_(k+1) = d̂_k + h [ K_e1 (y_k - d̂_k) + K_e2 sign(s_k) ]
+
+which is the φ-form above integrated with d̂ expressed through p (d̂ = φ + K_e1 S p) and p taken at
+t_k (the block cannot see p_(k+1) when it outputs d̂_(k+1)). No y at the first sample of a segment
+(and never across an impact: p jumps there), where only the K_e2 term acts. Before the first step
+d̂ = 0. The estimator needs the applied τ (input ``tau``).
+
+Impacts (§5), when ``impact_count`` changes: the memory is the estimate d̂ itself: "keep" (d̂ stays
+with the joint role; in the φ-form: φ re-anchored to d̂ - K_e1 S p⁺, else d̂ would jump by K_e1 S Δp),
+"relabel" (d̂ ← d̂[channel_perm]), "reset" (d̂ ← 0).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..control import DEFAULT_MEMORY_POLICY, check_memory_policy
+from ..control.fopid import _diag_or_matrix, _freeze
+from ..control.fsmc import _robot_params_tuple
+from ..core import Port, check_step, check_vector, gain_matrix, to_jsonable
+from ..errors import InputError, ParameterError, StateError
+
+
+@dataclass(frozen=True)
+class AdaptiveEstimatorParams:
+    """Parameters of the adaptive estimator.
+
+    Ke1: convergence rate K_e1 (1/s), scalar, vector or SPD matrix.
+    Ke2: gain K_e2 of the sign(s) term (N.m/s), scalar, vector or SPD matrix.
+    memory_policy: "keep" | "relabel" | "reset".
+    robot: nominal model name ("two_link" | "rabbit").
+    robot_params: overrides of the robot's parameters (mapping name -> value).
+    """
+
+    Ke1: Any = 12.5
+    Ke2: Any = 7.5
+    memory_policy: str = DEFAULT_MEMORY_POLICY
+    robot: str = "two_link"
+    robot_params: Any = ()
+
+    def __post_init__(self):
+        for name in ("Ke1", "Ke2"):
+            object.__setattr__(self, name, _freeze(getattr(self, name)))
+        object.__setattr__(self, "robot_params", _robot_params_tuple(self.robot_params))
+        check_memory_policy("memory_policy", self.memory_policy)
+        if not isinstance(self.robot, str):
+            raise ParameterError(f"robot = {self.robot!r} is not a robot name")
+
+
+class AdaptiveEstimator:
+    """Adaptive estimator (integrating block): inputs q, p (n), tau, s (m), impact_count; output d_hat."""
+
+    def __init__(self, params: AdaptiveEstimatorParams | None = None, model=None, **overrides):
+        if params is None:
+            params = AdaptiveEstimatorParams(**overrides)
+        elif overrides:
+            params = AdaptiveEstimatorParams(**{**params.__dict__, **overrides})
+        self.params = params
+        if model is None:
+            from ..robots import get_robot
+            model = get_robot(params.robot, **dict(params.robot_params))
+        self.model = model
+        self.n, self.m = int(model.n), int(model.m)
+        m = self.m
+        self._S = np.asarray(model.S, dtype=float)
+        self._Ba = self._S @ np.asarray(model.B, dtype=float)
+        self._perm = [int(i) for i in model.channel_perm]
+        self._K1 = _diag_or_matrix(gain_matrix("Ke1", params.Ke1, m))
+        self._K2 = _diag_or_matrix(gain_matrix("Ke2", params.Ke2, m))
+        self.feedthrough = {"d_hat": ()}
+        self.reset()
+
+    def input_ports(self) -> list[Port]:
+        n, m = self.n, self.m
+        return [Port("q", n, "Real", "rad", "generalised coordinates (plant)"),
+                Port("p", n, "Real", "kg.m2/s", "generalised momenta (plant)"),
+                Port("tau", m, "Real", "N.m", "applied joint torques (FSMC)"),
+                Port("s", m, "Real", "", "sliding variable (FSMC)"),
+                Port("impact_count", 0, "Integer", "", "number of impacts so far (plant)")]
+
+    def output_ports(self) -> list[Port]:
+        return [Port("d_hat", self.m, "Real", "N.m", "estimate of S d (lumped disturbance)")]
+
+    def reset(self) -> None:
+        self._prev = None            # (S p, S grad_qH, B_a tau) of the previous sample, or None
+        self._impact_count = None
+        self._h_prev = None
+        self.outputs = {"d_hat": np.zeros(self.m)}
+
+    def _apply_policy(self) -> None:
+        self._prev = None            # never difference p across the impact
+        policy = self.params.memory_policy
+        if policy == "relabel":
+            self.outputs = {"d_hat": self.outputs["d_hat"][self._perm]}
+        elif policy == "reset":
+            self.outputs = {"d_hat": np.zeros(self.m)}
+
+    def step(self, t: float, h: float, inputs: dict) -> dict:
+        check_step(t, h)
+        n, m = self.n, self.m
+        try:
+            q = check_vector("q", inputs["q"], n)
+            p = check_vector("p", inputs["p"], n)
+            tau = check_vector("tau", inputs["tau"], m)
+            s = check_vector("s", inputs["s"], m)
+        except KeyError as exc:
+            raise InputError(f"missing input {exc.args[0]!r} (inputs: q, p, tau, s, impact_count)") from None
+        ic = int(inputs.get("impact_count", self._impact_count if self._impact_count is not None else 0))
+        if self._impact_count is not None and ic != self._impact_count:
+            self._apply_policy()
+        self._impact_count = ic
+        S = self._S
+        Sp = S @ p
+        Sg = S @ self.model.grad_qH(q, p)
+        Bt = self._Ba @ tau
+        d_hat = self.outputs["d_hat"]
+        g1, diag1 = self._K1
+        g2, diag2 = self._K2
+        rate = g2 * np.sign(s) if diag2 else g2 @ np.sign(s)
+        if self._prev is not None:
+            Sp0, Sg0, Bt0 = self._prev
+            y = (Sp - Sp0) / self._h_prev + 0.5 * (Sg0 + Sg) - Bt0
+            innov = y - d_hat
+            rate = rate + (g1 * innov if diag1 else g1 @ innov)
+        self._prev = (Sp, Sg, Bt)
+        self._h_prev = float(h)
+        self.outputs = {"d_hat": d_hat + h * rate}
+        return self.outputs
+
+    def get_state(self) -> dict:
+        prev = None if self._prev is None else [v.tolist() for v in self._prev]
+        return to_jsonable({"block": "adaptive_estimator", "prev": prev, "impact_count": self._impact_count,
+                            "h_prev": self._h_prev, "outputs": self.outputs})
+
+    def set_state(self, state: dict) -> None:
+        if state.get("block") != "adaptive_estimator":
+            raise StateError(f"state of block {state.get('block')!r} given to an adaptive estimator")
+        d = np.array(state["outputs"]["d_hat"], dtype=float)
+        if d.shape != (self.m,):
+            raise StateError(f"estimator state has {d.shape} outputs, expected ({self.m},)")
+        self._prev = None if state["prev"] is None else tuple(np.array(v, dtype=float) for v in state["prev"])
+        self._impact_count = state["impact_count"]
+        self._h_prev = state["h_prev"]
+        self.outputs = {"d_hat": d}

@@ -1,0 +1,234 @@
+"""The monolithic reference loop: plant + gait + FOPID + FSMC + estimator in one process, no FMI.
+
+It is the yardstick of every co-simulation: it runs exactly the discrete-time semantics and the
+update order of docs/architecture.md, so a Gauss-Seidel co-simulation of the same FMUs agrees with
+it to round-off. Within macro step k (t_k = t0 + k h, never accumulated):
+
+    1. gait      (plant outputs at t_k)                       -> q_d, qdot_d      (sampled)
+    2. fopid     (q_c, q_d, qdot_d at t_k)                     -> qdot_r           (sampled)
+    3. fsmc      (q, p, qdot_r at t_k, d_hat_k)                -> tau_k, s_k ...   (sampled)
+       record row k: every output of every block at t_k and d_ext(t_k)
+    4. estimator (s_k; q, p, tau_k at t_k)                     -> d_hat_(k+1)      (integrating)
+    5. plant     (tau_k, d_ext(t_k) held over [t_k, t_k + h])  -> state at t_(k+1) (integrating)
+
+Rows are recorded at t_0 ... t_N (t_N = stop; at t_N the sampled blocks are evaluated and the
+integrating blocks are not stepped), every ``cosim.record_every``-th row plus the last. Columns are
+``<instance>.<variable>`` with FMI structured names (``plant.q[1]``, ``fsmc.V_s``, ...), one for each
+output port of each block, plus ``plant.d_ext[j]`` (the disturbance input). If the plant reports a
+fall the run stops after recording the first fallen row.
+
+``run_fopid_sweep`` runs the outer loop alone on an ideal inner loop (paper Fig. 2,
+EQUATIONS.md §6): ė = q̇_r = -(Kp e + Kd D^α e + Ki D^-α e) with the Fopid core (q = e, q_d = 0,
+q̇_d = 0), e held over each step (e_(k+1) = e_k + h q̇_r,k, the same sample-and-hold as the loop).
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+
+import numpy as np
+
+from .errors import ScenarioError
+from .scenario import Scenario, load_scenario
+
+INSTANCES = ("plant", "gait", "fopid", "fsmc", "estimator")
+
+
+def build_blocks(scenario: Scenario) -> dict:
+    """The cores of a closed-loop scenario: {"plant", "gait", "fopid", "fsmc", "estimator" (or None)}."""
+    sc = scenario
+    if sc.experiment != "closed_loop":
+        raise ScenarioError(f"scenario {sc.name!r} is a {sc.experiment!r} experiment, not a closed loop")
+    from .control import Fopid, FopidParams, Fsmc, FsmcParams
+    from .estimators import AdaptiveEstimator, AdaptiveEstimatorParams, FractionalEstimator, FractionalEstimatorParams
+    from .gait import gait_classes
+    from .plant import HybridPlant
+    from .robots import get_robot
+
+    rp = sc.robot_params()
+    plant_model = get_robot(sc.robot, **rp)
+    nominal = get_robot(sc.robot, **rp)          # the controllers' model (kappa = 0 by construction)
+    opts = sc.plant_options()
+    opts.setdefault("t0", sc.start)
+    plant = HybridPlant(plant_model, **opts)
+
+    gait_cls, gait_par = gait_classes(sc.robot)
+    gp = dict(sc.gait)
+    names = {f for f in gait_par.__dataclass_fields__}
+    if "slope" in names:
+        gp.setdefault("slope", nominal.slope)
+    if "robot_params" in names:
+        gp.setdefault("robot_params", rp)
+    gait = gait_cls(gait_par(**gp), model=nominal)
+
+    m, perm = nominal.m, tuple(nominal.channel_perm)
+    fopid = Fopid(FopidParams(**sc.fopid, channels=m, channel_perm=perm))
+    fsmc = Fsmc(FsmcParams(**sc.fsmc, robot=sc.robot, robot_params=rp), model=nominal)
+    est = None
+    if sc.estimator == "fractional":
+        est = FractionalEstimator(FractionalEstimatorParams(**sc.estimator_defaults(), channels=m, channel_perm=perm))
+    elif sc.estimator == "adaptive":
+        est = AdaptiveEstimator(AdaptiveEstimatorParams(**sc.estimator_defaults(), robot=sc.robot, robot_params=rp),
+                                model=nominal)
+    return {"plant": plant, "gait": gait, "fopid": fopid, "fsmc": fsmc, "estimator": est}
+
+
+class _Recorder:
+    """Preallocated columns for every output port of the blocks and plant.d_ext."""
+
+    def __init__(self, blocks: dict, n: int, rows: int):
+        self.slots = []      # (instance, port name, size, arrays)
+        self.columns: dict[str, np.ndarray] = {}
+        dtypes = {"Real": float, "Integer": np.int64, "Boolean": bool}
+        for inst in INSTANCES:
+            core = blocks.get(inst)
+            if core is None:
+                continue
+            for port in core.output_ports():
+                arrs = []
+                for name in port.element_names():
+                    col = np.zeros(rows, dtype=dtypes[port.kind])
+                    self.columns[f"{inst}.{name}"] = col
+                    arrs.append(col)
+                self.slots.append((core, port.name, port.size, arrs))
+        self.d_ext = []
+        for j in range(1, n + 1):
+            col = np.zeros(rows)
+            self.columns[f"plant.d_ext[{j}]"] = col
+            self.d_ext.append(col)
+        self.time = np.zeros(rows)
+
+    def record(self, row: int, t: float, d_ext: np.ndarray) -> None:
+        self.time[row] = t
+        for core, name, size, arrs in self.slots:
+            v = core.outputs[name]
+            if size == 0:
+                arrs[0][row] = v
+            else:
+                for i, col in enumerate(arrs):
+                    col[row] = v[i]
+        for j, col in enumerate(self.d_ext):
+            col[row] = d_ext[j]
+
+    def truncate(self, rows: int) -> None:
+        self.time = self.time[:rows]
+        for k in self.columns:
+            self.columns[k] = self.columns[k][:rows]
+
+
+def run_reference(scenario, progress: bool = False, overrides: dict | None = None, summarize: bool = True):
+    """Run a closed-loop scenario (Scenario, name, path or dict) monolithically; returns a Result."""
+    from .cosim.result import Result
+    sc = scenario if isinstance(scenario, Scenario) and not overrides else load_scenario(scenario, overrides)
+    blocks = build_blocks(sc)
+    plant, gait, fopid, fsmc, est = (blocks[k] for k in INSTANCES)
+    model = plant.model
+    n, m = model.n, model.m
+    ctrl = np.asarray(model.controlled, dtype=int)
+    gait_inputs = [p.name for p in gait.input_ports()]
+    N = sc.n_steps
+    every = int(sc.cosim.get("record_every", 1))
+    rows = N // every + (1 if N % every else 0) + 1
+    rec = _Recorder(blocks, n, rows)
+    t0, h = sc.start, sc.step
+    zeros_m = np.zeros(m)
+    bar = None
+    if progress:
+        try:
+            from tqdm import tqdm
+            bar = tqdm(total=N, desc=sc.name, unit="step", mininterval=0.5)
+        except ImportError:          # pragma: no cover
+            bar = None
+    row = 0
+    steps = 0
+    fallen_stop = False
+    wall0 = _time.perf_counter()
+    for k in range(N + 1):
+        t = t0 + k * h
+        y = plant.outputs
+        ic = y["impact_count"]
+        avail = {"impact_count": ic, "last_impact_time": y["last_impact_time"], "q": y["q"], "qdot": y["qdot"]}
+        g = gait.step(t, h, {name: avail[name] for name in gait_inputs})
+        f = fopid.step(t, h, {"q": y["q"][ctrl], "q_d": g["q_d"], "qdot_d": g["qdot_d"], "impact_count": ic})
+        d_hat = est.outputs["d_hat"] if est is not None else zeros_m
+        c = fsmc.step(t, h, {"q": y["q"], "p": y["p"], "qdot_r": f["qdot_r"], "d_hat": d_hat, "impact_count": ic})
+        d_ext = sc.d_ext(t, n)
+        if k % every == 0 or k == N or fallen_stop:
+            rec.record(row, t, d_ext)
+            row += 1
+        if k == N or fallen_stop:
+            break
+        if est is not None:
+            if est.__class__.__name__ == "AdaptiveEstimator":
+                est.step(t, h, {"q": y["q"], "p": y["p"], "tau": c["tau"], "s": c["s"], "impact_count": ic})
+            else:
+                est.step(t, h, {"s": c["s"], "impact_count": ic})
+        plant.step(t, h, {"tau": c["tau"], "d_ext": d_ext})
+        steps += 1
+        if bar is not None:
+            bar.update(1)
+        if plant.outputs["fallen"]:
+            fallen_stop = True
+    wall = _time.perf_counter() - wall0
+    if bar is not None:
+        bar.close()
+    rec.truncate(row)
+    res = Result(time=rec.time, columns=rec.columns, summary={}, scenario=sc, wall_time_s=wall,
+                 algorithm="reference", steps=steps)
+    if summarize:
+        from .metrics import summarize as _summarize
+        res.summary = _summarize(res, sc)
+        res.summary["wall_time_s"] = wall
+        if fallen_stop:
+            res.summary["fall_reason"] = getattr(plant, "fall_reason", "")
+    return res
+
+
+def run_fopid_sweep(scenario="fopid_alpha_sweep", alphas=None, overrides: dict | None = None) -> dict:
+    """Outer loop alone on an ideal inner loop, for each α of the scenario's [sweep] (or ``alphas``).
+
+    Returns {"rows": [{"alpha", "settling_time", "undershoot", "steady_error", "final_error"}],
+             "time": (N+1,), "traces": {alpha: e (N+1,)}}.
+    settling_time: first time after which |e| stays within settle_band |e0| (s; inf if never);
+    undershoot: max(0, -min e / e0) (fraction of e0); steady_error: mean |e| over the last 10 %
+    of the run; final_error: e at the stop time.
+    """
+    from .control import Fopid
+    sc = scenario if isinstance(scenario, Scenario) and not overrides else load_scenario(scenario, overrides)
+    if sc.experiment != "fopid_sweep":
+        raise ScenarioError(f"scenario {sc.name!r} is not a fopid_sweep experiment")
+    sw = sc.sweep
+    alist = list(alphas) if alphas is not None else list(sw["alpha"])
+    N, h, t0 = sc.n_steps, sc.step, sc.start
+    time_grid = t0 + h * np.arange(N + 1)
+    e0 = float(sw["e0"])
+    band = float(sw["settle_band"]) * abs(e0)
+    rows, traces = [], {}
+    for a in alist:
+        core = Fopid(alpha=float(a), Kp=sw["Kp"], Kd=sw["Kd"], Ki=sw["Ki"], method=sw["method"],
+                     channels=1, channel_perm=(0,))
+        e = np.empty(N + 1)
+        x = e0
+        zero = np.zeros(1)
+        for k in range(N + 1):
+            e[k] = x
+            if k == N:
+                break
+            out = core.step(t0 + k * h, h, {"q": np.array([x]), "q_d": zero, "qdot_d": zero})
+            x = x + h * float(out["qdot_r"][0])
+        outside = np.nonzero(np.abs(e) > band)[0]
+        if len(outside) == 0:
+            ts = 0.0
+        elif outside[-1] == N:
+            ts = math.inf
+        else:
+            ts = float(time_grid[outside[-1] + 1] - t0)
+        tail = e[int(0.9 * N):]
+        rows.append({"alpha": float(a), "settling_time": ts, "undershoot": max(0.0, -float(e.min()) / e0),
+                     "steady_error": float(np.mean(np.abs(tail))), "final_error": float(e[-1])})
+        traces[float(a)] = e
+    return {"rows": rows, "time": time_grid, "traces": traces}
+
+
+__all__ = ["run_reference", "run_fopid_sweep", "build_blocks"]

@@ -1,0 +1,490 @@
+"""Scenario files (TOML) -> validated :class:`Scenario` objects.
+
+A scenario names the robot, the blocks' parameters, disturbances, model error, step, stop time and
+metrics; the monolithic reference loop (``fobiped_fmu.reference``) and the co-simulation master read
+the same files. Format (every section optional except where noted; units SI, angles in rad)::
+
+    name = "two_link_fractional"            # required; the file stem by convention
+    description = "..."
+    experiment = "closed_loop"              # "closed_loop" (default) | "fopid_sweep"
+    robot = "two_link"                      # "two_link" | "rabbit"            (closed_loop)
+    estimator = "fractional"                # "none" | "fractional" | "adaptive"
+
+    [time]      start = 0.0   stop = 10.0   step = 1e-3                    (s; stop > start, step > 0)
+    [cosim]     algorithm = "gauss-seidel"  # "jacobi" | "gauss-seidel" | "event-sync"
+                record_every = 1            # record every k-th communication point (int >= 1)
+    [plant]     kappa = 0.1, q0 = [...], qdot0 = [...], the HybridPlant options (substep,
+                fall_height, min_swing_ahead, stance_leg, foot0) and the robot's physical parameters
+                (two-link: a, b, m, m_H, g, slope, mu) as overrides
+    [gait]      the gait's parameters (two-link: TwoLinkGaitParams; RABBIT: RabbitGaitParams)
+    [fopid]     alpha, Kp, Kd, Ki, method, memory_policy                    (FopidParams)
+    [fsmc]      sigma, beta, zeta, mu, Ks1..Ks4, use_estimate, memory_policy, method (FsmcParams)
+    [estimator_params]  fractional: rho, sigma, mu, Ks3, Ks4, memory_policy, method
+                        adaptive: Ke1, Ke2, memory_policy
+                        (sigma, mu, Ks3, Ks4 default to the [fsmc] values: the estimator relies on them)
+    [[disturbance]]  joint = 1 (1-based, of the n plant coordinates), kind = "cos" | "sin" | "const",
+                     amplitude = 25.0 (N.m), omega = 2.0 (rad/s), t_start = 2.0, t_end = 4.0 (s)
+                     # d_ext[joint] += A cos(omega t) | A sin(omega t) | A  for t_start <= t < t_end
+    [metrics]   window = [0.5, 10.0] (s), exclude_after_impact = 0.05 (s)
+    [[variants]] name = "kappa_minus", description = "...", overrides = { "plant.kappa" = -0.1 }
+    [sweep]     (experiment = "fopid_sweep") alpha = [0.25, 0.6, 0.9, 1.0], Kp, Kd, Ki, e0 = 1.0,
+                method = "soe", settle_band = 0.02 (fraction of |e0|)
+
+Names passed to :func:`load_scenario` are resolved against the repository's ``scenarios/`` folder
+(or ``$FOBIPED_SCENARIOS``). Validation raises ScenarioError naming the key: unknown keys (with the
+valid ones), wrong types, values out of range; the blocks' own parameter checks (ParameterError)
+are run too, re-raised as ScenarioError with the section name.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import os
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import ParameterError, ScenarioError
+
+ROBOTS = ("two_link", "rabbit")
+ESTIMATORS = ("none", "fractional", "adaptive")
+EXPERIMENTS = ("closed_loop", "fopid_sweep")
+ALGORITHMS = ("jacobi", "gauss-seidel", "event-sync")
+DISTURBANCE_KINDS = ("cos", "sin", "const")
+TOP_KEYS = ("name", "description", "experiment", "robot", "estimator", "time", "cosim", "plant", "gait",
+            "fopid", "fsmc", "estimator_params", "disturbance", "metrics", "variants", "sweep")
+SECTIONS = ("time", "cosim", "plant", "gait", "fopid", "fsmc", "estimator_params", "metrics", "sweep")
+PLANT_OWN_KEYS = ("kappa", "q0", "qdot0", "substep", "fall_height", "min_swing_ahead", "stance_leg", "foot0")
+DERIVED_KEYS = {"fopid": ("channels", "channel_perm"), "fsmc": ("robot", "robot_params"),
+                "gait": ("robot_params",), "estimator_params": ("channels", "channel_perm", "robot", "robot_params")}
+DISTURBANCE_KEYS = ("joint", "kind", "amplitude", "omega", "t_start", "t_end")
+SWEEP_KEYS = ("alpha", "Kp", "Kd", "Ki", "e0", "method", "settle_band")
+VARIANT_KEYS = ("name", "description", "overrides")
+
+
+def scenarios_dir() -> Path:
+    """The scenarios folder: $FOBIPED_SCENARIOS, else <repository>/scenarios next to src/."""
+    env = os.environ.get("FOBIPED_SCENARIOS")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parents[2] / "scenarios"
+
+
+def list_scenarios() -> list[str]:
+    """Names (file stems) of the scenario files in :func:`scenarios_dir`."""
+    d = scenarios_dir()
+    return sorted(p.stem for p in d.glob("*.toml")) if d.is_dir() else []
+
+
+# ----------------------------------------------------------------------------------------- helpers
+def _err(where: str, msg: str) -> ScenarioError:
+    return ScenarioError(f"{where}: {msg}")
+
+
+def _check_keys(where: str, table: dict, valid) -> None:
+    unknown = [k for k in table if k not in valid]
+    if unknown:
+        raise _err(where, f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))}; "
+                          f"valid keys: {', '.join(valid)}")
+
+
+def _table(where: str, value) -> dict:
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise _err(where, f"expected a table, got {type(value).__name__} ({value!r})")
+    return value
+
+
+def _number(where: str, value, *, lo=None, hi=None, lo_open=False, integer=False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise _err(where, f"expected a number, got {type(value).__name__} ({value!r})")
+    if integer and (not isinstance(value, int) and not float(value).is_integer()):
+        raise _err(where, f"expected an integer, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise _err(where, f"{value!r} is not finite")
+    if lo is not None and (v < lo or (lo_open and v == lo)):
+        raise _err(where, f"{value!r} must be {'>' if lo_open else '>='} {lo}")
+    if hi is not None and v > hi:
+        raise _err(where, f"{value!r} must be <= {hi}")
+    return int(v) if integer else v
+
+
+def _choice(where: str, value, choices) -> str:
+    if not isinstance(value, str) or value not in choices:
+        raise _err(where, f"{value!r} is not one of {choices}")
+    return value
+
+
+def _param_fields(cls) -> tuple[str, ...]:
+    return tuple(f.name for f in dataclasses.fields(cls))
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """d_ext[joint] += amplitude * (cos | sin | 1)(omega t) for t_start <= t < t_end (joint 1-based)."""
+
+    joint: int
+    kind: str = "const"
+    amplitude: float = 0.0
+    omega: float = 0.0
+    t_start: float = 0.0
+    t_end: float = math.inf
+
+    def value(self, t: float) -> float:
+        if not (self.t_start <= t < self.t_end):
+            return 0.0
+        if self.kind == "cos":
+            return self.amplitude * math.cos(self.omega * t)
+        if self.kind == "sin":
+            return self.amplitude * math.sin(self.omega * t)
+        return self.amplitude
+
+
+@dataclass(frozen=True)
+class Variant:
+    name: str
+    overrides: dict
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario. Sections are plain dicts (treat them as read-only); ``raw`` is the
+    validated source dict (``apply_overrides`` works on it)."""
+
+    name: str
+    description: str
+    experiment: str
+    robot: str
+    estimator: str
+    start: float
+    stop: float
+    step: float
+    cosim: dict
+    plant: dict
+    gait: dict
+    fopid: dict
+    fsmc: dict
+    estimator_params: dict
+    disturbances: tuple
+    metrics: dict
+    variants: tuple
+    sweep: dict
+    raw: dict = field(repr=False)
+    source: str | None = None
+
+    # --------------------------------------------------------------- time grid (t_k = t0 + k h)
+    @property
+    def n_steps(self) -> int:
+        """Number N of macro steps: t_N = start + N step is the stop time (rounded to the grid)."""
+        return int(round((self.stop - self.start) / self.step))
+
+    def time_at(self, k: int) -> float:
+        return self.start + k * self.step
+
+    # --------------------------------------------------------------- plant pieces
+    def robot_params(self) -> dict:
+        """The robot's physical parameter overrides from [plant]."""
+        return {k: v for k, v in self.plant.items() if k not in PLANT_OWN_KEYS}
+
+    def plant_options(self) -> dict:
+        return {k: v for k, v in self.plant.items() if k in PLANT_OWN_KEYS}
+
+    def d_ext(self, t: float, n: int) -> np.ndarray:
+        """External disturbance vector (n,) at time t."""
+        d = np.zeros(n)
+        for dist in self.disturbances:
+            d[dist.joint - 1] += dist.value(t)
+        return d
+
+    def disturbance_windows(self) -> list[tuple[float, float]]:
+        return [(d.t_start, d.t_end) for d in self.disturbances if d.amplitude != 0.0]
+
+    # --------------------------------------------------------------- overrides / variants
+    def to_dict(self) -> dict:
+        return copy.deepcopy(self.raw)
+
+    def apply_overrides(self, overrides: dict | None) -> "Scenario":
+        """A new Scenario with dotted-key overrides, e.g. {"plant.kappa": -0.1, "fopid.alpha": 0.6,
+        "estimator": "adaptive", "time.stop": 5.0}; re-validated."""
+        return _from_dict(_overridden(self.raw, overrides or {}), self.source)
+
+    def variant(self, name: str) -> "Scenario":
+        for v in self.variants:
+            if v.name == name:
+                s = self.apply_overrides(v.overrides)
+                raw = s.to_dict()
+                raw["name"] = f"{self.name}:{name}"
+                raw.pop("variants", None)
+                return _from_dict(raw, self.source)
+        raise ScenarioError(f"scenario {self.name!r} has no variant {name!r} "
+                            f"(variants: {', '.join(v.name for v in self.variants) or 'none'})")
+
+    def estimator_defaults(self) -> dict:
+        """[estimator_params] completed with the FSMC values the fractional estimator relies on."""
+        out = dict(self.estimator_params)
+        if self.estimator == "fractional":
+            for k in ("sigma", "mu", "Ks3", "Ks4", "method"):
+                if k not in out and k in self.fsmc:
+                    out[k] = self.fsmc[k]
+        return out
+
+
+def _overridden(raw: dict, overrides: dict) -> dict:
+    out = copy.deepcopy(raw)
+    for key, value in overrides.items():
+        parts = str(key).split(".")
+        if len(parts) > 2:
+            raise ScenarioError(f"override {key!r}: expected 'section.key' or a top-level key")
+        if len(parts) == 1:
+            if parts[0] not in TOP_KEYS or parts[0] in SECTIONS:
+                raise ScenarioError(f"override {key!r}: unknown top-level key; valid: "
+                                    f"{', '.join(k for k in TOP_KEYS if k not in SECTIONS)}")
+            out[parts[0]] = value
+        else:
+            sec, k = parts
+            if sec not in SECTIONS:
+                raise ScenarioError(f"override {key!r}: unknown section {sec!r}; valid: {', '.join(SECTIONS)}")
+            out.setdefault(sec, {})
+            out[sec] = dict(out[sec])
+            out[sec][k] = value
+    return out
+
+
+# ----------------------------------------------------------------------------------------- validation
+def _validate_block(where: str, table: dict, cls, derived: tuple, build=None) -> dict:
+    valid = tuple(k for k in _param_fields(cls) if k not in derived)
+    _check_keys(where, table, valid)
+    if build is not None:
+        try:
+            build(table)
+        except ValueError as exc:            # ParameterError included
+            raise _err(where, str(exc)) from None
+        except TypeError as exc:
+            raise _err(where, f"wrong type: {exc}") from None
+    return dict(table)
+
+
+def _check_gains(where: str, table: dict, names, m: int) -> None:
+    from .core import gain_matrix
+    for k in names:
+        if k in table:
+            try:
+                gain_matrix(k, table[k], m)
+            except (ValueError, TypeError) as exc:
+                raise _err(where, str(exc)) from None
+
+
+def _from_dict(d: dict, source: str | None = None) -> Scenario:
+    if not isinstance(d, dict):
+        raise ScenarioError(f"a scenario must be a table/dict, got {type(d).__name__}")
+    _check_keys("scenario", d, TOP_KEYS)
+    raw = copy.deepcopy(d)
+    name = d.get("name")
+    if not isinstance(name, str) or not name:
+        raise _err("name", f"a non-empty string is required, got {name!r}")
+    desc = d.get("description", "")
+    if not isinstance(desc, str):
+        raise _err("description", f"expected a string, got {desc!r}")
+    experiment = _choice("experiment", d.get("experiment", "closed_loop"), EXPERIMENTS)
+    robot = _choice("robot", d.get("robot", "two_link"), ROBOTS)
+    estimator = _choice("estimator", d.get("estimator", "none"), ESTIMATORS)
+    tt = _table("time", d.get("time"))
+    _check_keys("time", tt, ("start", "stop", "step"))
+    start = _number("time.start", tt.get("start", 0.0))
+    stop = _number("time.stop", tt.get("stop", 10.0))
+    step = _number("time.step", tt.get("step", 1e-3), lo=0.0, lo_open=True)
+    if not stop > start:
+        raise _err("time.stop", f"{stop!r} must be > time.start = {start!r}")
+    nsteps = (stop - start) / step
+    if abs(nsteps - round(nsteps)) > 1e-6 * max(1.0, nsteps):
+        raise _err("time.step", f"{step!r} does not divide stop - start = {stop - start!r}")
+    cosim = dict(_table("cosim", d.get("cosim")))
+    _check_keys("cosim", cosim, ("algorithm", "record_every"))
+    cosim.setdefault("algorithm", "gauss-seidel")
+    cosim.setdefault("record_every", 1)
+    _choice("cosim.algorithm", cosim["algorithm"], ALGORITHMS)
+    _number("cosim.record_every", cosim["record_every"], lo=1, integer=True)
+    metrics = dict(_table("metrics", d.get("metrics")))
+    _check_keys("metrics", metrics, ("window", "exclude_after_impact"))
+    win = metrics.setdefault("window", [min(0.5, start + 0.5 * (stop - start)), stop])
+    if not (isinstance(win, (list, tuple)) and len(win) == 2):
+        raise _err("metrics.window", f"expected [t_from, t_to], got {win!r}")
+    w0, w1 = (_number(f"metrics.window[{i}]", w) for i, w in enumerate(win))
+    if not w1 > w0:
+        raise _err("metrics.window", f"{win!r}: the end must be after the start")
+    metrics["window"] = [w0, w1]
+    metrics["exclude_after_impact"] = _number("metrics.exclude_after_impact",
+                                              metrics.get("exclude_after_impact", 0.05), lo=0.0)
+
+    plant = dict(_table("plant", d.get("plant")))
+    gait = dict(_table("gait", d.get("gait")))
+    fopid = dict(_table("fopid", d.get("fopid")))
+    fsmc = dict(_table("fsmc", d.get("fsmc")))
+    est = dict(_table("estimator_params", d.get("estimator_params")))
+    sweep = dict(_table("sweep", d.get("sweep")))
+    disturbances: list[Disturbance] = []
+
+    if experiment == "closed_loop":
+        from .robots import DESCRIPTIONS
+        from .plant import HybridPlant
+        from .control import FopidParams, FsmcParams
+        from .estimators import AdaptiveEstimatorParams, FractionalEstimatorParams
+        from .gait import gait_classes
+        desc_, robot_par_cls = DESCRIPTIONS[robot]
+        n = len(desc_.coords)
+        robot_keys = _param_fields(robot_par_cls)
+        _check_keys("plant", plant, PLANT_OWN_KEYS + robot_keys)
+        rp = {k: v for k, v in plant.items() if k in robot_keys}
+        try:
+            from .robots import get_robot
+            model = get_robot(robot, **rp)
+        except ParameterError as exc:
+            raise _err("plant", str(exc)) from None
+        except TypeError as exc:
+            raise _err("plant", f"wrong type: {exc}") from None
+        if "kappa" in plant:
+            _number("plant.kappa", plant["kappa"])
+        for key in ("q0", "qdot0"):
+            if key in plant:
+                v = plant[key]
+                if not (isinstance(v, (list, tuple)) and len(v) == n):
+                    raise _err(f"plant.{key}", f"expected a list of {n} numbers, got {v!r}")
+                for i, x in enumerate(v):
+                    _number(f"plant.{key}[{i}]", x)
+        try:
+            opts = {k: v for k, v in plant.items() if k in PLANT_OWN_KEYS}
+            HybridPlant(model, **opts)
+        except ParameterError as exc:
+            raise _err("plant", str(exc)) from None
+        except (TypeError, ValueError) as exc:
+            raise _err("plant", f"{exc}") from None
+        m = model.m
+        gait_cls, gait_par = gait_classes(robot)
+        _validate_block("gait", gait, gait_par, DERIVED_KEYS["gait"], lambda t: gait_par(**t))
+        _validate_block("fopid", fopid, FopidParams, DERIVED_KEYS["fopid"],
+                        lambda t: FopidParams(**t, channels=m, channel_perm=tuple(model.channel_perm)))
+        _validate_block("fsmc", fsmc, FsmcParams, DERIVED_KEYS["fsmc"], lambda t: FsmcParams(**t))
+        _check_gains("fsmc", fsmc, ("Ks1", "Ks2", "Ks3", "Ks4"), m)
+        if "use_estimate" in fsmc and not isinstance(fsmc["use_estimate"], bool):
+            raise _err("fsmc.use_estimate", f"expected true/false, got {fsmc['use_estimate']!r}")
+        if estimator == "fractional":
+            _validate_block("estimator_params", est, FractionalEstimatorParams, DERIVED_KEYS["estimator_params"],
+                            lambda t: FractionalEstimatorParams(**t, channels=m, channel_perm=tuple(model.channel_perm)))
+        elif estimator == "adaptive":
+            _validate_block("estimator_params", est, AdaptiveEstimatorParams, DERIVED_KEYS["estimator_params"],
+                            lambda t: AdaptiveEstimatorParams(**t))
+            _check_gains("estimator_params", est, ("Ke1", "Ke2"), m)
+        elif est:
+            raise _err("estimator_params", f"given but estimator = 'none' (keys {', '.join(est)})")
+        if estimator == "none" and fsmc.get("use_estimate", False):
+            pass   # d_hat is then the FSMC's unconnected input (0): tau = tau_eq
+        dist_list = d.get("disturbance", [])
+        if not isinstance(dist_list, list):
+            raise _err("disturbance", f"expected an array of tables [[disturbance]], got {dist_list!r}")
+        for i, dd in enumerate(dist_list):
+            where = f"disturbance[{i}]"
+            dd = _table(where, dd)
+            _check_keys(where, dd, DISTURBANCE_KEYS)
+            if "joint" not in dd:
+                raise _err(where, "'joint' is required (1-based plant coordinate)")
+            joint = _number(f"{where}.joint", dd["joint"], lo=1, hi=n, integer=True)
+            kind = _choice(f"{where}.kind", dd.get("kind", "const"), DISTURBANCE_KINDS)
+            t_s = _number(f"{where}.t_start", dd.get("t_start", start))
+            t_e = dd.get("t_end", math.inf)
+            t_e = math.inf if t_e == math.inf else _number(f"{where}.t_end", t_e)
+            if not t_e > t_s:
+                raise _err(f"{where}.t_end", f"{t_e!r} must be > t_start = {t_s!r}")
+            disturbances.append(Disturbance(joint=joint, kind=kind,
+                                            amplitude=_number(f"{where}.amplitude", dd.get("amplitude", 0.0)),
+                                            omega=_number(f"{where}.omega", dd.get("omega", 0.0)),
+                                            t_start=t_s, t_end=t_e))
+        if sweep:
+            raise _err("sweep", "only for experiment = 'fopid_sweep'")
+    else:
+        _check_keys("sweep", sweep, SWEEP_KEYS)
+        alphas = sweep.setdefault("alpha", [0.25, 0.6, 0.9, 1.0])
+        if not isinstance(alphas, list) or not alphas:
+            raise _err("sweep.alpha", f"expected a non-empty list, got {alphas!r}")
+        for i, a in enumerate(alphas):
+            a = _number(f"sweep.alpha[{i}]", a)
+            if not 0.0 < a <= 1.0:
+                raise _err(f"sweep.alpha[{i}]", f"{a!r} is outside (0, 1]")
+        for k, dflt in (("Kp", 5.0), ("Kd", 1.5), ("Ki", 2.5)):
+            sweep[k] = _number(f"sweep.{k}", sweep.get(k, dflt), lo=0.0, lo_open=True)
+        sweep["e0"] = _number("sweep.e0", sweep.get("e0", 1.0))
+        sweep["settle_band"] = _number("sweep.settle_band", sweep.get("settle_band", 0.02), lo=0.0, lo_open=True)
+        sweep["method"] = _choice("sweep.method", sweep.get("method", "soe"), ("soe", "full"))
+        for sec, tab in (("plant", plant), ("gait", gait), ("fopid", fopid), ("fsmc", fsmc),
+                         ("estimator_params", est)):
+            if tab:
+                raise _err(sec, "not used by experiment = 'fopid_sweep'")
+
+    variants = []
+    vlist = d.get("variants", [])
+    if not isinstance(vlist, list):
+        raise _err("variants", f"expected an array of tables [[variants]], got {vlist!r}")
+    for i, vv in enumerate(vlist):
+        where = f"variants[{i}]"
+        vv = _table(where, vv)
+        _check_keys(where, vv, VARIANT_KEYS)
+        vname = vv.get("name")
+        if not isinstance(vname, str) or not vname:
+            raise _err(f"{where}.name", f"a non-empty string is required, got {vname!r}")
+        ov = _table(f"{where}.overrides", vv.get("overrides", {}))
+        try:
+            _from_dict(_overridden({k: v for k, v in raw.items() if k != "variants"}, ov))
+        except ScenarioError as exc:
+            raise _err(f"variants[{i}] ({vname})", str(exc)) from None
+        variants.append(Variant(name=vname, overrides=dict(ov), description=str(vv.get("description", ""))))
+
+    return Scenario(name=name, description=desc, experiment=experiment, robot=robot, estimator=estimator,
+                    start=start, stop=stop, step=step, cosim=cosim, plant=plant, gait=gait, fopid=fopid,
+                    fsmc=fsmc, estimator_params=est, disturbances=tuple(disturbances), metrics=metrics,
+                    variants=tuple(variants), sweep=sweep, raw=raw, source=source)
+
+
+def load_scenario(spec: "str | os.PathLike | dict | Scenario", overrides: dict | None = None) -> Scenario:
+    """Load and validate a scenario from a path, a name in :func:`scenarios_dir` or a dict.
+
+    ``overrides``: dotted keys applied after loading ({"plant.kappa": -0.1, ...}). A name may carry
+    a variant after a colon: "two_link_fractional:kappa_minus".
+    """
+    if isinstance(spec, Scenario):
+        sc = spec
+    elif isinstance(spec, dict):
+        sc = _from_dict(spec)
+    else:
+        text = os.fspath(spec)
+        variant = None
+        path = Path(text)
+        if not path.suffix == ".toml" and ":" in text and not path.exists():
+            text, variant = text.split(":", 1)
+            path = Path(text)
+        if not path.exists():
+            cand = scenarios_dir() / (text if text.endswith(".toml") else f"{text}.toml")
+            if not cand.exists():
+                raise ScenarioError(f"no scenario {text!r}: not a file and not in {scenarios_dir()} "
+                                    f"(available: {', '.join(list_scenarios()) or 'none'})")
+            path = cand
+        try:
+            with path.open("rb") as fh:
+                data = tomllib.load(fh)
+        except tomllib.TOMLDecodeError as exc:
+            raise ScenarioError(f"{path.name}: invalid TOML: {exc}") from None
+        sc = _from_dict(data, str(path))
+        if variant:
+            sc = sc.variant(variant)
+    if overrides:
+        sc = sc.apply_overrides(overrides)
+    return sc
+
+
+__all__ = ["Scenario", "Disturbance", "Variant", "load_scenario", "list_scenarios", "scenarios_dir"]
