@@ -96,7 +96,8 @@ def python_loop(n, h, mode, thr=THR):
             if mode == "event" and cnt != saved[1] and not (events and abs(events[-1] - tl) <= 1e-12):
                 events.append(tl)
             break
-    rows.append((n * h, x, u, cnt))
+    # last row (t_N): the sampled block evaluated at t_N, the integrator not stepped
+    rows.append((n * h, x, -K * x - K2 * W - KI * (acc + x), cnt))
     return np.array(rows), events
 
 
@@ -237,7 +238,7 @@ def test_gauss_seidel_equals_python_loop(fmus):
 def test_jacobi_is_the_one_step_delayed_loop(fmus):
     res = run(fmus, "jacobi", threshold=1e9)
     ref, _ = python_loop(N, H, "jacobi", thr=1e9)
-    np.testing.assert_allclose(as_rows(res)[:-1], ref[:-1], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(as_rows(res), ref, rtol=0, atol=1e-12)
     gs, _ = python_loop(N, H, "gs", thr=1e9)
     assert np.max(np.abs(ref[:, 1] - gs[:, 1])) > 1e-3  # the delay is visible
 
@@ -277,7 +278,8 @@ def test_recorder_decimation_and_selection(fmus):
     full = run(fmus, "gauss-seidel")
     with Master(loop_system(fmus), H) as master:
         dec = master.run(N * H, record_every=7)
-    rows = np.arange(0, N + 1, 7)
+    rows = np.r_[np.arange(0, N + 1, 7), N]  # every 7th point plus the last
+    assert len(dec) == 44
     np.testing.assert_array_equal(dec.time, full.time[rows])
     for name in full.columns:
         np.testing.assert_array_equal(dec.column(name), full.column(name)[rows])
@@ -295,6 +297,20 @@ def test_recorder_decimation_and_selection(fmus):
             master.run(1.0, record=["plant.q[1]"])
         with pytest.raises(ParameterError, match="stop_time = 1.005"):
             master.run(1.005)
+
+
+def test_stop_on_ends_the_run_after_recording_that_row(fmus):
+    with Master(loop_system(fmus), H) as master:
+        res = master.run(N * H, stop_on=["plant.impact_count"])
+        k_stop = master.k
+    ref, _ = python_loop(N, H, "gs")
+    k_event = int(np.argmax(ref[:, 3] > 0))  # first row with the counter raised
+    assert k_stop == k_event and 10 < k_stop < N
+    assert res.summary["stopped_on"] == "plant.impact_count"
+    assert res.summary["stop_time"] == pytest.approx(k_event * H, abs=1e-15)
+    np.testing.assert_allclose(as_rows(res)[:-1], ref[:k_event], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(as_rows(res)[-1, :2], ref[k_event, :2], rtol=0, atol=1e-12)
+    assert res.steps == k_stop
 
 
 def test_csv_has_time_first_and_round_trips(fmus, tmp_path):

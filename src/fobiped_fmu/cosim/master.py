@@ -23,8 +23,8 @@ Semantics (docs/architecture.md, "Discrete-time semantics"):
 Recording: row k holds every signal *at t_k*: integrating outputs at t_k and the sampled
 outputs computed from the samples at t_k (held over [t_k, t_k + h)); external inputs as applied at
 t_k (recorded under their target's name, e.g. ``plant.d_ext[1]``). The last row, at the stop time
-t_N, holds the integrating outputs at t_N and the sampled outputs still held from t_{N-1} (no
-block samples t_N).
+t_N, is made as in the reference loop: the sampled blocks are evaluated at t_N (their FMU states
+saved and restored around it), the integrating ones are not stepped.
 
 Hot loop: one fmi2SetReal/Integer/Boolean call per component and type, one doStep, one Get call
 per type, made on the FMU's ctypes functions with value-reference arrays and numpy buffers built
@@ -124,6 +124,7 @@ class Master:
         self._blocks: dict[str, _Block] = {}
         self._tmpdir = tempfile.mkdtemp(prefix="fobiped_cosim_")
         self._closed = False
+        self._finished = False
         try:
             self._build(event_outputs, event_time_variable)
         except BaseException:
@@ -456,6 +457,8 @@ class Master:
 
     def advance(self, n_steps: int = 1, record_row=None) -> None:
         """Take n macro steps from the current communication point."""
+        if self._finished:
+            raise ParameterError("this master has finished its run (its FMUs cannot save state)")
         for _ in range(n_steps):
             self._macro(self.k, record_row)
             self.k += 1
@@ -466,6 +469,40 @@ class Master:
         else:
             self._step(self.t0 + k * self.h, self.h, record_row)
 
+    def _last_row(self, t: float, record_row) -> None:
+        """The row at the last point t_N: sampled blocks evaluated at t_N, integrating not stepped.
+
+        As in the reference loop. The sampled blocks' states are saved and restored around it, so
+        the master can go on stepping; FMUs that cannot save state end the master instead.
+        """
+        can_save = all(self.system.info(b.name).model_description.coSimulation.canGetAndSetFMUstate
+                       for b in self._sampled)
+        snap = None
+        if can_save:
+            snap = {b.name: b.slave.getFMUstate() for b in self._sampled}
+            saved = {typ: s.copy() for typ, s in self._store.items()}
+        self._refresh_external(t)
+        if self.algorithm == "jacobi":
+            for b in self._sampled:
+                self._set_inputs(b, t)
+        for b in self._sampled:
+            if self.algorithm != "jacobi":
+                self._set_inputs(b, t)
+            self._check(b, b.do_step(b.handle, t, self.h, 1), "fmi2DoStep", t)
+            if self.algorithm != "jacobi":
+                self._get_outputs(b, t)
+        for b in self._sampled:
+            self._get_outputs(b, t)
+        record_row()
+        if snap is None:
+            self._finished = True
+            return
+        for b in self._sampled:
+            b.slave.setFMUstate(snap[b.name])
+            b.slave.freeFMUstate(snap[b.name])
+        for typ, s in saved.items():
+            np.copyto(self._store[typ], s)
+
     # ------------------------------------------------------------------ recording / run
     def default_record(self) -> list[str]:
         """Every output of every component, then every external input (by target name)."""
@@ -474,8 +511,17 @@ class Master:
         return names + [e.target for e in self.system.inputs]
 
     def run(self, stop_time: float, record: Iterable[str] | None = None, record_every: int = 1,
-            progress: bool = False) -> Result:
-        """Step from the current point to stop_time (= t0 + N*h) and return the recorded Result."""
+            progress: bool = False, stop_on: Iterable[str] | None = None) -> Result:
+        """Step from the current point to stop_time (= t0 + N*h) and return the recorded Result.
+
+        Rows: every record_every-th communication point from the current one, plus the last.
+        stop_on: Integer/Boolean outputs that end the run when nonzero after a step (the row of
+            that point is recorded, then the run stops); default every Boolean output named
+            ``fallen`` (the plant's fall flag). ``summary["stopped_on"]`` names it.
+        """
+        if self._finished:
+            raise ParameterError("this master has finished its run (its FMUs cannot save state): "
+                                 "build a new Master")
         n_total = round((stop_time - self.t0) / self.h)
         if not math.isfinite(stop_time) or abs(self.time_at(n_total) - stop_time) > 1e-9 * max(1.0, abs(stop_time)):
             raise ParameterError(f"stop_time = {stop_time!r} is not t0 + N*h (t0 = {self.t0}, h = {self.h})")
@@ -487,8 +533,19 @@ class Master:
         unknown = [n for n in names if self._source_of.get(n, n) not in self._slots]
         if unknown:
             raise SystemError_("cannot record " + ", ".join(f"{n!r}{_suggest(n, self._slots)}" for n in unknown))
+        if stop_on is None:
+            stop_on = [f"{c.name}.{v.name}" for c in self.system.components
+                       for v in self.system.info(c.name).outputs if v.name == "fallen" and v.type == "Boolean"]
+        stops = []
+        for name in stop_on:
+            typ, slot = self._slots.get(name, ("", 0))
+            if typ not in ("Integer", "Boolean"):
+                raise SystemError_(f"stop_on {name!r} is not an Integer/Boolean output{_suggest(name, self._slots)}")
+            stops.append((self._store[typ], slot, name))
         k_start = self.k
         ks = list(range(k_start, n_total + 1, record_every))
+        if ks[-1] != n_total:
+            ks.append(n_total)
         rows = len(ks)
         plan = {}
         for t in ("Real", "Integer", "Boolean"):
@@ -514,6 +571,7 @@ class Master:
         tick = max(1, (n_total - k_start) // 100)
         wall0 = _time.perf_counter()
         macro = self._macro
+        stopped = None
         for k in range(k_start, n_total):
             if (k - k_start) % record_every == 0:
                 macro(k, record_row)
@@ -523,9 +581,14 @@ class Master:
             self.k = k + 1
             if bar is not None and (k + 1 - k_start) % tick == 0:
                 bar.update(tick)
-        self._refresh_external(self.time_at(n_total))
-        if (n_total - k_start) % record_every == 0:
-            record_row()
+            for store_, slot, name in stops:
+                if store_[slot]:
+                    stopped = name
+            if stopped:
+                ks = ks[:row[0]] + [k + 1]
+                break
+        self._last_row(self.time_at(self.k), record_row)
+        row[0] += 1
         wall = _time.perf_counter() - wall0
         if bar is not None:
             bar.update(bar.total - bar.n)
@@ -535,14 +598,18 @@ class Master:
         for t, (cols, _, arr) in plan.items():
             for c, (j, n) in enumerate(cols):
                 col = arr[:, c]
+                col = col[:len(ks)]
                 by_index[j] = (n, col.astype(bool) if t == "Boolean" else (col.astype(np.int64) if t == "Integer" else col.copy()))
         for j in range(len(names)):
             n, col = by_index[j]
             columns[n] = col
         times = np.array([self.time_at(k) for k in ks])
         summary = {"event_times": list(self.event_times)} if self.algorithm == "event-sync" else {}
+        if stopped:
+            summary["stopped_on"] = stopped
+            summary["stop_time"] = self.time_at(self.k)
         return Result(time=times, columns=columns, summary=summary, wall_time_s=wall,
-                      algorithm=self.algorithm, steps=n_total - k_start)
+                      algorithm=self.algorithm, steps=self.k - k_start)
 
     # ------------------------------------------------------------------ teardown
     def close(self) -> None:
