@@ -40,7 +40,6 @@ import shutil
 import tempfile
 import time as _time
 from collections import deque
-from dataclasses import dataclass
 from typing import Any, Iterable, Sequence
 
 import numpy as np
@@ -59,18 +58,6 @@ class FmuStepError(FobipedError, RuntimeError):
     """An FMU answered a call (doStep, set/get, state handling) with fmi2Discard/Error/Fatal."""
 
 
-@dataclass
-class _Port:
-    """A batch of same-typed variables of one component moved with one FMI call."""
-
-    type: str
-    vrs: Any  # ctypes array of value references
-    n: int
-    store_index: np.ndarray  # slots in the typed store (outputs: destinations, inputs: sources)
-    buf: np.ndarray | None  # contiguous buffer for inputs (gathered from the store)
-    ptr: Any  # ctypes pointer into the store slice (outputs) or into buf (inputs)
-
-
 class _Block:
     """One instantiated FMU with its precomputed transfer plan."""
 
@@ -83,8 +70,9 @@ class _Block:
         self.do_step = dll.fmi2DoStep
         self.setters = {"Real": dll.fmi2SetReal, "Integer": dll.fmi2SetInteger, "Boolean": dll.fmi2SetBoolean}
         self.getters = {"Real": dll.fmi2GetReal, "Integer": dll.fmi2GetInteger, "Boolean": dll.fmi2GetBoolean}
-        self.inputs: list[tuple] = []  # (setter, vrs, n, store, index, buf, ptr)
-        self.outputs: list[tuple] = []  # (getter, vrs, n, ptr)
+        # one entry per type, one FMI call each:
+        self.inputs: list[tuple] = []  # (setter, vrs, n, gather (store.take or None), index, buf, ptr, type)
+        self.outputs: list[tuple] = []  # (getter, vrs, n, ptr into the store, type)
 
 
 class Master:

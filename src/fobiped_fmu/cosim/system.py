@@ -31,7 +31,6 @@ semantics") from the connections and each FMU's ModelStructure/Outputs dependenc
 from __future__ import annotations
 
 import difflib
-import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
