@@ -41,3 +41,17 @@ def test_recovers_from_faster_start(gait):
     steps = np.diff(np.concatenate([[0.0], r["impact_times"]]))
     assert abs(steps[0] - gait.period) > 0.05 and abs(steps[-1] - gait.period) < 2e-3
     assert abs(poincare_eigenvalue(r["zeta_mid"]) - gait.eigenvalue) < 0.03
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="FSMC differences p_r = M qdot_r* including the measured torso velocity; on RABBIT "
+                          "that one-sample loop has gain about -6 (docs/rabbit_gait.md) and the torques diverge "
+                          "within 10 ms. Remove this marker when the FSMC treats the torso acceleration implicitly.")
+def test_paper_controllers_walk_three_steps_through_run_reference():
+    from fobiped_fmu.reference import run_reference
+    res = run_reference("rabbit_no_disturbance", overrides={"time.stop": 2.3})
+    assert not res.summary["fallen"], res.summary.get("fall_reason")
+    assert len(res.summary["impacts"]) == 3
+    steps = np.diff(np.concatenate([[0.0], res.summary["impacts"]]))
+    np.testing.assert_allclose(steps, load_rabbit_gait().period, atol=0.02)
+    assert max(res.summary["rmse"].values()) < 0.02
