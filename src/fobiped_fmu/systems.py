@@ -1,0 +1,219 @@
+"""Scenario -> co-simulation system: the project's FMUs wired as the closed loop of docs/architecture.md.
+
+    from fobiped_fmu.scenario import load_scenario
+    from fobiped_fmu.systems import system_from_scenario
+    sc = load_scenario("two_link_fractional")
+    system = system_from_scenario(sc, "fmus")          # cosim.System
+    print(system.connection_table())
+
+Instances (in this order, which is also the column order of the recorded Result and of the
+reference loop): ``plant``, ``gait``, ``fopid``, ``fsmc``, ``estimator`` (left out when the
+scenario's estimator is "none": ``fsmc.d_hat`` then stays at its start value 0 and
+``fsmc.use_estimate`` is set false, so tau = tau_eq exactly as in the reference loop).
+
+The FMU of each instance comes from the FMU table (``fobiped_fmu.fmi.table.fmu_for(block, robot)``);
+what differs between robots is data: the plant outputs the gait reads (:data:`GAIT_INPUTS`) and
+the controlled coordinates / dimensions (from the robot description). Connections:
+
+    plant.q[c_i]               -> fopid.q[i]          (c_i: the i-th controlled coordinate)
+    plant.impact_count         -> gait, fopid, fsmc, estimator   (every block with memory)
+    plant.last_impact_time     -> gait
+    plant.q, plant.qdot        -> gait                (RABBIT: phase-based gait)
+    plant.q, plant.p           -> fsmc, adaptive estimator
+    gait.q_d, gait.qdot_d      -> fopid
+    fopid.qdot_r               -> fsmc
+    fsmc.tau                   -> plant, adaptive estimator
+    fsmc.s                     -> estimator
+    estimator.d_hat            -> fsmc
+
+Disturbances: one :class:`~fobiped_fmu.cosim.ExternalInput` per plant coordinate on
+``plant.d_ext[j]``; a coordinate without a disturbance gets the constant 0.0, the others a callable
+that sums :meth:`fobiped_fmu.scenario.Disturbance.value` in file order from 0.0 - the same function
+and the same floating-point operations as :meth:`Scenario.d_ext`, which the reference loop uses.
+
+Parameters are the scenario's sections, with the same completions as the reference loop
+(``reference.build_blocks``): the plant's ``t0`` is the scenario start, the two-link gait's slope
+defaults to the robot's, the fractional estimator's sigma/mu/Ks3/Ks4/method default to the FSMC's.
+Robot parameter overrides ([plant] a, m, ...) change the plant FMU; the controller FMUs build their
+nominal model from the robot defaults (their FMUs expose no robot parameters), so an override that
+differs from the default is refused with a ScenarioError (the co-simulation would silently differ
+from the reference loop, whose controllers use the overridden nominal model).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+from .cosim.system import Component, Connection, ExternalInput, System
+from .errors import ScenarioError
+from .fmi.table import fmu_for
+from .scenario import Scenario, load_scenario
+
+INSTANCES = ("plant", "gait", "fopid", "fsmc", "estimator")
+
+#: plant outputs each robot's gait reads (same names on both sides)
+GAIT_INPUTS = {
+    "two_link": ("impact_count", "last_impact_time"),
+    "rabbit": ("impact_count", "last_impact_time", "q", "qdot"),
+}
+
+#: FMU table block of each estimator kind
+ESTIMATOR_BLOCKS = {"fractional": "fractional_estimator", "adaptive": "adaptive_estimator"}
+
+#: plant signals each estimator kind reads besides s and impact_count (vector name -> plant output)
+ESTIMATOR_PLANT_INPUTS = {"fractional": (), "adaptive": ("q", "p")}
+
+#: [plant] keys renamed in the plant FMU (fields that are also outputs carry a 0 suffix)
+PLANT_RENAME = {"stance_leg": "stance_leg0"}
+
+
+@dataclass(frozen=True)
+class RobotLayout:
+    """Dimensions of a robot as the wiring needs them (from the robot description, no model built)."""
+
+    name: str
+    n: int                      # plant coordinates
+    m: int                      # controlled channels
+    controlled: tuple[int, ...]  # 0-based plant coordinates of the channels
+
+
+def robot_layout(robot: str) -> RobotLayout:
+    from .robots import DESCRIPTIONS
+
+    desc = DESCRIPTIONS[robot][0]
+    ctrl = tuple(int(c) for c in desc.controlled)
+    return RobotLayout(robot, len(desc.coords), len(ctrl), ctrl)
+
+
+def fmu_names(scenario: Scenario) -> dict[str, str]:
+    """Instance -> FMU model identifier for a closed-loop scenario."""
+    sc = scenario
+    names = {"plant": fmu_for("plant", sc.robot), "gait": fmu_for("gait", sc.robot),
+             "fopid": fmu_for("fopid", sc.robot), "fsmc": fmu_for("fsmc", sc.robot)}
+    if sc.estimator != "none":
+        names["estimator"] = fmu_for(ESTIMATOR_BLOCKS[sc.estimator], sc.robot)
+    return names
+
+
+def _vec(src: str, dst: str, size: int) -> list[Connection]:
+    return [Connection(f"{src}[{i}]", f"{dst}[{i}]") for i in range(1, size + 1)]
+
+
+def _non_default_robot_params(sc: Scenario) -> dict:
+    from .robots import DESCRIPTIONS
+
+    cls = DESCRIPTIONS[sc.robot][1]
+    defaults = {f.name: f.default for f in fields(cls)}
+    return {k: v for k, v in sc.robot_params().items() if float(v) != float(defaults[k])}
+
+
+class JointDisturbance:
+    """d_ext[joint](t): the sum of the scenario's disturbances on one plant coordinate.
+
+    Evaluated with Disturbance.value in file order from 0.0: the same operations as
+    Scenario.d_ext (the reference loop), hence bit-identical values.
+    """
+
+    __slots__ = ("joint", "disturbances")
+
+    def __init__(self, joint: int, disturbances):
+        self.joint = joint
+        self.disturbances = tuple(disturbances)
+
+    def __call__(self, t: float) -> float:
+        v = 0.0
+        for d in self.disturbances:
+            v += d.value(t)
+        return v
+
+    def __repr__(self) -> str:
+        return f"JointDisturbance(joint={self.joint}, {len(self.disturbances)} term(s))"
+
+
+def disturbance_inputs(sc: Scenario, n: int) -> list[ExternalInput]:
+    out = []
+    for j in range(1, n + 1):
+        terms = [d for d in sc.disturbances if d.joint == j]
+        out.append(ExternalInput(f"plant.d_ext[{j}]", JointDisturbance(j, terms) if terms else 0.0))
+    return out
+
+
+def scenario_parameters(sc: Scenario) -> dict[str, dict]:
+    """Instance -> FMU parameters ({name: value}; lists expand to name[1..n]) from the scenario."""
+    from .robots import get_robot
+
+    plant = {PLANT_RENAME.get(k, k): (list(v) if isinstance(v, (list, tuple)) else v)
+             for k, v in sc.plant.items()}
+    plant["t0"] = sc.start
+    gait = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in sc.gait.items()}
+    if sc.robot == "two_link":
+        gait.setdefault("slope", float(get_robot(sc.robot, **sc.robot_params()).slope))
+    fsmc = dict(sc.fsmc)
+    params = {"plant": plant, "gait": gait, "fopid": dict(sc.fopid), "fsmc": fsmc}
+    if sc.estimator == "none":
+        fsmc["use_estimate"] = False
+    else:
+        params["estimator"] = dict(sc.estimator_defaults())
+    return params
+
+
+def system_from_scenario(scenario, fmu_dir: str | Path, algorithm: str | None = None) -> System:
+    """The co-simulation system of a closed-loop scenario (Scenario, name, path or dict).
+
+    fmu_dir: folder holding ``<ModelIdentifier>.fmu`` (see ``fobiped build``).
+    algorithm: only checked here (``jacobi`` | ``gauss-seidel`` | ``event-sync``); the system is the
+        same for every algorithm, the Master applies it.
+    """
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    if sc.experiment != "closed_loop":
+        raise ScenarioError(f"scenario {sc.name!r} is a {sc.experiment!r} experiment, not a closed loop")
+    if algorithm is not None:
+        from .scenario import ALGORITHMS
+        if algorithm not in ALGORITHMS:
+            raise ScenarioError(f"algorithm = {algorithm!r} is not one of {ALGORITHMS}")
+    bad = _non_default_robot_params(sc)
+    if bad:
+        raise ScenarioError(
+            "plant: robot parameter override(s) " + ", ".join(f"{k} = {v!r}" for k, v in bad.items())
+            + " cannot be co-simulated: the controller FMUs build their nominal model from the robot "
+              "defaults (no robot parameters exposed); use kappa for model error or run with --reference")
+    lay = robot_layout(sc.robot)
+    n, m = lay.n, lay.m
+    fmu_dir = Path(fmu_dir)
+    names = fmu_names(sc)
+    params = scenario_parameters(sc)
+    components = [Component(inst, fmu_dir / f"{names[inst]}.fmu", params[inst])
+                  for inst in INSTANCES if inst in names]
+
+    con: list[Connection] = []
+    # gait: plant signals
+    for sig in GAIT_INPUTS[sc.robot]:
+        if sig in ("q", "qdot"):
+            con += _vec(f"plant.{sig}", f"gait.{sig}", n)
+        else:
+            con.append(Connection(f"plant.{sig}", f"gait.{sig}"))
+    # fopid: controlled coordinates, desired trajectory
+    con += [Connection(f"plant.q[{c + 1}]", f"fopid.q[{i + 1}]") for i, c in enumerate(lay.controlled)]
+    con += _vec("gait.q_d", "fopid.q_d", m) + _vec("gait.qdot_d", "fopid.qdot_d", m)
+    con.append(Connection("plant.impact_count", "fopid.impact_count"))
+    # fsmc
+    con += _vec("plant.q", "fsmc.q", n) + _vec("plant.p", "fsmc.p", n) + _vec("fopid.qdot_r", "fsmc.qdot_r", m)
+    con.append(Connection("plant.impact_count", "fsmc.impact_count"))
+    # estimator
+    if "estimator" in names:
+        con += _vec("fsmc.s", "estimator.s", m)
+        for sig in ESTIMATOR_PLANT_INPUTS[sc.estimator]:
+            con += _vec(f"plant.{sig}", f"estimator.{sig}", n)
+        if sc.estimator == "adaptive":
+            con += _vec("fsmc.tau", "estimator.tau", m)
+        con.append(Connection("plant.impact_count", "estimator.impact_count"))
+        con += _vec("estimator.d_hat", "fsmc.d_hat", m)
+    # plant
+    con += _vec("fsmc.tau", "plant.tau", m)
+    return System(components, con, disturbance_inputs(sc, n))
+
+
+__all__ = ["system_from_scenario", "scenario_parameters", "fmu_names", "disturbance_inputs",
+           "robot_layout", "RobotLayout", "JointDisturbance", "GAIT_INPUTS", "INSTANCES"]
