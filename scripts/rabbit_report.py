@@ -25,6 +25,12 @@ CASES = ("rabbit_no_disturbance", "rabbit_adaptive", "rabbit_no_estimate", "rabb
 PAPER = {"rabbit_robustness_adaptive": (0.0106, 0.0139), "rabbit_robustness_fractional": (0.0461, 0.0395)}
 
 
+def _peak(v) -> float:
+    vals = list(v.values()) if isinstance(v, dict) else np.atleast_1d(v)
+    vals = [float(x) for x in vals if x is not None]
+    return max(vals) if vals else float("nan")
+
+
 def run_case(name: str, variant: str | None = None) -> dict:
     from fobiped_fmu.reference import run_reference
     from fobiped_fmu.scenario import load_scenario
@@ -53,7 +59,7 @@ def run_case(name: str, variant: str | None = None) -> dict:
         "rmse_1": float(rmse["1"]), "rmse_4": float(rmse["4"]),
         "paper_1": PAPER.get(name, (None, None))[0], "paper_4": PAPER.get(name, (None, None))[1],
         "estimator_error_rms": est_all, "estimator_error_rms_channels": est,
-        "peak_tau": float(summ["peak_tau"]), "steps": int(len(impacts)),
+        "peak_tau": _peak(summ["peak_tau"]), "steps": int(len(impacts)),
         "step_time_mean": float(steps.mean()) if len(steps) else None,
         "step_time_min": float(steps.min()) if len(steps) else None,
         "step_time_max": float(steps.max()) if len(steps) else None,
@@ -65,7 +71,8 @@ def run_case(name: str, variant: str | None = None) -> dict:
 
 
 def _fmt(v, spec):
-    return "-" if v is None else format(v, spec)
+    width = int(spec.split(".")[0] or 0)
+    return f"{'-':>{width}}" if v is None else format(v, spec)
 
 
 def table(rows: list[dict]) -> str:
