@@ -21,7 +21,7 @@ import numpy as np
 from ..errors import ParameterError, StateError
 
 MEMORY_POLICIES = ("keep", "relabel", "reset")
-DEFAULT_MEMORY_POLICY = "relabel"   # chosen by measurement, see docs/memory_policy.md
+DEFAULT_MEMORY_POLICY = "reset"   # chosen by measurement, see docs/memory_policy.md
 
 
 def sig(x: np.ndarray, a: float) -> np.ndarray:

@@ -17,8 +17,14 @@ Discretisation (a sampled block, docs/architecture.md): at t_k the block samples
 computes e_v(t_k), commits it to its memory and returns τ_k, held over the step.
 * D^-(1-σ): Riemann-Liouville integral of e_v - e_v(t0) (``fobiped_fmu.fractional``);
 * ∫ ... dt: trapezoid rule on the samples;
-* D^(1-σ): the Caputo derivative of the samples of K_s1 sig(e_v)^ζ + K_s2 sign(e_v) (Caputo rather
-  than Riemann-Liouville: the RL form adds f(t0) t^(σ-1)/Γ(σ), infinite at t0);
+* D^(1-σ) f, f = K_s1 sig(e_v)^ζ + K_s2 sign(e_v): the Riemann-Liouville derivative, which is what
+  the closed-loop identity needs (ṡ = D^σ e_v + f, so D^(1-σ) ṡ = ė_v + D_RL^(1-σ) f). It is computed
+  as the Caputo derivative of the samples (``fobiped_fmu.fractional``, L1) plus the initial-value
+  term f(t0) (t - t0)^(σ-1)/Γ(σ), taken as its mean over the hold interval [t_k, t_k + h):
+  f(t0) [(t_k + h - t0)^σ - (t_k - t0)^σ] / (h Γ(1+σ)) (finite at t0, exact integral over the step).
+  With the Caputo form alone the closed loop would carry the spurious input -f(t0) t^(σ-1)/Γ(σ),
+  and f(t0) contains K_s2 sign(e_v(t0)), decided by round-off when e_v(t0) ≈ 0: the fractional
+  estimator then reports it as a disturbance (measured: an error of about 5 N m after 1 s);
 * ṗ_r = (p_r,k - p_r,k-1) / h_(k-1): backward difference of the block's own samples, 0 at the first
   sample of a segment; it is restarted at an impact (never differenced across p_r's jump).
 
@@ -30,6 +36,7 @@ sample becomes e_v(t0)).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -133,6 +140,8 @@ class Fsmc:
         self._I = RiemannLiouvilleIntegral(a, channels=m, method=params.method)   # D^-(1-σ)[e_v - e_v0]
         self._D = CaputoDerivative(a, channels=m, method=params.method)           # D^(1-σ)[f]
         self._J = TrapezoidIntegral(m)                                             # ∫ f dt
+        self._sigma = float(params.sigma)
+        self._gamma1s = math.gamma(1.0 + self._sigma)
         out = ("q", "p", "qdot_r", "d_hat")
         self.feedthrough = {"tau": out, "s": ("q", "p", "qdot_r"), "e_v": ("q", "p", "qdot_r"),
                             "V_s": ("q", "p", "qdot_r")}
@@ -160,6 +169,8 @@ class Fsmc:
         self._D.reset()
         self._J.reset()
         self._ev0 = None
+        self._f0 = None              # f(t0) of the segment (RL initial-value term)
+        self._t_seg = None           # t0 of the segment (s)
         self._pr_prev = None
         self._impact_count = None
         self._h_prev = None
@@ -173,10 +184,13 @@ class Fsmc:
             for op in (self._I, self._D, self._J):
                 op.permute_channels(self._perm)
             self._ev0 = self._ev0[self._perm]
+            self._f0 = self._f0[self._perm]
         elif policy == "reset":
             for op in (self._I, self._D, self._J):
                 op.reset()
             self._ev0 = None
+            self._f0 = None
+            self._t_seg = None
             self._h_prev = None
 
     @staticmethod
@@ -216,8 +230,12 @@ class Fsmc:
         if self._ev0 is None:
             self._ev0 = e_v.copy()
         f = self._mul(K["Ks1"], sig(e_v, P.zeta)) + self._mul(K["Ks2"], np.sign(e_v))
+        if self._f0 is None:
+            self._f0 = f.copy()
+            self._t_seg = float(t)
         s = self._I.step(e_v - self._ev0, hs) + self._J.step(f, hs)
-        Df = self._D.step(f, hs)
+        ta = t - self._t_seg
+        Df = self._D.step(f, hs) + self._f0 * (((ta + h) ** self._sigma - ta ** self._sigma) / (h * self._gamma1s))
         if self._pr_prev is None:
             Spdot_r = np.zeros(m)
         else:
@@ -236,6 +254,7 @@ class Fsmc:
         return to_jsonable({"block": "fsmc", "I": self._I.get_state(), "D": self._D.get_state(),
                             "J": self._J.get_state(),
                             "ev0": None if self._ev0 is None else self._ev0,
+                            "f0": None if self._f0 is None else self._f0, "t_seg": self._t_seg,
                             "pr_prev": None if self._pr_prev is None else self._pr_prev,
                             "impact_count": self._impact_count, "h_prev": self._h_prev,
                             "outputs": self.outputs})
@@ -250,6 +269,8 @@ class Fsmc:
         self._D.set_state(state["D"])
         self._J.set_state(state["J"])
         self._ev0 = None if state["ev0"] is None else np.array(state["ev0"], dtype=float)
+        self._f0 = None if state["f0"] is None else np.array(state["f0"], dtype=float)
+        self._t_seg = state["t_seg"]
         self._pr_prev = None if state["pr_prev"] is None else np.array(state["pr_prev"], dtype=float)
         self._impact_count = state["impact_count"]
         self._h_prev = state["h_prev"]
