@@ -19,7 +19,8 @@ fall the run stops after recording the first fallen row.
 
 ``run_fopid_sweep`` runs the outer loop alone on an ideal inner loop (paper Fig. 2,
 EQUATIONS.md §6): ė = q̇_r = -(Kp e + Kd D^α e + Ki D^-α e) with the Fopid core (q = e, q_d = 0,
-q̇_d = 0), e held over each step (e_(k+1) = e_k + h q̇_r,k, the same sample-and-hold as the loop).
+q̇_d = 0), integrated by backward Euler, e_(k+1) = e_k + h q̇_r(e_(k+1)) (the ideal inner loop has
+no sample delay; the explicit sample-and-hold version diverges at α = 1 because Kd = 1.5 > 1).
 """
 
 from __future__ import annotations
@@ -215,8 +216,18 @@ def run_fopid_sweep(scenario="fopid_alpha_sweep", alphas=None, overrides: dict |
             e[k] = x
             if k == N:
                 break
-            out = core.step(t0 + k * h, h, {"q": np.array([x]), "q_d": zero, "qdot_d": zero})
-            x = x + h * float(out["qdot_r"][0])
+            # implicit (backward) Euler: e_(k+1) = e_k + h qdot_r(e_(k+1)). The explicit
+            # sample-and-hold loop is unstable here (e_(k+1) - e_k = -Kd (e_k - e_(k-1)) + ... at
+            # alpha = 1 with Kd > 1): the ideal inner loop has no delay. qdot_r is affine in the
+            # newest sample, so two probes from the saved state give the solution exactly.
+            t_next = t0 + (k + 1) * h
+            st = core.get_state()
+            r0 = float(core.step(t_next, h, {"q": zero, "q_d": zero, "qdot_d": zero})["qdot_r"][0])
+            core.set_state(st)
+            r1 = float(core.step(t_next, h, {"q": np.ones(1), "q_d": zero, "qdot_d": zero})["qdot_r"][0])
+            core.set_state(st)
+            x = (x + h * r0) / (1.0 - h * (r1 - r0))
+            core.step(t_next, h, {"q": np.array([x]), "q_d": zero, "qdot_d": zero})
         outside = np.nonzero(np.abs(e) > band)[0]
         if len(outside) == 0:
             ts = 0.0
