@@ -18,6 +18,7 @@ import math
 
 import numpy as np
 
+from ..core import check_vector
 from ..errors import ParameterError, StateError
 
 MEMORY_POLICIES = ("keep", "relabel", "reset")
@@ -27,6 +28,15 @@ DEFAULT_MEMORY_POLICY = "reset"   # chosen by measurement, see docs/memory_polic
 def sig(x: np.ndarray, a: float) -> np.ndarray:
     """sign(x) |x|^a element-wise (0 at 0)."""
     return np.sign(x) * np.abs(x) ** a
+
+
+def fast_vector(name: str, value, size: int) -> np.ndarray:
+    """``core.check_vector`` with a fast path: one shape test and one finiteness test of the sum;
+    anything unusual goes through ``check_vector`` for its error message."""
+    arr = np.asarray(value, dtype=float)
+    if arr.shape == (size,) and math.isfinite(float(arr.sum())):
+        return arr
+    return check_vector(name, value, size)
 
 
 def check_memory_policy(name: str, value: str) -> str:

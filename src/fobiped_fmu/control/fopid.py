@@ -35,7 +35,7 @@ import numpy as np
 from ..core import Port, check_step, check_vector, gain_matrix, require_open_unit, to_jsonable
 from ..errors import InputError, ParameterError, StateError
 from . import (DEFAULT_MEMORY_POLICY, BackwardDifference, TrapezoidIntegral, check_channels,
-               check_memory_policy, check_perm, is_integer_order)
+               check_memory_policy, check_perm, fast_vector, is_integer_order)
 
 METHODS = ("soe", "full")
 
@@ -166,9 +166,9 @@ class Fopid:
         check_step(t, h)
         m = self.m
         try:
-            q = check_vector("q", inputs["q"], m)
-            q_d = check_vector("q_d", inputs["q_d"], m)
-            qdot_d = check_vector("qdot_d", inputs["qdot_d"], m)
+            q = fast_vector("q", inputs["q"], m)
+            q_d = fast_vector("q_d", inputs["q_d"], m)
+            qdot_d = fast_vector("qdot_d", inputs["qdot_d"], m)
         except KeyError as exc:
             raise InputError(f"missing input {exc.args[0]!r} (inputs: q, q_d, qdot_d, impact_count)") from None
         ic = inputs.get("impact_count", self._impact_count if self._impact_count is not None else 0)

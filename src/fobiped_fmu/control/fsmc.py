@@ -44,7 +44,7 @@ import numpy as np
 
 from ..core import Port, check_step, check_vector, gain_matrix, require_open_unit, require_positive, to_jsonable
 from ..errors import InputError, ParameterError, StateError
-from . import DEFAULT_MEMORY_POLICY, TrapezoidIntegral, check_memory_policy, sig
+from . import DEFAULT_MEMORY_POLICY, TrapezoidIntegral, check_memory_policy, fast_vector, sig
 from .fopid import METHODS, _diag_or_matrix, _freeze
 
 
@@ -132,6 +132,8 @@ class Fsmc:
         self._Ba_inv = np.linalg.inv(Ba)
         self._S_is_identity = self._S.shape == (self.n, self.n) and np.array_equal(self._S, np.eye(self.n))
         self._controlled = np.asarray(model.controlled, dtype=int)
+        self._all_controlled = sorted(self._controlled.tolist()) == list(range(self.n))
+        self._inv_controlled = np.argsort(self._controlled)   # q̇_r* = q̇_r placed at the coordinates
         self._perm = [int(i) for i in model.channel_perm]
         self._K = {name: _diag_or_matrix(gain_matrix(name, getattr(params, name), m))
                    for name in ("Ks1", "Ks2", "Ks3", "Ks4")}
@@ -202,12 +204,12 @@ class Fsmc:
         check_step(t, h)
         n, m = self.n, self.m
         try:
-            q = check_vector("q", inputs["q"], n)
-            p = check_vector("p", inputs["p"], n)
-            qdot_r = check_vector("qdot_r", inputs["qdot_r"], m)
+            q = fast_vector("q", inputs["q"], n)
+            p = fast_vector("p", inputs["p"], n)
+            qdot_r = fast_vector("qdot_r", inputs["qdot_r"], m)
         except KeyError as exc:
             raise InputError(f"missing input {exc.args[0]!r} (inputs: q, p, qdot_r, d_hat, impact_count)") from None
-        d_hat = check_vector("d_hat", inputs.get("d_hat", np.zeros(m)), m)
+        d_hat = fast_vector("d_hat", inputs["d_hat"], m) if "d_hat" in inputs else np.zeros(m)
         ic = int(inputs.get("impact_count", self._impact_count if self._impact_count is not None else 0))
         if self._impact_count is not None and ic != self._impact_count:
             self._apply_policy()
@@ -218,8 +220,11 @@ class Fsmc:
         model = self.model
 
         Mq = model.M(q)
-        qdot_star = np.linalg.solve(Mq, p)
-        qdot_star[self._controlled] = qdot_r
+        if self._all_controlled:
+            qdot_star = qdot_r[self._inv_controlled]
+        else:
+            qdot_star = np.linalg.solve(Mq, p)
+            qdot_star[self._controlled] = qdot_r
         p_r = Mq @ qdot_star
         if self._S_is_identity:
             e_v = p - p_r

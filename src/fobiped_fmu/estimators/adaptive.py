@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from ..control import DEFAULT_MEMORY_POLICY, check_memory_policy
+from ..control import DEFAULT_MEMORY_POLICY, check_memory_policy, fast_vector
 from ..control.fopid import _diag_or_matrix, _freeze
 from ..control.fsmc import _robot_params_tuple
 from ..core import Port, check_step, check_vector, gain_matrix, to_jsonable
@@ -115,10 +115,10 @@ class AdaptiveEstimator:
         check_step(t, h)
         n, m = self.n, self.m
         try:
-            q = check_vector("q", inputs["q"], n)
-            p = check_vector("p", inputs["p"], n)
-            tau = check_vector("tau", inputs["tau"], m)
-            s = check_vector("s", inputs["s"], m)
+            q = fast_vector("q", inputs["q"], n)
+            p = fast_vector("p", inputs["p"], n)
+            tau = fast_vector("tau", inputs["tau"], m)
+            s = fast_vector("s", inputs["s"], m)
         except KeyError as exc:
             raise InputError(f"missing input {exc.args[0]!r} (inputs: q, p, tau, s, impact_count)") from None
         ic = int(inputs.get("impact_count", self._impact_count if self._impact_count is not None else 0))

@@ -23,7 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from ..control import DEFAULT_MEMORY_POLICY, TrapezoidIntegral, check_channels, check_memory_policy, check_perm, sig
+from ..control import (DEFAULT_MEMORY_POLICY, TrapezoidIntegral, check_channels, check_memory_policy, check_perm,
+                       fast_vector, sig)
 from ..control.fopid import METHODS, _diag_or_matrix, _freeze
 from ..core import Port, check_step, check_vector, gain_matrix, require_open_unit, require_positive, to_jsonable
 from ..errors import InputError, ParameterError, StateError
@@ -116,7 +117,7 @@ class FractionalEstimator:
     def step(self, t: float, h: float, inputs: dict) -> dict:
         check_step(t, h)
         try:
-            s = check_vector("s", inputs["s"], self.m)
+            s = fast_vector("s", inputs["s"], self.m)
         except KeyError:
             raise InputError("missing input 's' (inputs: s, impact_count)") from None
         ic = int(inputs.get("impact_count", self._impact_count if self._impact_count is not None else 0))
