@@ -27,6 +27,13 @@ computes e_v(t_k), commits it to its memory and returns τ_k, held over the step
   estimator then reports it as a disturbance (measured: an error of about 5 N m after 1 s);
 * ṗ_r = (p_r,k - p_r,k-1) / h_(k-1): backward difference of the block's own samples, 0 at the first
   sample of a segment; it is restarted at an impact (never differenced across p_r's jump).
+  Uncontrolled coordinates u (RABBIT: the torso, q̇5 measured inside q̇_r*): their acceleration
+  responds to τ within the same sample, so differencing the measured q̇_u closes a one-sample loop
+  τ_k -> τ_(k+1) of gain S M[:,u] (M⁻¹B)[u,:] (about -6 on RABBIT: it diverges). Instead p_r is
+  differenced with q̇_u held at its previous sample and the term S M[:,u] q̈_u is added implicitly
+  with the nominal q̈_u = (M⁻¹(Bτ - ∇_qH))_u:
+      (B_a - S M[:,u] (M⁻¹B)[u,:]) τ = rhs - S M[:,u] (M⁻¹∇_qH)_u
+  (docs/rabbit_gait.md). With every coordinate controlled (two-link walker) nothing changes.
 
 Impacts (§5), applied when ``impact_count`` changes, before the new sample: "keep" (memory stays
 with the joint role), "relabel" (every history, the integrator state and e_v(t0) are permuted with
@@ -134,6 +141,7 @@ class Fsmc:
         self._controlled = np.asarray(model.controlled, dtype=int)
         self._all_controlled = sorted(self._controlled.tolist()) == list(range(self.n))
         self._inv_controlled = np.argsort(self._controlled)   # q̇_r* = q̇_r placed at the coordinates
+        self._unctrl = np.array([i for i in range(self.n) if i not in set(self._controlled.tolist())], dtype=int)
         self._perm = [int(i) for i in model.channel_perm]
         self._K = {name: _diag_or_matrix(gain_matrix(name, getattr(params, name), m))
                    for name in ("Ks1", "Ks2", "Ks3", "Ks4")}
@@ -174,6 +182,7 @@ class Fsmc:
         self._f0 = None              # f(t0) of the segment (RL initial-value term)
         self._t_seg = None           # t0 of the segment (s)
         self._pr_prev = None
+        self._qdu_prev = None        # previous measured velocity of the uncontrolled coordinates
         self._impact_count = None
         self._h_prev = None
         m = self.m
@@ -182,6 +191,7 @@ class Fsmc:
     def _apply_policy(self) -> None:
         policy = self.params.memory_policy
         self._pr_prev = None           # p_r is never differenced across the impact
+        self._qdu_prev = None
         if policy == "relabel":
             for op in (self._I, self._D, self._J):
                 op.permute_channels(self._perm)
@@ -220,18 +230,30 @@ class Fsmc:
         model = self.model
 
         Mq = model.M(q)
+        u = self._unctrl
         if self._all_controlled:
             qdot_star = qdot_r[self._inv_controlled]
+            p_r = Mq @ qdot_star
+            p_r_held = p_r
         else:
             qdot_star = np.linalg.solve(Mq, p)
+            qdot_u = qdot_star[u].copy()
             qdot_star[self._controlled] = qdot_r
-        p_r = Mq @ qdot_star
+            p_r = Mq @ qdot_star
+            if self._qdu_prev is not None:
+                qh = qdot_star.copy()
+                qh[u] = self._qdu_prev
+                p_r_held = Mq @ qh
+            else:
+                p_r_held = p_r
+            self._qdu_prev = qdot_u
+        grad = model.grad_qH(q, p)
         if self._S_is_identity:
             e_v = p - p_r
-            S_grad = model.grad_qH(q, p)
+            S_grad = grad
         else:
             e_v = self._S @ (p - p_r)
-            S_grad = self._S @ model.grad_qH(q, p)
+            S_grad = self._S @ grad
         if self._ev0 is None:
             self._ev0 = e_v.copy()
         f = self._mul(K["Ks1"], sig(e_v, P.zeta)) + self._mul(K["Ks2"], np.sign(e_v))
@@ -241,16 +263,24 @@ class Fsmc:
         s = self._I.step(e_v - self._ev0, hs) + self._J.step(f, hs)
         ta = t - self._t_seg
         Df = self._D.step(f, hs) + self._f0 * (((ta + h) ** self._sigma - ta ** self._sigma) / (h * self._gamma1s))
-        if self._pr_prev is None:
+        differenced = self._pr_prev is not None
+        if not differenced:
             Spdot_r = np.zeros(m)
         else:
-            dpr = (p_r - self._pr_prev) / hs
+            dpr = (p_r_held - self._pr_prev) / hs
             Spdot_r = dpr if self._S_is_identity else self._S @ dpr
         self._pr_prev = p_r
         rhs = S_grad - Df + Spdot_r - self._mul(K["Ks3"], s) - self._mul(K["Ks4"], sig(s, P.mu))
         if P.use_estimate:
             rhs = rhs - d_hat
-        tau = self._Ba_inv @ rhs
+        if self._all_controlled or not differenced:
+            tau = self._Ba_inv @ rhs
+        else:
+            # implicit uncontrolled acceleration: S M[:,u] q̈_u, q̈_u = (M⁻¹(B tau - grad H))_u
+            SMu = self._S @ Mq[:, u]
+            Minv_u = np.linalg.solve(Mq, np.column_stack([self._B, grad]))[u]
+            A = self._S @ self._B - SMu @ Minv_u[:, :m]
+            tau = np.linalg.solve(A, rhs - SMu @ Minv_u[:, m])
         self._h_prev = float(h)
         self.outputs = {"tau": tau, "s": s, "e_v": e_v, "V_s": float(np.dot(s, s)) ** P.beta}
         return self.outputs
@@ -261,6 +291,7 @@ class Fsmc:
                             "ev0": None if self._ev0 is None else self._ev0,
                             "f0": None if self._f0 is None else self._f0, "t_seg": self._t_seg,
                             "pr_prev": None if self._pr_prev is None else self._pr_prev,
+                            "qdu_prev": None if self._qdu_prev is None else self._qdu_prev,
                             "impact_count": self._impact_count, "h_prev": self._h_prev,
                             "outputs": self.outputs})
 
@@ -277,6 +308,7 @@ class Fsmc:
         self._f0 = None if state["f0"] is None else np.array(state["f0"], dtype=float)
         self._t_seg = state["t_seg"]
         self._pr_prev = None if state["pr_prev"] is None else np.array(state["pr_prev"], dtype=float)
+        self._qdu_prev = None if state.get("qdu_prev") is None else np.array(state["qdu_prev"], dtype=float)
         self._impact_count = state["impact_count"]
         self._h_prev = state["h_prev"]
         o = state["outputs"]
