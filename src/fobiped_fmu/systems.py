@@ -159,14 +159,8 @@ def scenario_parameters(sc: Scenario) -> dict[str, dict]:
     return params
 
 
-def system_from_scenario(scenario, fmu_dir: str | Path, algorithm: str | None = None) -> System:
-    """The co-simulation system of a closed-loop scenario (Scenario, name, path or dict).
-
-    fmu_dir: folder holding ``<ModelIdentifier>.fmu`` (see ``fobiped build``).
-    algorithm: only checked here (``jacobi`` | ``gauss-seidel`` | ``event-sync``); the system is the
-        same for every algorithm, the Master applies it.
-    """
-    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+def check_scenario(sc: Scenario, algorithm: str | None = None) -> None:
+    """ScenarioError when ``sc`` cannot be co-simulated with the project's FMUs (see module docstring)."""
     if sc.experiment != "closed_loop":
         raise ScenarioError(f"scenario {sc.name!r} is a {sc.experiment!r} experiment, not a closed loop")
     if algorithm is not None:
@@ -178,7 +172,18 @@ def system_from_scenario(scenario, fmu_dir: str | Path, algorithm: str | None = 
         raise ScenarioError(
             "plant: robot parameter override(s) " + ", ".join(f"{k} = {v!r}" for k, v in bad.items())
             + " cannot be co-simulated: the controller FMUs build their nominal model from the robot "
-              "defaults (no robot parameters exposed); use kappa for model error or run with --reference")
+              "defaults (they expose no robot parameters); use kappa for model error, or the reference loop")
+
+
+def system_from_scenario(scenario, fmu_dir: str | Path, algorithm: str | None = None) -> System:
+    """The co-simulation system of a closed-loop scenario (Scenario, name, path or dict).
+
+    fmu_dir: folder holding ``<ModelIdentifier>.fmu`` (see ``fobiped build``).
+    algorithm: only checked here (``jacobi`` | ``gauss-seidel`` | ``event-sync``); the system is the
+        same for every algorithm, the Master applies it.
+    """
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    check_scenario(sc, algorithm)
     lay = robot_layout(sc.robot)
     n, m = lay.n, lay.m
     fmu_dir = Path(fmu_dir)
@@ -215,5 +220,5 @@ def system_from_scenario(scenario, fmu_dir: str | Path, algorithm: str | None = 
     return System(components, con, disturbance_inputs(sc, n))
 
 
-__all__ = ["system_from_scenario", "scenario_parameters", "fmu_names", "disturbance_inputs",
+__all__ = ["system_from_scenario", "check_scenario", "scenario_parameters", "fmu_names", "disturbance_inputs",
            "robot_layout", "RobotLayout", "JointDisturbance", "GAIT_INPUTS", "INSTANCES"]

@@ -1,0 +1,195 @@
+"""Python API: scenario -> FMUs -> co-simulation (or the reference loop) -> results folder.
+
+    import fobiped_fmu
+    res = fobiped_fmu.run("two_link_fractional", overrides={"time.stop": 3.0}, out_dir="results/tl")
+    res.summary["rmse"]          # {"1": ..., "2": ...} (rad)
+
+``run(scenario, overrides=None, algorithm=None, reference=False, out_dir=None, progress=False,
+fmu_dir=None, variant=None) -> Result``:
+
+* scenario: a name in scenarios/, a path to a TOML file, a dict or a Scenario; ``variant`` applies
+  one of its [[variants]] (also ``"name:variant"``), then ``overrides`` (dotted keys,
+  ``{"plant.kappa": -0.1}``).
+* builds the FMUs it needs into ``fmu_dir`` (default: the FMU builder's default, fmus/) when they
+  are missing or stale (fobiped_fmu.fmi.build, in a subprocess: the test/host process must not
+  import the FMU scripts), then runs the fmpy master with ``algorithm`` (default the scenario's
+  [cosim] algorithm); ``reference=True`` runs the monolithic loop instead (no FMUs).
+* ``result.summary`` = metrics.summarize (rmse, impacts, fallen, estimator_error_rms, ...) plus
+  ``wall_time_s`` (stepping loop), ``algorithm``, ``steps``, ``scenario`` (name) and, from the
+  master, ``event_times`` (event-sync) / ``stopped_on``.
+* with ``out_dir``: results.csv (``time``, then ``<instance>.<variable>``: the reference loop
+  writes the same names for the same quantities, in the same order), summary.json and the PNG
+  plots of :func:`fobiped_fmu.plots.plot_all` (file names in ``summary["files"]``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+from .cosim.result import Result
+from .errors import FobipedError, ScenarioError
+from .scenario import Scenario, load_scenario, list_scenarios
+
+
+class BuildFailed(FobipedError, RuntimeError):
+    """The FMUs a run needs could not be built."""
+
+
+def default_fmu_dir() -> Path:
+    """$FOBIPED_FMU_DIR, else the FMU builder's default folder (fmus/ of the checkout)."""
+    env = os.environ.get("FOBIPED_FMU_DIR")
+    if env:
+        return Path(env)
+    from .fmi.build import SCRIPTS_DIR
+    return SCRIPTS_DIR
+
+
+def resolve_scenario(scenario, overrides: dict | None = None, variant: str | None = None) -> Scenario:
+    """Scenario object from a name/path/dict/Scenario, with a variant and overrides applied."""
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    if variant:
+        sc = sc.variant(variant)
+    if overrides:
+        sc = sc.apply_overrides(overrides)
+    return sc
+
+
+def ensure_fmus(names, fmu_dir: str | Path | None = None, force: bool = False, echo=None) -> Path:
+    """Build the named FMUs into fmu_dir when missing or stale (all of them when force).
+
+    The build runs in a subprocess (pythonfmu's builder imports the FMU scripts by module name,
+    which the host process that later instantiates the FMUs must not have done). Returns fmu_dir.
+    """
+    from .fmi.build import stale_fmus
+
+    dest = Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()
+    names = list(dict.fromkeys(names))
+    todo = names if force else stale_fmus(dest, names)
+    if not todo:
+        return dest
+    dest.mkdir(parents=True, exist_ok=True)
+    code = ("import sys; from fobiped_fmu.fmi.build import build_fmus, BuildError\n"
+            "try:\n"
+            "    build_fmus(sys.argv[1], sys.argv[2:], echo=print)\n"
+            "except BuildError as exc:\n"
+            "    print(exc, file=sys.stderr); sys.exit(1)\n")
+    if echo is not None:
+        echo(f"building {len(todo)} FMU(s) into {dest}: {', '.join(todo)}")
+    proc = subprocess.run([sys.executable, "-c", code, str(dest), *todo], capture_output=True, text=True)
+    if echo is not None and proc.stdout:
+        for line in proc.stdout.splitlines():
+            echo(line)
+    if proc.returncode != 0:
+        msg = (proc.stderr.strip().splitlines() or ["(no message)"])
+        raise BuildFailed(f"building {', '.join(todo)} failed: " + " | ".join(msg[-6:]))
+    return dest
+
+
+def keep_libraries_loaded(master) -> None:
+    """Stop Master.close() from unloading the FMUs' shared libraries (fmpy's freeInstance dlcloses).
+
+    Measured: after a pythonfmu 0.7.0 binary is dlclosed, the next full garbage collection of the
+    host process can segfault (``fobiped run`` ended with status 139 at exit; with the unloading
+    disabled it ends with 0). fmi2FreeInstance is still called; the library stays mapped until the
+    process ends. Works on the master's blocks (cosim.master internals) until the master does this
+    itself (reported to its owner).
+    """
+    for block in getattr(master, "_blocks", {}).values():
+        block.slave.freeLibrary = lambda: None
+
+
+def run(scenario, overrides: dict | None = None, algorithm: str | None = None, reference: bool = False,
+        out_dir: str | Path | None = None, progress: bool = False, fmu_dir: str | Path | None = None,
+        variant: str | None = None) -> Result:
+    """Run a closed-loop scenario; see the module docstring."""
+    from .metrics import summarize
+
+    sc = resolve_scenario(scenario, overrides, variant)
+    if sc.experiment != "closed_loop":
+        raise ScenarioError(f"scenario {sc.name!r} is a {sc.experiment!r} experiment; "
+                            "run it with fobiped_fmu.reference.run_fopid_sweep")
+    if reference:
+        from .reference import run_reference
+        res = run_reference(sc, progress=progress, summarize=False)
+        alg = "reference"
+        extra: dict = {}
+    else:
+        from .cosim import Master
+        from .scenario import ALGORITHMS
+        from .systems import check_scenario, fmu_names, system_from_scenario
+
+        alg = algorithm or sc.cosim.get("algorithm", "gauss-seidel")
+        if alg not in ALGORITHMS:
+            raise ScenarioError(f"algorithm = {alg!r} is not one of {ALGORITHMS}")
+        check_scenario(sc, alg)  # before any build
+        d = ensure_fmus(fmu_names(sc).values(), fmu_dir)
+        system = system_from_scenario(sc, d, alg)
+        with Master(system, step=sc.step, t0=sc.start, algorithm=alg) as master:
+            keep_libraries_loaded(master)
+            res = master.run(sc.stop, record_every=int(sc.cosim.get("record_every", 1)), progress=progress)
+        extra = dict(res.summary)
+    res.scenario = sc
+    res.algorithm = alg
+    summary = summarize(res, sc)
+    summary.update(extra)
+    summary.update({"scenario": sc.name, "robot": sc.robot, "estimator": sc.estimator, "algorithm": alg,
+                    "steps": int(res.steps), "wall_time_s": float(res.wall_time_s),
+                    "step": sc.step, "stop": sc.stop})
+    res.summary = summary
+    if out_dir is not None:
+        write_outputs(res, sc, out_dir)
+    return res
+
+
+def _jsonable(x: Any) -> Any:
+    """Numbers, lists, dicts for json.dump; non-finite floats become None (strict JSON)."""
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, bool) or x is None or isinstance(x, str):
+        return x
+    try:
+        import numpy as np
+        if isinstance(x, np.generic):
+            x = x.item()
+    except ImportError:  # pragma: no cover
+        pass
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, int):
+        return x
+    return str(x)
+
+
+def write_outputs(res: Result, sc: Scenario, out_dir: str | Path) -> dict[str, Path]:
+    """results.csv, summary.json and the PNG plots into out_dir; returns {kind: path}."""
+    from . import plots
+    from .robots import get_robot
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files: dict[str, Path] = {"csv": res.to_csv(out / "results.csv")}
+    model = get_robot(sc.robot, **sc.robot_params())
+    pngs = plots.plot_all(res, out, controlled=[int(c) for c in model.controlled], selection=model.S,
+                          windows=sc.disturbance_windows(), impacts=res.summary.get("impacts", ()),
+                          robot=model, title=sc.name)
+    res.summary["files"] = ["results.csv", "summary.json"] + [p.name for p in pngs]
+    path = out / "summary.json"
+    with path.open("w") as fh:
+        json.dump(_jsonable(res.summary), fh, indent=2, allow_nan=False)
+        fh.write("\n")
+    files["summary"] = path
+    for p in pngs:
+        files[p.stem] = p
+    return files
+
+
+__all__ = ["run", "ensure_fmus", "default_fmu_dir", "resolve_scenario", "write_outputs", "list_scenarios",
+           "BuildFailed"]

@@ -1,0 +1,264 @@
+"""The ``fobiped`` command line: a thin layer over :mod:`fobiped_fmu.api`.
+
+    fobiped build [--dest DIR] [--force]          build the FMUs that are missing or stale
+    fobiped run SCENARIO [--out DIR] [--algorithm jacobi|gauss-seidel|event-sync] [--reference]
+                [--variant NAME] [--set KEY=VALUE ...] [--stop T] [--no-progress]
+    fobiped validate [--dir DIR]                  fmpy validation of every FMU (exit 1 on a problem)
+    fobiped list                                  scenarios with a one-line description
+    fobiped report [--out FILE] [--quick] [--reference]   Markdown comparison with the paper
+    fobiped demo                                  fractional relaxation demo (fobiped_fmu.demo)
+
+Errors in what the user gave (a missing scenario, an unknown key, a value of the wrong type or out
+of range) end with exit status 2 and one line on stderr, no traceback. ``--set`` values are TOML
+values (``plant.kappa=-0.1``, ``fopid.Kp=30``, ``fsmc.use_estimate=false``); a value that is not
+valid TOML is taken as a string (``estimator=adaptive``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import tomllib
+from pathlib import Path
+
+from .errors import FobipedError, ParameterError, ScenarioError, SystemError_
+
+USER_ERRORS = (ScenarioError, ParameterError, SystemError_)
+
+
+class UsageError(Exception):
+    """A malformed command-line argument (exit status 2)."""
+
+
+def parse_set(items) -> dict:
+    """``["plant.kappa=-0.1", "estimator=adaptive"]`` -> {"plant.kappa": -0.1, "estimator": "adaptive"}."""
+    out = {}
+    for item in items or ():
+        if "=" not in item:
+            raise UsageError(f"--set {item!r}: expected KEY=VALUE (e.g. plant.kappa=-0.1)")
+        key, text = item.split("=", 1)
+        key = key.strip()
+        if not key:
+            raise UsageError(f"--set {item!r}: empty key")
+        try:
+            value = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text.strip()
+        out[key] = value
+    return out
+
+
+def _first_line(text: str, width: int = 110) -> str:
+    line = " ".join(text.split())
+    return line if len(line) <= width else line[: width - 3] + "..."
+
+
+def _fmt(x) -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, float):
+        return f"{x:.4g}" if math.isfinite(x) else str(x)
+    return str(x)
+
+
+def _chan(d) -> str:
+    if not d:
+        return "-"
+    return ", ".join(f"{k}: {_fmt(v)}" for k, v in d.items())
+
+
+# ------------------------------------------------------------------------------------ commands
+def cmd_build(args) -> int:
+    from .fmi.build import BuildError, build_fmus
+    from .api import default_fmu_dir
+
+    dest = Path(args.dest) if args.dest else default_fmu_dir()
+    dest.mkdir(parents=True, exist_ok=True)
+    try:
+        reports = build_fmus(dest, only_stale=not args.force, echo=print)
+    except BuildError as exc:
+        print(f"fobiped build: {exc}", file=sys.stderr)
+        return 1
+    built = sum(r.built for r in reports)
+    print(f"{built} FMU(s) built, {len(reports) - built} up to date, all valid, in {dest}")
+    return 0
+
+
+def cmd_run(args) -> int:
+    from .api import run, resolve_scenario
+
+    overrides = parse_set(args.set)
+    if args.stop is not None:
+        overrides["time.stop"] = args.stop
+    sc = resolve_scenario(args.scenario, overrides, args.variant)
+    out = Path(args.out) if args.out else Path("results") / sc.name.replace(":", "_")
+    res = run(sc, algorithm=args.algorithm, reference=args.reference, out_dir=out,
+              progress=not args.no_progress, fmu_dir=args.fmu_dir)
+    s = res.summary
+    print(f"scenario {sc.name} ({sc.robot}, estimator {sc.estimator}), {s['algorithm']}, "
+          f"{s['steps']} steps of {sc.step:g} s in {s['wall_time_s']:.2f} s")
+    print(f"results: {out / 'results.csv'}")
+    print(f"summary: {out / 'summary.json'}")
+    pngs = [f for f in s.get("files", []) if f.endswith(".png")]
+    print(f"plots:   {out}/ ({', '.join(pngs)})")
+    print(f"RMSE [rad] over {s['window']}: {_chan(s['rmse'])}")
+    print(f"estimator error RMS [N m]: {_chan(s.get('estimator_error_rms'))}")
+    print(f"peak |tau| [N m]: {_chan(s.get('peak_tau'))}")
+    print(f"impacts: {s['n_impacts']}; fallen: {'yes' if s['fallen'] else 'no'}"
+          + (f" (stopped at t = {s['stop_time']:g} s)" if s.get("stop_time") is not None else ""))
+    return 0
+
+
+def cmd_validate(args) -> int:
+    from .api import default_fmu_dir
+    from .fmi.build import stale_fmus, validate
+    from .fmi.table import FMU_NAMES
+
+    d = Path(args.dir) if args.dir else default_fmu_dir()
+    bad = 0
+    stale = set(stale_fmus(d)) if d.is_dir() else set(FMU_NAMES)
+    for name in FMU_NAMES:
+        path = d / f"{name}.fmu"
+        if not path.is_file():
+            print(f"{name:26s} MISSING ({path}); run `fobiped build`")
+            bad += 1
+            continue
+        problems = validate(path)
+        note = " (stale: built from other sources; `fobiped build` rebuilds it)" if name in stale else ""
+        if problems:
+            bad += 1
+            print(f"{name:26s} PROBLEMS: " + "; ".join(problems))
+        else:
+            print(f"{name:26s} valid{note}")
+    print(f"{len(FMU_NAMES) - bad} of {len(FMU_NAMES)} FMUs valid in {d}")
+    return 1 if bad else 0
+
+
+def cmd_list(args) -> int:
+    from .scenario import list_scenarios, load_scenario, scenarios_dir
+
+    names = list_scenarios()
+    if not names:
+        print(f"no scenarios in {scenarios_dir()}")
+        return 0
+    width = max(len(n) for n in names)
+    for name in names:
+        try:
+            sc = load_scenario(name)
+            desc = _first_line(sc.description) or "(no description)"
+            extra = f" [variants: {', '.join(v.name for v in sc.variants)}]" if sc.variants else ""
+        except FobipedError as exc:
+            desc, extra = f"INVALID: {exc}", ""
+        print(f"{name:{width}s}  {desc}{extra}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from .report import build_report
+
+    text = build_report(quick=args.quick, reference=args.reference, fmu_dir=args.fmu_dir,
+                        echo=lambda line: print(line, file=sys.stderr))
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(text)
+        print(f"report written to {args.out}")
+    else:
+        print(text, end="")
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from . import demo
+
+    demo.main()
+    return 0
+
+
+# ------------------------------------------------------------------------------------ parser
+def build_parser() -> argparse.ArgumentParser:
+    from .scenario import ALGORITHMS
+
+    ap = argparse.ArgumentParser(prog="fobiped", description="Fractional-order robust control of walking "
+                                 "robots as FMI co-simulation (scenarios -> FMUs -> fmpy master -> results).")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("build", help="build the FMUs that are missing or stale")
+    p.add_argument("--dest", help="destination folder (default fmus/ or $FOBIPED_FMU_DIR)")
+    p.add_argument("--force", action="store_true", help="rebuild every FMU")
+    p.set_defaults(func=cmd_build)
+
+    p = sub.add_parser("run", help="run a scenario, write results.csv, summary.json and plots")
+    p.add_argument("scenario", help="scenario name (see `fobiped list`), NAME:VARIANT, or a .toml path")
+    p.add_argument("--out", help="results folder (default results/<scenario>)")
+    p.add_argument("--algorithm", choices=ALGORITHMS, help="master algorithm (default: the scenario's)")
+    p.add_argument("--reference", action="store_true", help="run the monolithic reference loop, no FMUs")
+    p.add_argument("--variant", help="one of the scenario's [[variants]]")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario value, e.g. plant.kappa=-0.1 (repeatable)")
+    p.add_argument("--stop", type=float, help="stop time (s), same as --set time.stop=T")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--fmu-dir", help="FMU folder (default fmus/ or $FOBIPED_FMU_DIR)")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("validate", help="fmpy validation of every FMU")
+    p.add_argument("--dir", help="FMU folder (default fmus/ or $FOBIPED_FMU_DIR)")
+    p.set_defaults(func=cmd_validate)
+
+    p = sub.add_parser("list", help="list the scenarios")
+    p.set_defaults(func=cmd_list)
+
+    p = sub.add_parser("report", help="Markdown comparison tables with the paper, from fresh runs")
+    p.add_argument("--out", help="write the report to FILE (default: stdout)")
+    p.add_argument("--quick", action="store_true", help=f"short runs (stop at the report's QUICK_STOP)")
+    p.add_argument("--reference", action="store_true", help="use the reference loop instead of the FMUs")
+    p.add_argument("--fmu-dir", help="FMU folder (default fmus/ or $FOBIPED_FMU_DIR)")
+    p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("demo", help="fractional relaxation demo (writes results/demo/relaxation.png)")
+    p.set_defaults(func=cmd_demo)
+    return ap
+
+
+def main(argv=None) -> int:
+    """Run the command line; returns the exit status when ``argv`` is given (programmatic use).
+
+    As the console entry point (``argv`` None) the process ends with ``os._exit`` after flushing:
+    measured, a process that ran a co-simulation of the project's FMUs can segfault in a later
+    full garbage collection at interpreter exit (status 139 instead of 0; reported).
+    """
+    rc = _main(argv)
+    if argv is None:
+        import os
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(rc)
+    return rc
+
+
+def _main(argv=None) -> int:
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except UsageError as exc:
+        print(f"fobiped {args.command}: {exc}", file=sys.stderr)
+        return 2
+    except USER_ERRORS as exc:
+        msg = " ".join(str(exc).split())
+        print(f"fobiped {args.command}: error: {msg}", file=sys.stderr)
+        return 2
+    except FileNotFoundError as exc:
+        print(f"fobiped {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except FobipedError as exc:  # a failure while running (build, FMU step): one line, status 1
+        msg = " ".join(str(exc).split())
+        print(f"fobiped {args.command}: failed: {type(exc).__name__}: {msg}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
