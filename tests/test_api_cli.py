@@ -1,0 +1,133 @@
+"""The `fobiped` command line and the Python API: results folder, summary, errors.
+
+Runs that load FMUs go through the `fobiped` console script in a child process (it ends with
+os._exit, see fobiped_fmu.cli.main); argument errors are checked in-process with cli.main(argv).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fobiped_fmu import cli
+from fobiped_fmu.scenario import list_scenarios
+
+SUMMARY_KEYS = {"rmse", "impacts", "fallen", "estimator_error_rms", "steps", "wall_time_s", "algorithm",
+                "peak_tau", "window", "scenario"}
+PNGS = {"joint_angles.png", "position_errors.png", "phase_portraits.png", "torques.png", "velocities.png",
+        "disturbance_estimate.png", "sliding_variables.png", "strobe.png"}
+
+
+def fobiped(*args, cwd=None):
+    code = "import sys; from fobiped_fmu.cli import main; sys.argv[0] = 'fobiped'; main()"
+    return subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, cwd=cwd,
+                          timeout=600)
+
+
+def _header(path: Path) -> list[str]:
+    with path.open() as fh:
+        return next(csv.reader(fh))
+
+
+@pytest.fixture(scope="module")
+def two_link_runs(fmu_dir, tmp_path_factory):
+    base = tmp_path_factory.mktemp("cli")
+    out = {}
+    for label, extra in (("cosim", []), ("reference", ["--reference"])):
+        d = base / label
+        proc = fobiped("run", "two_link_fractional", "--stop", "1.5", "--out", str(d), "--no-progress",
+                       "--fmu-dir", str(fmu_dir), *extra)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        out[label] = (d, proc.stdout)
+    return out
+
+
+def test_run_writes_every_file(two_link_runs):
+    d, stdout = two_link_runs["cosim"]
+    names = {p.name for p in d.iterdir()}
+    assert {"results.csv", "summary.json"} | PNGS <= names
+    for png in PNGS:
+        data = (d / png).read_bytes()
+        assert len(data) > 5000 and data[:8] == b"\x89PNG\r\n\x1a\n", png
+    header = _header(d / "results.csv")
+    assert header[0] == "time"
+    for col in ("plant.q[1]", "plant.q[2]", "gait.q_d[1]", "fopid.qdot_r[2]", "fsmc.tau[1]",
+                "estimator.d_hat[2]", "plant.d_ext[1]", "plant.d_ext[2]", "plant.impact_count"):
+        assert col in header
+    assert all(h == "time" or "." in h for h in header)
+    rows = np.loadtxt(d / "results.csv", delimiter=",", skiprows=1)
+    assert rows.shape == (1501, len(header))
+    assert rows[-1, 0] == 1.5
+    s = json.loads((d / "summary.json").read_text())
+    assert SUMMARY_KEYS <= set(s)
+    assert set(s["rmse"]) == {"1", "2"} and set(s["estimator_error_rms"]) == {"1", "2"}
+    assert s["algorithm"] == "gauss-seidel" and s["steps"] == 1500 and s["fallen"] is False
+    assert s["impacts"] == [pytest.approx(0.99999332529, abs=1e-10)]
+    assert 0.0 < s["rmse"]["1"] < 1e-3 and s["wall_time_s"] > 0
+    assert str(d / "results.csv") in stdout and "RMSE" in stdout and "impacts: 1" in stdout
+
+
+def test_reference_writes_the_same_names_and_numbers(two_link_runs):
+    dc, _ = two_link_runs["cosim"]
+    dr, _ = two_link_runs["reference"]
+    assert _header(dr / "results.csv") == _header(dc / "results.csv")
+    sc, sr = (json.loads((d / "summary.json").read_text()) for d in (dc, dr))
+    assert sr["algorithm"] == "reference" and set(sr) == set(sc)
+    for j in ("1", "2"):     # Gauss-Seidel = reference loop to round-off (bit-identical, measured)
+        assert sr["rmse"][j] == sc["rmse"][j]
+        assert sr["estimator_error_rms"][j] == sc["estimator_error_rms"][j]
+    a = np.loadtxt(dc / "results.csv", delimiter=",", skiprows=1)
+    b = np.loadtxt(dr / "results.csv", delimiter=",", skiprows=1)
+    assert np.max(np.abs(a - b)) <= 1e-9
+
+
+def test_missing_scenario_is_one_line_exit_2(capsys):
+    assert cli.main(["run", "no_such_scenario"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert "no scenario 'no_such_scenario'" in err and "two_link_fractional" in err
+
+
+def test_bad_set_key_names_it_and_the_valid_ones(capsys):
+    assert cli.main(["run", "two_link_fractional", "--set", "plant.kapa=0.2"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "'kapa'" in err and "valid keys: kappa, q0" in err
+    assert cli.main(["run", "two_link_fractional", "--set", "fopid.alpha=1.5"]) == 2
+    assert "alpha = 1.5 is outside (0, 1)" in capsys.readouterr().err
+    assert cli.main(["run", "two_link_fractional", "--set", "plant.kappa=abc"]) == 2
+    assert "plant.kappa: expected a number, got str" in capsys.readouterr().err
+    assert cli.main(["run", "two_link_fractional", "--set", "noequals"]) == 2
+    assert cli.main(["run", "two_link_fractional", "--stop", "1.0005"]) == 2
+    assert "does not divide" in capsys.readouterr().err
+
+
+def test_parse_set_values():
+    assert cli.parse_set(["plant.kappa=-0.1", "estimator=adaptive", "fsmc.use_estimate=false",
+                          "metrics.window=[0.5, 2.0]"]) == {
+        "plant.kappa": -0.1, "estimator": "adaptive", "fsmc.use_estimate": False, "metrics.window": [0.5, 2.0]}
+
+
+def test_list_and_validate(fmu_dir, tmp_path, capsys):
+    assert cli.main(["list"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert [line.split()[0] for line in out] == list_scenarios()
+    assert cli.main(["validate", "--dir", str(fmu_dir)]) == 0
+    assert "12 of 12 FMUs valid" in capsys.readouterr().out
+    assert cli.main(["validate", "--dir", str(tmp_path)]) == 1
+    assert "TwoLinkWalker" in capsys.readouterr().out
+
+
+def test_report_table_rows():
+    from fobiped_fmu.report import Case, table_rows
+    s = {"rmse": {"1": 0.012, "4": 0.02, "2": 0.001, "3": 0.002}, "estimator_error_rms": None,
+         "peak_tau": {"1": 10.0, "2": 1.0, "3": 2.0, "4": 3.0}, "n_impacts": 13, "fallen": False}
+    lines = table_rows([(Case("rabbit_robustness_adaptive", "adaptive x1.5"), s)])
+    assert "paper RMSE q1" in lines[0] and "paper RMSE q4" in lines[0]
+    assert "| 0.0106 | 0.0139 |" in lines[2] and "| 0.0120 |" in lines[2]
