@@ -171,6 +171,14 @@ def param_spec(field: dataclasses.Field, value: Any, unit: str = "", description
     return None
 
 
+# Every FMU class ever defined, kept alive for the life of the process. Measured with pythonfmu
+# 0.7.0: the FMU script is re-executed at each instantiation and pythonfmu's binary releases one
+# reference too many to the slave class, so without this strong reference a class still in use by
+# an earlier instance is freed (the next instance sees a half-dead class, the garbage collector
+# crashes on the dangling type). Append-only; holds classes, never instance state.
+_LIVE_CLASSES: list[type] = []
+
+
 def _same(a: dict, b: dict) -> bool:
     return to_jsonable(a) == to_jsonable(b)
 
@@ -186,6 +194,10 @@ class CoreSlave(Fmi2Slave):
     author = "fobiped_fmu"
     license = "MIT"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=1e-3)
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        _LIVE_CLASSES.append(cls)
 
     # -- construction (cheap: one default core, no I/O) -------------------------------------------
     def __init__(self, **kwargs):

@@ -1,0 +1,23 @@
+"""Shared fixtures: the FMUs are built once per test session into a temporary directory."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="session")
+def fmu_dir(tmp_path_factory):
+    """All FMUs of fobiped_fmu.fmi.table, built by ``build_fmus.py --dest`` (the CLI itself).
+
+    Built in a subprocess so that the test process imports none of the FMU script modules (a
+    pythonfmu FMU imports its script by module name at instantiation)."""
+    dest = tmp_path_factory.mktemp("fmus")
+    proc = subprocess.run([sys.executable, str(REPO / "build_fmus.py"), "--dest", str(dest)],
+                          capture_output=True, text=True, cwd=REPO, timeout=300)
+    if proc.returncode != 0:
+        pytest.fail(f"build_fmus.py failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
+    return dest
