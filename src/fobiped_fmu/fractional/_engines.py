@@ -7,8 +7,10 @@ against the kernel:
 * Caputo, L1 scheme (order 2 - a for smooth data):
       D^a x(t_n) = 1/Gamma(1-a) int_{t0}^{t_n} (t_n - s)^-a x~'(s) ds
                  = sum_k d_k [(b_k + h_k)^(1-a) - b_k^(1-a)] / Gamma(2-a),
-  d_k = (x_k - x_{k-1}) / h_k, b_k = t_n - t_k. Only slopes enter, so x(t_0) is subtracted
-  implicitly (the Caputo "subtract the initial value" of EQUATIONS.md §2).
+  d_k = (x_k - x_{k-1}) / h_k, b_k = t_n - t_k. Only differences of samples enter, so x(t_0) is
+  subtracted implicitly (the Caputo "subtract the initial value" of EQUATIONS.md §2). Note that a
+  very short step amplifies noise on the samples by ~h^-a / Gamma(2-a): that is the operator, not
+  the scheme.
 * Riemann-Liouville integral, product trapezoid (order 2):
       D^-a x(t_n) = 1/Gamma(a) int_{t0}^{t_n} (t_n - s)^(a-1) x~(s) ds = sum_k A_k x_{k-1} + B_k x_k.
 
@@ -39,6 +41,7 @@ the cache, so a restored state reproduces the outputs bit for bit.
 from __future__ import annotations
 
 import math
+import numbers
 
 import numpy as np
 from scipy.special import gamma
@@ -49,7 +52,9 @@ from ._weights import g0, g1, g2, pdiff, rl_interval_weights
 
 _F64 = np.dtype(np.float64)
 _INF = math.inf
+_isfinite = math.isfinite
 _TABLE_MIN = 1024
+_TINY = 1e-200
 _CHUNK = 8192  # elements per BLAS call in the full-memory sums (see _dot)
 
 
@@ -73,6 +78,20 @@ def _dot(w: np.ndarray, M: np.ndarray) -> np.ndarray:
     for i in range(step, n, step):
         out += w[i : i + step].dot(M[i : i + step])
     return out
+
+
+def _flushed(a: np.ndarray) -> np.ndarray:
+    """Set coefficients below 1e-200 to 0 (in place) so that dead modes never produce subnormal
+    numbers: subnormal arithmetic can be ~100 times slower, and such a mode contributes nothing."""
+    a[a < _TINY] = 0.0
+    return a
+
+
+def _coerce_h(h) -> float:
+    """float(h) for a real number (not bool); InputError otherwise."""
+    if isinstance(h, (bool, np.bool_)) or not isinstance(h, numbers.Real):
+        raise _bad_h(h)
+    return float(h)
 
 
 def _suffix_gaps(hs: list[float]) -> list[float]:
@@ -133,7 +152,6 @@ class _Engine:
         self.alpha = alpha
         self.channels = channels
         self._shape = (channels,)
-        self._zeros = np.zeros(channels)
         self.reset()
 
     # -- inputs ----------------------------------------------------------------------------
@@ -151,23 +169,21 @@ class _Engine:
 
     def _nonfinite(self, x: np.ndarray):
         bad = [f"x[{i}] = {v!r}" for i, v in enumerate(x.tolist()) if not math.isfinite(v)]
-        raise InputError(f"non-finite sample: {', '.join(bad)}")
+        if bad:  # (else: finite values so large that x.x overflowed)
+            raise InputError(f"non-finite sample: {', '.join(bad)}")
 
     def _check(self, x, h):
-        """Validated private copy of the sample and float(h); raises InputError naming the culprit."""
+        """Validated sample (float array (channels,), possibly the caller's: copy before keeping it)
+        and float(h); raises InputError naming the culprit. The SOE hot paths inline this."""
         if type(x) is not np.ndarray or x.dtype is not _F64 or x.shape != self._shape:
             x = self._coerce(x)
-        else:
-            x = x.copy()
-        if self._zeros.dot(x) != 0.0:  # 0 * inf = 0 * nan = nan: fast finiteness test
+        if not _isfinite(x.dot(x)):  # nan/inf iff a value is non-finite (or |x| > 1e154)
             self._nonfinite(x)
-        try:
-            ok = 0.0 < h < _INF
-        except TypeError:
-            ok = False
-        if not ok or isinstance(h, bool):
+        if type(h) is not float:
+            h = _coerce_h(h)
+        if not 0.0 < h < _INF:
             raise _bad_h(h)
-        return x, float(h)
+        return x, h
 
     # -- common protocol -------------------------------------------------------------------
     def reset(self) -> None:
@@ -223,6 +239,7 @@ class _BackwardDiff(_Engine):
 
     def step(self, x, h):
         x, h = self._check(x, h)
+        x = x.copy()
         if self._n == 0:
             self._x, self._n = x, 1
             return self._zeros_out()
@@ -260,6 +277,7 @@ class _Trapezoid(_Engine):
 
     def step(self, x, h):
         x, h = self._check(x, h)
+        x = x.copy()
         if self._n == 0:
             self._x, self._n = x, 1
             return self._zeros_out()
@@ -489,17 +507,33 @@ class _SOEBase(_Engine):
     def _reset(self):
         K = self._K
         self._A = np.zeros((K + self._AUX, self.channels))
-        self._U = self._A[:K]  # modes (view)
+        self._make_views()
         self._wh: list[float] = []  # window step sizes, oldest first
         self._fast_h = 0.0  # = the window's only step size if it is one interval >= DELTA
         self._reset_window()
 
+    _VIEWS = ("_U",)
+
+    def _make_views(self):
+        self._U = self._A[: self._K]  # modes (view)
+
+    # copy/pickle: views of _A must be rebuilt on the copy, not copied as separate arrays
+    def __getstate__(self):
+        d = self.__dict__.copy()
+        for name in self._VIEWS:
+            d.pop(name, None)
+        return d
+
+    def __setstate__(self, d):
+        self.__dict__.update(d)
+        self._make_views()
+
     def _decay_col(self, h: float) -> np.ndarray:
-        return np.exp(-(self._s * h))[:, None]
+        return _flushed(np.exp(-(self._s * h)))[:, None]
 
     def _merge_coef(self, b: float, hk: float, g) -> np.ndarray:
-        """exp(-s b) * hk * g(s hk), shape (K, 1)."""
-        return (np.exp(-(self._s * b)) * (hk * g(self._s * hk)))[:, None]
+        """exp(-s b) * hk * g(s hk), shape (K, 1) (RL; the Caputo engine drops the hk)."""
+        return _flushed(np.exp(-(self._s * b)) * (hk * g(self._s * hk)))[:, None]
 
     def _after_general(self, wh_rem: list[float]):
         self._wh = wh_rem
@@ -520,7 +554,12 @@ class _SOEBase(_Engine):
 
 
 class _CaputoSOE(_SOEBase):
-    """L1 scheme, history in K exponential modes. Row K of _A: slope of the newest window interval."""
+    """L1 scheme, history in K exponential modes.
+
+    The window keeps the *differences* dx_k = x_k - x_{k-1} (slope times h_k), so the hot path has
+    no division: the mode gain of an interval is exp(-s b) g0(s h_k) dx_k and its exact window
+    weight pdiff(b_k, h_k, 1-a) / (Gamma(2-a) h_k). Row K of _A: dx of the newest window interval.
+    """
 
     kind, engine = "caputo", "l1_soe"
     _AUX = 1
@@ -530,45 +569,55 @@ class _CaputoSOE(_SOEBase):
         self._c = 1.0 / gamma(2.0 - alpha)
         super().__init__(alpha, channels, alpha, 1.0 / gamma(1.0 - alpha))
 
-    def _reset_window(self):
+    _VIEWS = ("_U", "_drow", "_d")
+
+    def _make_views(self):
         K = self._K
-        self._drow = self._A[K : K + 1]  # (1, ch) view: newest slope
+        self._U = self._A[:K]
+        self._drow = self._A[K : K + 1]  # (1, ch) view: dx of the newest window interval
         self._d = self._A[K]  # (ch,) view of the same row
-        self._wd: list[np.ndarray] = []  # slopes of the older window intervals
+
+    def _reset_window(self):
+        self._wd: list[np.ndarray] = []  # dx of the older window intervals, oldest first
         self._x = None
 
     def _cache(self, h: float):
         z = self._s * h
-        e = np.exp(-z)
+        e = _flushed(np.exp(-z))
         self._fE = np.ascontiguousarray(np.broadcast_to(e[:, None], (self._K, self.channels)))
-        self._fM = (e * (h * g0(z)))[:, None]
-        self._fw = np.concatenate((self._w, [h**self._p * self._c]))
+        self._fM = _flushed(e * g0(z))[:, None]
+        self._fw = np.concatenate((self._w, pdiff(np.zeros(1), h, self._p) * self._c / h))
         self._ch = h
 
     def step(self, x, h):
-        x, h = self._check(x, h)
+        # inlined _check (hot path)
+        if type(x) is not np.ndarray or x.dtype is not _F64 or x.shape != self._shape:
+            x = self._coerce(x)
+        if not _isfinite(x.dot(x)):
+            self._nonfinite(x)
+        if type(h) is not float:
+            h = _coerce_h(h)
+        if not 0.0 < h < _INF:
+            raise _bad_h(h)
         if h == self._fast_h:  # window = one interval of this length: cached coefficients
             if h != self._ch:
                 self._cache(h)
             U = self._U
             U *= self._fE
             U += self._fM.dot(self._drow)  # the window interval joins the history
-            d = self._d
-            np.subtract(x, self._x, out=d)
-            d /= h
-            self._x = x
+            np.subtract(x, self._x, out=self._d)
+            self._x = x.copy()
             self._n += 1
             self._t += h
             return self._fw.dot(self._A)
-        return self._general(x, h)
+        return self._general(x.copy(), h)
 
     def _general(self, x, h):
         if self._n == 0:
             self._x, self._n = x, 1
             return self._zeros_out()
-        d = (x - self._x) / h
         wh = self._wh + [h]
-        wd = self._wd + ([self._d.copy()] if self._wh else []) + [d]
+        wd = self._wd + ([self._d.copy()] if self._wh else []) + [x - self._x]
         b = _suffix_gaps(wh)
         m = len(wh)
         U = self._U * (self._fE[:, :1] if h == self._ch else self._decay_col(h))
@@ -576,7 +625,8 @@ class _CaputoSOE(_SOEBase):
         while j < m - 1 and b[j] >= DELTA:
             U += self._merge_coef(b[j], wh[j], g0) * wd[j]
             j += 1
-        cw = pdiff(np.array(b[j:]), np.array(wh[j:]), self._p) * self._c
+        hw = np.array(wh[j:])
+        cw = pdiff(np.array(b[j:]), hw, self._p) * self._c / hw
         y = self._w.dot(U) + cw.dot(np.array(wd[j:]))
         self._U[:] = U
         self._d[:] = wd[-1]
@@ -586,6 +636,10 @@ class _CaputoSOE(_SOEBase):
         self._n += 1
         self._t += h
         return y
+
+    def _merge_coef(self, b: float, hk: float, g) -> np.ndarray:
+        """exp(-s b) * g0(s hk) (times dx_k = hk * slope), shape (K, 1)."""
+        return _flushed(np.exp(-(self._s * b)) * g(self._s * hk))[:, None]
 
     def _snapshot(self):
         return (self._n, self._t, self._A.copy(), list(self._wh), list(self._wd), self._x, self._fast_h)
@@ -597,13 +651,13 @@ class _CaputoSOE(_SOEBase):
     def _state(self):
         st = self._modes_state()
         st["x_last"] = self._x.tolist()
-        st["window_slopes"] = [v.tolist() for v in self._wd] + ([self._d.tolist()] if self._wh else [])
+        st["window_dx"] = [v.tolist() for v in self._wd] + ([self._d.tolist()] if self._wh else [])
         return st
 
     def _load(self, state, n):
         wh = self._load_modes(state)
         self._x = np.array(_as_float_list("x_last", state.get("x_last"), self.channels))
-        wd = _as_matrix("window_slopes", state.get("window_slopes"), self.channels, len(wh))
+        wd = _as_matrix("window_dx", state.get("window_dx"), self.channels, len(wh))
         if (n == 1) != (len(wh) == 0):
             raise StateError(f"state['window_h'] has {len(wh)} entries, which does not fit n = {n}")
         if len(wh):
@@ -632,40 +686,54 @@ class _RLSOE(_SOEBase):
         self._ga = gamma(alpha)
         super().__init__(alpha, channels, 1.0 - alpha, 1.0 / self._ga)
 
+    _VIEWS = ("_U", "_aux")
+
+    def _make_views(self):
+        self._U = self._A[: self._K]
+        self._aux = self._A[self._K :]  # (2, ch) view of the aux rows
+
     def _reset_window(self):
         self._po = self._K  # row of the older end value x_{n-1}
+        self._swap = 2 * self._K + 1  # po -> the other aux row
         self._wx: list[np.ndarray] = []  # samples of the window older than the last two
 
     def _cache(self, h: float):
         K = self._K
         z = self._s * h
-        e = np.exp(-z)
+        e = _flushed(np.exp(-z))
         self._fE = np.ascontiguousarray(np.broadcast_to(e[:, None], (K, self.channels)))
-        ma, mb = e * (h * g1(z)), e * (h * g2(z))
+        ma, mb = _flushed(e * (h * g1(z))), _flushed(e * (h * g2(z)))
         a, b = rl_interval_weights(np.zeros(1), h, self.alpha)
         a, b = a[0] / self._ga, b[0] / self._ga
-        # variant 0: older end value in row K; variant 1: in row K + 1
-        self._fM = (np.stack((ma, mb), axis=1), np.stack((mb, ma), axis=1))
-        self._fw = (np.concatenate((self._w, [a, b])), np.concatenate((self._w, [b, a])))
+        # keyed by the row of the older end value: K -> (older, newer) order, K + 1 -> swapped
+        self._fM = {K: np.stack((ma, mb), axis=1), K + 1: np.stack((mb, ma), axis=1)}
+        self._fw = {K: np.concatenate((self._w, [a, b])), K + 1: np.concatenate((self._w, [b, a]))}
         self._ch = h
 
     def step(self, x, h):
-        x, h = self._check(x, h)
+        # inlined _check (hot path); x is copied into _A, never kept
+        if type(x) is not np.ndarray or x.dtype is not _F64 or x.shape != self._shape:
+            x = self._coerce(x)
+        if not _isfinite(x.dot(x)):
+            self._nonfinite(x)
+        if type(h) is not float:
+            h = _coerce_h(h)
+        if not 0.0 < h < _INF:
+            raise _bad_h(h)
         if h == self._fast_h:
             if h != self._ch:
                 self._cache(h)
-            K = self._K
             A = self._A
             po = self._po
             U = self._U
             U *= self._fE
-            U += self._fM[po - K].dot(A[K:])  # the window interval joins the history
+            U += self._fM[po].dot(self._aux)  # the window interval joins the history
             A[po] = x  # the older end value is no longer needed: the new sample takes its row
-            po = 2 * K + 1 - po  # the previous newer value is now the older one
+            po = self._swap - po  # the previous newer value is now the older one
             self._po = po
             self._n += 1
             self._t += h
-            return self._fw[po - K].dot(A)
+            return self._fw[po].dot(A)
         return self._general(x, h)
 
     def _nodes(self) -> list[np.ndarray]:

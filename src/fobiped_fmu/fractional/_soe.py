@@ -17,7 +17,9 @@ mode sum).
 
 Validity range: u in [DELTA, TMAX] = [1e-5 s, 1e5 s]. The operators never evaluate the SOE below
 DELTA: intervals closer than DELTA to the evaluation time are integrated exactly against the
-singular kernel. Beyond TMAX the relative error grows slowly (the smallest nodes are ~1/TMAX).
+singular kernel. Beyond TMAX the error grows (the smallest nodes are ~1/TMAX): measured on linear
+data (exact for both schemes), the relative error of D^a t and D^-a 1 is ~1e-11 up to 1e5 s and
+1e-10 .. 4e-7 (depending on alpha) at 1e6 s.
 
 Term counts for TOL = 2e-10 (K = len(nodes)): 73-80 for 0.1 <= beta < 1, up to ~90 for
 beta -> 0 (see ``soe_info``). The validity interval spans ten decades, which is what costs more

@@ -20,7 +20,8 @@ Methods (EQUATIONS.md §7):
 * ``"soe"``: the same schemes with the history kernel replaced, on [1e-5 s, 1e5 s], by a sum of
   ~75 exponentials of relative error <= 2e-10; the recent interval(s) (at least the newest one,
   and all of them within 1e-5 s of now) are integrated exactly against the singular kernel.
-  Constant cost and memory per step; agrees with "full" to ~1e-10 relative.
+  Constant cost and memory per step; agrees with "full" to ~1e-11 relative (at most 1.5e-9
+  absolute on the 20 s test signals, whose values reach ~300).
 * alpha = 1 is exact for both methods: the backward difference (x_n - x_{n-1}) / h_n for the
   derivative, the trapezoid rule for the integral.
 
@@ -184,7 +185,7 @@ def _batch(cls, x, h, alpha, method):
         raise InputError(f"x: expected shape (N,) or (N, channels) with N >= 1, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         idx = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
-        raise InputError(f"non-finite sample: x[{', '.join(map(str, idx))}] = {arr[idx]!r}")
+        raise InputError(f"non-finite sample: x[{', '.join(map(str, idx))}] = {float(arr[idx])!r}")
     N = arr.shape[0]
     x2 = arr.reshape(N, -1)
     try:
@@ -201,7 +202,7 @@ def _batch(cls, x, h, alpha, method):
             raise InputError(f"h: expected a scalar or {N - 1} step sizes (len(x) - 1), got shape {harr.shape}")
         bad = np.nonzero(~(np.isfinite(harr) & (harr > 0.0)))[0]
         if bad.size:
-            raise InputError(f"h[{int(bad[0])}] = {harr[bad[0]]!r} must be a finite number > 0")
+            raise InputError(f"h[{int(bad[0])}] = {float(harr[bad[0]])!r} must be a finite number > 0")
         steps = [1.0] + harr.tolist()  # the first sample's h is unused
     op = cls(a, x2.shape[1], m)
     out = np.empty_like(x2)
