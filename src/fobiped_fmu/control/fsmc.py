@@ -31,14 +31,23 @@ computes e_v(t_k), commits it to its memory and returns τ_k, held over the step
   responds to τ within the same sample, so differencing the measured q̇_u closes a one-sample loop
   τ_k -> τ_(k+1) of gain S M[:,u] (M⁻¹B)[u,:] (about -6 on RABBIT: it diverges). Instead p_r is
   differenced with q̇_u held at its previous sample and the term S M[:,u] q̈_u is added implicitly
-  with the nominal q̈_u = (M⁻¹(Bτ - ∇_qH))_u:
-      (B_a - S M[:,u] (M⁻¹B)[u,:]) τ = rhs - S M[:,u] (M⁻¹∇_qH)_u
+  with the nominal q̈_u = (M⁻¹(Bτ - ∇_qH - Ṁq̇))_u (q̈ = M⁻¹(ṗ - Ṁq̇), Ṁq̇ = Σ_k ∂M/∂q_k q̇_k q̇):
+      (B_a - S M[:,u] (M⁻¹B)[u,:]) τ = rhs - S M[:,u] (M⁻¹(∇_qH + Ṁq̇))_u
   (docs/rabbit_gait.md). With every coordinate controlled (two-link walker) nothing changes.
+  The first version used (M⁻¹ṗ)_u for q̈_u, i.e. dropped -(M⁻¹Ṁq̇)_u: on the RABBIT gait that left
+  an unmodelled term S M[:,u](M⁻¹Ṁq̇)_u of RMS 1.3 / 0.01 / 0.7 / 0.01 N m (peak 5.5 N m, channel 1)
+  in the sliding dynamics, which the fractional estimator then reported as disturbance
+  (docs/rabbit_results.md).
 
 Impacts (§5), applied when ``impact_count`` changes, before the new sample: "keep" (memory stays
 with the joint role), "relabel" (every history, the integrator state and e_v(t0) are permuted with
 the robot's ``channel_perm``), "reset" (everything restarts: s starts again from 0 and the new
 sample becomes e_v(t0)).
+
+Diagnostics: with ``record_terms = True`` (an attribute, off by default, no effect on τ) each step
+leaves in ``terms`` the torque contribution of every term of the law (B_a⁻¹ or the implicit matrix
+applied to S∇_qH, -D^(1-σ)f, Sṗ_r, -K_s3 s, -K_s4 sig(s)^μ, -d̂ and the uncontrolled-acceleration
+term); they sum to τ. ``scripts/rabbit_report.py --breakdown`` uses it on a replay.
 """
 
 from __future__ import annotations
@@ -153,6 +162,8 @@ class Fsmc:
         self._sigma = float(params.sigma)
         self._gamma1s = math.gamma(1.0 + self._sigma)
         out = ("q", "p", "qdot_r", "d_hat")
+        self.record_terms = False   # diagnostics: self.terms = each term of the law mapped to torque
+        self.terms: dict = {}
         self.feedthrough = {"tau": out, "s": ("q", "p", "qdot_r"), "e_v": ("q", "p", "qdot_r"),
                             "V_s": ("q", "p", "qdot_r")}
         self.reset()
@@ -204,6 +215,13 @@ class Fsmc:
             self._f0 = None
             self._t_seg = None
             self._h_prev = None
+
+    def _record_terms(self, Ainv, S_grad, mDf, Spdot_r, s, sig_s, d_hat, implicit) -> None:
+        P, K = self.params, self._K
+        terms = {"S_gradH": S_grad, "-D(1-s)f": mDf, "S_pdot_r": Spdot_r, "-Ks3 s": -self._mul(K["Ks3"], s),
+                 "-Ks4 sig(s)": -self._mul(K["Ks4"], sig_s), "-d_hat": -d_hat if P.use_estimate else 0.0 * d_hat,
+                 "implicit_u": implicit}
+        self.terms = {k: Ainv @ v for k, v in terms.items()}
 
     @staticmethod
     def _mul(gain, x):
@@ -275,12 +293,20 @@ class Fsmc:
             rhs = rhs - d_hat
         if self._all_controlled or not differenced:
             tau = self._Ba_inv @ rhs
+            if self.record_terms:
+                self._record_terms(self._Ba_inv, S_grad, -Df, Spdot_r, s, sig(s, P.mu), d_hat, np.zeros(m))
         else:
             # implicit uncontrolled acceleration: S M[:,u] q̈_u, q̈_u = (M⁻¹(B tau - grad H))_u
+            # q̈ = M⁻¹(ṗ - Ṁ q̇) (ṗ = Bτ - ∇_qH nominal): the velocity term Ṁ q̇ = Σ_k ∂M/∂q_k q̇_k q̇
             SMu = self._S @ Mq[:, u]
-            Minv_u = np.linalg.solve(Mq, np.column_stack([self._B, grad]))[u]
+            qd = np.linalg.solve(Mq, p)
+            Mdot_qd = np.einsum("kij,k,j->i", model.dM(q), qd, qd)
+            Minv_u = np.linalg.solve(Mq, np.column_stack([self._B, grad + Mdot_qd]))[u]
             A = self._S @ self._B - SMu @ Minv_u[:, :m]
             tau = np.linalg.solve(A, rhs - SMu @ Minv_u[:, m])
+            if self.record_terms:
+                self._record_terms(np.linalg.inv(A), S_grad, -Df, Spdot_r, s, sig(s, P.mu), d_hat,
+                                   -SMu @ Minv_u[:, m])
         self._h_prev = float(h)
         self.outputs = {"tau": tau, "s": s, "e_v": e_v, "V_s": float(np.dot(s, s)) ** P.beta}
         return self.outputs
