@@ -1,7 +1,12 @@
 """FMU AdaptiveEstimatorTwoLink: Adaptive disturbance estimator (EQUATIONS.md 4) with the nominal two-link model."""
+from fobiped_fmu.fmi.boot import ensure_fresh_package
+
+ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
 from fobiped_fmu.estimators.adaptive import AdaptiveEstimator
 from fobiped_fmu.fmi import base
 from fobiped_fmu.fmi.factories import CoreFactory
+
+base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_fmu.fmi.base
 
 
 class AdaptiveEstimatorTwoLink(base.CoreSlave):

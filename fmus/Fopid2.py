@@ -1,7 +1,12 @@
 """FMU Fopid2: FOPID outer loop (EQUATIONS.md 2) on the two-link walker's 2 joints."""
+from fobiped_fmu.fmi.boot import ensure_fresh_package
+
+ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
 from fobiped_fmu.control.fopid import Fopid
 from fobiped_fmu.fmi import base
 from fobiped_fmu.fmi.factories import CoreFactory, channels_of
+
+base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_fmu.fmi.base
 
 
 class Fopid2(base.CoreSlave):

@@ -1,7 +1,12 @@
 """FMU FractionalEstimator4: Fractional-calculus disturbance estimator (EQUATIONS.md 4), 4 channels (RABBIT)."""
+from fobiped_fmu.fmi.boot import ensure_fresh_package
+
+ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
 from fobiped_fmu.estimators.fractional import FractionalEstimator
 from fobiped_fmu.fmi import base
 from fobiped_fmu.fmi.factories import CoreFactory, channels_of
+
+base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_fmu.fmi.base
 
 
 class FractionalEstimator4(base.CoreSlave):

@@ -1,7 +1,12 @@
 """FMU FsmcRabbit: Fractional sliding-mode inner loop (EQUATIONS.md 3) with the nominal RABBIT model."""
+from fobiped_fmu.fmi.boot import ensure_fresh_package
+
+ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
 from fobiped_fmu.control.fsmc import Fsmc
 from fobiped_fmu.fmi import base
 from fobiped_fmu.fmi.factories import CoreFactory
+
+base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_fmu.fmi.base
 
 
 class FsmcRabbit(base.CoreSlave):

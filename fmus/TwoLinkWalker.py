@@ -1,6 +1,11 @@
 """FMU TwoLinkWalker: Two-link walker (compass gait) plant, HybridPlant of robots.two_link (EQUATIONS.md 1, 1a)."""
+from fobiped_fmu.fmi.boot import ensure_fresh_package
+
+ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
 from fobiped_fmu.fmi import base
 from fobiped_fmu.fmi.factories import PlantFactory
+
+base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_fmu.fmi.base
 
 
 class TwoLinkWalker(base.CoreSlave):

@@ -29,14 +29,6 @@ from fobiped_fmu.fmi.build import FMU_OPTIONS, build_fmu, stale_fmus, validate
 from fobiped_fmu.fmi.table import FMU_NAMES, FMUS, fmu_for
 
 REPO = Path(__file__).resolve().parents[1]
-# Known open problem (measured): hosting the real-core FMUs in this process through fmpy can crash
-# the interpreter (segfault in the garbage collector or while a second instance reads its core's
-# parameter dataclass; a second instance of the same FMU can fail to instantiate). Until that is
-# fixed these tests are skipped unless FOBIPED_FMU_INPROCESS=1, so that a crash does not take the
-# whole test session down. The model-description, toy-FMU and build tests always run.
-inprocess = pytest.mark.skipif(os.environ.get("FOBIPED_FMU_INPROCESS") != "1",
-                               reason="real-core FMUs in-process crash the host (open problem); "
-                                      "set FOBIPED_FMU_INPROCESS=1 to run")
 DISCARD, ERROR, FATAL = 2, 3, 4
 TWO_PERM, RABBIT_PERM = (1, 0), (1, 0, 3, 2)
 
@@ -152,8 +144,9 @@ class Host:
     def get(self, name: str):
         v = self.var[name]
         ref = [v.valueReference]
-        return {"Real": self.fmu.getReal, "Integer": self.fmu.getInteger,
+        value = {"Real": self.fmu.getReal, "Integer": self.fmu.getInteger,
                 "Boolean": self.fmu.getBoolean, "String": self.fmu.getString}[v.type](ref)[0]
+        return bool(value) if v.type == "Boolean" else value
 
     def init(self, params=None, t0: float = 0.0):
         self.fmu.setupExperiment(startTime=t0)
@@ -272,7 +265,6 @@ def _run_pair(hosts_and_cores, grid, seed0=0):
             assert got == ref, (type(core).__name__, k, t, {n: (got[n], ref[n]) for n in ref if got[n] != ref[n]})
 
 
-@inprocess
 def test_all_twelve_in_one_process_equal_their_cores(fmu_dir, unzipped):
     """Two instances of every FMU (24 in one process), interleaved, uneven steps, each one equal
     to its own core on its own inputs; the second instance gets a non-default parameter set."""
@@ -294,7 +286,6 @@ def test_all_twelve_in_one_process_equal_their_cores(fmu_dir, unzipped):
         host.close()
 
 
-@inprocess
 @pytest.mark.parametrize("name", FMU_NAMES)
 def test_fmu_state_roundtrip_bit_exact(fmu_dir, unzipped, name):
     host = Host(fmu_dir / f"{name}.fmu", "a", unzipped[name])
@@ -334,7 +325,6 @@ def _errors(host):
     return [m for s, _, m in host.logs if s == ERROR]
 
 
-@inprocess
 def test_nonfinite_input_is_rejected_and_recoverable(fmu_dir, unzipped):
     name = "Fopid2"
     host = Host(fmu_dir / f"{name}.fmu", "a", unzipped[name])
@@ -355,7 +345,6 @@ def test_nonfinite_input_is_rejected_and_recoverable(fmu_dir, unzipped):
     host.close()
 
 
-@inprocess
 @pytest.mark.parametrize("name, param, value, text", [
     ("Fopid2", "alpha", 1.5, "alpha = 1.5"),
     ("Fopid4", "Kp", -1.0, "Kp"),
@@ -385,7 +374,6 @@ def test_invalid_parameter_fails_initialisation_and_host_survives(fmu_dir, unzip
     good.close()
 
 
-@inprocess
 def test_fixed_parameter_cannot_change_after_init_tunable_can(fmu_dir, unzipped):
     name = "Fopid2"
     host = Host(fmu_dir / f"{name}.fmu", "a", unzipped[name])
@@ -406,7 +394,6 @@ def test_fixed_parameter_cannot_change_after_init_tunable_can(fmu_dir, unzipped)
     host.close()
 
 
-@inprocess
 def test_fallen_robot_sets_fallen_and_logs_why(fmu_dir, unzipped):
     host = Host(fmu_dir / "TwoLinkWalker.fmu", "w", unzipped["TwoLinkWalker"])
     host.init()
@@ -425,7 +412,6 @@ def test_fallen_robot_sets_fallen_and_logs_why(fmu_dir, unzipped):
     host.close()
 
 
-@inprocess
 def test_fmu_runs_from_its_bundle_without_sympy(fmu_dir, tmp_path):
     """In a fresh Python where sympy cannot be imported, the FMUs holding a robot model run and
     import fobiped_fmu from their own resources (not from this checkout)."""

@@ -6,6 +6,11 @@ direct feedthrough declared: y is the value sampled at the previous step).
 """
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
+import ctypes
+
+# pythonfmu 0.7.0's binary steals one reference to this module's globals at every
+# instantiation (see fobiped_fmu.fmi.base.pin_script_globals); give it back.
+ctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))
 
 
 class MasterTestFaulty(Fmi2Slave):

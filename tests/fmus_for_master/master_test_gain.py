@@ -6,6 +6,11 @@ counted (n_impacts_seen output = impact_count sampled at t, also direct). acc is
 outside the registered variables, saved in the FMU state.
 """
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
+import ctypes
+
+# pythonfmu 0.7.0's binary steals one reference to this module's globals at every
+# instantiation (see fobiped_fmu.fmi.base.pin_script_globals); give it back.
+ctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))
 
 
 def _declare(root, deps, units):

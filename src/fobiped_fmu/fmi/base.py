@@ -41,6 +41,7 @@ returning False). Hence:
 
 from __future__ import annotations
 
+import ctypes
 import dataclasses
 import json
 import math
@@ -171,12 +172,50 @@ def param_spec(field: dataclasses.Field, value: Any, unit: str = "", description
     return None
 
 
-# Every FMU class ever defined, kept alive for the life of the process. Measured with pythonfmu
-# 0.7.0: the FMU script is re-executed at each instantiation and pythonfmu's binary releases one
-# reference too many to the slave class, so without this strong reference a class still in use by
-# an earlier instance is freed (the next instance sees a half-dead class, the garbage collector
-# crashes on the dangling type). Append-only; holds classes, never instance state.
-_LIVE_CLASSES: list[type] = []
+def pin_script_globals(script_globals: dict) -> None:
+    """Compensate a reference-count bug of pythonfmu 0.7.0's binary; call once at the top of every
+    FMU script with ``globals()``.
+
+    At each instantiation the binary (``findClass`` in PySlaveInstance.cpp) re-executes the FMU
+    script with the module's ``__dict__`` as globals, obtained with ``PyModule_GetDict`` (a
+    *borrowed* reference), and then calls ``Py_DECREF`` on it. Every instantiation therefore
+    steals one reference from the script module's globals dict; once it reaches zero the dict is
+    freed while the module still uses it, and the host crashes later (seen here: a segfault in the
+    garbage collector after the first instance, "class attribute 'factory' is not set" on the
+    second). The script's top-level code runs exactly once per instantiation (plus once at the
+    first import), so adding one reference each time it runs restores the balance exactly.
+    """
+    ctypes.pythonapi.Py_IncRef(ctypes.py_object(script_globals))
+
+
+def _balance_fatal(slave) -> None:
+    """Compensate pythonfmu 0.7.0's second refcount bug; call just before an exception leaves
+    any method the binary calls.
+
+    On a Python exception the binary's ``handle_py_exception`` runs ``cleanPyObject()``, which
+    releases its references to the slave class, the instance and the log queue *without clearing
+    the pointers*; ``fmi2FreeInstance`` later releases them again. Without one extra reference on
+    each, a host that sees an fmi2Fatal (an invalid parameter at initialisation, say) and then frees
+    the instance drives the class's refcount negative and crashes in a later garbage collection.
+    """
+    for obj in (type(slave), slave, slave.log_queue):
+        ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
+
+
+def _guarded(name: str):
+    """A CoreSlave method ``name`` that calls Fmi2Slave's and balances the books on an exception."""
+    base_method = getattr(Fmi2Slave, name)
+
+    def method(self, *args):
+        try:
+            return base_method(self, *args)
+        except BaseException:
+            _balance_fatal(self)
+            raise
+
+    method.__name__ = name
+    method.__doc__ = f"Fmi2Slave.{name}, made safe for pythonfmu 0.7.0 (see _balance_fatal)."
+    return method
 
 
 def _same(a: dict, b: dict) -> bool:
@@ -195,9 +234,15 @@ class CoreSlave(Fmi2Slave):
     license = "MIT"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=1e-3)
 
-    def __init_subclass__(cls, **kwargs):
-        super().__init_subclass__(**kwargs)
-        _LIVE_CLASSES.append(cls)
+    # the variable accessors the binary calls: parameter setters may raise (fixed parameter changed)
+    set_real = _guarded("set_real")
+    set_integer = _guarded("set_integer")
+    set_boolean = _guarded("set_boolean")
+    set_string = _guarded("set_string")
+    get_real = _guarded("get_real")
+    get_integer = _guarded("get_integer")
+    get_boolean = _guarded("get_boolean")
+    get_string = _guarded("get_string")
 
     # -- construction (cheap: one default core, no I/O) -------------------------------------------
     def __init__(self, **kwargs):
@@ -396,6 +441,7 @@ class CoreSlave(Fmi2Slave):
             self._failed = None
         except Exception as exc:
             self._fail("exit_initialization_mode", exc)
+            _balance_fatal(self)
             raise
 
     def do_step(self, current_time: float, step_size: float) -> bool:
@@ -466,4 +512,5 @@ class CoreSlave(Fmi2Slave):
                 self._core.set_state(json.loads(json.dumps(state["core"])))
         except Exception as exc:
             self._fail("set_fmu_state", exc)
+            _balance_fatal(self)
             raise
