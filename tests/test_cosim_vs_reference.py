@@ -154,8 +154,6 @@ def test_event_sync_rollback_restores_every_fmu_exactly(fmu_dir, tmp_path):
     assert "rollback exact" in stdout
 
 
-@pytest.mark.xfail(strict=True, reason="HybridPlant applies an impact only when the guard ends <= 0; "
-                   "a step ending on t* can end at guard = +3e-17 m (reported, plant.py)")
 def test_plant_applies_the_impact_when_a_step_ends_on_the_guard():
     """Event-sync needs: stepping the plant from t_k to the located t* applies the impact."""
     sc = load_scenario(SCENARIO, {"time.stop": 2.1})
@@ -182,4 +180,6 @@ def test_plant_applies_the_impact_when_a_step_ends_on_the_guard():
             missed.append((t_star, plant.outputs["guard"]))
         plant.set_state(state)
     assert len(k_imp) == 2
-    assert missed == []     # measured: the impact at t* = 1.99998692 s is missed (guard 2.8e-17 m)
+    # before plant.GUARD_TOL the impact at t* = 1.99998692 s was missed (the step ended at guard
+    # +2.8e-17 m); now every step that ends on t* applies it
+    assert missed == []

@@ -40,6 +40,13 @@ from .core import Port, check_step, check_vector, require_positive, to_jsonable
 from .errors import InputError, ParameterError, StateError
 from .robots import RobotModel
 
+
+#: Guard height (m) below which a swing foot coming down counts as touching the ground. A master
+#: that steps exactly to an impact instant it was told (event-synchronised co-simulation) ends the
+#: step with the guard a few 1e-17 m above zero; 1e-12 m is 1e-11 s of foot travel at 0.1 m/s,
+#: far inside the 1e-9 s event-time requirement.
+GUARD_TOL = 1e-12
+
 # Default initial states per robot (data, not code): two-link just after an impact of the paper's
 # gait (q1 = 12.5 deg, q2 = -27.5 deg); RABBIT standing on a straight stance leg, swing foot lifted
 # behind.
@@ -269,11 +276,14 @@ class HybridPlant:
             self._fall(x, "non-finite state")
             return x, g_old
         g_new = self.guard(x_new)
-        if g_old > 0.0 and g_new <= 0.0:
+        tol = GUARD_TOL
+        if g_old > tol and g_new <= tol:
             def g_of(s):
                 return self.guard(self._rk4(x, s, f))
 
-            s = dt if g_new == 0.0 else brentq(g_of, 0.0, dt, xtol=1e-13, maxiter=200)
+            # a substep that ends on the guard (within GUARD_TOL) has its event at its end: a
+            # master stepping exactly to a reported impact instant must see the impact applied
+            s = dt if g_new >= 0.0 else brentq(g_of, 0.0, dt, xtol=1e-13, maxiter=200)
             x_ev = self._rk4(x, s, f)
             if self.is_impact(x_ev):
                 t_ev = ta + s
