@@ -1,0 +1,7 @@
+"""``python -m fobiped_fmu ...`` is the ``fobiped`` command line."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())
