@@ -260,6 +260,28 @@ class HybridPlant:
         res = self.model.impact(q, qdot)
         return np.concatenate([res.q_plus, res.p_plus]), res
 
+    # ---- for an external integrator (FMI Model Exchange: fobiped_fmu.fmi3) ------------------------
+    def set_continuous_state(self, x) -> bool:
+        """Take x = (q, p) from an external integrator: the fall check of a substep end, then the
+        outputs. Returns ``fallen``; a fallen plant keeps its last state and ignores x."""
+        x = np.array(x, dtype=float)
+        if x.shape != (2 * self.model.n,):
+            raise StateError(f"continuous state has shape {x.shape}, expected ({2 * self.model.n},)")
+        if not self._fallen and not self._check_fall(x):
+            self._x = x
+        self._update_outputs()
+        return self._fallen
+
+    def apply_impact(self, t: float) -> np.ndarray:
+        """Jump at time t from the current state (an event located by an external integrator):
+        reset_map and the bookkeeping of step() (impact_count, last_impact_time, stance_leg, foot,
+        impulses, friction flag), then the fall check; returns x+. The caller tests is_impact."""
+        x_plus = self._apply_impact(self._x, float(t))
+        if not self._check_fall(x_plus):
+            self._x = x_plus
+        self._update_outputs()
+        return self._x.copy()
+
     # ---- integration ---------------------------------------------------------------------------
     def _rk4(self, x: np.ndarray, dt: float, f: np.ndarray) -> np.ndarray:
         k1 = self.dynamics(x, f)
