@@ -1,0 +1,162 @@
+"""Build the FMI 3.0 Model Exchange plants (pythonfmu3) from fmus/<name>.py and validate them.
+
+    build_me_fmus(dest=None, names=None, only_stale=False, echo=None) -> list[BuildReport]
+    build_me_fmu(name, dest=None) -> Path          validate_me(path) -> list[str]
+    stale_me_fmus(dest=None, names=None) -> list[str]
+
+Like fobiped_fmu.fmi.build (same BuildReport, BuildError, stamp file): each FMU bundles
+src/fobiped_fmu in its resources, plus pythonfmu3 (the builder adds it) and the pure-Python modules
+of pythonfmu 0.7.0 (the wrapper reuses fobiped_fmu.fmi's parameter tables, whose module imports
+pythonfmu), so it runs in a host Python with numpy and scipy only. The stamp hashes the script,
+the bundled package and both pythonfmu versions.
+
+Validation: fmpy's validate_fmu, and the model description must declare Model Exchange with
+FMU-state handling, 2n continuous states and the two event indicators.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import tempfile
+import time
+from pathlib import Path
+from typing import Iterable
+
+from ..fmi.build import PACKAGE_DIR, SCRIPTS_DIR, STAMP, BuildError, BuildReport, _bundled_files, _stamp_of
+from . import ME_FMU_NAMES, ME_FMUS
+
+#: options every Model Exchange plant declares (and validate_me checks)
+ME_OPTIONS = {
+    "canGetAndSetFMUState": True,
+    "canSerializeFMUState": True,
+    "canBeInstantiatedOnlyOncePerProcess": False,
+    "needsCompletedIntegratorStep": False,
+}
+N_EVENT_INDICATORS = 2
+
+
+def _names(names: Iterable[str] | None) -> list[str]:
+    names = list(names) if names else list(ME_FMU_NAMES)
+    unknown = [n for n in names if n not in ME_FMUS]
+    if unknown:
+        raise BuildError(f"unknown Model Exchange FMU name(s) {unknown}; known: {list(ME_FMU_NAMES)}")
+    return names
+
+
+def source_hash(name: str, scripts_dir: Path | None = None) -> str:
+    import pythonfmu
+    import pythonfmu3
+
+    script = Path(scripts_dir or SCRIPTS_DIR) / f"{name}.py"
+    h = hashlib.sha256()
+    h.update(f"pythonfmu3 {pythonfmu3.__version__}\npythonfmu {pythonfmu.__version__}\n".encode())
+    h.update(script.read_bytes())
+    for p in _bundled_files():
+        h.update(p.relative_to(PACKAGE_DIR).as_posix().encode() + b"\0")
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def stale_me_fmus(dest: Path | str | None = None, names: Iterable[str] | None = None,
+                  scripts_dir: Path | None = None) -> list[str]:
+    dest = Path(dest or SCRIPTS_DIR)
+    out = []
+    for name in _names(names):
+        stamp = _stamp_of(dest / f"{name}.fmu")
+        if stamp is None or stamp.get("source_hash") != source_hash(name, scripts_dir):
+            out.append(name)
+    return out
+
+
+def validate_me(path: Path | str) -> list[str]:
+    """fmpy's validation plus the Model Exchange capabilities; returns the problems found."""
+    from fmpy import read_model_description
+    from fmpy.validation import validate_fmu
+
+    problems = list(validate_fmu(str(path)))
+    if problems:
+        return problems
+    md = read_model_description(str(path))
+    me = md.modelExchange
+    if not md.fmiVersion.startswith("3.") or me is None:
+        return [f"not an FMI 3.0 Model Exchange FMU (fmiVersion {md.fmiVersion})"]
+    for option, value in ME_OPTIONS.items():
+        attr = option.replace("FMUState", "FMUstate")  # fmpy's spelling
+        if bool(getattr(me, attr)) != value:
+            problems.append(f"ModelExchange {option} is {getattr(me, attr)!r}, expected {value!r}")
+    n = sum(1 for v in md.modelVariables if v.causality == "input" and v.name.startswith("d_ext["))
+    if md.numberOfContinuousStates != 2 * n:
+        problems.append(f"{md.numberOfContinuousStates} continuous states, expected {2 * n}")
+    if md.numberOfEventIndicators != N_EVENT_INDICATORS:
+        problems.append(f"{md.numberOfEventIndicators} event indicators, expected {N_EVENT_INDICATORS}")
+    return problems
+
+
+def _pythonfmu_sources(tmp: Path) -> Path:
+    """A folder ``pythonfmu`` with pythonfmu's pure-Python modules (no binaries, no tests)."""
+    import pythonfmu
+
+    src = Path(pythonfmu.__file__).parent
+    dst = tmp / "pythonfmu"
+    dst.mkdir()
+    for f in src.glob("*.py"):
+        shutil.copy2(f, dst)
+    return dst
+
+
+def build_me_fmu(name: str, dest: Path | str | None = None, scripts_dir: Path | None = None) -> Path:
+    """Build one Model Exchange FMU from ``scripts_dir/<name>.py`` into ``dest``; returns the path."""
+    from pythonfmu3.builder import FmuBuilder
+
+    _names([name])
+    scripts_dir = Path(scripts_dir or SCRIPTS_DIR)
+    dest = Path(dest or SCRIPTS_DIR)
+    script = scripts_dir / f"{name}.py"
+    if not script.is_file():
+        raise BuildError(f"{name}: no FMU script {script.name} in {scripts_dir}")
+    with tempfile.TemporaryDirectory(prefix="fobiped_me_") as tmp:
+        tmp = Path(tmp)
+        stamp = tmp / STAMP
+        stamp.write_text(json.dumps({"name": name, "source_hash": source_hash(name, scripts_dir)}))
+        try:
+            return Path(FmuBuilder.build_FMU(script, dest=dest,
+                                             project_files=[PACKAGE_DIR, stamp, _pythonfmu_sources(tmp)],
+                                             **ME_OPTIONS))
+        except Exception as exc:
+            raise BuildError(f"build failed: {type(exc).__name__}: {exc}") from exc
+
+
+def build_me_fmus(dest: Path | str | None = None, names: Iterable[str] | None = None, *,
+                  only_stale: bool = False, scripts_dir: Path | None = None,
+                  check: bool = True, echo=None) -> list[BuildReport]:
+    """Build (all or the named) Model Exchange plants into ``dest`` (default fmus/), validate each.
+
+    Same options and report as fobiped_fmu.fmi.build.build_fmus.
+    """
+    dest = Path(dest or SCRIPTS_DIR)
+    names = _names(names)
+    todo = set(stale_me_fmus(dest, names, scripts_dir)) if only_stale else set(names)
+    reports = []
+    for name in names:
+        path = dest / f"{name}.fmu"
+        if name not in todo:
+            reports.append(BuildReport(name, path, 0.0, validate_me(path), built=False))
+        else:
+            t0 = time.perf_counter()
+            try:
+                path = build_me_fmu(name, dest, scripts_dir)
+                seconds = time.perf_counter() - t0
+                problems = validate_me(path)
+            except BuildError as exc:
+                seconds, problems = time.perf_counter() - t0, [str(exc)]
+            reports.append(BuildReport(name, path, seconds, problems))
+        if echo is not None:
+            r = reports[-1]
+            state = f"built in {r.seconds:.2f} s" if r.built else "up to date"
+            echo(f"{r.name:26s} {state}; " + ("valid" if not r.problems else "PROBLEMS: " + "; ".join(r.problems)))
+    bad = [r for r in reports if r.problems]
+    if check and bad:
+        raise BuildError("invalid FMU(s):\n" + "\n".join(f"  {r.name}: {p}" for r in bad for p in r.problems))
+    return reports
