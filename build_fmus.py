@@ -17,17 +17,26 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / "src"))  # run from a c
 
 from fobiped_fmu.fmi.build import BuildError, build_fmus  # noqa: E402
 from fobiped_fmu.fmi.table import FMU_NAMES  # noqa: E402
+from fobiped_fmu.fmi3 import ME_FMU_NAMES  # noqa: E402  (FMI 3.0 Model Exchange plants, pythonfmu3)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("names", nargs="*", metavar="NAME", help=f"FMUs to build (default all: {', '.join(FMU_NAMES)})")
+    ap.add_argument("names", nargs="*", metavar="NAME",
+                    help=f"FMUs to build (default all: {', '.join(FMU_NAMES + ME_FMU_NAMES)})")
     ap.add_argument("--dest", default=None, help="destination directory (default fmus/)")
     ap.add_argument("--stale", action="store_true", help="only rebuild FMUs that are missing or out of date")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     try:
-        reports = build_fmus(args.dest, args.names or None, only_stale=args.stale, echo=print)
+        cs_names = [n for n in args.names if n not in ME_FMU_NAMES]
+        me_names = [n for n in args.names if n in ME_FMU_NAMES]
+        reports = []
+        if cs_names or not args.names:
+            reports += build_fmus(args.dest, cs_names or None, only_stale=args.stale, echo=print)
+        if me_names or not args.names:
+            from fobiped_fmu.fmi3.build import build_me_fmus
+            reports += build_me_fmus(args.dest, me_names or None, only_stale=args.stale, echo=print)
     except BuildError as exc:
         print(f"build_fmus.py: {exc}", file=sys.stderr)
         return 1
