@@ -29,6 +29,10 @@ FMUS: tuple[FmuEntry, ...] = (
     FmuEntry("FractionalEstimator4", "fractional_estimator", "rabbit"),
     FmuEntry("AdaptiveEstimatorTwoLink", "adaptive_estimator", "two_link"),
     FmuEntry("AdaptiveEstimatorRabbit", "adaptive_estimator", "rabbit"),
+    # other-tool support (fobiped_fmu.ssp): disturbance sources and a drop-in integer-order PID
+    FmuEntry("Disturbance2", "disturbance", "two_link"),
+    FmuEntry("Disturbance5", "disturbance", "rabbit"),
+    FmuEntry("Pid2", "pid", "two_link"),
 )
 
 FMU_NAMES: tuple[str, ...] = tuple(e.name for e in FMUS)

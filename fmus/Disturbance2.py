@@ -1,0 +1,14 @@
+"""FMU Disturbance2: the scenario's external disturbance d_ext(t) as a source, on the two-link walker's 2 coordinates."""
+from fobiped_fmu.fmi.boot import ensure_fresh_package
+
+ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
+from fobiped_fmu.fmi import base
+from fobiped_fmu.signals import fmu_factory
+
+base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_fmu.fmi.base
+
+
+class Disturbance2(base.CoreSlave):
+    """External disturbance d_ext(t) (piecewise sinusoids, fobiped_fmu.signals) on the two-link walker's 2 coordinates."""
+
+    factory = fmu_factory(joints=2)

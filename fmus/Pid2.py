@@ -1,0 +1,15 @@
+"""FMU Pid2: integer-order PID outer loop with the FOPID's ports, on the two-link walker's 2 joints."""
+from fobiped_fmu.fmi.boot import ensure_fresh_package
+
+ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
+from fobiped_fmu.control.pid import Pid
+from fobiped_fmu.fmi import base
+from fobiped_fmu.fmi.factories import CoreFactory, channels_of
+
+base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_fmu.fmi.base
+
+
+class Pid2(base.CoreSlave):
+    """Integer-order PID outer loop (drop-in for Fopid2) on the two-link walker's 2 joints."""
+
+    factory = CoreFactory(Pid, tunable=("Kp", "Kd", "Ki"), **channels_of("two_link"))

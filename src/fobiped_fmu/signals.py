@@ -1,0 +1,229 @@
+"""Signal sources as blocks: the scenario's external disturbance d_ext(t) as a core (and an FMU).
+
+Our master feeds the plant's ``d_ext[j]`` as :class:`~fobiped_fmu.cosim.ExternalInput` functions
+(``systems.JointDisturbance``). A system exported to another tool (``fobiped_fmu.ssp``) has no
+inputs on its boundary, so the same signal comes from a small FMU instead: ``Disturbance2``
+(two-link, n = 2) and ``Disturbance5`` (RABBIT, n = 5), both on the core below.
+
+    d[j](t) = sum over the terms k of joint j of  Disturbance(j, kind, amplitude, omega, t_start, t_end).value(t)
+
+evaluated with :meth:`fobiped_fmu.scenario.Disturbance.value` in term order from 0.0 - the very code
+and floating-point operations of ``Scenario.d_ext`` (the reference loop) and of
+``systems.JointDisturbance`` (the master's external inputs), hence bit-identical values.
+
+Parameters (FMI names; matrices are ``name[j,k]``, joint j = 1..n, term k = 1..terms):
+
+    amplitude[j,k]  (N.m)  omega[j,k] (rad/s)  t_start[j,k], t_end[j,k] (s)
+    kind[j,k]       Integer: 0 = const (amplitude), 1 = cos (amplitude cos(omega t)), 2 = sin
+    t0              (s) start time of the experiment = origin of the time grid (default 0)
+    grid_step       (s) the master's communication step h (0 = no grid, see below)
+
+A term is active on [t_start, t_end); unused terms keep amplitude 0 and an empty window
+(t_start = t_end = 0). ``terms`` (default :data:`MAX_TERMS` = 4 per joint) is fixed by the FMU.
+An infinite t_end (the scenario's default) is written as the largest double (1.8e308 s), because
+FMI/SSP hosts parse "inf" inconsistently.
+
+Discrete time: a source with no input (no direct feedthrough). Its output at each communication
+point t_k is d(t_k): before the first step ``outputs`` holds d(t0); ``step(t_k, h)`` returns
+d(t_{k+1}). Like an integrating block, so every master - Jacobi or Gauss-Seidel, ours, libcosim's
+or ecos's - hands the plant d(t_k) over the step [t_k, t_k + h), exactly as the master's external
+input does: the source adds no delay.
+
+The time grid: with ``grid_step`` > 0, t_{k+1} is evaluated as t0 + i grid_step, i = round((t_k + h
+- t0) / grid_step) (when that is within 1e-6 grid_step of t_k + h; otherwise t_k + h is used as
+is) - the master's own t_k = t0 + k h, bit for bit. Needed because hosts differ in the last bits:
+libcosim counts time in nanoseconds and passes h = t_{k+1} - t_k in double, so t_k + h can fall
+an ulp short of a window edge (measured: 1.9999999999997797 instead of 2.0 with t0 + i h, the
+window [2, 4) then opened one step late). ``grid_step`` = 0 (default) evaluates at t_k + h.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+
+from .core import Port, check_step, to_jsonable
+from .errors import ParameterError, ScenarioError, StateError
+
+MAX_TERMS = 4
+KIND_CODES = {"const": 0, "cos": 1, "sin": 2}
+KIND_NAMES = {v: k for k, v in KIND_CODES.items()}
+T_END_INF = float(np.finfo(float).max)  # stands for t_end = inf in FMI/SSP files
+_MATRICES = ("amplitude", "omega", "kind", "t_start", "t_end")
+
+
+@dataclass(frozen=True)
+class DisturbanceParams:
+    """Parameters of the disturbance source (matrices are joints x terms, row j = joint j + 1).
+
+    amplitude: amplitude of each term (N.m).
+    omega: angular frequency of each term (rad/s).
+    kind: waveform code of each term: 0 const, 1 cos, 2 sin.
+    t_start: start of each term's window (s).
+    t_end: end of each term's window, excluded (s).
+    t0: start time of the experiment, origin of the time grid t0 + k h (s).
+    grid_step: communication step h of the grid t0 + k h, 0 = evaluate at t_k + h as given (s).
+    joints: number n of plant coordinates (fixed by the FMU).
+    terms: number of terms per joint (fixed by the FMU).
+    """
+
+    amplitude: Any = None
+    omega: Any = None
+    kind: Any = None
+    t_start: Any = None
+    t_end: Any = None
+    t0: float = 0.0
+    grid_step: float = 0.0
+    joints: int = 2
+    terms: int = MAX_TERMS
+
+    def __post_init__(self):
+        n, k = self.joints, self.terms
+        for name, value in (("joints", n), ("terms", k)):
+            if not (isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= 1):
+                raise ParameterError(f"{name} = {value!r} must be an integer >= 1")
+        if not math.isfinite(float(self.t0)):
+            raise ParameterError(f"t0 = {self.t0!r} is not a finite number")
+        if not (math.isfinite(float(self.grid_step)) and float(self.grid_step) >= 0.0):
+            raise ParameterError(f"grid_step = {self.grid_step!r} must be a finite number >= 0")
+        for name in _MATRICES:
+            value = getattr(self, name)
+            if value is None:
+                value = np.zeros((n, k))
+            arr = np.asarray(value, dtype=float)
+            if arr.shape != (n, k):
+                raise ParameterError(f"{name}: shape {arr.shape}, expected ({n}, {k}) (joints x terms)")
+            bad = [f"{name}[{i + 1},{j + 1}] = {arr[i, j]!r}" for i in range(n) for j in range(k)
+                   if not math.isfinite(arr[i, j]) and not (name == "t_end" and arr[i, j] == math.inf)]
+            if bad:
+                raise ParameterError(f"non-finite parameter: {', '.join(bad)}")
+            if name == "kind":
+                codes = {int(c) for c in arr.ravel()}
+                if any(c != v for c, v in zip(arr.ravel(), np.rint(arr).ravel())) or not codes <= set(KIND_NAMES):
+                    raise ParameterError(f"kind = {arr.tolist()!r}: codes must be 0 (const), 1 (cos), 2 (sin)")
+                frozen = tuple(tuple(int(v) for v in row) for row in arr)
+            else:
+                frozen = tuple(tuple(float(v) for v in row) for row in arr)
+            object.__setattr__(self, name, frozen)
+
+
+class DisturbanceSource:
+    """The scenario's disturbances as a source block: no input; output d (joints) in N.m."""
+
+    def __init__(self, params: DisturbanceParams | None = None, **overrides):
+        from .scenario import Disturbance
+
+        if params is None:
+            params = DisturbanceParams(**overrides)
+        elif overrides:
+            params = DisturbanceParams(**{**{f.name: getattr(params, f.name) for f in fields(params)}, **overrides})
+        self.params = p = params
+        self.n = p.joints
+        # one scenario.Disturbance per term: the same value() as the scenario and the master use
+        self._terms = [[Disturbance(joint=j + 1, kind=KIND_NAMES[p.kind[j][k]], amplitude=p.amplitude[j][k],
+                                    omega=p.omega[j][k], t_start=p.t_start[j][k], t_end=p.t_end[j][k])
+                        for k in range(p.terms)] for j in range(p.joints)]
+        self.feedthrough: dict[str, tuple[str, ...]] = {"d": ()}
+        self.reset()
+
+    def input_ports(self) -> list[Port]:
+        return []
+
+    def output_ports(self) -> list[Port]:
+        return [Port("d", self.n, "Real", "N.m", "external disturbance d_ext(t_k) for the plant (piecewise sinusoid)")]
+
+    def value(self, t: float) -> np.ndarray:
+        """d(t) (joints,): per joint, the sum of its terms' Disturbance.value(t) from 0.0."""
+        out = np.zeros(self.n)
+        for j, terms in enumerate(self._terms):
+            v = 0.0
+            for d in terms:
+                v += d.value(t)
+            out[j] = v
+        return out
+
+    def grid_time(self, t: float, h: float) -> float:
+        """t + h put on the grid t0 + i grid_step (see the module docstring)."""
+        t_next = t + h
+        g = self.params.grid_step
+        if g == 0.0:
+            return t_next
+        t0 = self.params.t0
+        tg = t0 + round((t_next - t0) / g) * g
+        return tg if abs(tg - t_next) <= 1e-6 * g else t_next
+
+    def reset(self) -> None:
+        self.outputs = {"d": self.value(self.params.t0)}
+
+    def step(self, t: float, h: float, inputs: dict | None = None) -> dict:
+        check_step(t, h)
+        self.outputs = {"d": self.value(self.grid_time(t, h))}
+        return self.outputs
+
+    def get_state(self) -> dict:
+        return to_jsonable({"block": "disturbance", "outputs": {"d": self.outputs["d"]}})
+
+    def set_state(self, state: dict) -> None:
+        if state.get("block") != "disturbance":
+            raise StateError(f"state of block {state.get('block')!r} given to a disturbance source")
+        d = np.array(state["outputs"]["d"], dtype=float)
+        if d.shape != (self.n,):
+            raise StateError(f"disturbance state has {d.shape} outputs, expected ({self.n},)")
+        self.outputs = {"d": d}
+
+
+def disturbance_parameters(disturbances, joints: int, terms: int = MAX_TERMS, t0: float = 0.0,
+                           grid_step: float = 0.0) -> dict[str, Any]:
+    """FMI parameter values ({"amplitude[1,1]": 25.0, ..., "t0": t0, "grid_step": h}) of a source that reproduces
+    the scenario's ``disturbances`` (scenario.Disturbance, file order kept per joint).
+
+    ScenarioError when a joint has more than ``terms`` terms or a joint is out of range.
+    Infinite t_end is written as :data:`T_END_INF`. Unused terms are left at their defaults.
+    """
+    per_joint: dict[int, list] = {j: [] for j in range(1, joints + 1)}
+    for d in disturbances:
+        if d.joint not in per_joint:
+            raise ScenarioError(f"disturbance on joint {d.joint}: the plant has joints 1..{joints}")
+        per_joint[d.joint].append(d)
+    out: dict[str, Any] = {}
+    for j, ds in per_joint.items():
+        if len(ds) > terms:
+            raise ScenarioError(f"joint {j} has {len(ds)} disturbance terms; the source FMU holds at most {terms}")
+        for k, d in enumerate(ds, start=1):
+            if d.kind not in KIND_CODES:
+                raise ScenarioError(f"disturbance kind {d.kind!r} is not one of {tuple(KIND_CODES)}")
+            out[f"amplitude[{j},{k}]"] = float(d.amplitude)
+            out[f"omega[{j},{k}]"] = float(d.omega)
+            out[f"kind[{j},{k}]"] = KIND_CODES[d.kind]
+            out[f"t_start[{j},{k}]"] = float(d.t_start)
+            out[f"t_end[{j},{k}]"] = T_END_INF if d.t_end == math.inf else float(d.t_end)
+    out["t0"] = float(t0)
+    out["grid_step"] = float(grid_step)
+    return out
+
+
+def fmu_factory(joints: int, terms: int = MAX_TERMS):
+    """The FMU scripts' factory (imports the FMI layer, hence pythonfmu, only when called): the
+    source with fixed ``joints``/``terms``, and ``kind[j,k]`` exposed as Integer parameters."""
+    import dataclasses
+
+    from .fmi.factories import CoreFactory
+
+    class DisturbanceFactory(CoreFactory):
+        def parameters(self, core):
+            return [dataclasses.replace(s, kind="Integer") if s.name == "kind" else s
+                    for s in super().parameters(core)]
+
+        def build(self, overrides):
+            if "kind" in overrides:  # FMI Integer matrix -> ints
+                overrides = {**overrides, "kind": tuple(tuple(int(v) for v in row) for row in overrides["kind"])}
+            return super().build(overrides)
+
+    return DisturbanceFactory(DisturbanceSource, joints=joints, terms=terms)
+
+
+__all__ = ["DisturbanceSource", "DisturbanceParams", "disturbance_parameters", "fmu_factory",
+           "MAX_TERMS", "KIND_CODES", "T_END_INF"]
