@@ -45,6 +45,7 @@ import ctypes
 import dataclasses
 import json
 import math
+import pickle
 import re
 from typing import Any, ClassVar
 
@@ -218,8 +219,85 @@ def _guarded(name: str):
     return method
 
 
+def _fast_getter(kind: str):
+    """get_real/get_integer/get_boolean/get_string: one list of the stored values.
+
+    The values live in ``self._v`` (index = value reference), already of the variable's type, so
+    a request for variables of that type is one list comprehension; anything else (a value
+    reference of another type or unknown) goes through Fmi2Slave's accessor, which raises as before.
+    """
+    slow = _guarded(f"get_{kind.lower()}")
+
+    def method(self, vrs):
+        if self._vrs_of_kind[kind].issuperset(vrs):
+            v = self._v
+            return [v[i] for i in vrs]
+        return slow(self, vrs)
+
+    method.__name__ = f"get_{kind.lower()}"
+    method.__doc__ = f"Fmi2Slave.get_{kind.lower()} on the flat value list (see _fast_getter)."
+    return method
+
+
+def _fast_setter(kind: str):
+    """set_real/...: inputs of that type are stored directly (cast as before); parameters, outputs
+    and wrong types go through the variables' setters (Fmi2Slave's accessor, guarded)."""
+    slow = _guarded(f"set_{kind.lower()}")
+    cast = _CAST[kind]
+
+    def method(self, vrs, values):
+        if self._input_vrs_of_kind[kind].issuperset(vrs):
+            v = self._v
+            for i, x in zip(vrs, values):
+                v[i] = cast(x)
+            return None
+        return slow(self, vrs, values)
+
+    method.__name__ = f"set_{kind.lower()}"
+    method.__doc__ = f"Fmi2Slave.set_{kind.lower()} on the flat value list (see _fast_setter)."
+    return method
+
+
 def _same(a: dict, b: dict) -> bool:
     return to_jsonable(a) == to_jsonable(b)
+
+
+_F64 = np.dtype(np.float64)
+_BOOL = np.dtype(np.bool_)
+_PY_TYPE = {"Real": float, "Integer": int, "Boolean": bool}
+
+
+class _Snapshot:
+    """An FMU state in memory (what ``_get_fmu_state`` hands the binary): cheap to take.
+
+    ``values`` is a tuple copy of the flat value list (immutable scalars), ``core`` the core's
+    ``get_state()`` pickled (a deep, alias-free copy of plain data: pickle keeps floats bit-exact),
+    ``names`` the instance's shared tuple of variable names. ``CoreSlave._fmu_state_to_bytes``
+    turns it into the JSON document (format STATE_FORMAT) only when the host serialises it.
+    """
+
+    __slots__ = ("model", "names", "values", "initialized", "fallen_logged", "core_overrides", "core")
+
+    def __init__(self, model, names, values, initialized, fallen_logged, core_overrides, core):
+        self.model = model
+        self.names = names
+        self.values = values
+        self.initialized = initialized
+        self.fallen_logged = fallen_logged
+        self.core_overrides = core_overrides
+        self.core = core
+
+    def to_document(self) -> dict:
+        """The serialised form: plain JSON types only."""
+        return {
+            "format": STATE_FORMAT,
+            "model": self.model,
+            "values": dict(zip(self.names, self.values)),
+            "initialized": self.initialized,
+            "fallen_logged": self.fallen_logged,
+            "core_overrides": to_jsonable(self.core_overrides),
+            "core": None if self.core is None else to_jsonable(pickle.loads(self.core)),
+        }
 
 
 class CoreSlave(Fmi2Slave):
@@ -227,6 +305,10 @@ class CoreSlave(Fmi2Slave):
 
     Subclasses set ``factory`` (a :class:`fobiped_fmu.fmi.factories.CoreFactory`) and a docstring
     (its first line is the FMU's description). The subclass name is the model identifier.
+
+    Hot path: every variable's value sits in one flat list ``_v`` indexed by value reference (the
+    pythonfmu variables' getters read it); ``get_*``/``set_*`` work on it directly, and each port
+    is a precomputed slice of it (``_in_plan``/``_out_plan``), so a step builds no names.
     """
 
     factory: ClassVar[Any] = None
@@ -235,14 +317,14 @@ class CoreSlave(Fmi2Slave):
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=1e-3)
 
     # the variable accessors the binary calls: parameter setters may raise (fixed parameter changed)
-    set_real = _guarded("set_real")
-    set_integer = _guarded("set_integer")
-    set_boolean = _guarded("set_boolean")
+    set_real = _fast_setter("Real")
+    set_integer = _fast_setter("Integer")
+    set_boolean = _fast_setter("Boolean")
     set_string = _guarded("set_string")
-    get_real = _guarded("get_real")
-    get_integer = _guarded("get_integer")
-    get_boolean = _guarded("get_boolean")
-    get_string = _guarded("get_string")
+    get_real = _fast_getter("Real")
+    get_integer = _fast_getter("Integer")
+    get_boolean = _fast_getter("Boolean")
+    get_string = _fast_getter("String")
 
     # -- construction (cheap: one default core, no I/O) -------------------------------------------
     def __init__(self, **kwargs):
@@ -259,7 +341,11 @@ class CoreSlave(Fmi2Slave):
         self._inputs: list[Port] = list(self._core.input_ports())
         self._outputs: list[Port] = list(self._core.output_ports())
         self._params: list[ParamSpec] = list(self.factory.parameters(self._core))
-        self._values: dict[str, Any] = {}
+        self._v: list = []  # value of every variable, index = value reference (mutated in place only)
+        self._vr: dict[str, int] = {}  # variable name -> value reference
+        self._casts: list = []  # type of each variable (float, int, bool, str), by value reference
+        self._vrs_of_kind: dict[str, set[int]] = {k: set() for k in _KIND_CLASS}
+        self._input_vrs_of_kind: dict[str, set[int]] = {k: set() for k in _KIND_CLASS}
         self._initialized = False
         self._params_dirty = False
         self._fallen_logged = False
@@ -267,16 +353,35 @@ class CoreSlave(Fmi2Slave):
         self._start_time = 0.0
         self._units: set[str] = set()
         self._register_all()
+        self._names = tuple(self._vr)  # by value reference (registration order)
+        v_of = self._vr
+        # per port: (name, first vr, end vr, size, kind, port)
+        self._in_plan = [(p.name, v_of[p.element_names()[0]], v_of[p.element_names()[-1]] + 1, p.size,
+                          p.kind == "Real", p.kind) for p in self._inputs]
+        self._out_plan = [(p.name, v_of[p.element_names()[0]], v_of[p.element_names()[-1]] + 1, p.size,
+                           _PY_TYPE[p.kind], p) for p in self._outputs]
+        self._param_vrs = [(s, [v_of[n] for n in s.element_names()], s.flat_default()) for s in self._params]
+        self._fallen_vr = v_of.get("fallen")
 
     def _register(self, kind: str, name: str, start: Any, causality, variability, initial,
-                  unit: str = "", description: str = "", setter=None):
-        self._values[name] = _CAST[kind](start)
-        getter = (lambda n=name: self._values[n])
+                  unit: str = "", description: str = "", setter=None, is_input: bool = False):
+        vr = len(self._v)
+        self._v.append(_CAST[kind](start))
+        self._casts.append(_CAST[kind])
+        v = self._v
+        getter = (lambda i=vr: v[i])
         if setter is None:
-            setter = (lambda v, n=name, c=_CAST[kind]: self._values.__setitem__(n, c(v)))
+            setter = (lambda x, i=vr, c=_CAST[kind]: v.__setitem__(i, c(x)))
         var = _KIND_CLASS[kind](name, causality=causality, variability=variability, initial=initial,
                                 description=description or None, getter=getter, setter=setter)
         self.register_variable(var, nested=False)
+        if var.value_reference != vr:  # the flat list is indexed by value reference
+            raise StateError(f"{type(self).__name__}: variable {name!r} got value reference "
+                             f"{var.value_reference}, expected {vr}")
+        self._vr[name] = vr
+        self._vrs_of_kind[kind].add(vr)
+        if is_input:
+            self._input_vrs_of_kind[kind].add(vr)
         if unit and kind == "Real":
             self._units.add(unit)
             var._fobiped_unit = unit
@@ -294,7 +399,7 @@ class CoreSlave(Fmi2Slave):
             for n in port.element_names():
                 unique(n)
                 self._register(port.kind, n, port.start, Fmi2Causality.input, var, None,
-                               port.unit, port.description)
+                               port.unit, port.description, is_input=True)
         out = self._core.outputs
         for port in self._outputs:
             var = Fmi2Variability.continuous if port.kind == "Real" else Fmi2Variability.discrete
@@ -310,19 +415,20 @@ class CoreSlave(Fmi2Slave):
                 unique(n)
                 self._register(spec.kind, n, v, Fmi2Causality.parameter, var, Fmi2Initial.exact,
                                spec.unit, spec.description,
-                               setter=self._param_setter(spec, n))
+                               setter=self._param_setter(spec, n, len(self._v)))
 
-    def _param_setter(self, spec: ParamSpec, name: str):
+    def _param_setter(self, spec: ParamSpec, name: str, vr: int):
         cast = _CAST[spec.kind]
+        values = self._v
 
         def setter(value):
             if self._initialized and not spec.tunable:
-                if cast(value) == self._values[name]:
+                if cast(value) == values[vr]:
                     return
                 msg = f"parameter {name} = {value!r} cannot be changed after initialisation (fixed)"
                 self.log(msg, Fmi2Status.error)
                 raise ParameterError(msg)
-            self._values[name] = cast(value)
+            values[vr] = cast(value)
             if self._initialized:
                 self._params_dirty = True
 
@@ -378,35 +484,61 @@ class CoreSlave(Fmi2Slave):
         return [cast(v) for v in arr.tolist()]
 
     def _write_outputs(self, out: dict):
-        for port in self._outputs:
-            if port.name not in out:
-                raise StateError(f"core returned no value for output {port.name!r}")
-            for n, v in zip(port.element_names(), self._port_values(port, out[port.name])):
-                self._values[n] = v
+        """Core outputs -> the flat value list (each port a precomputed slice)."""
+        v = self._v
+        for name, a, b, size, pytype, port in self._out_plan:
+            try:
+                val = out[name]
+            except KeyError:
+                raise StateError(f"core returned no value for output {name!r}") from None
+            if size:
+                if (type(val) is np.ndarray and val.shape == (size,)
+                        and (val.dtype is _F64 if pytype is float else
+                             (val.dtype is _BOOL if pytype is bool else val.dtype.kind in "iu"))):
+                    v[a:b] = val.tolist()  # Python floats/ints/bools of the port's kind
+                else:
+                    v[a:b] = self._port_values(port, val)  # checks the size
+            elif type(val) is pytype:
+                v[a] = val
+            else:
+                v[a] = self._port_values(port, val)[0]
 
     def _read_inputs(self) -> dict:
+        """The flat value list -> the core's input dict (vectors as fresh numpy arrays)."""
+        v = self._v
         inputs = {}
-        for port in self._inputs:
-            names = port.element_names()
-            vals = [self._values[n] for n in names]
-            if port.kind == "Real":
-                bad = [f"{n} = {v!r}" for n, v in zip(names, vals) if not math.isfinite(v)]
-                if bad:
-                    raise InputError(f"non-finite input: {', '.join(bad)}")
-                inputs[port.name] = np.array(vals, dtype=float) if port.size else vals[0]
+        for name, a, b, size, real, kind in self._in_plan:
+            if size:
+                vals = v[a:b]
+                if real:
+                    if not math.isfinite(sum(vals)):  # nan/inf (or an overflow: checked below)
+                        self._check_finite(a, vals)
+                    inputs[name] = np.array(vals, dtype=float)
+                else:
+                    inputs[name] = np.array(vals)
             else:
-                inputs[port.name] = np.array(vals) if port.size else vals[0]
+                x = v[a]
+                if real and not math.isfinite(x):
+                    self._check_finite(a, [x])
+                inputs[name] = x
         return inputs
+
+    def _check_finite(self, first_vr: int, vals: list):
+        bad = [f"{self._names[first_vr + i]} = {x!r}" for i, x in enumerate(vals) if not math.isfinite(x)]
+        if bad:
+            raise InputError(f"non-finite input: {', '.join(bad)}")
 
     def parameter_values(self) -> dict[str, Any]:
         """Current parameter values as ``{field: value}`` (the factory's build arguments)."""
-        return {s.arg: s.assemble([self._values[n] for n in s.element_names()]) for s in self._params}
+        v = self._v
+        return {s.arg: s.assemble([v[i] for i in vrs]) for s, vrs, _ in self._param_vrs}
 
     def _changed_parameters(self) -> dict[str, Any]:
+        v = self._v
         changed = {}
-        for s in self._params:
-            flat = [self._values[n] for n in s.element_names()]
-            if flat != s.flat_default():
+        for s, vrs, default in self._param_vrs:
+            flat = [v[i] for i in vrs]
+            if flat != default:
                 changed[s.arg] = s.assemble(flat)
         return changed
 
@@ -452,8 +584,8 @@ class CoreSlave(Fmi2Slave):
         the core runs, so the host may correct it and retry; an error inside the core marks the
         instance failed (every later step is refused) until the host restores an FMU state.
         """
-        where = f"do_step(t = {current_time!r}, h = {step_size!r})"
         if self._failed is not None:
+            where = f"do_step(t = {current_time!r}, h = {step_size!r})"
             self.log(f"{self._label()} {where}: refused, the instance failed earlier: {self._failed}",
                      Fmi2Status.error)
             return False
@@ -462,19 +594,19 @@ class CoreSlave(Fmi2Slave):
                 raise StateError("do_step called before exit_initialization_mode")
             inputs = self._read_inputs()
         except Exception as exc:  # nothing has changed: the host may retry
-            self._fail(where, exc)
+            self._fail(f"do_step(t = {current_time!r}, h = {step_size!r})", exc)
             return False
         try:
             if self._params_dirty:
                 self._build_core(carry_state=True)
                 self._params_dirty = False
-            out = self._core.step(current_time, step_size, inputs)
-            self._write_outputs(out)
+            self._write_outputs(self._core.step(current_time, step_size, inputs))
         except Exception as exc:
+            where = f"do_step(t = {current_time!r}, h = {step_size!r})"
             self._failed = f"{where}: {type(exc).__name__}: {exc}"
             self._fail(where, exc)
             return False
-        if self._values.get("fallen") and not self._fallen_logged:
+        if self._fallen_vr is not None and self._v[self._fallen_vr] and not self._fallen_logged:
             self._fallen_logged = True
             reason = getattr(self._core, "fall_reason", None) or "the plant's fallen output is true"
             self.log(f"{self._label()}: the robot has fallen by t = {current_time + step_size!r}: "
@@ -482,34 +614,61 @@ class CoreSlave(Fmi2Slave):
         return True
 
     # -- FMU state --------------------------------------------------------------------------------
-    def _get_fmu_state(self) -> dict:
-        state = {
-            "format": STATE_FORMAT,
-            "model": type(self).__name__,
-            "values": dict(self._values),
-            "initialized": self._initialized,
-            "fallen_logged": self._fallen_logged,
-            "core_overrides": to_jsonable(self._core_overrides),
-            "core": to_jsonable(self._core.get_state()) if self._initialized else None,
-        }
-        # a deep, JSON-only snapshot: later steps of the core cannot alias into it
-        return json.loads(json.dumps(state))
+    def _get_fmu_state(self) -> _Snapshot:
+        """Every variable's value and the core's complete ``get_state()``, as a :class:`_Snapshot`.
 
-    def _set_fmu_state(self, state: dict):
+        Deep and alias-free (later steps of the core cannot change it), cheap enough to take before
+        every step (event-synchronised master); JSON only when serialised.
+        """
         try:
-            if state.get("format") != STATE_FORMAT or state.get("model") != type(self).__name__:
-                raise StateError(f"FMU state of {state.get('model')!r} (format {state.get('format')!r}) "
-                                 f"does not fit {type(self).__name__}")
-            self._values.update(json.loads(json.dumps(state["values"])))
-            self._initialized = bool(state["initialized"])
-            self._fallen_logged = bool(state["fallen_logged"])
+            core = (pickle.dumps(self._core.get_state(), pickle.HIGHEST_PROTOCOL)
+                    if self._initialized else None)
+            # _core_overrides is replaced, never mutated: a reference is a snapshot
+            return _Snapshot(type(self).__name__, self._names, tuple(self._v), self._initialized,
+                             self._fallen_logged, self._core_overrides, core)
+        except Exception as exc:
+            self._fail("get_fmu_state", exc)
+            _balance_fatal(self)
+            raise
+
+    @staticmethod
+    def _fmu_state_to_bytes(state) -> bytes:
+        """The serialised state: a JSON document (format STATE_FORMAT), see :class:`_Snapshot`."""
+        doc = state.to_document() if isinstance(state, _Snapshot) else state
+        return json.dumps(doc).encode("utf-8")
+
+    @staticmethod
+    def _fmu_state_from_bytes(state: bytes) -> dict:
+        return json.loads(state.decode("utf-8"))
+
+    def _set_fmu_state(self, state):
+        try:
+            if isinstance(state, _Snapshot):  # taken in this process
+                if state.model != type(self).__name__ or state.names != self._names:
+                    raise StateError(f"FMU state of {state.model!r} does not fit {type(self).__name__}")
+                values, initialized, fallen_logged = state.values, state.initialized, state.fallen_logged
+                core_state = None if state.core is None else pickle.loads(state.core)  # fresh copy
+            else:  # a deserialised JSON document
+                if state.get("format") != STATE_FORMAT or state.get("model") != type(self).__name__:
+                    raise StateError(f"FMU state of {state.get('model')!r} (format {state.get('format')!r}) "
+                                     f"does not fit {type(self).__name__}")
+                doc = state["values"]
+                values = [x if n not in doc else c(doc[n]) for n, x, c in zip(self._names, self._v, self._casts)]
+                initialized, fallen_logged = state["initialized"], state["fallen_logged"]
+                core_state = (None if state["core"] is None
+                              else pickle.loads(pickle.dumps(state["core"], pickle.HIGHEST_PROTOCOL)))
+            if len(values) != len(self._v):
+                raise StateError(f"FMU state has {len(values)} values, expected {len(self._v)}")
+            self._v[:] = values  # in place: the variables' getters hold this list
+            self._initialized = bool(initialized)
+            self._fallen_logged = bool(fallen_logged)
             self._params_dirty = False
             self._failed = None
-            if state["core"] is not None:
+            if core_state is not None:
                 overrides = self._changed_parameters()
                 if not _same(overrides, self._core_overrides):
                     self._core, self._core_overrides = self.factory.build(overrides), overrides
-                self._core.set_state(json.loads(json.dumps(state["core"])))
+                self._core.set_state(core_state)
         except Exception as exc:
             self._fail("set_fmu_state", exc)
             _balance_fatal(self)
