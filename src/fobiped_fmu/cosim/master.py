@@ -182,8 +182,12 @@ class Master:
             if key not in unzipped:
                 unzipped[key] = extract(key, unzipdir=os.path.join(self._tmpdir, f"fmu{len(unzipped)}"))
             md = info.model_description
-            slave = FMU2Slave(guid=md.guid, unzipDirectory=unzipped[key],
-                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=comp.name)
+            # hook: a system may drive a component itself (cosim.me.MeSystem: an FMI 3.0 ME plant)
+            make_slave = getattr(system, "make_slave", None)
+            slave = make_slave(comp.name, md, unzipped[key], self.log) if make_slave is not None else None
+            if slave is None:
+                slave = FMU2Slave(guid=md.guid, unzipDirectory=unzipped[key],
+                                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName=comp.name)
             slave.instantiate(callbacks=self._callbacks, loggingOn=True)
             block = _Block(comp.name, slave, info.has_feedthrough)
             self._blocks[comp.name] = block
