@@ -9,6 +9,8 @@ the same files. Format (every section optional except where noted; units SI, ang
     experiment = "closed_loop"              # "closed_loop" (default) | "fopid_sweep"
     robot = "two_link"                      # "two_link" | "rabbit"            (closed_loop)
     estimator = "fractional"                # "none" | "fractional" | "adaptive"
+    plant_form = "cs"                       # "cs" (FMI 2.0 co-simulation plant) | "me" (FMI 3.0
+                                            # Model Exchange plant integrated by cosim.me)
 
     [time]      start = 0.0   stop = 10.0   step = 1e-3                    (s; stop > start, step > 0)
     [cosim]     algorithm = "gauss-seidel"  # "jacobi" | "gauss-seidel" | "event-sync"
@@ -57,7 +59,8 @@ EXPERIMENTS = ("closed_loop", "fopid_sweep")
 ALGORITHMS = ("jacobi", "gauss-seidel", "event-sync")
 DISTURBANCE_KINDS = ("cos", "sin", "const")
 TOP_KEYS = ("name", "description", "experiment", "robot", "estimator", "time", "cosim", "plant", "gait",
-            "fopid", "fsmc", "estimator_params", "disturbance", "metrics", "variants", "sweep")
+            "fopid", "fsmc", "estimator_params", "disturbance", "metrics", "variants", "sweep", "plant_form")
+PLANT_FORMS = ("cs", "me")  # plant FMU: FMI 2.0 co-simulation | FMI 3.0 Model Exchange (cosim.me)
 SECTIONS = ("time", "cosim", "plant", "gait", "fopid", "fsmc", "estimator_params", "metrics", "sweep")
 PLANT_OWN_KEYS = ("kappa", "q0", "qdot0", "substep", "fall_height", "min_swing_ahead", "stance_leg", "foot0")
 DERIVED_KEYS = {"fopid": ("channels", "channel_perm"), "fsmc": ("robot", "robot_params"),
@@ -179,6 +182,7 @@ class Scenario:
     sweep: dict
     raw: dict = field(repr=False)
     source: str | None = None
+    plant_form: str = "cs"
 
     # --------------------------------------------------------------- time grid (t_k = t0 + k h)
     @property
@@ -296,6 +300,7 @@ def _from_dict(d: dict, source: str | None = None) -> Scenario:
     experiment = _choice("experiment", d.get("experiment", "closed_loop"), EXPERIMENTS)
     robot = _choice("robot", d.get("robot", "two_link"), ROBOTS)
     estimator = _choice("estimator", d.get("estimator", "none"), ESTIMATORS)
+    plant_form = _choice("plant_form", d.get("plant_form", "cs"), PLANT_FORMS)
     tt = _table("time", d.get("time"))
     _check_keys("time", tt, ("start", "stop", "step"))
     start = _number("time.start", tt.get("start", 0.0))
@@ -448,7 +453,7 @@ def _from_dict(d: dict, source: str | None = None) -> Scenario:
     return Scenario(name=name, description=desc, experiment=experiment, robot=robot, estimator=estimator,
                     start=start, stop=stop, step=step, cosim=cosim, plant=plant, gait=gait, fopid=fopid,
                     fsmc=fsmc, estimator_params=est, disturbances=tuple(disturbances), metrics=metrics,
-                    variants=tuple(variants), sweep=sweep, raw=raw, source=source)
+                    variants=tuple(variants), sweep=sweep, raw=raw, source=source, plant_form=plant_form)
 
 
 def load_scenario(spec: "str | os.PathLike | dict | Scenario", overrides: dict | None = None) -> Scenario:

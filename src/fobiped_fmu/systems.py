@@ -191,6 +191,8 @@ def system_from_scenario(scenario, fmu_dir: str | Path, algorithm: str | None = 
     params = scenario_parameters(sc)
     components = [Component(inst, fmu_dir / f"{names[inst]}.fmu", params[inst])
                   for inst in INSTANCES if inst in names]
+    if sc.plant_form == "me":  # hook: the FMI 3.0 Model Exchange plant, integrated by cosim.me
+        components[0] = me_plant_component(sc, fmu_dir, params["plant"])
 
     con: list[Connection] = []
     # gait: plant signals
@@ -217,8 +219,23 @@ def system_from_scenario(scenario, fmu_dir: str | Path, algorithm: str | None = 
         con += _vec("estimator.d_hat", "fsmc.d_hat", m)
     # plant
     con += _vec("fsmc.tau", "plant.tau", m)
+    if sc.plant_form == "me":
+        from .cosim.me import MeSystem
+        return MeSystem(components, con, disturbance_inputs(sc, n), me=("plant",))
     return System(components, con, disturbance_inputs(sc, n))
 
 
-__all__ = ["system_from_scenario", "check_scenario", "scenario_parameters", "fmu_names", "disturbance_inputs",
+def me_plant_component(sc: Scenario, fmu_dir: str | Path, plant_params: dict) -> Component:
+    """The ``plant`` component as the robot's Model Exchange FMU (fobiped_fmu.fmi3.ME_FMUS).
+
+    Same parameters as the co-simulation plant except ``substep`` (RK4 substep of the CS plant;
+    the ME plant is integrated by cosim.me's solver), which is dropped.
+    """
+    from .fmi3 import me_fmu_for
+
+    params = {k: v for k, v in plant_params.items() if k != "substep"}
+    return Component("plant", Path(fmu_dir) / f"{me_fmu_for(sc.robot)}.fmu", params)
+
+
+__all__ = ["system_from_scenario", "me_plant_component", "check_scenario", "scenario_parameters", "fmu_names", "disturbance_inputs",
            "robot_layout", "RobotLayout", "JointDisturbance", "GAIT_INPUTS", "INSTANCES"]
