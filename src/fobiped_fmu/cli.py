@@ -7,6 +7,8 @@
     fobiped list                                  scenarios with a one-line description
     fobiped report [--out FILE] [--quick] [--reference]   Markdown comparison with the paper
     fobiped demo                                  fractional relaxation demo (fobiped_fmu.demo)
+    fobiped export-ssp SCENARIO OUT.ssp [--fmu-dir DIR] [--set K=V] [--swap fopid=Pid2] [--param fopid.Kd=0.2]
+                                                  SSP 1.0 package of the closed system (fobiped_fmu.ssp)
 
 Errors in what the user gave (a missing scenario, an unknown key, a value of the wrong type or out
 of range) end with exit status 2 and one line on stderr, no traceback. ``--set`` values are TOML
@@ -168,6 +170,27 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_export_ssp(args) -> int:
+    from .ssp import export_ssp
+
+    swap = {}
+    for item in args.swap:
+        if "=" not in item:
+            raise UsageError(f"--swap {item!r}: expected INSTANCE=FMU (e.g. fopid=Pid2)")
+        inst, fmu = (x.strip() for x in item.split("=", 1))
+        swap[inst] = fmu
+    params: dict = {}
+    for key, value in parse_set(args.param).items():
+        if "." not in key:
+            raise UsageError(f"--param {key!r}: expected INSTANCE.NAME=VALUE (e.g. fopid.Kd=0.2)")
+        inst, name = key.split(".", 1)
+        params.setdefault(inst, {})[name] = value
+    out = export_ssp(args.scenario, args.out, fmu_dir=args.fmu_dir, swap=swap, parameters=params,
+                     overrides=parse_set(args.set))
+    print(f"wrote {out}")
+    return 0
+
+
 def cmd_demo(args) -> int:
     from . import demo
 
@@ -214,6 +237,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reference", action="store_true", help="use the reference loop instead of the FMUs")
     p.add_argument("--fmu-dir", help="FMU folder (default fmus/ or $FOBIPED_FMU_DIR)")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("export-ssp", help="write the scenario's closed system as an SSP 1.0 package (.ssp)")
+    p.add_argument("scenario", help="scenario name, NAME:VARIANT, or a .toml path")
+    p.add_argument("out", help="the .ssp file to write")
+    p.add_argument("--fmu-dir", help="FMU folder (default fmus/ or $FOBIPED_FMU_DIR)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scenario override (repeatable)")
+    p.add_argument("--swap", action="append", default=[], metavar="INSTANCE=FMU",
+                   help="run INSTANCE on another FMU, e.g. fopid=Pid2 (repeatable)")
+    p.add_argument("--param", action="append", default=[], metavar="INSTANCE.NAME=VALUE",
+                   help="set a component parameter, e.g. fopid.Kd=0.2 (repeatable)")
+    p.set_defaults(func=cmd_export_ssp)
 
     p = sub.add_parser("demo", help="fractional relaxation demo (writes results/demo/relaxation.png)")
     p.set_defaults(func=cmd_demo)

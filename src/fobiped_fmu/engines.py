@@ -41,7 +41,7 @@ import numpy as np
 
 from .errors import FobipedError
 
-ENGINES = ("libcosim", "ecos")
+ENGINES = ("libcosim", "ecos")  # external engines; RUNNERS adds our master
 
 
 class EngineError(FobipedError, RuntimeError):
@@ -118,9 +118,23 @@ def import_ecospy():
 
 
 # ------------------------------------------------------------------------------------------- libcosim
+def _osp_step(ssp_path) -> float | None:
+    """baseStepSize of the package's osp:FixedStepAlgorithm annotation, None without one."""
+    from xml.etree import ElementTree as ET
+
+    from .ssp import NS, read_ssd
+
+    el = ET.fromstring(read_ssd(ssp_path)).find(f".//{{{NS['osp']}}}FixedStepAlgorithm")
+    return None if el is None else float(el.get("baseStepSize"))
+
+
 def run_libcosim(ssp_path: str | Path, step: float, stop: float, record: Sequence[str],
                  start: float = 0.0) -> EngineResult:
-    """Load ``ssp_path`` in libcosim (fixed-step algorithm, ``step``), run to ``stop``, record."""
+    """Load ``ssp_path`` in libcosim (fixed-step algorithm, ``step``), run to ``stop``, record.
+
+    When the package's osp:FixedStepAlgorithm annotation has this step, libcosim builds the
+    algorithm from it (with its numWorkerThreads, 1 in our exports); otherwise libcosim's default
+    fixed-step algorithm (a thread pool) with ``step``."""
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimObserver import CosimObserver
@@ -135,13 +149,18 @@ def run_libcosim(ssp_path: str | Path, step: float, stop: float, record: Sequenc
     if abs(step_ns * 1e-9 - step) > 1e-15:
         raise EngineError(f"step = {step!r} s is not a whole number of nanoseconds (libcosim's time unit)")
     t_load = time.perf_counter()
+    annotated = _osp_step(ssp_path)
     try:
-        ex = CosimExecution.from_ssp_file(str(ssp_path), step_size=step_ns)
+        if annotated is not None and int(round(annotated * 1e9)) == step_ns:
+            ex = CosimExecution.from_ssp_file(str(ssp_path))  # the package's algorithm (1 worker thread)
+        else:
+            ex = CosimExecution.from_ssp_file(str(ssp_path), step_size=step_ns)
     except AssertionError as exc:
         raise EngineError(f"libcosim could not load {ssp_path}: {exc}") from None
     slaves = {s.name.decode(): s.index for s in ex.slave_infos()}
-    observer = CosimObserver.create_time_series(buffer_size=n + 2)
-    ex.add_observer(observer)
+    observer = CosimObserver.create_time_series(buffer_size=n + 2) if record else None
+    if observer is not None:
+        ex.add_observer(observer)
     kinds = {0: ("Real", CosimVariableType.REAL), 1: ("Integer", CosimVariableType.INTEGER),
              3: ("Boolean", CosimVariableType.BOOLEAN)}
     plan = []
@@ -168,9 +187,9 @@ def run_libcosim(ssp_path: str | Path, step: float, stop: float, record: Sequenc
     for full, idx, vr, typ in plan:
         get = observer.time_series_real_samples if typ == "Real" else observer.time_series_integer_samples
         col = np.full(n + 1, np.nan)
-        # libcosimpy 0.0.6 trims as many samples as there are step numbers equal to 0, so one
-        # request for steps 0..n loses the last one: ask for 0..n-1, then for n alone
-        for first, count in ((0, n), (n, 1)):
+        # libcosimpy 0.0.6 trims as many samples off the end as there are step numbers equal to 0,
+        # so a request from step 0 loses its last sample: ask for 0..n (get 0..n-1), then n alone
+        for first, count in ((0, n + 1), (n, 1)):
             _, steps, vals = get(idx, vr, from_step=first, sample_count=count)
             col[np.asarray(steps, dtype=np.int64)] = vals
         columns[full] = col
@@ -224,12 +243,96 @@ def run_ecos(ssp_path: str | Path, step: float, stop: float, record: Sequence[st
                         {"load_s": load_s})
 
 
+# ------------------------------------------------------------------------------------------- ours
+def run_fobiped(ssp_path: str | Path, step: float, stop: float, record: Sequence[str], start: float = 0.0,
+                algorithm: str = "jacobi") -> EngineResult:
+    """Our fmpy master on the same package (read back with ssp.system_from_ssp), ``algorithm``
+    "jacobi" (what libcosim and ecos do) or "gauss-seidel"/"event-sync"; runs to ``stop`` even
+    after a fall (no stop_on), as the engines do."""
+    import tempfile
+
+    from .api import keep_libraries_loaded
+    from .cosim import Master
+    from .ssp import system_from_ssp
+
+    n, t = _grid(start, step, stop)
+    with tempfile.TemporaryDirectory(prefix="fobiped_ssp_") as tmp:
+        t_load = time.perf_counter()
+        system = system_from_ssp(ssp_path, tmp)
+        with Master(system, step=step, t0=start, algorithm=algorithm) as master:
+            keep_libraries_loaded(master)
+            load_s = time.perf_counter() - t_load
+            res = master.run(stop, record=list(record), stop_on=[])
+    cols = {name: np.asarray(res.columns[name], dtype=float) for name in record}
+    return EngineResult(f"fobiped-{algorithm}", np.asarray(res.time), cols, float(res.wall_time_s), n,
+                        {"load_s": load_s})
+
+
+RUNNERS = {"libcosim": run_libcosim, "ecos": run_ecos, "fobiped-jacobi": run_fobiped,
+           "fobiped-gauss-seidel": lambda *a, **k: run_fobiped(*a, algorithm="gauss-seidel", **k)}
+
+
 def run_engine(engine: str, ssp_path, step: float, stop: float, record: Sequence[str], **kw) -> EngineResult:
-    if engine == "libcosim":
-        return run_libcosim(ssp_path, step, stop, record, **kw)
-    if engine == "ecos":
-        return run_ecos(ssp_path, step, stop, record, **kw)
-    raise EngineError(f"engine = {engine!r} is not one of {ENGINES}")
+    """Run a package in ``engine`` (one of :data:`RUNNERS`) in this process."""
+    if engine not in RUNNERS:
+        raise EngineError(f"engine = {engine!r} is not one of {sorted(RUNNERS)}")
+    return RUNNERS[engine](ssp_path, step, stop, record, **kw)
+
+
+def run_isolated(engine: str, ssp_path, step: float, stop: float, record: Sequence[str],
+                 timeout: float = 900.0) -> EngineResult:
+    """:func:`run_engine` in a child Python process (``python -m fobiped_fmu.engines``): each engine
+    gets a fresh process, so engines, FMU library copies and the interpreter state they share never
+    meet (and a crash of an engine is an EngineError here, not the end of this process)."""
+    import subprocess
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="fobiped_engine_") as tmp:
+        out = Path(tmp) / "result.npz"
+        cmd = [sys.executable, "-m", "fobiped_fmu.engines", engine, str(ssp_path), "--step", repr(step),
+               "--stop", repr(stop), "--out", str(out), "--record", *record]
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+        if proc.returncode != 0 or not out.is_file():
+            tail = (proc.stderr.strip().splitlines() or ["(no message)"])[-8:]
+            raise EngineError(f"{engine} run failed (exit {proc.returncode}): " + " | ".join(tail))
+        return load_result(out)
+
+
+def save_result(res: EngineResult, path: str | Path) -> None:
+    names = list(res.columns)
+    np.savez(path, engine=res.engine, time=res.time, names=np.array(names),
+             data=np.column_stack([res.columns[n] for n in names]) if names else np.zeros((len(res.time), 0)),
+             wall_time_s=res.wall_time_s, steps=res.steps, load_s=res.info.get("load_s", math.nan))
+
+
+def load_result(path: str | Path) -> EngineResult:
+    z = np.load(path, allow_pickle=False)
+    names = [str(n) for n in z["names"]]
+    return EngineResult(str(z["engine"]), z["time"], {n: z["data"][:, i] for i, n in enumerate(names)},
+                        float(z["wall_time_s"]), int(z["steps"]), {"load_s": float(z["load_s"])})
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m fobiped_fmu.engines",
+                                 description="run an .ssp package in one engine and save the recorded columns (.npz)")
+    ap.add_argument("engine", choices=sorted(RUNNERS))
+    ap.add_argument("ssp")
+    ap.add_argument("--step", type=float, required=True)
+    ap.add_argument("--stop", type=float, required=True)
+    ap.add_argument("--record", nargs="+", required=True)
+    ap.add_argument("--out", required=True)
+    args = ap.parse_args(argv)
+    res = run_engine(args.engine, args.ssp, args.step, args.stop, args.record)
+    save_result(res, args.out)
+    print(f"{res.engine}: {res.steps} steps, {res.per_step_us:.1f} us/step, load {res.info.get('load_s', 0):.2f} s")
+    os._exit(0)  # skip interpreter teardown: FMU libraries stay loaded (pythonfmu, see api.keep_libraries_loaded)
+
+
+if __name__ == "__main__":
+    main()
 
 
 def first_true(result_col: np.ndarray, time: np.ndarray) -> float:
@@ -238,5 +341,5 @@ def first_true(result_col: np.ndarray, time: np.ndarray) -> float:
     return float(time[idx[0]]) if idx.size else math.nan
 
 
-__all__ = ["run_libcosim", "run_ecos", "run_engine", "EngineResult", "EngineError", "preload_tbb",
+__all__ = ["run_libcosim", "run_ecos", "run_fobiped", "run_engine", "run_isolated", "RUNNERS", "EngineResult", "EngineError", "preload_tbb",
            "import_ecospy", "tbb_library", "ENGINES", "first_true"]

@@ -26,7 +26,10 @@ fobiped_fmu.signals). :func:`closed_system` returns that system for our own mast
 runs and ours are of the very same components.
 
 ``DefaultExperiment`` carries start and stop time, and the step as libcosim's annotation
-(``osp:FixedStepAlgorithm baseStepSize``), which the ``cosim`` command-line tool reads.
+(``osp:FixedStepAlgorithm baseStepSize numWorkerThreads="1"``), which libcosim applies when it is
+given no step of its own. One worker thread because every pythonfmu FMU needs the one Python GIL
+anyway: measured on the two-link system, 713 us per step with it against 1018 us with libcosim's
+default thread pool (1000 steps each).
 
 The .ssd validates against the SSP 1.0 XML schema (tests/fixtures/ssp/, the Modelica Association's
 SystemStructureDescription.xsd and the files it imports; :func:`validate_ssp`).
@@ -145,7 +148,8 @@ def _parameter_set(system: System, comp: Component) -> ET.Element:
 
 
 def _ssd(system: System, name: str, sources: dict[str, str], ssv_files: dict[str, str],
-         start: float, stop: float | None, step: float | None, description: str) -> ET.Element:
+         start: float, stop: float | None, step: float | None, description: str,
+         worker_threads: int = 1) -> ET.Element:
     root = ET.Element(_q("ssd", "SystemStructureDescription"),
                       {"version": "1.0", "name": name, "generationTool": _generation_tool()})
     sysel = ET.SubElement(root, _q("ssd", "System"), {"name": name, **({"description": description} if description else {})})
@@ -180,7 +184,8 @@ def _ssd(system: System, name: str, sources: dict[str, str], ssv_files: dict[str
         ann = ET.SubElement(ET.SubElement(dexp, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
                             {"type": "com.opensimulationplatform"})
         alg = ET.SubElement(ann, _q("osp", "Algorithm"))
-        ET.SubElement(alg, _q("osp", "FixedStepAlgorithm"), {"baseStepSize": repr(float(step))})
+        ET.SubElement(alg, _q("osp", "FixedStepAlgorithm"),
+                      {"baseStepSize": repr(float(step)), "numWorkerThreads": str(int(worker_threads))})
     return root
 
 
@@ -235,16 +240,20 @@ def export_system_ssp(system: System, out_path: str | Path, name: str = "system"
 
 
 def export_ssp(scenario, out_path: str | Path, fmu_dir: str | Path | None = None,
-               swap: dict[str, str | Path] | None = None) -> Path:
+               swap: dict[str, str | Path] | None = None, parameters: dict[str, dict] | None = None,
+               overrides: dict | None = None) -> Path:
     """SSP package of a closed-loop scenario (name, path, dict or Scenario); see the module docstring.
 
     fmu_dir: where the FMUs are (built there when missing or stale; default fobiped_fmu.api's).
     swap: {instance: FMU path or model identifier in fmu_dir} components to replace
-        (:func:`swap_component`, parameters the new FMU lacks are dropped), e.g. {"fopid": "Pid2"}.
+        (:func:`swap_component`: parameters the new FMU lacks are dropped), e.g. {"fopid": "Pid2"}.
+    parameters: {instance: {name: value}} set on top of the scenario's (after the swaps),
+        e.g. {"fopid": {"Kd": 0.2}}.
+    overrides: dotted scenario overrides ({"time.stop": 3.0}), as ``fobiped run --set``.
     """
     from .api import ensure_fmus, resolve_scenario
 
-    sc = resolve_scenario(scenario)
+    sc = resolve_scenario(scenario, overrides)
     if sc.experiment != "closed_loop":
         raise ScenarioError(f"scenario {sc.name!r} is a {sc.experiment!r} experiment, not a closed loop")
     system = closed_system(sc, fmu_dir)
@@ -253,6 +262,14 @@ def export_ssp(scenario, out_path: str | Path, fmu_dir: str | Path | None = None
         if path.suffix != ".fmu":
             path = ensure_fmus([str(fmu)], fmu_dir) / f"{fmu}.fmu"
         system, _ = swap_component(system, inst, path)
+    if parameters:
+        comps = []
+        for c in system.components:
+            comps.append(replace(c, parameters={**c.parameters, **parameters.get(c.name, {})}))
+        unknown = sorted(set(parameters) - {c.name for c in comps})
+        if unknown:
+            raise SystemError_(f"parameters for unknown component(s) {unknown}")
+        system = System(comps, system.connections, [])
     return export_system_ssp(system, out_path, name=sc.name, start=sc.start, stop=sc.stop, step=sc.step,
                              description=_one_line(sc.description))
 
@@ -302,5 +319,53 @@ def validate_ssp(ssp_path: str | Path, schema_dir: str | Path) -> list[str]:
     return problems
 
 
-__all__ = ["export_ssp", "export_system_ssp", "closed_system", "swap_component", "validate_ssp", "read_ssd",
+# ---------------------------------------------------------------------------------------- reading
+def _parse_value(node: ET.Element) -> Any:
+    for typ in ("Real", "Integer", "Boolean", "String"):
+        el = node.find(_q("ssv", typ))
+        if el is not None:
+            v = el.get("value")
+            if typ == "Real":
+                return float(v)
+            if typ == "Integer":
+                return int(v)
+            if typ == "Boolean":
+                return v in ("true", "1")
+            return v
+    raise SystemError_(f"parameter {node.get('name')!r}: no ssv:Real/Integer/Boolean/String value")
+
+
+def _read_set(pset: ET.Element) -> dict[str, Any]:
+    return {p.get("name"): _parse_value(p) for p in pset.iter(_q("ssv", "Parameter"))}
+
+
+def system_from_ssp(ssp_path: str | Path, unpack_dir: str | Path) -> System:
+    """Read a package written by :func:`export_system_ssp` back into a System (FMUs unpacked into
+    ``unpack_dir``): components with their first parameter set (inline or .ssv file), connections.
+    Lets our master run the very package the other engines run."""
+    p = Path(ssp_path)
+    dest = Path(unpack_dir)
+    if p.is_dir():
+        dest = p
+    else:
+        with zipfile.ZipFile(p) as z:
+            z.extractall(dest)
+    root = ET.fromstring((dest / "SystemStructure.ssd").read_bytes())
+    system = root.find(_q("ssd", "System"))
+    comps = []
+    for el in system.find(_q("ssd", "Elements")).findall(_q("ssd", "Component")):
+        params: dict[str, Any] = {}
+        binding = el.find(f"{_q('ssd', 'ParameterBindings')}/{_q('ssd', 'ParameterBinding')}")
+        if binding is not None:
+            if binding.get("source"):
+                params = _read_set(ET.fromstring((dest / binding.get("source")).read_bytes()))
+            else:
+                params = _read_set(binding.find(_q("ssd", "ParameterValues")))
+        comps.append(Component(el.get("name"), dest / el.get("source"), params))
+    cons = [Connection(f"{c.get('startElement')}.{c.get('startConnector')}", f"{c.get('endElement')}.{c.get('endConnector')}")
+            for c in system.find(_q("ssd", "Connections")).findall(_q("ssd", "Connection"))]
+    return System(comps, cons, [])
+
+
+__all__ = ["export_ssp", "system_from_ssp", "export_system_ssp", "closed_system", "swap_component", "validate_ssp", "read_ssd",
            "PARAMETER_SET", "DISTURBANCE_INSTANCE"]

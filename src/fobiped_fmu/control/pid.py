@@ -31,6 +31,9 @@ class PidParams:
 
     Kp: proportional gain (1/s): scalar (times I), per-channel vector or m x m SPD matrix.
     Kd: gain of the backward-difference derivative of e_x (dimensionless), positive definite.
+        Default 0.2, not the FOPID's 5: measured on the two-link paper case under Jacobi (one
+        step of delay per feedthrough block), Kd = 5 falls at 0.019 s and Kd = 1 at 1.014 s,
+        while Kd = 0.05, 0.2 and 0.5 walk the 10 s (9 impacts).
     Ki: gain of the trapezoid integral of e_x (1/s2), positive definite.
     memory_policy: what the derivative/integral memory does at an impact: "keep" | "relabel" | "reset".
     channels: number m of controlled coordinates.
@@ -38,7 +41,7 @@ class PidParams:
     """
 
     Kp: Any = 40.0
-    Kd: Any = 5.0
+    Kd: Any = 0.2
     Ki: Any = 15.0
     memory_policy: str = DEFAULT_MEMORY_POLICY
     channels: int = 2
