@@ -19,6 +19,11 @@ Semantics (docs/architecture.md, "Discrete-time semantics"):
   component whose counter changed; the earliest if several) and then from t* to t_{k+1}, each
   sub-step in the Gauss-Seidel order; a further event in the remainder is split the same way.
   No split when t* is not finite or within ``event_tolerance`` (1e-12 s) of either end.
+  The state at t_a is not saved before every step: the master keeps a checkpoint (all FMU states
+  and the value store) at most ``checkpoint_every`` macro steps old, and on an event restores it
+  and replays the steps from it to t_a (the same deterministic calls, so the same state bit for
+  bit; ``checkpoint_every=1`` saves before every step). A new checkpoint is taken after every
+  split step, so a replay never crosses a split.
 
 Recording: row k holds every signal *at t_k*: integrating outputs at t_k and the sampled
 outputs computed from the samples at t_k (held over [t_k, t_k + h)); external inputs as applied at
@@ -79,11 +84,14 @@ class Master:
     """Run a :class:`System` with a fixed macro step.
 
     Master(system, step, t0=0.0, algorithm="gauss-seidel", event_outputs=None,
-           event_time_variable="last_impact_time", event_tolerance=1e-12, max_event_splits=8)
+           event_time_variable="last_impact_time", event_tolerance=1e-12, max_event_splits=8,
+           checkpoint_every=50)
 
     event_outputs: ``"<instance>.<variable>"`` Integer outputs watched in "event-sync" mode;
         default every Integer output named ``impact_count``. The event time is read from
         ``<instance>.<event_time_variable>``.
+    checkpoint_every: "event-sync" only: how many macro steps a rollback checkpoint may be old (see
+        the module docstring; 1 = save every FMU's state before every step).
 
     Use as a context manager (or call close()) to free the FMU instances and unpacked files.
     ``run(stop_time, record=None, record_every=1, progress=False) -> Result``.
@@ -91,7 +99,8 @@ class Master:
 
     def __init__(self, system: System, step: float, t0: float = 0.0, algorithm: str = "gauss-seidel",
                  event_outputs: Sequence[str] | None = None, event_time_variable: str = "last_impact_time",
-                 event_tolerance: float = 1e-12, max_event_splits: int = 8, log_capacity: int = 200):
+                 event_tolerance: float = 1e-12, max_event_splits: int = 8, log_capacity: int = 200,
+                 checkpoint_every: int = 50):
         if algorithm not in ALGORITHMS:
             raise ParameterError(f"algorithm = {algorithm!r} is not one of {ALGORITHMS}")
         if not (isinstance(step, (int, float)) and math.isfinite(step) and step > 0):
@@ -104,6 +113,10 @@ class Master:
         self.algorithm = algorithm
         self.event_tolerance = float(event_tolerance)
         self.max_event_splits = int(max_event_splits)
+        if not (isinstance(checkpoint_every, int) and checkpoint_every >= 1):
+            raise ParameterError(f"checkpoint_every = {checkpoint_every!r} must be an integer >= 1")
+        self.checkpoint_every = checkpoint_every
+        self._checkpoint: dict | None = None  # event-sync: rollback point (a snapshot())
         self.warnings = system.validate()
         self.order = system.step_order()
         self.k = 0  # current communication point index
@@ -399,6 +412,10 @@ class Master:
 
     def restore(self, snap: dict) -> None:
         """Roll every FMU and the value store back to a snapshot (which stays valid)."""
+        self._drop_checkpoint()  # it may lie after the restored point
+        self._restore(snap)
+
+    def _restore(self, snap: dict) -> None:
         for name, st in snap["states"].items():
             try:
                 self._blocks[name].slave.setFMUstate(st)
@@ -416,36 +433,57 @@ class Master:
         for name, st in states.items():
             self._blocks[name].slave.freeFMUstate(st)
 
+    def _drop_checkpoint(self) -> None:
+        if self._checkpoint is not None:
+            cp, self._checkpoint = self._checkpoint, None
+            self.free_snapshot(cp)
+
     def _event_step(self, k: int, record_row) -> None:
         """Macro step k in event-sync mode (see the module docstring)."""
+        cp = self._checkpoint
+        if cp is None or not (0 <= k - cp["k"] < self.checkpoint_every):
+            self._drop_checkpoint()
+            cp = self._checkpoint = self.snapshot()  # at t_k (self.k == k)
         t_a = self.time_at(k)
         t_b = self.time_at(k + 1)
         h_a = self.h
-        first = True
+        tol = self.event_tolerance
+        store = self._store
+        real = store["Real"]
         splits = 0
-        ints = self._store
-        while True:
-            snap = self.snapshot()
-            try:
-                self._step(t_a, h_a, record_row if first else None)
+        sub = None  # snapshot at the start of a later sub-step (t* of the previous split)
+        try:
+            while True:
+                before = [store[typ][islot] for typ, islot, _tslot, _inst in self._events]
+                self._step(t_a, h_a, record_row if sub is None else None)
                 t_star = math.inf
-                for store, islot, tslot, _inst in self._events:
-                    if ints[store][islot] != snap["store"][store][islot]:
-                        t_star = min(t_star, float(self._store["Real"][tslot]))
-                tol = self.event_tolerance
+                for (typ, islot, tslot, _inst), c0 in zip(self._events, before):
+                    if store[typ][islot] != c0:
+                        t_star = min(t_star, float(real[tslot]))
                 if not (math.isfinite(t_star) and t_a + tol < t_star < t_b - tol) or splits >= self.max_event_splits:
                     if math.isfinite(t_star) and not (self.event_times and abs(self.event_times[-1] - t_star) <= tol):
                         self.event_times.append(t_star)
-                    return
-                self.restore(snap)
-                self._step(t_a, t_star - t_a, record_row if first else None)
+                    break
+                if sub is None:  # back to t_k: the checkpoint, then its steps up to k again
+                    self._restore(cp)
+                    for j in range(cp["k"], k):
+                        self._step(self.time_at(j), self.h, None)
+                    self.k = k
+                else:
+                    self._restore(sub)
+                    self.free_snapshot(sub)
+                    sub = None
+                self._step(t_a, t_star - t_a, record_row if splits == 0 else None)
                 self.event_times.append(t_star)
-            finally:
-                self.free_snapshot(snap)
-            splits += 1
-            first = False
-            t_a = t_star
-            h_a = t_b - t_star
+                splits += 1
+                t_a = t_star
+                h_a = t_b - t_star
+                sub = self.snapshot()
+        finally:
+            if sub is not None:
+                self.free_snapshot(sub)
+        if splits:
+            self._drop_checkpoint()  # the next step saves afresh: a replay never crosses a split
 
     def advance(self, n_steps: int = 1, record_row=None) -> None:
         """Take n macro steps from the current communication point."""
@@ -609,6 +647,10 @@ class Master:
         if self._closed:
             return
         self._closed = True
+        try:
+            self._drop_checkpoint()
+        except Exception:
+            pass
         for b in self._blocks.values():
             try:
                 b.slave.terminate()
