@@ -31,10 +31,12 @@ input does: the source adds no delay.
 
 The time grid: with ``grid_step`` > 0, t_{k+1} is evaluated as t0 + i grid_step, i = round((t_k + h
 - t0) / grid_step) (when that is within 1e-6 grid_step of t_k + h; otherwise t_k + h is used as
-is) - the master's own t_k = t0 + k h, bit for bit. Needed because hosts differ in the last bits:
-libcosim counts time in nanoseconds and passes h = t_{k+1} - t_k in double, so t_k + h can fall
-an ulp short of a window edge (measured: 1.9999999999997797 instead of 2.0 with t0 + i h, the
-window [2, 4) then opened one step late). ``grid_step`` = 0 (default) evaluates at t_k + h.
+is) - the master's own t_k = t0 + k h, bit for bit. Hosts differ in the last bits: libcosim counts
+time in nanoseconds and passes t_k = k ns in double and h = t_{k+1} - t_k, so t_k + h differs from
+t0 + k h by an ulp or so (measured on the paper case: d off by up to a few 1e-13 N m, and a window
+edge could be crossed one step apart); on the grid the values are the master's exactly (tested).
+A grid built from the host's own h is worse (measured: 1.9999999999997797 instead of 2.0, the
+window [2, 4) opening one step late), hence the parameter. ``grid_step`` = 0 (default) evaluates at t_k + h.
 """
 
 from __future__ import annotations
