@@ -291,7 +291,7 @@ def run_isolated(engine: str, ssp_path, step: float, stop: float, record: Sequen
     with tempfile.TemporaryDirectory(prefix="fobiped_engine_") as tmp:
         out = Path(tmp) / "result.npz"
         cmd = [sys.executable, "-m", "fobiped_fmu.engines", engine, str(ssp_path), "--step", repr(step),
-               "--stop", repr(stop), "--out", str(out), "--record", *record]
+               "--stop", repr(stop), "--out", str(out), *(["--record", *record] if record else [])]
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
         if proc.returncode != 0 or not out.is_file():
             tail = (proc.stderr.strip().splitlines() or ["(no message)"])[-8:]
@@ -322,7 +322,7 @@ def main(argv=None) -> int:
     ap.add_argument("ssp")
     ap.add_argument("--step", type=float, required=True)
     ap.add_argument("--stop", type=float, required=True)
-    ap.add_argument("--record", nargs="+", required=True)
+    ap.add_argument("--record", nargs="*", default=[])
     ap.add_argument("--out", required=True)
     args = ap.parse_args(argv)
     res = run_engine(args.engine, args.ssp, args.step, args.stop, args.record)
