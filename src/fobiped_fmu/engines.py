@@ -13,8 +13,9 @@ initialisation), ``per_step_us`` = wall_time_s / N.
 
 What the engines do (measured with libcosimpy 0.0.6 and ecospy 0.7.2, see docs/other-tools.md):
 both are fixed-step Jacobi masters (every connection one step late for a direct-feedthrough
-receiver, exactly ``Master(algorithm="jacobi")``); both step the FMUs from worker threads, which
-with pythonfmu FMUs costs a few microseconds per call (the GIL is taken from a foreign thread).
+receiver, exactly ``Master(algorithm="jacobi")``). libcosim steps the FMUs from worker threads,
+which with pythonfmu FMUs costs a few microseconds per call (the GIL is taken from a foreign
+thread); our exports ask for one worker thread.
 
 Loading: a pythonfmu FMU runs inside this Python process (the engines' C++ core calls back into
 this interpreter), so no libpython preload is needed here; ecos' out-of-process proxy
