@@ -33,7 +33,8 @@ saved and restored around it), the integrating ones are not stepped.
 
 Hot loop: one fmi2SetReal/Integer/Boolean call per component and type, one doStep, one Get call
 per type, made on the FMU's ctypes functions with value-reference arrays and numpy buffers built
-once. Values live in one numpy store per type; connections are index arrays into it.
+once; Integer/Boolean inputs are sent only when their store has changed since they were last sent
+(FMU inputs keep their values; after an FMU state is set, everything is sent again). Values live in one numpy store per type; connections are index arrays into it.
 """
 
 from __future__ import annotations
@@ -76,7 +77,11 @@ class _Block:
         self.setters = {"Real": dll.fmi2SetReal, "Integer": dll.fmi2SetInteger, "Boolean": dll.fmi2SetBoolean}
         self.getters = {"Real": dll.fmi2GetReal, "Integer": dll.fmi2GetInteger, "Boolean": dll.fmi2GetBoolean}
         # one entry per type, one FMI call each:
-        self.inputs: list[tuple] = []  # (setter, vrs, n, gather (store.take or None), index, buf, ptr, type)
+        # (setter, vrs, n, gather (store.take or None), index, buf, ptr, type, store if discrete else None)
+        self.inputs: list[tuple] = []
+        # Integer/Boolean inputs: their type's whole store as last sent (bytes); a discrete input
+        # group is sent again only when that store has changed since (cleared when states are set)
+        self.sent: dict[str, bytes] = {}
         self.outputs: list[tuple] = []  # (getter, vrs, n, ptr into the store, type)
 
 
@@ -223,7 +228,8 @@ class Master:
                         buf = np.zeros(len(ins), dtype=_NP_TYPES[typ])
                         take = store.take
                         ptr = buf.ctypes.data_as(ctypes.POINTER(_C_TYPES[typ]))
-                    block.inputs.append((block.setters[typ], vrs, len(ins), take, idx, buf, ptr, typ))
+                    block.inputs.append((block.setters[typ], vrs, len(ins), take, idx, buf, ptr, typ,
+                                         None if typ == "Real" else store))
                 outs = [v for v in info.outputs if v.type == typ]
                 if outs:
                     first = slots[f"{comp.name}.{outs[0].name}"][1]
@@ -272,6 +278,7 @@ class Master:
             self._get_outputs(self._blocks[name], self.t0)
         self._sampled = [self._blocks[n] for n in self.order if self._blocks[n].feedthrough]
         self._integrating = [self._blocks[n] for n in self.order if not self._blocks[n].feedthrough]
+        self._forget_sent()
 
     def _set_values(self, block: _Block, variables: dict[str, VarInfo], values: dict[str, Any], what: str):
         slave = block.slave
@@ -310,12 +317,24 @@ class Master:
                                f"{self._messages(block.name)}")
 
     def _set_inputs(self, b: _Block, t: float):
-        for setter, vrs, n, take, idx, buf, ptr, typ in b.inputs:
+        sent = b.sent
+        for setter, vrs, n, take, idx, buf, ptr, typ, store in b.inputs:
+            if store is not None:  # discrete: only when changed (see _Block.sent)
+                now = store.tobytes()
+                if sent.get(typ) == now:
+                    continue
             if take is not None:
                 take(idx, out=buf)
             st = setter(b.handle, vrs, n, ptr)
             if st > 1:
                 self._check(b, st, f"fmi2Set{typ}", t)
+            if store is not None:
+                sent[typ] = now
+
+    def _forget_sent(self):
+        """After FMU states are set (their inputs too): send every discrete input again."""
+        for b in self._blocks.values():
+            b.sent.clear()
 
     def _get_outputs(self, b: _Block, t: float):
         for getter, vrs, n, ptr, typ in b.outputs:
@@ -365,12 +384,19 @@ class Master:
         else:  # inlined _set_inputs / _get_outputs: this is the hot loop
             for b in self._sampled:
                 handle = b.handle
-                for setter, vrs, n, take, idx, buf, ptr, typ in b.inputs:
+                sent = b.sent
+                for setter, vrs, n, take, idx, buf, ptr, typ, store in b.inputs:
+                    if store is not None:  # discrete: only when changed (see _Block.sent)
+                        now = store.tobytes()
+                        if sent.get(typ) == now:
+                            continue
                     if take is not None:
                         take(idx, out=buf)
                     st = setter(handle, vrs, n, ptr)
                     if st > 1:
                         check(b, st, f"fmi2Set{typ}", t)
+                    if store is not None:
+                        sent[typ] = now
                 st = b.do_step(handle, t, h, 1)
                 if st > 1:
                     check(b, st, "fmi2DoStep", t)
@@ -380,12 +406,19 @@ class Master:
                         check(b, st, f"fmi2Get{typ}", t)
             for b in self._integrating:
                 handle = b.handle
-                for setter, vrs, n, take, idx, buf, ptr, typ in b.inputs:
+                sent = b.sent
+                for setter, vrs, n, take, idx, buf, ptr, typ, store in b.inputs:
+                    if store is not None:  # discrete: only when changed (see _Block.sent)
+                        now = store.tobytes()
+                        if sent.get(typ) == now:
+                            continue
                     if take is not None:
                         take(idx, out=buf)
                     st = setter(handle, vrs, n, ptr)
                     if st > 1:
                         check(b, st, f"fmi2Set{typ}", t)
+                    if store is not None:
+                        sent[typ] = now
                 st = b.do_step(handle, t, h, 1)
                 if st > 1:
                     check(b, st, "fmi2DoStep", t)
@@ -424,6 +457,7 @@ class Master:
         for t, s in snap["store"].items():
             np.copyto(self._store[t], s)
         self.k = snap["k"]
+        self._forget_sent()
 
     def free_snapshot(self, snap: dict) -> None:
         self._free(snap["states"])
@@ -532,6 +566,7 @@ class Master:
             b.slave.freeFMUstate(snap[b.name])
         for typ, s in saved.items():
             np.copyto(self._store[typ], s)
+        self._forget_sent()
 
     # ------------------------------------------------------------------ recording / run
     def default_record(self) -> list[str]:
