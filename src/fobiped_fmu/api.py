@@ -92,13 +92,12 @@ def ensure_fmus(names, fmu_dir: str | Path | None = None, force: bool = False, e
 
 
 def keep_libraries_loaded(master) -> None:
-    """Stop Master.close() from unloading the FMUs' shared libraries (fmpy's freeInstance dlcloses).
+    """Deprecated, no longer needed: stop Master.close() from unloading the FMUs' shared libraries.
 
-    Measured: after a pythonfmu 0.7.0 binary is dlclosed, the next full garbage collection of the
-    host process can segfault (``fobiped run`` ended with status 139 at exit; with the unloading
-    disabled it ends with 0). fmi2FreeInstance is still called; the library stays mapped until the
-    process ends. Works on the master's blocks (cosim.master internals) until the master does this
-    itself (reported to its owner).
+    It worked around a host crash after a pythonfmu 0.7.0 binary was unloaded; the cause (two
+    reference-count bugs of the binary) is compensated in fobiped_fmu.fmi.base, and several
+    masters in one process, unloading their libraries, run and exit normally. ``run`` no longer
+    calls it; kept only until its remaining callers drop it.
     """
     for block in getattr(master, "_blocks", {}).values():
         block.slave.freeLibrary = lambda: None
@@ -131,7 +130,6 @@ def run(scenario, overrides: dict | None = None, algorithm: str | None = None, r
         d = ensure_fmus(fmu_names(sc).values(), fmu_dir)
         system = system_from_scenario(sc, d, alg)
         with Master(system, step=sc.step, t0=sc.start, algorithm=alg) as master:
-            keep_libraries_loaded(master)
             res = master.run(sc.stop, record_every=int(sc.cosim.get("record_every", 1)), progress=progress)
         extra = dict(res.summary)
     res.scenario = sc

@@ -255,18 +255,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    """Run the command line; returns the exit status when ``argv`` is given (programmatic use).
+    """Run the command line; returns the exit status (the console entry point exits with it).
 
-    As the console entry point (``argv`` None) the process ends with ``os._exit`` after flushing:
-    measured, a process that ran a co-simulation of the project's FMUs can segfault in a later
-    full garbage collection at interpreter exit (status 139 instead of 0; reported).
+    As the console entry point (``argv`` None) the output streams are flushed before returning.
     """
     rc = _main(argv)
     if argv is None:
-        import os
         sys.stdout.flush()
         sys.stderr.flush()
-        os._exit(rc)
     return rc
 
 
