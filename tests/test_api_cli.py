@@ -1,14 +1,16 @@
 """The `fobiped` command line and the Python API: results folder, summary, errors.
 
-Runs that load FMUs go through the `fobiped` console script in a child process (it ends with
-os._exit, see fobiped_fmu.cli.main); argument errors are checked in-process with cli.main(argv).
+The co-simulation run goes through the `fobiped` console script in a child process (its exit
+status after loading and freeing the FMUs is part of what is tested); the reference run and the
+argument errors are checked in-process with cli.main(argv).
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import io
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -17,6 +19,7 @@ import numpy as np
 import pytest
 
 from fobiped_fmu import cli
+from fobiped_fmu.fmi.table import FMU_NAMES
 from fobiped_fmu.scenario import list_scenarios
 
 SUMMARY_KEYS = {"rmse", "impacts", "fallen", "estimator_error_rms", "steps", "wall_time_s", "algorithm",
@@ -26,7 +29,8 @@ PNGS = {"joint_angles.png", "position_errors.png", "phase_portraits.png", "torqu
 
 
 def fobiped(*args, cwd=None):
-    code = "import sys; from fobiped_fmu.cli import main; sys.argv[0] = 'fobiped'; main()"
+    """The console script (``fobiped = fobiped_fmu.cli:main``) in a child process."""
+    code = "import sys; from fobiped_fmu.cli import main; sys.argv[0] = 'fobiped'; sys.exit(main())"
     return subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, cwd=cwd,
                           timeout=600)
 
@@ -39,13 +43,15 @@ def _header(path: Path) -> list[str]:
 @pytest.fixture(scope="module")
 def two_link_runs(fmu_dir, tmp_path_factory):
     base = tmp_path_factory.mktemp("cli")
-    out = {}
-    for label, extra in (("cosim", []), ("reference", ["--reference"])):
-        d = base / label
-        proc = fobiped("run", "two_link_fractional", "--stop", "1.5", "--out", str(d), "--no-progress",
-                       "--fmu-dir", str(fmu_dir), *extra)
-        assert proc.returncode == 0, proc.stderr[-2000:]
-        out[label] = (d, proc.stdout)
+    args = ["run", "two_link_fractional", "--stop", "1.5", "--no-progress", "--fmu-dir", str(fmu_dir)]
+    d = base / "cosim"
+    proc = fobiped(*args, "--out", str(d))
+    assert proc.returncode == 0, proc.stderr[-2000:]   # the process ends normally after the FMUs
+    out = {"cosim": (d, proc.stdout)}
+    d = base / "reference"
+    with contextlib.redirect_stdout(io.StringIO()) as stdout:
+        assert cli.main([*args, "--out", str(d), "--reference"]) == 0
+    out["reference"] = (d, stdout.getvalue())
     return out
 
 
@@ -88,6 +94,22 @@ def test_reference_writes_the_same_names_and_numbers(two_link_runs):
     assert np.max(np.abs(a - b)) <= 1e-9
 
 
+def test_api_run_in_process_equals_the_cli_run(fmu_dir, two_link_runs):
+    """fobiped_fmu.run co-simulates in this process, twice, with full garbage collections after
+    the FMUs are freed: the same numbers as the console script's run."""
+    import gc
+
+    import fobiped_fmu
+
+    cli_summary = json.loads((two_link_runs["cosim"][0] / "summary.json").read_text())
+    for _ in range(2):
+        res = fobiped_fmu.run("two_link_fractional", overrides={"time.stop": 1.5}, fmu_dir=fmu_dir)
+        gc.collect()
+        assert res.summary["algorithm"] == "gauss-seidel" and res.summary["steps"] == 1500
+        assert {str(k): v for k, v in res.summary["rmse"].items()} == cli_summary["rmse"]
+        assert list(res.summary["impacts"]) == cli_summary["impacts"]
+
+
 def test_missing_scenario_is_one_line_exit_2(capsys):
     assert cli.main(["run", "no_such_scenario"]) == 2
     err = capsys.readouterr().err
@@ -119,7 +141,8 @@ def test_list_and_validate(fmu_dir, tmp_path, capsys):
     out = capsys.readouterr().out.splitlines()
     assert [line.split()[0] for line in out] == list_scenarios()
     assert cli.main(["validate", "--dir", str(fmu_dir)]) == 0
-    assert "12 of 12 FMUs valid" in capsys.readouterr().out
+    n = len(FMU_NAMES)
+    assert f"{n} of {n} FMUs valid" in capsys.readouterr().out
     assert cli.main(["validate", "--dir", str(tmp_path)]) == 1
     assert "TwoLinkWalker" in capsys.readouterr().out
 

@@ -4,72 +4,39 @@ Gauss-Seidel runs exactly the reference loop's semantics and order, so it must a
 (measured: bit-identical). Jacobi and event-synchronised runs differ by design; their measured
 differences are recorded as upper bounds (measured value in the comment).
 
-Every co-simulation runs in a child process that ends with os._exit: measured, a process that ran
-the project's FMUs can segfault in a later full garbage collection (pytest's exit status became
-139 after these tests passed; reported with the details).
+Every co-simulation runs in this process (several masters one after the other, FMU libraries
+loaded and unloaded each time: the pythonfmu 0.7.0 crashes are compensated in fobiped_fmu.fmi).
 """
 
 from __future__ import annotations
 
+import gc
+
 import numpy as np
 import pytest
+# the host's pythonfmu first: an FMU instantiated in this process puts its resources (with a copy of
+# pythonfmu that lacks the builder's binaries) in front of sys.path
+import pythonfmu  # noqa: F401
 
-import json
-import subprocess
-import sys
-import textwrap
-
-from fobiped_fmu.cosim.result import Result
+from fobiped_fmu.cosim import Master
 from fobiped_fmu.reference import build_blocks, run_reference
 from fobiped_fmu.scenario import load_scenario
+from fobiped_fmu.systems import system_from_scenario
 
 SCENARIO = "two_link_fractional"
 MEASURED_ES = 2e-4   # event-sync vs reference, max |dq| over [0, 1.5] s: measured 9.385e-5 rad
 
 
-CHILD = textwrap.dedent("""
-    import json, os, sys
-    import numpy as np
-    from fobiped_fmu.cosim import Master
-    from fobiped_fmu.scenario import load_scenario
-    from fobiped_fmu.systems import system_from_scenario
-    fmu_dir, name, stop, algorithm, out = sys.argv[1:6]
-    sc = load_scenario(name, {"time.stop": float(stop)})
-    try:
-        with Master(system_from_scenario(sc, fmu_dir), step=sc.step, t0=sc.start, algorithm=algorithm) as m:
-            CODE
-        rc = 0
-    except BaseException as exc:
-        import traceback; traceback.print_exc(); rc = 1
-    sys.stdout.flush(); sys.stderr.flush()
-    os._exit(rc)
-""")
-
-RUN = """res = m.run(sc.stop)
-        np.savez(out, time=res.time, names=np.array(list(res.columns)),
-                 **{f"c{i}": np.asarray(v) for i, v in enumerate(res.columns.values())})
-        with open(out + ".json", "w") as fh:
-            json.dump({"summary": res.summary, "event_times": list(m.event_times)}, fh)"""
+def _master(fmu_dir, sc, algorithm, **kwargs):
+    return Master(system_from_scenario(sc, fmu_dir), step=sc.step, t0=sc.start, algorithm=algorithm, **kwargs)
 
 
-def _child(fmu_dir, tmp_path, stop, algorithm, code):
-    out = str(tmp_path / f"run_{algorithm}_{stop}")
-    script = CHILD.replace("CODE", code)
-    proc = subprocess.run([sys.executable, "-c", script, str(fmu_dir), SCENARIO, str(stop), algorithm, out],
-                          capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return out, proc.stdout
-
-
-def _cosim(fmu_dir, sc, algorithm, tmp_path):
-    out, _ = _child(fmu_dir, tmp_path, sc.stop, algorithm, RUN)
-    data = np.load(out + ".npz")
-    names = [str(n) for n in data["names"]]
-    res = Result(time=data["time"], columns={n: data[f"c{i}"] for i, n in enumerate(names)})
-    with open(out + ".json") as fh:
-        meta = json.load(fh)
-    res.summary = meta["summary"]
-    return res, meta["event_times"]
+def _cosim(fmu_dir, sc, algorithm, **kwargs):
+    with _master(fmu_dir, sc, algorithm, **kwargs) as m:
+        res = m.run(sc.stop)
+        events = list(m.event_times)
+    gc.collect()  # a full collection after the FMUs are freed and unloaded must not crash
+    return res, events
 
 
 def _max_dq(a, b, rows=None):
@@ -83,10 +50,10 @@ def ref3():
     return run_reference(load_scenario(SCENARIO, {"time.stop": 3.0}))
 
 
-def _check_gauss_seidel(fmu_dir, tmp_path, stop, ref=None):
+def _check_gauss_seidel(fmu_dir, stop, ref=None):
     sc = load_scenario(SCENARIO, {"time.stop": stop})
     ref = ref if ref is not None else run_reference(sc)
-    res, _ = _cosim(fmu_dir, sc, "gauss-seidel", tmp_path)
+    res, _ = _cosim(fmu_dir, sc, "gauss-seidel")
     assert list(res.columns) == list(ref.columns)       # same names, same order
     assert np.array_equal(res.time, ref.time)
     assert _max_dq(res, ref) <= 1e-9                     # measured 0.0 (3 s and 10 s)
@@ -96,21 +63,21 @@ def _check_gauss_seidel(fmu_dir, tmp_path, stop, ref=None):
     assert ref.summary["n_impacts"] == int(stop)   # one impact per second, each at ~k - 1e-5 s
 
 
-def test_gauss_seidel_equals_reference_3s(fmu_dir, ref3, tmp_path):
-    _check_gauss_seidel(fmu_dir, tmp_path, 3.0, ref3)
+def test_gauss_seidel_equals_reference_3s(fmu_dir, ref3):
+    _check_gauss_seidel(fmu_dir, 3.0, ref3)
 
 
 @pytest.mark.slow
-def test_gauss_seidel_equals_reference_10s(fmu_dir, tmp_path):
-    _check_gauss_seidel(fmu_dir, tmp_path, 10.0)
+def test_gauss_seidel_equals_reference_10s(fmu_dir):
+    _check_gauss_seidel(fmu_dir, 10.0)
 
 
-def test_jacobi_differs_and_falls(fmu_dir, ref3, tmp_path):
+def test_jacobi_differs_and_falls(fmu_dir, ref3):
     """Jacobi: each sampled block sees the previous one's output one step late (gait -> fopid ->
     fsmc: tau lags the state by up to 3 steps). On the paper's two-link case that is enough to
     make the walker fall (measured: at t = 1.586 s, hip below fall_height)."""
     sc = load_scenario(SCENARIO, {"time.stop": 3.0})
-    res, _ = _cosim(fmu_dir, sc, "jacobi", tmp_path)
+    res, _ = _cosim(fmu_dir, sc, "jacobi")
     assert res.summary.get("stopped_on") == "plant.fallen"
     assert 1.4 <= res.summary["stop_time"] <= 1.8           # measured 1.586
     assert not ref3.summary["fallen"]
@@ -120,12 +87,12 @@ def test_jacobi_differs_and_falls(fmu_dir, ref3, tmp_path):
     assert 1e-4 <= dq <= 2e-2                                    # measured 1.114e-2 rad on [0, 0.5] s
 
 
-def test_event_sync_differs_by_the_impact_timing(fmu_dir, tmp_path):
+def test_event_sync_differs_by_the_impact_timing(fmu_dir):
     """Event-sync: the step holding an impact is split at t*, so the controllers restart at t*
     instead of t_(k+1); the loops part after the first impact (t* = 0.99999333 s)."""
     sc = load_scenario(SCENARIO, {"time.stop": 1.5})
     ref = run_reference(sc)
-    res, events = _cosim(fmu_dir, sc, "event-sync", tmp_path)
+    res, events = _cosim(fmu_dir, sc, "event-sync")
     t_imp = ref.summary["impacts"][0]
     assert events[0] == pytest.approx(t_imp, abs=1e-15)      # same state, same located event
     pre = np.nonzero(res.time < 0.999)[0]
@@ -135,7 +102,10 @@ def test_event_sync_differs_by_the_impact_timing(fmu_dir, tmp_path):
     assert 1e-7 <= dq <= MEASURED_ES
 
 
-ROLLBACK = """m.advance(985)
+def test_event_sync_rollback_restores_every_fmu_exactly(fmu_dir):
+    sc = load_scenario(SCENARIO, {"time.stop": 1.1})
+    with _master(fmu_dir, sc, "event-sync") as m:
+        m.advance(985)
         snap = m.snapshot()
         m.advance(25)                     # crosses the impact at 0.99999 s: one rollback + split
         assert len(m.event_times) == 1, m.event_times
@@ -146,12 +116,18 @@ ROLLBACK = """m.advance(985)
         for t, s in m._store.items():      # every output of every FMU, bit for bit
             assert np.array_equal(s, first[t]), t
         m.free_snapshot(snap)
-        print("rollback exact", len(first["Real"]), "reals")"""
 
 
-def test_event_sync_rollback_restores_every_fmu_exactly(fmu_dir, tmp_path):
-    _, stdout = _child(fmu_dir, tmp_path, 1.1, "event-sync", ROLLBACK)
-    assert "rollback exact" in stdout
+def test_event_sync_checkpoints_give_the_same_run_as_saving_every_step(fmu_dir):
+    """The rollback replays from a checkpoint up to checkpoint_every steps old: the same run, bit
+    for bit, as saving every FMU's state before every step (checkpoint_every=1)."""
+    sc = load_scenario(SCENARIO, {"time.stop": 1.2})
+    every, ev1 = _cosim(fmu_dir, sc, "event-sync", checkpoint_every=1)
+    sparse, ev2 = _cosim(fmu_dir, sc, "event-sync", checkpoint_every=37)
+    assert ev1 == ev2 and len(ev1) == 1
+    assert list(every.columns) == list(sparse.columns)
+    for k in every.columns:
+        assert np.array_equal(every.columns[k], sparse.columns[k]), k
 
 
 def test_plant_applies_the_impact_when_a_step_ends_on_the_guard():
