@@ -59,6 +59,12 @@ def make_core(name: str, **params):
     if name.startswith("FractionalEstimator"):
         from fobiped_fmu.estimators.fractional import FractionalEstimator
         return FractionalEstimator(channels=len(perm), channel_perm=perm, **params)
+    if name.startswith("Disturbance"):
+        from fobiped_fmu.signals import DisturbanceSource
+        return DisturbanceSource(joints=2 if robot == "two_link" else 5, **params)
+    if name.startswith("Pid"):
+        from fobiped_fmu.control.pid import Pid
+        return Pid(channels=len(perm), channel_perm=perm, **params)
     from fobiped_fmu.estimators.adaptive import AdaptiveEstimator
     return AdaptiveEstimator(robot=robot, **params)
 
@@ -71,6 +77,12 @@ CHANGED = {
     "FsmcTwoLink": {"sigma": 0.8, "use_estimate": False}, "FsmcRabbit": {"Ks3": 12.0},
     "FractionalEstimator2": {"rho": 0.2}, "FractionalEstimator4": {"rho": 0.2},
     "AdaptiveEstimatorTwoLink": {"Ke1": 10.0}, "AdaptiveEstimatorRabbit": {"Ke2": 5.0},
+    # a non-zero term, else two instances' outputs could not differ: 3 cos(2 t) on joint 2 from t = 0
+    "Disturbance2": {"amplitude": ((0.0,) * 4, (3.0, 0.0, 0.0, 0.0)), "omega": ((0.0,) * 4, (2.0, 0.0, 0.0, 0.0)),
+                     "kind": ((0,) * 4, (1, 0, 0, 0)), "t_end": ((0.0,) * 4, (100.0, 0.0, 0.0, 0.0))},
+    "Disturbance5": {"amplitude": ((1.5, 0.0, 0.0, 0.0),) + ((0.0,) * 4,) * 4,
+                     "kind": ((0, 0, 0, 0),) * 5, "t_end": ((100.0, 0.0, 0.0, 0.0),) + ((0.0,) * 4,) * 4},
+    "Pid2": {"Kp": 30.0, "Kd": 0.5},
 }
 
 
@@ -198,7 +210,7 @@ def unzipped(fmu_dir):
     return _Unzipped(fmu_dir)
 
 
-# ---- the twelve FMUs ----------------------------------------------------------------------------
+# ---- the FMUs of the table ----------------------------------------------------------------------------
 EXPECTED = {  # (inputs, outputs that must exist, parameters that must exist) from the brief
     "plant": ({"tau", "d_ext"}, {"q", "qdot", "p", "H", "guard", "impact_count", "last_impact_time",
                                    "stance_leg", "hip_x", "hip_y", "fallen"}, {"kappa", "q0", "qdot0"}),
@@ -208,6 +220,8 @@ EXPECTED = {  # (inputs, outputs that must exist, parameters that must exist) fr
              {"sigma", "zeta", "mu", "beta", "Ks1", "Ks2", "Ks3", "Ks4", "use_estimate", "memory_policy"}),
     "fractional_estimator": ({"s", "impact_count"}, {"d_hat"}, {"rho", "sigma", "mu", "Ks3", "Ks4"}),
     "adaptive_estimator": ({"q", "p", "tau", "s", "impact_count"}, {"d_hat"}, {"Ke1", "Ke2"}),
+    "disturbance": (set(), {"d"}, {"amplitude", "omega", "kind", "t_start", "t_end", "t0", "grid_step"}),
+    "pid": ({"q", "q_d", "qdot_d", "impact_count"}, {"qdot_r", "e_x"}, {"Kp", "Kd", "Ki"}),
 }
 ROBOT_PARAMS = {"two_link": {"a", "b", "m", "m_H", "g", "slope"},
                 "rabbit": {"L_torso", "m_torso", "I_rotor", "c_tibia"}}
@@ -440,8 +454,10 @@ def test_fmu_runs_from_its_bundle_without_sympy(fmu_dir, tmp_path):
 
 
 def test_table_matches_scripts():
+    from fobiped_fmu.fmi3 import ME_FMUS
+
     scripts = {p.stem for p in (REPO / "fmus").glob("*.py")}
-    assert scripts == set(FMU_NAMES)
+    assert scripts == set(FMU_NAMES) | set(ME_FMUS)
     assert fmu_for("fopid", "rabbit") == "Fopid4" and fmu_for("plant", "two_link") == "TwoLinkWalker"
     with pytest.raises(KeyError):
         fmu_for("fopid", "hexapod")
