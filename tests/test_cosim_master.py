@@ -11,6 +11,8 @@ from __future__ import annotations
 import csv
 import re
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -27,12 +29,18 @@ SCRIPTS = {"integrator": "master_test_integrator.py", "gain": "master_test_gain.
 
 @pytest.fixture(scope="session")
 def fmus(tmp_path_factory):
-    from pythonfmu.builder import FmuBuilder
-
+    """Built in a fresh interpreter: this process may have loaded an FMU already, whose bundled
+    copy of pythonfmu (no binaries) would then be the builder (see fobiped_fmu.fmi.build)."""
     dest = tmp_path_factory.mktemp("master_fmus")
-    return {key: str(FmuBuilder.build_FMU(HERE / script, dest=dest, canGetAndSetFMUstate=True,
-                                          canSerializeFMUstate=True))
-            for key, script in SCRIPTS.items()}
+    code = ("import sys\nfrom pythonfmu.builder import FmuBuilder\n"
+            "for script in sys.argv[2:]:\n"
+            "    print(FmuBuilder.build_FMU(script, dest=sys.argv[1], canGetAndSetFMUstate=True,"
+            " canSerializeFMUstate=True))\n")
+    proc = subprocess.run([sys.executable, "-c", code, str(dest), *(str(HERE / s) for s in SCRIPTS.values())],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    paths = proc.stdout.strip().splitlines()[-len(SCRIPTS):]
+    return dict(zip(SCRIPTS, paths))
 
 
 # ---------------------------------------------------------------- the closed loop under test

@@ -14,9 +14,6 @@ import gc
 
 import numpy as np
 import pytest
-# the host's pythonfmu first: an FMU instantiated in this process puts its resources (with a copy of
-# pythonfmu that lacks the builder's binaries) in front of sys.path
-import pythonfmu  # noqa: F401
 
 from fobiped_fmu.cosim import Master
 from fobiped_fmu.reference import build_blocks, run_reference

@@ -8,6 +8,10 @@ and the paper's two-link closed loop with the ME plant against the same loop wit
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
+import textwrap
+import zipfile
 
 import numpy as np
 import pytest
@@ -57,6 +61,57 @@ def test_me_fmus_validate(me_paths):
                     "hip_y", "q[1]", f"qdot[{n}]", f"p[{n}]", "kappa", "q0[1]", "qdot0[1]", "t0"):
             assert out in names, (name, out)
         assert "substep" not in names
+
+
+def test_me_fmus_bundle_no_pythonfmu(me_paths):
+    """The ME plants carry pythonfmu3 (their binary's Python side) and no copy of pythonfmu 0.7.0,
+    and loading the wrapper imports no pythonfmu."""
+    for name, path in me_paths.items():
+        files = zipfile.ZipFile(path).namelist()
+        assert not [f for f in files if f.startswith("resources/pythonfmu/")], name
+        assert f"resources/pythonfmu3/__init__.py" in files and "resources/fobiped_fmu/fmi/params.py" in files
+    code = "import sys, fobiped_fmu.fmi3.model; print('pythonfmu' in sys.modules)"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.stdout.split() == ["False"], proc.stdout + proc.stderr
+
+
+def test_build_after_loading_me_and_cs_fmus_in_process(fmu_dir, tmp_path):
+    """A fresh Python instantiates an ME and a CS FMU (each puts its resources, with a copy of its
+    pythonfmu(3) lacking the builder's binaries, in front of sys.path), then builds a CS and an ME
+    FMU: both must carry their binary, validate, and run."""
+    code = textwrap.dedent(f"""
+        import sys
+        from pathlib import Path
+        from fmpy import extract, read_model_description, simulate_fmu
+        from fmpy.fmi2 import FMU2Slave
+        from fmpy.fmi3 import FMU3Model
+        from fobiped_fmu.fmi.build import build_fmu, validate  # this checkout's package, as any host
+        from fobiped_fmu.fmi3.build import build_me_fmu, validate_me
+        assert "pythonfmu" not in sys.modules and "pythonfmu3" not in sys.modules
+        fmus, out = Path(r"{fmu_dir}"), Path(r"{tmp_path}")
+        me_md = read_model_description(str(fmus / "TwoLinkWalkerME.fmu"))
+        me = FMU3Model(guid=me_md.guid, unzipDirectory=extract(str(fmus / "TwoLinkWalkerME.fmu")),
+                       modelIdentifier="TwoLinkWalkerME", instanceName="me")
+        me.instantiate(); me.enterInitializationMode(); me.exitInitializationMode()
+        cs_md = read_model_description(str(fmus / "TwoLinkGait.fmu"))
+        cs = FMU2Slave(guid=cs_md.guid, unzipDirectory=extract(str(fmus / "TwoLinkGait.fmu")),
+                       modelIdentifier="TwoLinkGait", instanceName="cs")
+        cs.instantiate(); cs.setupExperiment(startTime=0.0); cs.enterInitializationMode()
+        cs.exitInitializationMode(); cs.doStep(0.0, 1e-3)
+        import pythonfmu, pythonfmu3
+        print("copies:", "resources" in Path(pythonfmu.__file__).parts, "resources" in Path(pythonfmu3.__file__).parts)
+        cs_new, me_new = build_fmu("TwoLinkGait", out), build_me_fmu("TwoLinkWalkerME", out)
+        print("problems:", validate(cs_new), validate_me(me_new))
+        res = simulate_fmu(str(cs_new), stop_time=0.01, output_interval=1e-3)
+        res_me = simulate_fmu(str(me_new), fmi_type="ModelExchange", stop_time=0.01, output=["q[1]"])
+        print("runs:", len(res) >= 10, len(res_me) >= 2)
+        cs.terminate(); cs.freeInstance(); me.terminate(); me.freeInstance()
+    """)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    lines = [line for line in proc.stdout.splitlines() if line.startswith(("copies:", "problems:", "runs:"))]
+    # the situation under test did arise: this process imports both pythonfmus from FMU resources
+    assert lines == ["copies: True True", "problems: [] []", "runs: True True"], proc.stdout + proc.stderr
 
 
 def test_fmpy_simulate_passive_gait(me_paths):

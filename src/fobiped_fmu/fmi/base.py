@@ -42,11 +42,9 @@ returning False). Hence:
 from __future__ import annotations
 
 import ctypes
-import dataclasses
 import json
 import math
 import pickle
-import re
 from typing import Any, ClassVar
 
 import numpy as np
@@ -57,120 +55,10 @@ from pythonfmu.variables import Boolean, Integer, Real, String
 
 from ..core import Port, to_jsonable
 from ..errors import InputError, ParameterError, StateError
+from .params import _CAST, ParamSpec, _balance_fatal, field_docs, param_spec  # noqa: F401  (also re-exported)
 
 _KIND_CLASS = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
-_CAST = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
 STATE_FORMAT = 1  # version of the serialised FMU state
-
-
-@dataclasses.dataclass(frozen=True)
-class ParamSpec:
-    """One core parameter (a dataclass field) as one or more FMI scalar parameters."""
-
-    name: str  # field name (also the FMI name of a scalar)
-    kind: str  # "Real" | "Integer" | "Boolean" | "String"
-    shape: tuple[int, ...]  # () scalar, (k,) vector, (r, c) matrix
-    default: Any  # default value as the dataclass holds it
-    unit: str = ""
-    description: str = ""
-    tunable: bool = False
-    field: str = ""  # dataclass field / build argument when the FMI name differs ("" = name)
-
-    @property
-    def arg(self) -> str:
-        return self.field or self.name
-
-    def element_names(self) -> list[str]:
-        if self.shape == ():
-            return [self.name]
-        if len(self.shape) == 1:
-            return [f"{self.name}[{i}]" for i in range(1, self.shape[0] + 1)]
-        r, c = self.shape
-        return [f"{self.name}[{i},{j}]" for i in range(1, r + 1) for j in range(1, c + 1)]
-
-    def flat_default(self) -> list:
-        if self.shape == ():
-            return [_CAST[self.kind](self.default)]
-        return [_CAST[self.kind](v) for v in np.asarray(self.default).ravel().tolist()]
-
-    def assemble(self, flat: list) -> Any:
-        """Rebuild a field value from FMI scalars, in the container type of the default."""
-        if self.shape == ():
-            return flat[0]
-        if isinstance(self.default, np.ndarray):
-            return np.asarray(flat, dtype=self.default.dtype).reshape(self.shape)
-        if len(self.shape) == 1:
-            return type(self.default)(flat) if isinstance(self.default, (list, tuple)) else tuple(flat)
-        r, c = self.shape
-        return tuple(tuple(flat[i * c:(i + 1) * c]) for i in range(r))
-
-
-_SI = {"m", "s", "kg", "N", "rad", "J", "W", "Hz", "A", "V", "K"}
-_UNIT_RE = re.compile(r"\(([A-Za-z0-9./^]+)\)")
-
-
-def _as_unit(text: str) -> str:
-    """``text`` if it spells an SI-style unit (``m``, ``1/s``, ``kg.m2``, ``N.m.s``), else ""."""
-    parts = [p for p in re.split(r"[./^0-9]+", text) if p]
-    return text if parts and all(p in _SI for p in parts) else ""
-
-
-def field_docs(cls: type) -> dict[str, tuple[str, str]]:
-    """``{field: (description, unit)}`` from a dataclass docstring's ``name: text (unit)`` lines.
-
-    ``a, b: text`` documents several fields; the unit is the first parenthesised SI-style unit in
-    the text (``(s)``, ``(rad/s)``); continuation lines are indented further.
-    """
-    docs: dict[str, tuple[str, str]] = {}
-    current: list[str] = []
-    text: list[str] = []
-
-    def flush():
-        if current:
-            line = " ".join(text).strip()
-            units = [u for u in (_as_unit(m) for m in _UNIT_RE.findall(line)) if u]
-            for name in current:
-                docs[name] = (line, units[0] if units else "")
-
-    for raw in (cls.__doc__ or "").splitlines():
-        m = re.match(r"^\s*([A-Za-z_]\w*(?:\s*,\s*[A-Za-z_]\w*)*)\s*:\s+(.*)$", raw)
-        if m:
-            flush()
-            current, text = [n.strip() for n in m.group(1).split(",")], [m.group(2)]
-        elif raw.strip() and current:
-            text.append(raw.strip())
-        else:
-            flush()
-            current, text = [], []
-    flush()
-    return docs
-
-
-def param_spec(field: dataclasses.Field, value: Any, unit: str = "", description: str = "",
-               tunable: bool = False) -> ParamSpec | None:
-    """Describe a dataclass field holding ``value``; None for values FMI cannot carry (None, dicts).
-
-    Unit and description: the field metadata (``unit``, ``description``/``doc``), else the given ones.
-    """
-    meta = field.metadata or {}
-    unit = meta.get("unit", unit) or ""
-    description = meta.get("description", meta.get("doc", description)) or ""
-    tunable = bool(meta.get("tunable", tunable))
-    if isinstance(value, (bool, np.bool_)):
-        return ParamSpec(field.name, "Boolean", (), bool(value), unit, description, tunable)
-    if isinstance(value, (int, np.integer)):
-        return ParamSpec(field.name, "Integer", (), int(value), unit, description, tunable)
-    if isinstance(value, (float, np.floating)):
-        return ParamSpec(field.name, "Real", (), float(value), unit, description, tunable)
-    if isinstance(value, str):
-        return ParamSpec(field.name, "String", (), value, unit, description, tunable)
-    if isinstance(value, (list, tuple, np.ndarray)):
-        arr = np.asarray(value)
-        if arr.size == 0 or arr.ndim > 2 or arr.dtype.kind not in "biuf":
-            return None
-        kind = "Boolean" if arr.dtype.kind == "b" else "Real"  # numeric vectors are Real
-        return ParamSpec(field.name, kind, tuple(arr.shape), value, unit, description, tunable)
-    return None
 
 
 def pin_script_globals(script_globals: dict) -> None:
@@ -187,20 +75,6 @@ def pin_script_globals(script_globals: dict) -> None:
     first import), so adding one reference each time it runs restores the balance exactly.
     """
     ctypes.pythonapi.Py_IncRef(ctypes.py_object(script_globals))
-
-
-def _balance_fatal(slave) -> None:
-    """Compensate pythonfmu 0.7.0's second refcount bug; call just before an exception leaves
-    any method the binary calls.
-
-    On a Python exception the binary's ``handle_py_exception`` runs ``cleanPyObject()``, which
-    releases its references to the slave class, the instance and the log queue *without clearing
-    the pointers*; ``fmi2FreeInstance`` later releases them again. Without one extra reference on
-    each, a host that sees an fmi2Fatal (an invalid parameter at initialisation, say) and then frees
-    the instance drives the class's refcount negative and crashes in a later garbage collection.
-    """
-    for obj in (type(slave), slave, slave.log_queue):
-        ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
 
 
 def _guarded(name: str):

@@ -8,14 +8,26 @@ front of sys.path when the FMU loads), so it runs in any host Python with numpy 
 build stamp ``resources/fobiped_build.json`` holds a SHA-256 of the script, the bundled package and
 the pythonfmu version; an FMU is stale when its stamp differs from the current sources.
 
-After building, every FMU is checked with ``fmpy.validation.validate_fmu`` and for the declared
-capabilities; any problem raises :class:`BuildError` naming the FMU and the problem.
+After building, every FMU is checked with ``fmpy.validation.validate_fmu``, for the declared
+capabilities and for a binary of this platform; any problem raises :class:`BuildError` naming the
+FMU and the problem.
+
+The builder must be the installed pythonfmu (it copies its binaries into the FMU). Every FMU
+carries a copy of its pythonfmu (pythonfmu's builder adds it; pythonfmu3's likewise) without the
+binaries, and an FMU instantiated in this process puts that copy at the front of ``sys.path``;
+a later build in the same process would import the copy and write an FMU without binaries (which
+fmpy's validate_fmu does not notice). :func:`build_in_clean_process` therefore builds in a fresh
+interpreter whenever this process would import the builder from such a copy.
 """
 
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import json
+import os
+import subprocess
+import sys
 import tempfile
 import time
 import zipfile
@@ -99,12 +111,20 @@ def stale_fmus(dest: Path | str | None = None, names: Iterable[str] | None = Non
     return out
 
 
+def binary_problems(path: Path | str) -> list[str]:
+    """``["no binary for <platform>"]`` when the FMU has no shared library for this platform."""
+    import fmpy
+
+    return [] if fmpy.platform in fmpy.supported_platforms(str(path)) else [f"no binary for {fmpy.platform}"]
+
+
 def validate(path: Path | str) -> list[str]:
-    """fmpy's validation plus the capabilities of FMU_OPTIONS; returns the problems found."""
+    """fmpy's validation, a binary for this platform and the capabilities of FMU_OPTIONS; returns
+    the problems found."""
     from fmpy import read_model_description
     from fmpy.validation import validate_fmu
 
-    problems = list(validate_fmu(str(path)))
+    problems = list(validate_fmu(str(path))) or binary_problems(path)
     if not problems:
         cs = read_model_description(str(path)).coSimulation
         for option, value in FMU_OPTIONS.items():
@@ -113,15 +133,65 @@ def validate(path: Path | str) -> list[str]:
     return problems
 
 
+def _builder_has_binaries(package: str) -> bool:
+    """Whether the ``package`` (pythonfmu, pythonfmu3) this process imports has its
+    ``resources/binaries`` (False: an FMU's bundled copy, see the module docstring)."""
+    mod = sys.modules.get(package)
+    origin = getattr(mod, "__file__", None) if mod is not None else None
+    if origin is None:
+        spec = importlib.util.find_spec(package)
+        origin = spec.origin if spec is not None else None
+    if origin is None:
+        raise BuildError(f"build failed: {package} is not installed")
+    return (Path(origin).parent / "resources" / "binaries").is_dir()
+
+
+def require_builder_binaries(package: str) -> None:
+    """BuildError unless this process imports the installed ``package`` (with its binaries)."""
+    if not _builder_has_binaries(package):
+        raise BuildError(f"build failed: {package} is imported from a copy without binaries "
+                         "(bundled in an FMU loaded by this process)")
+
+
+def build_in_clean_process(package: str, build_here, name: str, dest: Path, scripts_dir: Path) -> Path:
+    """``build_here(name, dest, scripts_dir)`` (a module-level function whose builder comes from
+    ``package``) in this process, or in a fresh interpreter when this process would import
+    ``package`` from an FMU's bundled copy (module docstring). The fresh interpreter imports
+    fobiped_fmu from the same folder as this one."""
+    if _builder_has_binaries(package):
+        return build_here(name, dest, scripts_dir)
+    code = ("import sys\nfrom importlib import import_module\nfrom fobiped_fmu.errors import FobipedError\n"
+            "try:\n"
+            "    print(getattr(import_module(sys.argv[1]), sys.argv[2])(*sys.argv[3:]))\n"
+            "except FobipedError as exc:\n"
+            "    print(exc, file=sys.stderr); sys.exit(1)\n")
+    path = [str(PACKAGE_DIR.parent)] + ([os.environ["PYTHONPATH"]] if os.environ.get("PYTHONPATH") else [])
+    proc = subprocess.run([sys.executable, "-c", code, build_here.__module__, build_here.__name__, name,
+                           str(dest), str(scripts_dir)], capture_output=True, text=True,
+                          env=dict(os.environ, PYTHONPATH=os.pathsep.join(path)))
+    if proc.returncode != 0:
+        msg = proc.stderr.strip().splitlines() or ["(no message)"]
+        raise BuildError(msg[0] if len(msg) == 1 else "build failed: " + " | ".join(msg[-6:]))
+    return Path(proc.stdout.strip().splitlines()[-1])
+
+
 def build_fmu(name: str, dest: Path | str | None = None, scripts_dir: Path | None = None) -> Path:
     """Build one FMU from ``scripts_dir/<name>.py`` into ``dest``; returns the .fmu path."""
-    from pythonfmu.builder import FmuBuilder
-
     scripts_dir = Path(scripts_dir or SCRIPTS_DIR)
     dest = Path(dest or SCRIPTS_DIR)
     script = scripts_dir / f"{name}.py"
     if not script.is_file():
         raise BuildError(f"{name}: no FMU script {script.name} in {scripts_dir}")
+    return build_in_clean_process("pythonfmu", _build_fmu_here, name, dest, scripts_dir)
+
+
+def _build_fmu_here(name: str, dest: Path | str, scripts_dir: Path | str) -> Path:
+    """build_fmu in this process (see build_in_clean_process)."""
+    require_builder_binaries("pythonfmu")
+    from pythonfmu.builder import FmuBuilder
+
+    scripts_dir, dest = Path(scripts_dir), Path(dest)
+    script = scripts_dir / f"{name}.py"
     with tempfile.TemporaryDirectory(prefix="fobiped_stamp_") as tmp:
         stamp = Path(tmp) / STAMP
         stamp.write_text(json.dumps({"name": name, "source_hash": source_hash(name, scripts_dir)}))

@@ -21,7 +21,7 @@ import dataclasses
 from typing import Any, Iterable
 
 from ..errors import ParameterError
-from .base import ParamSpec, field_docs, param_spec
+from .params import ParamSpec, field_docs, param_spec
 
 
 @dataclasses.dataclass(frozen=True)

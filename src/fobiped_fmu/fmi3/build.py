@@ -5,26 +5,27 @@
     stale_me_fmus(dest=None, names=None) -> list[str]
 
 Like fobiped_fmu.fmi.build (same BuildReport, BuildError, stamp file): each FMU bundles
-src/fobiped_fmu in its resources, plus pythonfmu3 (the builder adds it) and the pure-Python modules
-of pythonfmu 0.7.0 (the wrapper reuses fobiped_fmu.fmi's parameter tables, whose module imports
-pythonfmu), so it runs in a host Python with numpy and scipy only. The stamp hashes the script,
-the bundled package and both pythonfmu versions.
+src/fobiped_fmu in its resources, plus pythonfmu3 (the builder adds it), so it runs in a host
+Python with numpy and scipy only. It holds no copy of pythonfmu 0.7.0: the wrapper's parameter
+tables come from fobiped_fmu.fmi.params, which does not import it. The stamp hashes the script,
+the bundled package and the pythonfmu3 version.
 
-Validation: fmpy's validate_fmu, and the model description must declare Model Exchange with
-FMU-state handling, 2n continuous states and the two event indicators.
+Validation: fmpy's validate_fmu, a binary for this platform, and the model description must
+declare Model Exchange with FMU-state handling, 2n continuous states and the two event indicators.
+In-process builds follow fobiped_fmu.fmi.build.build_in_clean_process (here for pythonfmu3).
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import shutil
 import tempfile
 import time
 from pathlib import Path
 from typing import Iterable
 
-from ..fmi.build import PACKAGE_DIR, SCRIPTS_DIR, STAMP, BuildError, BuildReport, _bundled_files, _stamp_of
+from ..fmi.build import (PACKAGE_DIR, SCRIPTS_DIR, STAMP, BuildError, BuildReport, _bundled_files, _stamp_of,
+                         binary_problems, build_in_clean_process, require_builder_binaries)
 from . import ME_FMU_NAMES, ME_FMUS
 
 #: options every Model Exchange plant declares (and validate_me checks)
@@ -46,12 +47,11 @@ def _names(names: Iterable[str] | None) -> list[str]:
 
 
 def source_hash(name: str, scripts_dir: Path | None = None) -> str:
-    import pythonfmu
     import pythonfmu3
 
     script = Path(scripts_dir or SCRIPTS_DIR) / f"{name}.py"
     h = hashlib.sha256()
-    h.update(f"pythonfmu3 {pythonfmu3.__version__}\npythonfmu {pythonfmu.__version__}\n".encode())
+    h.update(f"pythonfmu3 {pythonfmu3.__version__}\n".encode())
     h.update(script.read_bytes())
     for p in _bundled_files():
         h.update(p.relative_to(PACKAGE_DIR).as_posix().encode() + b"\0")
@@ -75,7 +75,7 @@ def validate_me(path: Path | str) -> list[str]:
     from fmpy import read_model_description
     from fmpy.validation import validate_fmu
 
-    problems = list(validate_fmu(str(path)))
+    problems = list(validate_fmu(str(path))) or binary_problems(path)
     if problems:
         return problems
     md = read_model_description(str(path))
@@ -94,35 +94,31 @@ def validate_me(path: Path | str) -> list[str]:
     return problems
 
 
-def _pythonfmu_sources(tmp: Path) -> Path:
-    """A folder ``pythonfmu`` with pythonfmu's pure-Python modules (no binaries, no tests)."""
-    import pythonfmu
-
-    src = Path(pythonfmu.__file__).parent
-    dst = tmp / "pythonfmu"
-    dst.mkdir()
-    for f in src.glob("*.py"):
-        shutil.copy2(f, dst)
-    return dst
-
-
 def build_me_fmu(name: str, dest: Path | str | None = None, scripts_dir: Path | None = None) -> Path:
     """Build one Model Exchange FMU from ``scripts_dir/<name>.py`` into ``dest``; returns the path."""
-    from pythonfmu3.builder import FmuBuilder
-
     _names([name])
     scripts_dir = Path(scripts_dir or SCRIPTS_DIR)
     dest = Path(dest or SCRIPTS_DIR)
     script = scripts_dir / f"{name}.py"
     if not script.is_file():
         raise BuildError(f"{name}: no FMU script {script.name} in {scripts_dir}")
+    return build_in_clean_process("pythonfmu3", _build_me_fmu_here, name, dest, scripts_dir)
+
+
+def _build_me_fmu_here(name: str, dest: Path | str, scripts_dir: Path | str) -> Path:
+    """build_me_fmu in this process (see fobiped_fmu.fmi.build.build_in_clean_process)."""
+    require_builder_binaries("pythonfmu3")
+    from pythonfmu3.builder import FmuBuilder
+
+    scripts_dir, dest = Path(scripts_dir), Path(dest)
+    script = scripts_dir / f"{name}.py"
     with tempfile.TemporaryDirectory(prefix="fobiped_me_") as tmp:
         tmp = Path(tmp)
         stamp = tmp / STAMP
         stamp.write_text(json.dumps({"name": name, "source_hash": source_hash(name, scripts_dir)}))
         try:
             return Path(FmuBuilder.build_FMU(script, dest=dest,
-                                             project_files=[PACKAGE_DIR, stamp, _pythonfmu_sources(tmp)],
+                                             project_files=[PACKAGE_DIR, stamp],
                                              **ME_OPTIONS))
         except Exception as exc:
             raise BuildError(f"build failed: {type(exc).__name__}: {exc}") from exc

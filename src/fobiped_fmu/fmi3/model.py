@@ -37,7 +37,7 @@ Errors (pythonfmu3 0.3.4's binary turns every Python exception into fmi3Fatal an
 error status): an invalid parameter (at exitInitializationMode), a non-finite input value or
 continuous state, a fixed parameter changed after initialisation: logged with status fmi3Error
 naming the variable and value, then the call returns fmi3Fatal. The binary's double release after
-an exception is compensated (fobiped_fmu.fmi.base._balance_fatal: the host survives freeing the
+an exception is compensated (fobiped_fmu.fmi.params._balance_fatal: the host survives freeing the
 instance). pythonfmu3 imports the script module once per process (no re-execution per instance,
 so no globals refcount bug: docs/model-exchange.md gives the measurement).
 """
@@ -56,7 +56,7 @@ from pythonfmu3.default_experiment import DefaultExperiment
 
 from ..core import to_jsonable
 from ..errors import InputError, ParameterError, StateError
-from ..fmi.base import _balance_fatal
+from ..fmi.params import _balance_fatal
 from ..fmi.factories import PlantFactory
 
 #: |impact_indicator| (m) below which an event is taken to be on the guard (see module docstring)
