@@ -69,18 +69,23 @@ def _bundled_files() -> list[Path]:
                   if p.is_file() and "__pycache__" not in p.parts and p.suffix not in (".pyc", ".pyo"))
 
 
-def source_hash(name: str, scripts_dir: Path | None = None) -> str:
-    """SHA-256 over the FMU script, every bundled package file and the pythonfmu version."""
-    import pythonfmu
-
+def _hash_sources(versions: str, name: str, scripts_dir: Path | None) -> str:
+    """SHA-256 over ``versions`` (the builder's), the FMU script and every bundled package file."""
     script = Path(scripts_dir or SCRIPTS_DIR) / f"{name}.py"
     h = hashlib.sha256()
-    h.update(f"pythonfmu {pythonfmu.__version__}\n".encode())
+    h.update(versions.encode())
     h.update(script.read_bytes())
     for p in _bundled_files():
         h.update(p.relative_to(PACKAGE_DIR).as_posix().encode() + b"\0")
         h.update(p.read_bytes())
     return h.hexdigest()
+
+
+def source_hash(name: str, scripts_dir: Path | None = None) -> str:
+    """SHA-256 over the FMU script, every bundled package file and the pythonfmu version."""
+    import pythonfmu
+
+    return _hash_sources(f"pythonfmu {pythonfmu.__version__}\n", name, scripts_dir)
 
 
 def _stamp_of(fmu: Path) -> dict | None:
@@ -102,9 +107,14 @@ def _names(names: Iterable[str] | None) -> list[str]:
 def stale_fmus(dest: Path | str | None = None, names: Iterable[str] | None = None,
                scripts_dir: Path | None = None) -> list[str]:
     """Names whose .fmu in ``dest`` is missing or was built from different sources."""
+    return _stale(_names(names), dest, scripts_dir, source_hash)
+
+
+def _stale(names: list[str], dest: Path | str | None, scripts_dir: Path | None, source_hash) -> list[str]:
+    """The ``names`` whose .fmu in ``dest`` has no stamp or one that differs from ``source_hash``."""
     dest = Path(dest or SCRIPTS_DIR)
     out = []
-    for name in _names(names):
+    for name in names:
         stamp = _stamp_of(dest / f"{name}.fmu")
         if stamp is None or stamp.get("source_hash") != source_hash(name, scripts_dir):
             out.append(name)
@@ -153,11 +163,17 @@ def require_builder_binaries(package: str) -> None:
                          "(bundled in an FMU loaded by this process)")
 
 
-def build_in_clean_process(package: str, build_here, name: str, dest: Path, scripts_dir: Path) -> Path:
+def build_in_clean_process(package: str, build_here, name: str, dest: Path | str | None = None,
+                           scripts_dir: Path | None = None) -> Path:
     """``build_here(name, dest, scripts_dir)`` (a module-level function whose builder comes from
     ``package``) in this process, or in a fresh interpreter when this process would import
     ``package`` from an FMU's bundled copy (module docstring). The fresh interpreter imports
-    fobiped_fmu from the same folder as this one."""
+    fobiped_fmu from the same folder as this one. Returns the .fmu path."""
+    scripts_dir = Path(scripts_dir or SCRIPTS_DIR)
+    dest = Path(dest or SCRIPTS_DIR)
+    script = scripts_dir / f"{name}.py"
+    if not script.is_file():
+        raise BuildError(f"{name}: no FMU script {script.name} in {scripts_dir}")
     if _builder_has_binaries(package):
         return build_here(name, dest, scripts_dir)
     code = ("import sys\nfrom importlib import import_module\nfrom fobiped_fmu.errors import FobipedError\n"
@@ -177,11 +193,6 @@ def build_in_clean_process(package: str, build_here, name: str, dest: Path, scri
 
 def build_fmu(name: str, dest: Path | str | None = None, scripts_dir: Path | None = None) -> Path:
     """Build one FMU from ``scripts_dir/<name>.py`` into ``dest``; returns the .fmu path."""
-    scripts_dir = Path(scripts_dir or SCRIPTS_DIR)
-    dest = Path(dest or SCRIPTS_DIR)
-    script = scripts_dir / f"{name}.py"
-    if not script.is_file():
-        raise BuildError(f"{name}: no FMU script {script.name} in {scripts_dir}")
     return build_in_clean_process("pythonfmu", _build_fmu_here, name, dest, scripts_dir)
 
 
@@ -190,14 +201,20 @@ def _build_fmu_here(name: str, dest: Path | str, scripts_dir: Path | str) -> Pat
     require_builder_binaries("pythonfmu")
     from pythonfmu.builder import FmuBuilder
 
+    return _build_with(FmuBuilder, name, dest, scripts_dir, source_hash, FMU_OPTIONS)
+
+
+def _build_with(builder, name: str, dest: Path | str, scripts_dir: Path | str, source_hash,
+                options: dict) -> Path:
+    """``builder.build_FMU`` (pythonfmu's or pythonfmu3's) on ``scripts_dir/<name>.py`` with the
+    package and the build stamp as project files."""
     scripts_dir, dest = Path(scripts_dir), Path(dest)
-    script = scripts_dir / f"{name}.py"
     with tempfile.TemporaryDirectory(prefix="fobiped_stamp_") as tmp:
         stamp = Path(tmp) / STAMP
         stamp.write_text(json.dumps({"name": name, "source_hash": source_hash(name, scripts_dir)}))
         try:
-            return Path(FmuBuilder.build_FMU(script, dest=dest, project_files=[PACKAGE_DIR, stamp],
-                                             **FMU_OPTIONS))
+            return Path(builder.build_FMU(scripts_dir / f"{name}.py", dest=dest,
+                                          project_files=[PACKAGE_DIR, stamp], **options))
         except Exception as exc:
             raise BuildError(f"build failed: {type(exc).__name__}: {exc}") from exc
 
@@ -211,20 +228,29 @@ def build_fmus(dest: Path | str | None = None, names: Iterable[str] | None = Non
     check: raise BuildError listing every FMU with a problem (after building them all).
     echo: optional callable receiving one progress line per FMU.
     """
+    return build_and_validate(_names(names), dest, stale_fmus, build_fmu, validate, only_stale=only_stale,
+                              scripts_dir=scripts_dir, check=check, echo=echo)
+
+
+def build_and_validate(names: list[str], dest: Path | str | None, stale, build_one, validate_one, *,
+                       only_stale: bool = False, scripts_dir: Path | None = None, check: bool = True,
+                       echo=None) -> list[BuildReport]:
+    """The loop of build_fmus (and fobiped_fmu.fmi3.build.build_me_fmus): build the ``names``
+    (only the ``stale(dest, names, scripts_dir)`` ones with only_stale) with
+    ``build_one(name, dest, scripts_dir)``, check every FMU with ``validate_one(path)``."""
     dest = Path(dest or SCRIPTS_DIR)
-    names = _names(names)
-    todo = set(stale_fmus(dest, names, scripts_dir)) if only_stale else set(names)
+    todo = set(stale(dest, names, scripts_dir)) if only_stale else set(names)
     reports = []
     for name in names:
         path = dest / f"{name}.fmu"
         if name not in todo:
-            reports.append(BuildReport(name, path, 0.0, validate(path), built=False))
+            reports.append(BuildReport(name, path, 0.0, validate_one(path), built=False))
         else:
             t0 = time.perf_counter()
             try:
-                path = build_fmu(name, dest, scripts_dir)
+                path = build_one(name, dest, scripts_dir)
                 seconds = time.perf_counter() - t0
-                problems = validate(path)
+                problems = validate_one(path)
             except BuildError as exc:
                 seconds, problems = time.perf_counter() - t0, [str(exc)]
             reports.append(BuildReport(name, path, seconds, problems))

@@ -17,15 +17,11 @@ In-process builds follow fobiped_fmu.fmi.build.build_in_clean_process (here for 
 
 from __future__ import annotations
 
-import hashlib
-import json
-import tempfile
-import time
 from pathlib import Path
 from typing import Iterable
 
-from ..fmi.build import (PACKAGE_DIR, SCRIPTS_DIR, STAMP, BuildError, BuildReport, _bundled_files, _stamp_of,
-                         binary_problems, build_in_clean_process, require_builder_binaries)
+from ..fmi.build import (BuildError, BuildReport, _build_with, _hash_sources, _stale, binary_problems,
+                         build_and_validate, build_in_clean_process, require_builder_binaries)
 from . import ME_FMU_NAMES, ME_FMUS
 
 #: options every Model Exchange plant declares (and validate_me checks)
@@ -49,25 +45,12 @@ def _names(names: Iterable[str] | None) -> list[str]:
 def source_hash(name: str, scripts_dir: Path | None = None) -> str:
     import pythonfmu3
 
-    script = Path(scripts_dir or SCRIPTS_DIR) / f"{name}.py"
-    h = hashlib.sha256()
-    h.update(f"pythonfmu3 {pythonfmu3.__version__}\n".encode())
-    h.update(script.read_bytes())
-    for p in _bundled_files():
-        h.update(p.relative_to(PACKAGE_DIR).as_posix().encode() + b"\0")
-        h.update(p.read_bytes())
-    return h.hexdigest()
+    return _hash_sources(f"pythonfmu3 {pythonfmu3.__version__}\n", name, scripts_dir)
 
 
 def stale_me_fmus(dest: Path | str | None = None, names: Iterable[str] | None = None,
                   scripts_dir: Path | None = None) -> list[str]:
-    dest = Path(dest or SCRIPTS_DIR)
-    out = []
-    for name in _names(names):
-        stamp = _stamp_of(dest / f"{name}.fmu")
-        if stamp is None or stamp.get("source_hash") != source_hash(name, scripts_dir):
-            out.append(name)
-    return out
+    return _stale(_names(names), dest, scripts_dir, source_hash)
 
 
 def validate_me(path: Path | str) -> list[str]:
@@ -97,11 +80,6 @@ def validate_me(path: Path | str) -> list[str]:
 def build_me_fmu(name: str, dest: Path | str | None = None, scripts_dir: Path | None = None) -> Path:
     """Build one Model Exchange FMU from ``scripts_dir/<name>.py`` into ``dest``; returns the path."""
     _names([name])
-    scripts_dir = Path(scripts_dir or SCRIPTS_DIR)
-    dest = Path(dest or SCRIPTS_DIR)
-    script = scripts_dir / f"{name}.py"
-    if not script.is_file():
-        raise BuildError(f"{name}: no FMU script {script.name} in {scripts_dir}")
     return build_in_clean_process("pythonfmu3", _build_me_fmu_here, name, dest, scripts_dir)
 
 
@@ -110,18 +88,7 @@ def _build_me_fmu_here(name: str, dest: Path | str, scripts_dir: Path | str) -> 
     require_builder_binaries("pythonfmu3")
     from pythonfmu3.builder import FmuBuilder
 
-    scripts_dir, dest = Path(scripts_dir), Path(dest)
-    script = scripts_dir / f"{name}.py"
-    with tempfile.TemporaryDirectory(prefix="fobiped_me_") as tmp:
-        tmp = Path(tmp)
-        stamp = tmp / STAMP
-        stamp.write_text(json.dumps({"name": name, "source_hash": source_hash(name, scripts_dir)}))
-        try:
-            return Path(FmuBuilder.build_FMU(script, dest=dest,
-                                             project_files=[PACKAGE_DIR, stamp],
-                                             **ME_OPTIONS))
-        except Exception as exc:
-            raise BuildError(f"build failed: {type(exc).__name__}: {exc}") from exc
+    return _build_with(FmuBuilder, name, dest, scripts_dir, source_hash, ME_OPTIONS)
 
 
 def build_me_fmus(dest: Path | str | None = None, names: Iterable[str] | None = None, *,
@@ -131,28 +98,5 @@ def build_me_fmus(dest: Path | str | None = None, names: Iterable[str] | None = 
 
     Same options and report as fobiped_fmu.fmi.build.build_fmus.
     """
-    dest = Path(dest or SCRIPTS_DIR)
-    names = _names(names)
-    todo = set(stale_me_fmus(dest, names, scripts_dir)) if only_stale else set(names)
-    reports = []
-    for name in names:
-        path = dest / f"{name}.fmu"
-        if name not in todo:
-            reports.append(BuildReport(name, path, 0.0, validate_me(path), built=False))
-        else:
-            t0 = time.perf_counter()
-            try:
-                path = build_me_fmu(name, dest, scripts_dir)
-                seconds = time.perf_counter() - t0
-                problems = validate_me(path)
-            except BuildError as exc:
-                seconds, problems = time.perf_counter() - t0, [str(exc)]
-            reports.append(BuildReport(name, path, seconds, problems))
-        if echo is not None:
-            r = reports[-1]
-            state = f"built in {r.seconds:.2f} s" if r.built else "up to date"
-            echo(f"{r.name:26s} {state}; " + ("valid" if not r.problems else "PROBLEMS: " + "; ".join(r.problems)))
-    bad = [r for r in reports if r.problems]
-    if check and bad:
-        raise BuildError("invalid FMU(s):\n" + "\n".join(f"  {r.name}: {p}" for r in bad for p in r.problems))
-    return reports
+    return build_and_validate(_names(names), dest, stale_me_fmus, build_me_fmu, validate_me,
+                              only_stale=only_stale, scripts_dir=scripts_dir, check=check, echo=echo)
