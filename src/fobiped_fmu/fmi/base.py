@@ -55,7 +55,8 @@ from pythonfmu.variables import Boolean, Integer, Real, String
 
 from ..core import Port, to_jsonable
 from ..errors import InputError, ParameterError, StateError
-from .params import _CAST, ParamSpec, _balance_fatal, field_docs, param_spec  # noqa: F401  (also re-exported)
+from .params import _CAST, ParamSpec, _balance_fatal, field_docs, guarded, param_spec  # noqa: F401  (also re-exported)
+from .params import same_values as _same
 
 _KIND_CLASS = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 STATE_FORMAT = 1  # version of the serialised FMU state
@@ -79,18 +80,7 @@ def pin_script_globals(script_globals: dict) -> None:
 
 def _guarded(name: str):
     """A CoreSlave method ``name`` that calls Fmi2Slave's and balances the books on an exception."""
-    base_method = getattr(Fmi2Slave, name)
-
-    def method(self, *args):
-        try:
-            return base_method(self, *args)
-        except BaseException:
-            _balance_fatal(self)
-            raise
-
-    method.__name__ = name
-    method.__doc__ = f"Fmi2Slave.{name}, made safe for pythonfmu 0.7.0 (see _balance_fatal)."
-    return method
+    return guarded(Fmi2Slave, name)
 
 
 def _fast_getter(kind: str):
@@ -130,10 +120,6 @@ def _fast_setter(kind: str):
     method.__name__ = f"set_{kind.lower()}"
     method.__doc__ = f"Fmi2Slave.set_{kind.lower()} on the flat value list (see _fast_setter)."
     return method
-
-
-def _same(a: dict, b: dict) -> bool:
-    return to_jsonable(a) == to_jsonable(b)
 
 
 _F64 = np.dtype(np.float64)

@@ -96,12 +96,17 @@ def _stamp_of(fmu: Path) -> dict | None:
         return None
 
 
-def _names(names: Iterable[str] | None) -> list[str]:
-    names = list(names) if names else list(FMU_NAMES)
-    unknown = [n for n in names if n not in FMU_NAMES]
+def _known_names(names: Iterable[str] | None, known: tuple[str, ...], what: str = "FMU") -> list[str]:
+    """``names`` as a list (all of ``known`` when empty); BuildError naming any unknown one."""
+    names = list(names) if names else list(known)
+    unknown = [n for n in names if n not in known]
     if unknown:
-        raise BuildError(f"unknown FMU name(s) {unknown}; known: {list(FMU_NAMES)}")
+        raise BuildError(f"unknown {what} name(s) {unknown}; known: {list(known)}")
     return names
+
+
+def _names(names: Iterable[str] | None) -> list[str]:
+    return _known_names(names, FMU_NAMES)
 
 
 def stale_fmus(dest: Path | str | None = None, names: Iterable[str] | None = None,

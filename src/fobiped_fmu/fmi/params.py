@@ -4,6 +4,8 @@
     param_spec(field, value, unit, description, tunable) -> ParamSpec | None
     field_docs(cls)      {field: (description, unit)} from a parameter dataclass's docstring
     _balance_fatal(slave)    extra references before an exception leaves a pythonfmu(3) binary call
+    guarded(base, name)  ``base.name`` with _balance_fatal on an exception (FMI accessors)
+    same_values(a, b)    equal as JSON (parameter overrides holding numpy arrays or tuples)
 
 Used by fobiped_fmu.fmi.base (pythonfmu 0.7.0, co-simulation), fobiped_fmu.fmi.factories and
 fobiped_fmu.fmi3 (pythonfmu3, Model Exchange). This module imports numpy and ctypes only, so the
@@ -18,6 +20,8 @@ import re
 from typing import Any
 
 import numpy as np
+
+from ..core import to_jsonable
 
 _CAST = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
 
@@ -144,3 +148,25 @@ def _balance_fatal(slave) -> None:
     """
     for obj in (type(slave), slave, slave.log_queue):
         ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
+
+
+def guarded(base: type, name: str):
+    """A method calling ``base.name`` (Fmi2Slave's or Fmi3SlaveBase's) that balances the binary's
+    books (:func:`_balance_fatal`) when an exception leaves it."""
+    base_method = getattr(base, name)
+
+    def method(self, *args):
+        try:
+            return base_method(self, *args)
+        except BaseException:
+            _balance_fatal(self)
+            raise
+
+    method.__name__ = name
+    method.__doc__ = f"{base.__name__}.{name}, made safe for the binary's double release (see _balance_fatal)."
+    return method
+
+
+def same_values(a: dict, b: dict) -> bool:
+    """Whether two ``{field: value}`` dicts are equal once made JSON-like (arrays, tuples -> lists)."""
+    return to_jsonable(a) == to_jsonable(b)

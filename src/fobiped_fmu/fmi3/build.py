@@ -20,9 +20,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Iterable
 
-from ..fmi.build import (BuildError, BuildReport, _build_with, _hash_sources, _stale, binary_problems,
+from ..fmi.build import (BuildReport, _build_with, _hash_sources, _known_names, _stale, binary_problems,
                          build_and_validate, build_in_clean_process, require_builder_binaries)
-from . import ME_FMU_NAMES, ME_FMUS
+from . import ME_FMU_NAMES
 
 #: options every Model Exchange plant declares (and validate_me checks)
 ME_OPTIONS = {
@@ -35,11 +35,7 @@ N_EVENT_INDICATORS = 2
 
 
 def _names(names: Iterable[str] | None) -> list[str]:
-    names = list(names) if names else list(ME_FMU_NAMES)
-    unknown = [n for n in names if n not in ME_FMUS]
-    if unknown:
-        raise BuildError(f"unknown Model Exchange FMU name(s) {unknown}; known: {list(ME_FMU_NAMES)}")
-    return names
+    return _known_names(names, ME_FMU_NAMES, "Model Exchange FMU")
 
 
 def source_hash(name: str, scripts_dir: Path | None = None) -> str:

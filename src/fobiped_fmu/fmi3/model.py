@@ -56,14 +56,13 @@ from pythonfmu3.default_experiment import DefaultExperiment
 
 from ..core import to_jsonable
 from ..errors import InputError, ParameterError, StateError
-from ..fmi.params import _balance_fatal
+from ..fmi.params import _CAST, _balance_fatal, guarded, same_values
 from ..fmi.factories import PlantFactory
 
 #: |impact_indicator| (m) below which an event is taken to be on the guard (see module docstring)
 EVENT_TOLERANCE = 1e-9
 STATE_FORMAT = 1
 _KIND = {"Real": Float64, "Integer": Int32, "Boolean": Boolean, "String": String}
-_CAST = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
 #: co-simulation plant parameters that have no meaning in Model Exchange
 SKIP_PARAMETERS = ("substep",)
 
@@ -82,34 +81,19 @@ class UpdateResult:
     nextEventTime: float = 0.0
 
 
-def _guarded(name: str):
-    base_method = getattr(Fmi3SlaveBase, name)
-
-    def method(self, *args):
-        try:
-            return base_method(self, *args)
-        except BaseException:
-            _balance_fatal(self)
-            raise
-
-    method.__name__ = name
-    method.__doc__ = f"Fmi3SlaveBase.{name}, made safe for pythonfmu3's double release (_balance_fatal)."
-    return method
-
-
 class PlantModelExchange(Fmi3SlaveBase, ModelExchange):
     """Base of the Model Exchange plant FMUs; subclasses set ``robot`` and a docstring."""
 
     robot: ClassVar[str] = ""
 
-    set_float64 = _guarded("set_float64")
-    set_int32 = _guarded("set_int32")
-    set_boolean = _guarded("set_boolean")
-    set_string = _guarded("set_string")
-    get_float64 = _guarded("get_float64")
-    get_int32 = _guarded("get_int32")
-    get_boolean = _guarded("get_boolean")
-    get_string = _guarded("get_string")
+    set_float64 = guarded(Fmi3SlaveBase, "set_float64")
+    set_int32 = guarded(Fmi3SlaveBase, "set_int32")
+    set_boolean = guarded(Fmi3SlaveBase, "set_boolean")
+    set_string = guarded(Fmi3SlaveBase, "set_string")
+    get_float64 = guarded(Fmi3SlaveBase, "get_float64")
+    get_int32 = guarded(Fmi3SlaveBase, "get_int32")
+    get_boolean = guarded(Fmi3SlaveBase, "get_boolean")
+    get_string = guarded(Fmi3SlaveBase, "get_string")
 
     # ------------------------------------------------------------------ construction (cheap, no I/O)
     def __init__(self, **kwargs):
@@ -384,7 +368,7 @@ class PlantModelExchange(Fmi3SlaveBase, ModelExchange):
                                  f"does not fit {type(self).__name__}")
             self._values.update(json.loads(json.dumps(state["values"])))
             overrides = self._changed_parameters()
-            if to_jsonable(overrides) != to_jsonable(self._core_overrides):
+            if not same_values(overrides, self._core_overrides):
                 self._core, self._core_overrides = self._factory.build(overrides), overrides
             self._core.set_state(json.loads(json.dumps(state["core"])))
             self._x = np.array(state["x"], dtype=float)
