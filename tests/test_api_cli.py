@@ -154,3 +154,22 @@ def test_report_table_rows():
     lines = table_rows([(Case("rabbit_robustness_adaptive", "adaptive x1.5"), s)])
     assert "paper RMSE q1" in lines[0] and "paper RMSE q4" in lines[0]
     assert "| 0.0106 | 0.0139 |" in lines[2] and "| 0.0120 |" in lines[2]
+
+
+def test_run_model_exchange_plant_from_an_empty_fmu_dir(fmu_dir, tmp_path):
+    """plant_form = "me": run() builds the ME plant (and the other FMUs) into an empty folder, finds
+    them up to date the second time, and walks like the co-simulation plant (to 1e-6 rad)."""
+    import fobiped_fmu
+    from fobiped_fmu.api import ensure_fmus
+
+    empty = tmp_path / "fmus"
+    me = fobiped_fmu.run("two_link_fractional", overrides={"plant_form": "me", "time.stop": 1.2}, fmu_dir=empty)
+    built = sorted(p.stem for p in empty.glob("*.fmu"))
+    assert built == ["Fopid2", "FractionalEstimator2", "FsmcTwoLink", "TwoLinkGait", "TwoLinkWalkerME"]
+    lines: list = []
+    ensure_fmus(built, empty, echo=lines.append)
+    assert lines == []  # nothing stale, the ME plant included
+    cs = fobiped_fmu.run("two_link_fractional", overrides={"time.stop": 1.2}, fmu_dir=fmu_dir)
+    assert np.array_equal(me.time, cs.time)
+    dq = max(float(np.max(np.abs(me.columns[f"plant.q[{i}]"] - cs.columns[f"plant.q[{i}]"]))) for i in (1, 2))
+    assert dq < 1e-6, dq

@@ -11,8 +11,9 @@ fmu_dir=None, variant=None) -> Result``:
   one of its [[variants]] (also ``"name:variant"``), then ``overrides`` (dotted keys,
   ``{"plant.kappa": -0.1}``).
 * builds the FMUs it needs into ``fmu_dir`` (default: the FMU builder's default, fmus/) when they
-  are missing or stale (fobiped_fmu.fmi.build, in a subprocess: the test/host process must not
-  import the FMU scripts), then runs the fmpy master with ``algorithm`` (default the scenario's
+  are missing or stale (fobiped_fmu.fmi.build, and fobiped_fmu.fmi3.build for the Model Exchange
+  plant of ``plant_form = "me"``; in a subprocess: the test/host process must not import the FMU
+  scripts), then runs the fmpy master with ``algorithm`` (default the scenario's
   [cosim] algorithm); ``reference=True`` runs the monolithic loop instead (no FMUs).
 * ``result.summary`` = metrics.summarize (rmse, impacts, fallen, estimator_error_rms, ...) plus
   ``wall_time_s`` (stepping loop), ``algorithm``, ``steps``, ``scenario`` (name) and, from the
@@ -63,20 +64,34 @@ def resolve_scenario(scenario, overrides: dict | None = None, variant: str | Non
 def ensure_fmus(names, fmu_dir: str | Path | None = None, force: bool = False, echo=None) -> Path:
     """Build the named FMUs into fmu_dir when missing or stale (all of them when force).
 
-    The build runs in a subprocess (pythonfmu's builder imports the FMU scripts by module name,
-    which the host process that later instantiates the FMUs must not have done). Returns fmu_dir.
+    Names of the FMI 2.0 co-simulation FMUs (fobiped_fmu.fmi.FMU_NAMES) and of the FMI 3.0 Model
+    Exchange plants (fobiped_fmu.fmi3.ME_FMUS) may be mixed. The build runs in a subprocess
+    (pythonfmu's builder imports the FMU scripts by module name, which the host process that later
+    instantiates the FMUs must not have done). Returns fmu_dir.
     """
     from .fmi.build import stale_fmus
+    from .fmi3 import ME_FMUS
+    from .fmi3.build import stale_me_fmus
 
     dest = Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()
     names = list(dict.fromkeys(names))
-    todo = names if force else stale_fmus(dest, names)
+    if force:
+        todo = names
+    else:
+        cs, me = [n for n in names if n not in ME_FMUS], [n for n in names if n in ME_FMUS]
+        stale = set(stale_fmus(dest, cs) if cs else ()) | set(stale_me_fmus(dest, me) if me else ())
+        todo = [n for n in names if n in stale]
     if not todo:
         return dest
     dest.mkdir(parents=True, exist_ok=True)
     code = ("import sys; from fobiped_fmu.fmi.build import build_fmus, BuildError\n"
+            "from fobiped_fmu.fmi3 import ME_FMUS; from fobiped_fmu.fmi3.build import build_me_fmus\n"
+            "cs = [n for n in sys.argv[2:] if n not in ME_FMUS]; me = [n for n in sys.argv[2:] if n in ME_FMUS]\n"
             "try:\n"
-            "    build_fmus(sys.argv[1], sys.argv[2:], echo=print)\n"
+            "    if cs:\n"
+            "        build_fmus(sys.argv[1], cs, echo=print)\n"
+            "    if me:\n"
+            "        build_me_fmus(sys.argv[1], me, echo=print)\n"
             "except BuildError as exc:\n"
             "    print(exc, file=sys.stderr); sys.exit(1)\n")
     if echo is not None:
@@ -127,7 +142,11 @@ def run(scenario, overrides: dict | None = None, algorithm: str | None = None, r
         if alg not in ALGORITHMS:
             raise ScenarioError(f"algorithm = {alg!r} is not one of {ALGORITHMS}")
         check_scenario(sc, alg)  # before any build
-        d = ensure_fmus(fmu_names(sc).values(), fmu_dir)
+        names = fmu_names(sc)
+        if sc.plant_form == "me":  # the plant is the robot's Model Exchange FMU (systems.me_plant_component)
+            from .fmi3 import me_fmu_for
+            names["plant"] = me_fmu_for(sc.robot)
+        d = ensure_fmus(names.values(), fmu_dir)
         system = system_from_scenario(sc, d, alg)
         with Master(system, step=sc.step, t0=sc.start, algorithm=alg) as master:
             res = master.run(sc.stop, record_every=int(sc.cosim.get("record_every", 1)), progress=progress)
