@@ -107,16 +107,13 @@ def test_early_disturbances_before_the_fall(fmu_dir, tmp_path):
     # our master with ExternalInput functions (systems.system_from_scenario) = the package
     code = f"""
 import json, sys, numpy as np
-from fobiped_fmu.api import keep_libraries_loaded
 from fobiped_fmu.cosim import Master
 from fobiped_fmu.scenario import load_scenario
 from fobiped_fmu.systems import system_from_scenario
 sc = load_scenario(json.loads(sys.argv[1]))
 with Master(system_from_scenario(sc, sys.argv[2]), step=sc.step, algorithm="jacobi") as m:
-    keep_libraries_loaded(m)
     r = m.run(sc.stop, record={Q!r}, stop_on=[])
 np.save(sys.argv[3], np.column_stack([r.columns[c] for c in {Q!r}]))
-import os; os._exit(0)
 """
     out = tmp_path / "external.npy"
     proc = subprocess.run([sys.executable, "-c", code, json.dumps(sc.to_dict()), str(fmu_dir), str(out)],

@@ -291,8 +291,6 @@ def _loop(fmu_dir, stop: float, form: str, algorithm: str = "gauss-seidel"):
     sc = load_scenario("two_link_fractional", {"time.stop": stop, "plant_form": form})
     system = system_from_scenario(sc, fmu_dir)
     with Master(system, step=sc.step, t0=sc.start, algorithm=algorithm) as master:
-        for b in master._blocks.values():  # as api.keep_libraries_loaded
-            b.slave.freeLibrary = lambda: None
         return master.run(sc.stop)
 
 

@@ -106,18 +106,6 @@ def ensure_fmus(names, fmu_dir: str | Path | None = None, force: bool = False, e
     return dest
 
 
-def keep_libraries_loaded(master) -> None:
-    """Deprecated, no longer needed: stop Master.close() from unloading the FMUs' shared libraries.
-
-    It worked around a host crash after a pythonfmu 0.7.0 binary was unloaded; the cause (two
-    reference-count bugs of the binary) is compensated in fobiped_fmu.fmi.base, and several
-    masters in one process, unloading their libraries, run and exit normally. ``run`` no longer
-    calls it; kept only until its remaining callers drop it.
-    """
-    for block in getattr(master, "_blocks", {}).values():
-        block.slave.freeLibrary = lambda: None
-
-
 def run(scenario, overrides: dict | None = None, algorithm: str | None = None, reference: bool = False,
         out_dir: str | Path | None = None, progress: bool = False, fmu_dir: str | Path | None = None,
         variant: str | None = None) -> Result:

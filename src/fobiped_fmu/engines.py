@@ -194,7 +194,7 @@ def run_libcosim(ssp_path: str | Path, step: float, stop: float, record: Sequenc
             _, steps, vals = get(idx, vr, from_step=first, sample_count=count)
             col[np.asarray(steps, dtype=np.int64)] = vals
         columns[full] = col
-    del ex  # the FMU libraries stay loaded (pythonfmu: unloading can crash a later GC)
+    del ex
     return EngineResult("libcosim", t, columns, wall, n, {"load_s": load_s})
 
 
@@ -252,7 +252,6 @@ def run_fobiped(ssp_path: str | Path, step: float, stop: float, record: Sequence
     after a fall (no stop_on), as the engines do."""
     import tempfile
 
-    from .api import keep_libraries_loaded
     from .cosim import Master
     from .ssp import system_from_ssp
 
@@ -261,7 +260,6 @@ def run_fobiped(ssp_path: str | Path, step: float, stop: float, record: Sequence
         t_load = time.perf_counter()
         system = system_from_ssp(ssp_path, tmp)
         with Master(system, step=step, t0=start, algorithm=algorithm) as master:
-            keep_libraries_loaded(master)
             load_s = time.perf_counter() - t_load
             res = master.run(stop, record=list(record), stop_on=[])
     cols = {name: np.asarray(res.columns[name], dtype=float) for name in record}
@@ -329,11 +327,7 @@ def main(argv=None) -> int:
     res = run_engine(args.engine, args.ssp, args.step, args.stop, args.record)
     save_result(res, args.out)
     print(f"{res.engine}: {res.steps} steps, {res.per_step_us:.1f} us/step, load {res.info.get('load_s', 0):.2f} s")
-    os._exit(0)  # skip interpreter teardown: FMU libraries stay loaded (pythonfmu, see api.keep_libraries_loaded)
-
-
-if __name__ == "__main__":
-    main()
+    return 0
 
 
 def first_true(result_col: np.ndarray, time: np.ndarray) -> float:
@@ -344,3 +338,7 @@ def first_true(result_col: np.ndarray, time: np.ndarray) -> float:
 
 __all__ = ["run_libcosim", "run_ecos", "run_fobiped", "run_engine", "run_isolated", "RUNNERS", "EngineResult", "EngineError", "preload_tbb",
            "import_ecospy", "tbb_library", "ENGINES", "first_true"]
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
