@@ -8,7 +8,7 @@ dataclass, ``input_ports()``/``output_ports()`` returning :class:`Port` lists, `
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any, Iterable
 
 import numpy as np
@@ -48,6 +48,17 @@ class Port:
         if self.size == 0:
             return [self.name]
         return [f"{self.name}[{i}]" for i in range(1, self.size + 1)]
+
+
+def params_from(cls: type, params: Any, overrides: dict) -> Any:
+    """A core's parameter object from its ``(params=None, **overrides)`` arguments: ``cls(**overrides)``
+    without ``params``, else ``params`` itself or, with overrides, a new ``cls`` holding its fields
+    and the overrides (validated again by ``cls``)."""
+    if params is None:
+        return cls(**overrides)
+    if overrides:
+        return cls(**{**{f.name: getattr(params, f.name) for f in fields(params)}, **overrides})
+    return params
 
 
 def check_vector(name: str, value: Any, size: int) -> np.ndarray:

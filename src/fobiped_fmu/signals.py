@@ -42,12 +42,12 @@ window [2, 4) opening one step late), hence the parameter. ``grid_step`` = 0 (de
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from .core import Port, check_step, to_jsonable
+from .core import Port, check_step, params_from, to_jsonable
 from .errors import ParameterError, ScenarioError, StateError
 
 MAX_TERMS = 4
@@ -118,10 +118,7 @@ class DisturbanceSource:
     def __init__(self, params: DisturbanceParams | None = None, **overrides):
         from .scenario import Disturbance
 
-        if params is None:
-            params = DisturbanceParams(**overrides)
-        elif overrides:
-            params = DisturbanceParams(**{**{f.name: getattr(params, f.name) for f in fields(params)}, **overrides})
+        params = params_from(DisturbanceParams, params, overrides)
         self.params = p = params
         self.n = p.joints
         # one scenario.Disturbance per term: the same value() as the scenario and the master use

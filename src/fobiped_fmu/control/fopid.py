@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core import Port, check_step, check_vector, gain_matrix, require_open_unit, to_jsonable
+from ..core import Port, check_step, check_vector, gain_matrix, params_from, require_open_unit, to_jsonable
 from ..errors import InputError, ParameterError, StateError
 from . import (DEFAULT_MEMORY_POLICY, BackwardDifference, TrapezoidIntegral, check_channels,
                check_memory_policy, check_perm, fast_vector, is_integer_order)
@@ -107,10 +107,7 @@ class Fopid:
     """FOPID outer loop (sampled block): inputs q, q_d, qdot_d, impact_count; outputs qdot_r, e_x."""
 
     def __init__(self, params: FopidParams | None = None, **overrides):
-        if params is None:
-            params = FopidParams(**overrides)
-        elif overrides:
-            params = FopidParams(**{**params.__dict__, **overrides})
+        params = params_from(FopidParams, params, overrides)
         self.params = params
         m = self.m = int(params.channels)
         self._perm = list(params.channel_perm)

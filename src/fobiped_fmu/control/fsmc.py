@@ -58,7 +58,8 @@ from typing import Any
 
 import numpy as np
 
-from ..core import Port, check_step, check_vector, gain_matrix, require_open_unit, require_positive, to_jsonable
+from ..core import (Port, check_step, check_vector, gain_matrix, params_from, require_open_unit, require_positive,
+                    to_jsonable)
 from ..errors import InputError, ParameterError, StateError
 from . import DEFAULT_MEMORY_POLICY, TrapezoidIntegral, check_memory_policy, fast_vector, sig
 from .fopid import METHODS, _diag_or_matrix, _freeze
@@ -131,27 +132,20 @@ class Fsmc:
     """
 
     def __init__(self, params: FsmcParams | None = None, model=None, **overrides):
-        if params is None:
-            params = FsmcParams(**overrides)
-        elif overrides:
-            params = FsmcParams(**{**params.__dict__, **overrides})
+        params = params_from(FsmcParams, params, overrides)
         self.params = params
-        if model is None:
-            from ..robots import get_robot
-            model = get_robot(params.robot, **dict(params.robot_params))
-        self.model = model
+        from ..robots import nominal_model
+        nominal = nominal_model(params.robot, params.robot_params, model)
+        self.model = model = nominal.model
         self.n, self.m = int(model.n), int(model.m)
         m = self.m
-        self._S = np.asarray(model.S, dtype=float)
-        self._B = np.asarray(model.B, dtype=float)
-        Ba = self._S @ self._B
-        self._Ba_inv = np.linalg.inv(Ba)
+        self._S, self._B, self._perm = nominal.S, nominal.B, nominal.perm
+        self._Ba_inv = np.linalg.inv(nominal.Ba)
         self._S_is_identity = self._S.shape == (self.n, self.n) and np.array_equal(self._S, np.eye(self.n))
         self._controlled = np.asarray(model.controlled, dtype=int)
         self._all_controlled = sorted(self._controlled.tolist()) == list(range(self.n))
         self._inv_controlled = np.argsort(self._controlled)   # q̇_r* = q̇_r placed at the coordinates
         self._unctrl = np.array([i for i in range(self.n) if i not in set(self._controlled.tolist())], dtype=int)
-        self._perm = [int(i) for i in model.channel_perm]
         self._K = {name: _diag_or_matrix(gain_matrix(name, getattr(params, name), m))
                    for name in ("Ks1", "Ks2", "Ks3", "Ks4")}
         from ..fractional import CaputoDerivative, RiemannLiouvilleIntegral

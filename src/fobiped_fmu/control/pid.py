@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import Any
 
+from ..core import params_from
 from ..errors import StateError
 from . import DEFAULT_MEMORY_POLICY
 from .fopid import Fopid, FopidParams
@@ -61,10 +62,7 @@ class Pid(Fopid):
     """PID outer loop (sampled block): inputs q, q_d, qdot_d, impact_count; outputs qdot_r, e_x."""
 
     def __init__(self, params: PidParams | None = None, **overrides):
-        if params is None:
-            params = PidParams(**overrides)
-        elif overrides:
-            params = PidParams(**{**{f.name: getattr(params, f.name) for f in fields(params)}, **overrides})
+        params = params_from(PidParams, params, overrides)
         super().__init__(params.as_fopid())
         self.params = params  # what the FMU exposes: no alpha, no method
 

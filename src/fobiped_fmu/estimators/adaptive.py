@@ -33,7 +33,7 @@ import numpy as np
 from ..control import DEFAULT_MEMORY_POLICY, check_memory_policy, fast_vector
 from ..control.fopid import _diag_or_matrix, _freeze
 from ..control.fsmc import _robot_params_tuple
-from ..core import Port, check_step, check_vector, gain_matrix, to_jsonable
+from ..core import Port, check_step, check_vector, gain_matrix, params_from, to_jsonable
 from ..errors import InputError, ParameterError, StateError
 
 
@@ -67,20 +67,14 @@ class AdaptiveEstimator:
     """Adaptive estimator (integrating block): inputs q, p (n), tau, s (m), impact_count; output d_hat."""
 
     def __init__(self, params: AdaptiveEstimatorParams | None = None, model=None, **overrides):
-        if params is None:
-            params = AdaptiveEstimatorParams(**overrides)
-        elif overrides:
-            params = AdaptiveEstimatorParams(**{**params.__dict__, **overrides})
+        params = params_from(AdaptiveEstimatorParams, params, overrides)
         self.params = params
-        if model is None:
-            from ..robots import get_robot
-            model = get_robot(params.robot, **dict(params.robot_params))
-        self.model = model
+        from ..robots import nominal_model
+        nominal = nominal_model(params.robot, params.robot_params, model)
+        self.model = model = nominal.model
         self.n, self.m = int(model.n), int(model.m)
         m = self.m
-        self._S = np.asarray(model.S, dtype=float)
-        self._Ba = self._S @ np.asarray(model.B, dtype=float)
-        self._perm = [int(i) for i in model.channel_perm]
+        self._S, self._Ba, self._perm = nominal.S, nominal.Ba, nominal.perm
         self._K1 = _diag_or_matrix(gain_matrix("Ke1", params.Ke1, m))
         self._K2 = _diag_or_matrix(gain_matrix("Ke2", params.Ke2, m))
         self.feedthrough = {"d_hat": ()}

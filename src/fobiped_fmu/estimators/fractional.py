@@ -26,7 +26,8 @@ import numpy as np
 from ..control import (DEFAULT_MEMORY_POLICY, TrapezoidIntegral, check_channels, check_memory_policy, check_perm,
                        fast_vector, sig)
 from ..control.fopid import METHODS, _diag_or_matrix, _freeze
-from ..core import Port, check_step, check_vector, gain_matrix, require_open_unit, require_positive, to_jsonable
+from ..core import (Port, check_step, check_vector, gain_matrix, params_from, require_open_unit, require_positive,
+                    to_jsonable)
 from ..errors import InputError, ParameterError, StateError
 
 
@@ -75,10 +76,7 @@ class FractionalEstimator:
     feedthrough: dict = {"d_hat": ()}
 
     def __init__(self, params: FractionalEstimatorParams | None = None, **overrides):
-        if params is None:
-            params = FractionalEstimatorParams(**overrides)
-        elif overrides:
-            params = FractionalEstimatorParams(**{**params.__dict__, **overrides})
+        params = params_from(FractionalEstimatorParams, params, overrides)
         self.params = params
         m = self.m = int(params.channels)
         self._perm = list(params.channel_perm)

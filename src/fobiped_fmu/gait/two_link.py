@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core import Port, check_step, require_positive, to_jsonable
+from ..core import Port, check_step, params_from, require_positive, to_jsonable
 from ..errors import InputError, ParameterError, StateError
 
 DEG = math.pi / 180.0
@@ -113,10 +113,7 @@ class TwoLinkGait:
     n = m = 2
 
     def __init__(self, params: TwoLinkGaitParams | None = None, model=None, **overrides):
-        if params is None:
-            params = TwoLinkGaitParams(**overrides)
-        elif overrides:
-            params = TwoLinkGaitParams(**{**params.__dict__, **overrides})
+        params = params_from(TwoLinkGaitParams, params, overrides)
         self.params = P = params
         T = float(P.step_time)
         if P.qdot_start is None:

@@ -13,6 +13,9 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+from typing import NamedTuple
+
+import numpy as np
 
 from ..errors import ParameterError
 from .description import Joint, Link, PointMass, RobotDescription, description_hash
@@ -41,6 +44,26 @@ def get_robot(name: str, params=None, **overrides) -> RobotModel:
     return RobotModel(desc, params, generated)
 
 
+class NominalModel(NamedTuple):
+    """A controller's nominal robot model and the matrices it uses (float arrays)."""
+
+    model: RobotModel
+    S: np.ndarray  # (m, n) selection of the controlled coordinates
+    B: np.ndarray  # (n, m) input matrix
+    Ba: np.ndarray  # (m, m) S B
+    perm: list  # channel_perm as ints (relabelling at an impact)
+
+
+def nominal_model(robot: str, robot_params=(), model: RobotModel | None = None) -> NominalModel:
+    """``model`` (already built) or ``get_robot(robot, **dict(robot_params))``, with S, B, Ba = S B
+    and the channel permutation (the FSMC and the adaptive estimator)."""
+    if model is None:
+        model = get_robot(robot, **dict(robot_params))
+    S = np.asarray(model.S, dtype=float)
+    B = np.asarray(model.B, dtype=float)
+    return NominalModel(model, S, B, S @ B, [int(i) for i in model.channel_perm])
+
+
 def two_link(params: TwoLinkParams | None = None, **overrides) -> RobotModel:
     """Compass-gait walker (EQUATIONS.md §1a); overrides: a, b, m, m_H, g, slope, mu."""
     return get_robot("two_link", params, **overrides)
@@ -51,6 +74,6 @@ def rabbit(params: RabbitParams | None = None, **overrides) -> RobotModel:
     return get_robot("rabbit", params, **overrides)
 
 
-__all__ = ["two_link", "rabbit", "get_robot", "RobotModel", "ImpactResult", "TwoLinkParams",
+__all__ = ["two_link", "rabbit", "get_robot", "nominal_model", "NominalModel", "RobotModel", "ImpactResult", "TwoLinkParams",
            "RabbitParams", "RobotDescription", "Link", "Joint", "PointMass", "description_hash",
            "TWO_LINK", "RABBIT", "ROBOTS"]
