@@ -278,6 +278,7 @@ class Master:
             self._get_outputs(self._blocks[name], self.t0)
         self._sampled = [self._blocks[n] for n in self.order if self._blocks[n].feedthrough]
         self._integrating = [self._blocks[n] for n in self.order if not self._blocks[n].feedthrough]
+        self._gs_plan = [(b, True) for b in self._sampled] + [(b, False) for b in self._integrating]
         self._forget_sent()
 
     def _set_values(self, block: _Block, variables: dict[str, VarInfo], values: dict[str, Any], what: str):
@@ -382,7 +383,9 @@ class Master:
             for b in self._sampled:
                 self._get_outputs(b, t)
         else:  # inlined _set_inputs / _get_outputs: this is the hot loop
-            for b in self._sampled:
+            # Gauss-Seidel: sampled blocks in order, each read right after its step (its outputs
+            # feed the next one); integrating blocks read after all have stepped (below)
+            for b, read_now in self._gs_plan:
                 handle = b.handle
                 sent = b.sent
                 for setter, vrs, n, take, idx, buf, ptr, typ, store in b.inputs:
@@ -400,28 +403,11 @@ class Master:
                 st = b.do_step(handle, t, h, 1)
                 if st > 1:
                     check(b, st, "fmi2DoStep", t)
-                for getter, vrs, n, ptr, typ in b.outputs:
-                    st = getter(handle, vrs, n, ptr)
-                    if st > 1:
-                        check(b, st, f"fmi2Get{typ}", t)
-            for b in self._integrating:
-                handle = b.handle
-                sent = b.sent
-                for setter, vrs, n, take, idx, buf, ptr, typ, store in b.inputs:
-                    if store is not None:  # discrete: only when changed (see _Block.sent)
-                        now = store.tobytes()
-                        if sent.get(typ) == now:
-                            continue
-                    if take is not None:
-                        take(idx, out=buf)
-                    st = setter(handle, vrs, n, ptr)
-                    if st > 1:
-                        check(b, st, f"fmi2Set{typ}", t)
-                    if store is not None:
-                        sent[typ] = now
-                st = b.do_step(handle, t, h, 1)
-                if st > 1:
-                    check(b, st, "fmi2DoStep", t)
+                if read_now:
+                    for getter, vrs, n, ptr, typ in b.outputs:
+                        st = getter(handle, vrs, n, ptr)
+                        if st > 1:
+                            check(b, st, f"fmi2Get{typ}", t)
         if record_row is not None:
             record_row()
         for b in self._integrating:
