@@ -122,7 +122,7 @@ def test_bad_set_key_names_it_and_the_valid_ones(capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "'kapa'" in err and "valid keys: kappa, q0" in err
     assert cli.main(["run", "two_link_fractional", "--set", "fopid.alpha=1.5"]) == 2
-    assert "alpha = 1.5 is outside (0, 1)" in capsys.readouterr().err
+    assert "alpha = 1.5 is outside (0, 1]" in capsys.readouterr().err
     assert cli.main(["run", "two_link_fractional", "--set", "plant.kappa=abc"]) == 2
     assert "plant.kappa: expected a number, got str" in capsys.readouterr().err
     assert cli.main(["run", "two_link_fractional", "--set", "noequals"]) == 2

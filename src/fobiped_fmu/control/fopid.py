@@ -27,12 +27,14 @@ becomes the Caputo initial value).
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from ..core import Port, check_step, check_vector, gain_matrix, params_from, require_open_unit, to_jsonable
+from ..core import Port, check_step, check_vector, gain_matrix, params_from, to_jsonable
 from ..errors import InputError, ParameterError, StateError
 from . import (DEFAULT_MEMORY_POLICY, BackwardDifference, TrapezoidIntegral, check_channels,
                check_memory_policy, check_perm, fast_vector, is_integer_order)
@@ -55,9 +57,9 @@ def check_order(name: str, value: Any) -> float:
         v = float(value)
     except (TypeError, ValueError):
         raise ParameterError(f"{name} = {value!r} is not a number") from None
-    if v == 1.0:
-        return v
-    return require_open_unit(name, v)
+    if not (math.isfinite(v) and 0.0 < v <= 1.0):
+        raise ParameterError(f"{name} = {value!r} is outside (0, 1]")
+    return v
 
 
 @dataclass(frozen=True)
