@@ -5,7 +5,8 @@
 
 For each FMU a new interpreter extracts it, then times fmi2Instantiate + setupExperiment +
 enterInitializationMode + exitInitializationMode (the first instance pays for importing numpy,
-scipy and the bundled package) and a second instance in the same process. Build first with
+scipy and the bundled package) and a second instance in the same process; both are then
+terminated and freed. Build first with
 ``python build_fmus.py``.
 """
 
@@ -23,21 +24,15 @@ CHILD = r"""
 import json, sys, time
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
+
 path = sys.argv[1]
 md = read_model_description(path)
 d = extract(path)
-times = []
+times, slaves = [], []
 for i in range(2):
     t0 = time.perf_counter()
-    if i == 1:
-        try:
-            FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
-                      instanceName="i1").instantiate()
-        except Exception:
-            times.append(None)  # a second instance in the same process fails: open problem
-            break
-        times.append(time.perf_counter() - t0)
-        break
+    # keep every FMU2Slave alive until its instance is freed: the instance calls back into the
+    # logger structure the slave object owns (dropping it early corrupts the heap)
     f = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
                   instanceName=f"i{i}")
     f.instantiate()
@@ -45,6 +40,10 @@ for i in range(2):
     f.enterInitializationMode()
     f.exitInitializationMode()
     times.append(time.perf_counter() - t0)
+    slaves.append(f)
+for f in slaves:
+    f.terminate()
+    f.freeInstance()
 print(json.dumps(times))
 """
 
@@ -66,7 +65,7 @@ def main() -> int:
             continue
         first, second = json.loads(proc.stdout.strip().splitlines()[-1])
         worst = max(worst, first)
-        print(f"{name:26s} {first:10.3f} {'failed' if second is None else f'{second:.3f}':>11s}")
+        print(f"{name:26s} {first:10.3f} {second:11.3f}")
     print(f"worst first instantiation: {worst:.3f} s (limit 1 s)")
     return 0 if worst <= 1.0 else 1
 
