@@ -382,40 +382,20 @@ class Master:
                     check(b, st, "fmi2DoStep", t)
             for b in self._sampled:
                 self._get_outputs(b, t)
-        else:  # inlined _set_inputs / _get_outputs: this is the hot loop
+        else:
             # Gauss-Seidel: sampled blocks in order, each read right after its step (its outputs
             # feed the next one); integrating blocks read after all have stepped (below)
             for b, read_now in self._gs_plan:
-                handle = b.handle
-                sent = b.sent
-                for setter, vrs, n, take, idx, buf, ptr, typ, store in b.inputs:
-                    if store is not None:  # discrete: only when changed (see _Block.sent)
-                        now = store.tobytes()
-                        if sent.get(typ) == now:
-                            continue
-                    if take is not None:
-                        take(idx, out=buf)
-                    st = setter(handle, vrs, n, ptr)
-                    if st > 1:
-                        check(b, st, f"fmi2Set{typ}", t)
-                    if store is not None:
-                        sent[typ] = now
-                st = b.do_step(handle, t, h, 1)
+                self._set_inputs(b, t)
+                st = b.do_step(b.handle, t, h, 1)
                 if st > 1:
                     check(b, st, "fmi2DoStep", t)
                 if read_now:
-                    for getter, vrs, n, ptr, typ in b.outputs:
-                        st = getter(handle, vrs, n, ptr)
-                        if st > 1:
-                            check(b, st, f"fmi2Get{typ}", t)
+                    self._get_outputs(b, t)
         if record_row is not None:
             record_row()
         for b in self._integrating:
-            handle = b.handle
-            for getter, vrs, n, ptr, typ in b.outputs:
-                st = getter(handle, vrs, n, ptr)
-                if st > 1:
-                    check(b, st, f"fmi2Get{typ}", t)
+            self._get_outputs(b, t)
 
     def snapshot(self) -> dict:
         """Save every FMU's state, the value store and the step index (for restore())."""
