@@ -341,4 +341,16 @@ __all__ = ["run_libcosim", "run_ecos", "run_fobiped", "run_engine", "run_isolate
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    # The child process of run_isolated ends with os._exit once its result file is written:
+    # measured here, about one run of tests/test_engines.py in three on the loaded 2-core machine
+    # had a child that aborted with "corrupted double-linked list" when the interpreter was left
+    # to tear down normally with pythonfmu's library loaded (suspected: a race between the
+    # library's helper thread and the interpreter's finalisation, not proven); with the teardown
+    # skipped, 4 of 4 runs passed. The result file is saved and closed before.
+    import os
+    import sys
+
+    rc = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(rc)
