@@ -118,8 +118,9 @@ def run(scenario, overrides: dict | None = None, algorithm: str | None = None, r
                             "run it with fobiped_fmu.reference.run_fopid_sweep")
     if reference:
         from .reference import run_reference
-        res = run_reference(sc, progress=progress, summarize=False)
-        alg = "reference"
+        ref_alg = "jacobi" if algorithm == "jacobi" else "gauss-seidel"   # the parallel stepping emulated
+        res = run_reference(sc, progress=progress, summarize=False, algorithm=ref_alg)
+        alg = "reference" if ref_alg == "gauss-seidel" else "reference-jacobi"
         extra: dict = {}
     else:
         from .cosim import Master

@@ -140,3 +140,14 @@ def to_jsonable(obj: Any) -> Any:
 
 def ports_by_name(ports: Iterable[Port]) -> dict[str, Port]:
     return {p.name: p for p in ports}
+
+
+def evaluate(core, t: float, h: float, inputs: dict) -> dict:
+    """The outputs ``core.step(t, h, inputs)`` would give, without committing anything: the core's
+    state is saved and restored (bit-exact by the Core protocol). Used for consistent initial
+    outputs of sampled blocks (docs/architecture.md, "Initialisation")."""
+    state = core.get_state()
+    try:
+        return dict(core.step(t, h, inputs))
+    finally:
+        core.set_state(state)

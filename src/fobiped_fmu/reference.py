@@ -33,11 +33,12 @@ import numpy as np
 from .errors import ScenarioError
 from .scenario import Scenario, load_scenario
 
-INSTANCES = ("plant", "gait", "fopid", "fsmc", "estimator")
+INSTANCES = ("plant", "gait", "fopid", "fsmc", "estimator", "delay")
 
 
-def build_blocks(scenario: Scenario) -> dict:
-    """The cores of a closed-loop scenario: {"plant", "gait", "fopid", "fsmc", "estimator" (or None)}."""
+def build_blocks(scenario: Scenario, algorithm: str | None = None) -> dict:
+    """The cores of a closed-loop scenario: {"plant", "gait", "fopid", "fsmc", "estimator" (or None),
+    "delay" (or None: cosim.latency = 0)}; ``algorithm`` sets the FSMC's default horizon."""
     sc = scenario
     if sc.experiment != "closed_loop":
         raise ScenarioError(f"scenario {sc.name!r} is a {sc.experiment!r} experiment, not a closed loop")
@@ -65,14 +66,19 @@ def build_blocks(scenario: Scenario) -> dict:
 
     m, perm = nominal.m, tuple(nominal.channel_perm)
     fopid = Fopid(FopidParams(**sc.fopid, channels=m, channel_perm=perm))
-    fsmc = Fsmc(FsmcParams(**sc.fsmc, robot=sc.robot, robot_params=rp), model=nominal)
+    fsmc = Fsmc(FsmcParams(**sc.fsmc_parameters(algorithm), robot=sc.robot, robot_params=rp), model=nominal)
     est = None
     if sc.estimator == "fractional":
         est = FractionalEstimator(FractionalEstimatorParams(**sc.estimator_defaults(), channels=m, channel_perm=perm))
     elif sc.estimator == "adaptive":
         est = AdaptiveEstimator(AdaptiveEstimatorParams(**sc.estimator_defaults(), robot=sc.robot, robot_params=rp),
                                 model=nominal)
-    return {"plant": plant, "gait": gait, "fopid": fopid, "fsmc": fsmc, "estimator": est}
+    latency = int(sc.cosim.get("latency", 0))
+    delay = None
+    if latency:
+        from .delay import Delay
+        delay = Delay(samples=latency, channels=m)
+    return {"plant": plant, "gait": gait, "fopid": fopid, "fsmc": fsmc, "estimator": est, "delay": delay}
 
 
 class _Recorder:
@@ -118,14 +124,47 @@ class _Recorder:
             self.columns[k] = self.columns[k][:rows]
 
 
-def run_reference(scenario, progress: bool = False, overrides: dict | None = None, summarize: bool = True):
-    """Run a closed-loop scenario (Scenario, name, path or dict) monolithically; returns a Result."""
+def _inputs(sc, blocks, ctrl, gait_inputs, y, g, f, c):
+    """The input dicts of gait, fopid, fsmc, estimator and delay from the plant outputs y and the
+    sampled outputs g (gait), f (fopid), c (fsmc) they are to read (the wiring of systems.py)."""
+    ic = y["impact_count"]
+    avail = {"impact_count": ic, "last_impact_time": y["last_impact_time"], "q": y["q"], "qdot": y["qdot"]}
+    est = blocks["estimator"]
+    ins = {"gait": {name: avail[name] for name in gait_inputs},
+           "fopid": {"q": y["q"][ctrl], "q_d": g["q_d"], "qdot_d": g["qdot_d"], "impact_count": ic,
+                     "segment_d": g["segment"], "t_d": g["t_sample"]},
+           "fsmc": {"q": y["q"], "p": y["p"], "qdot_r": f["qdot_r"], "segment_r": f["segment"],
+                    "d_hat": est.outputs["d_hat"] if est is not None else np.zeros(len(ctrl)),
+                    "impact_count": ic}}
+    if est is not None:
+        if sc.estimator == "adaptive":
+            ins["estimator"] = {"q": y["q"], "p": y["p"], "tau": c["tau"], "s": c["s"], "impact_count": ic}
+        else:
+            ins["estimator"] = {"s": c["s"], "impact_count": ic}
+    ins["delay"] = {"u": c["tau"]}
+    return ins
+
+
+def run_reference(scenario, progress: bool = False, overrides: dict | None = None, summarize: bool = True,
+                  algorithm: str = "gauss-seidel"):
+    """Run a closed-loop scenario (Scenario, name, path or dict) monolithically; returns a Result.
+
+    algorithm: "gauss-seidel" (the reference semantics above) or "jacobi": the parallel stepping of
+    a Jacobi master emulated on the cores (each sampled block reads the other sampled blocks'
+    outputs of the previous communication point; the initial outputs are the step-0 evaluations of
+    the sampled blocks in Gauss-Seidel order, as a master that propagates initial values sees them).
+    It reproduces the FMU Jacobi run of the same scenario (tests/test_latency.py).
+    ``[cosim] latency = L`` puts a Delay of L samples between fsmc.tau and plant.tau in both.
+    """
+    from .core import evaluate
     from .cosim.result import Result
+    if algorithm not in ("gauss-seidel", "jacobi"):
+        raise ScenarioError(f"reference loop: algorithm = {algorithm!r} is not 'gauss-seidel' or 'jacobi'")
     sc = scenario if isinstance(scenario, Scenario) and not overrides else load_scenario(scenario, overrides)
-    blocks = build_blocks(sc)
-    plant, gait, fopid, fsmc, est = (blocks[k] for k in INSTANCES)
+    blocks = build_blocks(sc, algorithm)
+    plant, gait, fopid, fsmc, est, delay = (blocks[k] for k in INSTANCES)
     model = plant.model
-    n, m = model.n, model.m
+    n = model.n
     ctrl = np.asarray(model.controlled, dtype=int)
     gait_inputs = [p.name for p in gait.input_ports()]
     N = sc.n_steps
@@ -133,7 +172,13 @@ def run_reference(scenario, progress: bool = False, overrides: dict | None = Non
     rows = N // every + (1 if N % every else 0) + 1
     rec = _Recorder(blocks, n, rows)
     t0, h = sc.start, sc.step
-    zeros_m = np.zeros(m)
+    jacobi = algorithm == "jacobi"
+    if jacobi:   # consistent initial outputs: step-0 evaluations in Gauss-Seidel order, nothing committed
+        y = plant.outputs
+        g = evaluate(gait, t0, h, _inputs(sc, blocks, ctrl, gait_inputs, y, gait.outputs, fopid.outputs,
+                                          fsmc.outputs)["gait"])
+        f = evaluate(fopid, t0, h, _inputs(sc, blocks, ctrl, gait_inputs, y, g, fopid.outputs, fsmc.outputs)["fopid"])
+        c = evaluate(fsmc, t0, h, _inputs(sc, blocks, ctrl, gait_inputs, y, g, f, fsmc.outputs)["fsmc"])
     bar = None
     if progress:
         try:
@@ -148,12 +193,18 @@ def run_reference(scenario, progress: bool = False, overrides: dict | None = Non
     for k in range(N + 1):
         t = t0 + k * h
         y = plant.outputs
-        ic = y["impact_count"]
-        avail = {"impact_count": ic, "last_impact_time": y["last_impact_time"], "q": y["q"], "qdot": y["qdot"]}
-        g = gait.step(t, h, {name: avail[name] for name in gait_inputs})
-        f = fopid.step(t, h, {"q": y["q"][ctrl], "q_d": g["q_d"], "qdot_d": g["qdot_d"], "impact_count": ic})
-        d_hat = est.outputs["d_hat"] if est is not None else zeros_m
-        c = fsmc.step(t, h, {"q": y["q"], "p": y["p"], "qdot_r": f["qdot_r"], "d_hat": d_hat, "impact_count": ic})
+        if jacobi:   # every block reads what the others output at the previous communication point
+            ins = _inputs(sc, blocks, ctrl, gait_inputs, y, g, f, c)
+            g = gait.step(t, h, ins["gait"])
+            f = fopid.step(t, h, ins["fopid"])
+            c_new = fsmc.step(t, h, ins["fsmc"])
+        else:        # Gauss-Seidel: each sampled block reads the ones before it at the same sample
+            g = gait.step(t, h, _inputs(sc, blocks, ctrl, gait_inputs, y, gait.outputs, fopid.outputs,
+                                        fsmc.outputs)["gait"])
+            f = fopid.step(t, h, _inputs(sc, blocks, ctrl, gait_inputs, y, g, fopid.outputs, fsmc.outputs)["fopid"])
+            ins = _inputs(sc, blocks, ctrl, gait_inputs, y, g, f, fsmc.outputs)
+            c_new = c = fsmc.step(t, h, ins["fsmc"])
+            ins = _inputs(sc, blocks, ctrl, gait_inputs, y, g, f, c)
         d_ext = sc.d_ext(t, n)
         if k % every == 0 or k == N or fallen_stop:
             rec.record(row, t, d_ext)
@@ -161,11 +212,14 @@ def run_reference(scenario, progress: bool = False, overrides: dict | None = Non
         if k == N or fallen_stop:
             break
         if est is not None:
-            if est.__class__.__name__ == "AdaptiveEstimator":
-                est.step(t, h, {"q": y["q"], "p": y["p"], "tau": c["tau"], "s": c["s"], "impact_count": ic})
-            else:
-                est.step(t, h, {"s": c["s"], "impact_count": ic})
-        plant.step(t, h, {"tau": c["tau"], "d_ext": d_ext})
+            est.step(t, h, ins["estimator"])
+        if delay is not None:
+            tau = delay.outputs["y"]
+            delay.step(t, h, ins["delay"])
+        else:
+            tau = ins["delay"]["u"]
+        plant.step(t, h, {"tau": tau, "d_ext": d_ext})
+        c = c_new
         steps += 1
         if bar is not None:
             bar.update(1)
@@ -176,7 +230,7 @@ def run_reference(scenario, progress: bool = False, overrides: dict | None = Non
         bar.close()
     rec.truncate(row)
     res = Result(time=rec.time, columns=rec.columns, summary={}, scenario=sc, wall_time_s=wall,
-                 algorithm="reference", steps=steps)
+                 algorithm="reference" if not jacobi else "reference-jacobi", steps=steps)
     if summarize:
         from .metrics import summarize as _summarize
         res.summary = _summarize(res, sc)

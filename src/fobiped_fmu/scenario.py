@@ -15,12 +15,16 @@ the same files. Format (every section optional except where noted; units SI, ang
     [time]      start = 0.0   stop = 10.0   step = 1e-3                    (s; stop > start, step > 0)
     [cosim]     algorithm = "gauss-seidel"  # "jacobi" | "gauss-seidel" | "event-sync"
                 record_every = 1            # record every k-th communication point (int >= 1)
+                latency = 0                 # added samples of actuator latency between fsmc.tau and
+                                            # plant.tau (int, 0..50): a Delay block in the loop
     [plant]     kappa = 0.1, q0 = [...], qdot0 = [...], the HybridPlant options (substep,
                 fall_height, min_swing_ahead, stance_leg, foot0) and the robot's physical parameters
                 (two-link: a, b, m, m_H, g, slope, mu) as overrides
     [gait]      the gait's parameters (two-link: TwoLinkGaitParams; RABBIT: RabbitGaitParams)
     [fopid]     alpha, Kp, Kd, Ki, method, memory_policy                    (FopidParams)
-    [fsmc]      sigma, beta, zeta, mu, Ks1..Ks4, use_estimate, memory_policy, method (FsmcParams)
+    [fsmc]      sigma, beta, zeta, mu, Ks1..Ks4, use_estimate, memory_policy, method, Phi, horizon
+                (FsmcParams; horizon defaults to the loop's latency: cosim.latency, plus 1 under
+                Jacobi, see Scenario.fsmc_horizon)
     [estimator_params]  fractional: rho, sigma, mu, Ks3, Ks4, memory_policy, method
                         adaptive: Ke1, Ke2, memory_policy
                         (sigma, mu, Ks3, Ks4 default to the [fsmc] values: the estimator relies on them)
@@ -231,6 +235,19 @@ class Scenario:
         raise ScenarioError(f"scenario {self.name!r} has no variant {name!r} "
                             f"(variants: {', '.join(v.name for v in self.variants) or 'none'})")
 
+    def fsmc_horizon(self, algorithm: str | None = None) -> int:
+        """The FSMC's prediction horizon (samples): [fsmc] horizon if given, else the loop's latency
+        between the FSMC's input sample and the first sample its torque acts in: cosim.latency
+        (the Delay block) plus 1 when the blocks are stepped in parallel (Jacobi)."""
+        if "horizon" in self.fsmc:
+            return int(self.fsmc["horizon"])
+        algorithm = algorithm or self.cosim["algorithm"]
+        return int(self.cosim.get("latency", 0)) + (1 if algorithm == "jacobi" else 0)
+
+    def fsmc_parameters(self, algorithm: str | None = None) -> dict:
+        """[fsmc] completed with the prediction horizon for ``algorithm`` (see fsmc_horizon)."""
+        return {**self.fsmc, "horizon": self.fsmc_horizon(algorithm)}
+
     def estimator_defaults(self) -> dict:
         """[estimator_params] completed with the FSMC values the fractional estimator relies on."""
         out = dict(self.estimator_params)
@@ -312,9 +329,11 @@ def _from_dict(d: dict, source: str | None = None) -> Scenario:
     if abs(nsteps - round(nsteps)) > 1e-6 * max(1.0, nsteps):
         raise _err("time.step", f"{step!r} does not divide stop - start = {stop - start!r}")
     cosim = dict(_table("cosim", d.get("cosim")))
-    _check_keys("cosim", cosim, ("algorithm", "record_every"))
+    _check_keys("cosim", cosim, ("algorithm", "record_every", "latency"))
     cosim.setdefault("algorithm", "gauss-seidel")
     cosim.setdefault("record_every", 1)
+    cosim.setdefault("latency", 0)
+    cosim["latency"] = _number("cosim.latency", cosim["latency"], lo=0, hi=50, integer=True)
     _choice("cosim.algorithm", cosim["algorithm"], ALGORITHMS)
     _number("cosim.record_every", cosim["record_every"], lo=1, integer=True)
     metrics = dict(_table("metrics", d.get("metrics")))

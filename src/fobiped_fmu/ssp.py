@@ -69,9 +69,13 @@ def _q(prefix: str, tag: str) -> str:
 
 
 # ---------------------------------------------------------------------------------------- systems
-def closed_system(scenario, fmu_dir: str | Path | None = None) -> System:
+def closed_system(scenario, fmu_dir: str | Path | None = None, algorithm: str = "jacobi") -> System:
     """The scenario's system (systems.system_from_scenario) with its disturbance inputs replaced by
-    the ``disturbance`` source component: no external input left. Builds missing/stale FMUs."""
+    the ``disturbance`` source component: no external input left. Builds missing/stale FMUs.
+
+    algorithm: the stepping the package is meant for; it sets the FSMC's default prediction horizon
+    (Scenario.fsmc_horizon). Default "jacobi": every engine we know of (libcosim, ecos, containers)
+    steps the blocks in parallel."""
     from .api import ensure_fmus, resolve_scenario
     from .fmi.table import fmu_for
     from .signals import disturbance_parameters
@@ -81,7 +85,7 @@ def closed_system(scenario, fmu_dir: str | Path | None = None) -> System:
     check_scenario(sc)
     source = fmu_for("disturbance", sc.robot)
     d = ensure_fmus([*fmu_names(sc).values(), source], fmu_dir)
-    system = system_from_scenario(sc, d)
+    system = system_from_scenario(sc, d, algorithm)
     n = robot_layout(sc.robot).n
     cons = list(system.connections)
     for ext in system.inputs:

@@ -21,8 +21,9 @@ the controlled coordinates / dimensions (from the robot description). Connection
     plant.q, plant.qdot        -> gait                (RABBIT: phase-based gait)
     plant.q, plant.p           -> fsmc, adaptive estimator
     gait.q_d, gait.qdot_d      -> fopid
-    fopid.qdot_r               -> fsmc
-    fsmc.tau                   -> plant, adaptive estimator
+    gait.segment, t_sample     -> fopid.segment_d, fopid.t_d   (stamps, docs/equations.md §8)
+    fopid.qdot_r, segment      -> fsmc.qdot_r, fsmc.segment_r
+    fsmc.tau                   -> plant (or delay.u -> delay.y -> plant with cosim.latency), adaptive estimator
     fsmc.s                     -> estimator
     estimator.d_hat            -> fsmc
 
@@ -51,7 +52,7 @@ from .errors import ScenarioError
 from .fmi.table import fmu_for
 from .scenario import Scenario, load_scenario
 
-INSTANCES = ("plant", "gait", "fopid", "fsmc", "estimator")
+INSTANCES = ("plant", "gait", "fopid", "fsmc", "estimator", "delay")
 
 #: plant outputs each robot's gait reads (same names on both sides)
 GAIT_INPUTS = {
@@ -94,6 +95,8 @@ def fmu_names(scenario: Scenario) -> dict[str, str]:
              "fopid": fmu_for("fopid", sc.robot), "fsmc": fmu_for("fsmc", sc.robot)}
     if sc.estimator != "none":
         names["estimator"] = fmu_for(ESTIMATOR_BLOCKS[sc.estimator], sc.robot)
+    if sc.cosim.get("latency", 0):
+        names["delay"] = fmu_for("delay", sc.robot)
     return names
 
 
@@ -140,8 +143,9 @@ def disturbance_inputs(sc: Scenario, n: int) -> list[ExternalInput]:
     return out
 
 
-def scenario_parameters(sc: Scenario) -> dict[str, dict]:
-    """Instance -> FMU parameters ({name: value}; lists expand to name[1..n]) from the scenario."""
+def scenario_parameters(sc: Scenario, algorithm: str | None = None) -> dict[str, dict]:
+    """Instance -> FMU parameters ({name: value}; lists expand to name[1..n]) from the scenario;
+    ``algorithm`` (default: the scenario's) sets the FSMC's default prediction horizon."""
     from .robots import get_robot
 
     plant = {PLANT_RENAME.get(k, k): (list(v) if isinstance(v, (list, tuple)) else v)
@@ -150,8 +154,10 @@ def scenario_parameters(sc: Scenario) -> dict[str, dict]:
     gait = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in sc.gait.items()}
     if sc.robot == "two_link":
         gait.setdefault("slope", float(get_robot(sc.robot, **sc.robot_params()).slope))
-    fsmc = dict(sc.fsmc)
+    fsmc = sc.fsmc_parameters(algorithm)
     params = {"plant": plant, "gait": gait, "fopid": dict(sc.fopid), "fsmc": fsmc}
+    if sc.cosim.get("latency", 0):
+        params["delay"] = {"samples": int(sc.cosim["latency"])}
     if sc.estimator == "none":
         fsmc["use_estimate"] = False
     else:
@@ -188,7 +194,7 @@ def system_from_scenario(scenario, fmu_dir: str | Path, algorithm: str | None = 
     n, m = lay.n, lay.m
     fmu_dir = Path(fmu_dir)
     names = fmu_names(sc)
-    params = scenario_parameters(sc)
+    params = scenario_parameters(sc, algorithm)
     components = [Component(inst, fmu_dir / f"{names[inst]}.fmu", params[inst])
                   for inst in INSTANCES if inst in names]
     if sc.plant_form == "me":  # hook: the FMI 3.0 Model Exchange plant, integrated by cosim.me
@@ -205,9 +211,11 @@ def system_from_scenario(scenario, fmu_dir: str | Path, algorithm: str | None = 
     con += [Connection(f"plant.q[{c + 1}]", f"fopid.q[{i + 1}]") for i, c in enumerate(lay.controlled)]
     con += _vec("gait.q_d", "fopid.q_d", m) + _vec("gait.qdot_d", "fopid.qdot_d", m)
     con.append(Connection("plant.impact_count", "fopid.impact_count"))
+    con += [Connection("gait.segment", "fopid.segment_d"), Connection("gait.t_sample", "fopid.t_d")]
     # fsmc
     con += _vec("plant.q", "fsmc.q", n) + _vec("plant.p", "fsmc.p", n) + _vec("fopid.qdot_r", "fsmc.qdot_r", m)
     con.append(Connection("plant.impact_count", "fsmc.impact_count"))
+    con.append(Connection("fopid.segment", "fsmc.segment_r"))
     # estimator
     if "estimator" in names:
         con += _vec("fsmc.s", "estimator.s", m)
@@ -217,8 +225,11 @@ def system_from_scenario(scenario, fmu_dir: str | Path, algorithm: str | None = 
             con += _vec("fsmc.tau", "estimator.tau", m)
         con.append(Connection("plant.impact_count", "estimator.impact_count"))
         con += _vec("estimator.d_hat", "fsmc.d_hat", m)
-    # plant
-    con += _vec("fsmc.tau", "plant.tau", m)
+    # plant (through the actuator latency, cosim.latency samples, when there is one)
+    if "delay" in names:
+        con += _vec("fsmc.tau", "delay.u", m) + _vec("delay.y", "plant.tau", m)
+    else:
+        con += _vec("fsmc.tau", "plant.tau", m)
     if sc.plant_form == "me":
         from .cosim.me import MeSystem
         return MeSystem(components, con, disturbance_inputs(sc, n), me=("plant",))

@@ -30,6 +30,23 @@ def sig(x: np.ndarray, a: float) -> np.ndarray:
     return np.sign(x) * np.abs(x) ** a
 
 
+def sig_layer(x: np.ndarray, a: float, width: float) -> np.ndarray:
+    """sig(x)^a with a boundary layer of half-width ``width`` (docs/equations.md §3a):
+    sign(x)|x|^a for |x| >= width, x width^(a-1) inside (continuous, slope width^(a-1) at 0).
+    width = 0 is sig(x)^a exactly."""
+    if width <= 0.0:
+        return sig(x, a)
+    ax = np.abs(x)
+    return np.where(ax >= width, np.sign(x) * ax ** a, x * width ** (a - 1.0))
+
+
+def sign_layer(x: np.ndarray, width: float) -> np.ndarray:
+    """sign(x) with a boundary layer: sat(x / width) (docs/equations.md §3a); width = 0 is sign(x)."""
+    if width <= 0.0:
+        return np.sign(x)
+    return np.clip(x / width, -1.0, 1.0)
+
+
 def fast_vector(name: str, value, size: int) -> np.ndarray:
     """``core.check_vector`` with a fast path: one shape test and one finiteness test of the sum;
     anything unusual goes through ``check_vector`` for its error message."""
@@ -131,5 +148,5 @@ def is_integer_order(alpha: float) -> bool:
 from .fopid import Fopid, FopidParams  # noqa: E402  (helpers above are imported by the submodules)
 from .fsmc import Fsmc, FsmcParams  # noqa: E402
 
-__all__ = ["Fopid", "FopidParams", "Fsmc", "FsmcParams", "sig", "MEMORY_POLICIES", "DEFAULT_MEMORY_POLICY",
+__all__ = ["Fopid", "FopidParams", "Fsmc", "FsmcParams", "sig", "sig_layer", "sign_layer", "MEMORY_POLICIES", "DEFAULT_MEMORY_POLICY",
            "check_memory_policy", "check_perm", "TrapezoidIntegral", "BackwardDifference"]

@@ -23,6 +23,23 @@ Impacts (§5): when ``impact_count`` changes, before the new sample, the memory 
 "keep" (histories stay with the joint role), "relabel" (``permute_channels(channel_perm)`` on both
 operators: the history follows the physical joint), "reset" (both operators restart; the new sample
 becomes the Caputo initial value).
+
+For engines that step blocks in parallel (docs/equations.md §8; departures from the print, each off
+with its parameter at its "printed" value):
+
+* derivative filter (``Tf`` > 0): the derivative term Kd D^α e_x goes through a first-order
+  low-pass T_f ẏ + y = Kd D^α e_x (backward Euler on the samples, y = 0 at a segment start), the
+  realisable form of every practical PID's D term. Without it the inner loop's S ṗ_r differences
+  Kd D^α e_x, a D^(1+α) of the measured angle whose per-sample gain Kd h^(1-α)/Γ(2-α) ≈ 0.98 puts
+  the loop on the edge of instability at one sample of delay (measured: the Jacobi run falls);
+* stamps: ``segment_d`` and ``t_d`` (the gait's ``segment`` and ``t_sample``). When connected
+  (segment_d >= 0), a sample whose q_d belongs to another segment than q (segment_d !=
+  impact_count: the gait's outputs are older than the impact) is not used: the block holds its
+  outputs and commits nothing (the next sample is taken h later). q_d is corrected for its age:
+  q_d + (t - t_d) q̇_d (zero under Gauss-Seidel, h under Jacobi). segment_d = -1 (the start value:
+  not connected) trusts q_d as current and impact_count alone, as before.
+* output ``segment``: the impact count of the sample the outputs were computed from (the FSMC's
+  stamp).
 """
 
 from __future__ import annotations
@@ -74,6 +91,7 @@ class FopidParams:
     memory_policy: what the operators' memory does at an impact: "keep" | "relabel" | "reset".
     channels: number m of controlled coordinates.
     channel_perm: relabelling of the channels at an impact (0-based), the robot's ``channel_perm``.
+    Tf: time constant of the derivative filter (s, >= 0); 0 = the printed law (no filter).
     """
 
     alpha: float = 0.75
@@ -84,8 +102,15 @@ class FopidParams:
     memory_policy: str = DEFAULT_MEMORY_POLICY
     channels: int = 2
     channel_perm: tuple = (1, 0)
+    Tf: float = 0.01
 
     def __post_init__(self):
+        try:
+            tf = float(self.Tf)
+        except (TypeError, ValueError):
+            raise ParameterError(f"Tf = {self.Tf!r} is not a number") from None
+        if not (math.isfinite(tf) and 0.0 <= tf <= 10.0):
+            raise ParameterError(f"Tf = {self.Tf!r} is outside [0, 10] s")
         for name in ("Kp", "Kd", "Ki", "channel_perm"):
             object.__setattr__(self, name, _freeze(getattr(self, name)))
         check_order("alpha", self.alpha)
@@ -122,7 +147,9 @@ class Fopid:
             from ..fractional import CaputoDerivative, RiemannLiouvilleIntegral
             self._D = CaputoDerivative(params.alpha, channels=m, method=params.method)
             self._I = RiemannLiouvilleIntegral(params.alpha, channels=m, method=params.method)
-        self.feedthrough = {"qdot_r": ("q", "q_d", "qdot_d"), "e_x": ("q", "q_d")}
+        self._Tf = float(params.Tf)
+        self.feedthrough = {"qdot_r": ("q", "q_d", "qdot_d", "segment_d", "t_d"),
+                            "e_x": ("q", "q_d", "qdot_d", "segment_d", "t_d"), "segment": ("impact_count", "segment_d")}
         self.reset()
 
     # ------------------------------------------------------------------ ports
@@ -131,12 +158,15 @@ class Fopid:
         return [Port("q", m, "Real", "rad", "controlled joint coordinates q_c"),
                 Port("q_d", m, "Real", "rad", "desired joint coordinates q_c,d"),
                 Port("qdot_d", m, "Real", "rad/s", "desired joint velocities"),
-                Port("impact_count", 0, "Integer", "", "number of impacts so far (plant)")]
+                Port("impact_count", 0, "Integer", "", "number of impacts so far (plant)"),
+                Port("segment_d", 0, "Integer", "", "stamp of q_d: the gait's segment (-1: not connected)", -1),
+                Port("t_d", 0, "Real", "s", "stamp of q_d: the gait's t_sample (used when segment_d >= 0)")]
 
     def output_ports(self) -> list[Port]:
         m = self.m
         return [Port("qdot_r", m, "Real", "rad/s", "reference velocity qdot_d - (Kp e + Kd D^a e + Ki D^-a e)"),
-                Port("e_x", m, "Real", "rad", "position error q_c - q_c,d")]
+                Port("e_x", m, "Real", "rad", "position error q_c - q_c,d"),
+                Port("segment", 0, "Integer", "", "stamp: impact count of the sample qdot_r was computed from")]
 
     # ------------------------------------------------------------------ protocol
     def reset(self) -> None:
@@ -144,7 +174,8 @@ class Fopid:
         self._I.reset()
         self._impact_count = None
         self._h_prev = None
-        self.outputs = {"qdot_r": np.zeros(self.m), "e_x": np.zeros(self.m)}
+        self._y = None               # derivative filter state (None at a segment start)
+        self.outputs = {"qdot_r": np.zeros(self.m), "e_x": np.zeros(self.m), "segment": 0}
 
     def _apply_policy(self) -> None:
         policy = self.params.memory_policy
@@ -155,6 +186,9 @@ class Fopid:
             self._D.reset()
             self._I.reset()
             self._h_prev = None
+            self._y = None
+        if policy == "relabel" and self._y is not None:
+            self._y = self._y[self._perm]
 
     @staticmethod
     def _mul(gain, x):
@@ -172,6 +206,15 @@ class Fopid:
             raise InputError(f"missing input {exc.args[0]!r} (inputs: q, q_d, qdot_d, impact_count)") from None
         ic = inputs.get("impact_count", self._impact_count if self._impact_count is not None else 0)
         ic = int(ic)
+        seg_d = int(inputs.get("segment_d", -1))
+        if seg_d >= 0:
+            if seg_d != ic:          # q_d is older than the impact: hold, commit nothing
+                if self._h_prev is not None:
+                    self._h_prev += float(h)
+                return self.outputs
+            age = t - float(inputs.get("t_d", t))
+            if age != 0.0:
+                q_d = q_d + age * qdot_d
         if self._impact_count is not None and ic != self._impact_count:
             self._apply_policy()
         self._impact_count = ic
@@ -180,14 +223,18 @@ class Fopid:
         De = self._D.step(e, hs)
         Ie = self._I.step(e, hs)
         g = self._gains
-        v = self._mul(g["Kp"], e) + self._mul(g["Kd"], De) + self._mul(g["Ki"], Ie)
+        d_term = self._mul(g["Kd"], De)
+        if self._Tf > 0.0:           # T_f y' + y = Kd D^a e (backward Euler), y = 0 at a segment start
+            y = d_term if self._y is None else (self._Tf * self._y + hs * d_term) / (self._Tf + hs)
+            self._y = d_term = y
+        v = self._mul(g["Kp"], e) + d_term + self._mul(g["Ki"], Ie)
         self._h_prev = float(h)
-        self.outputs = {"qdot_r": qdot_d - v, "e_x": e}
+        self.outputs = {"qdot_r": qdot_d - v, "e_x": e, "segment": ic}
         return self.outputs
 
     def get_state(self) -> dict:
         return to_jsonable({"block": "fopid", "D": self._D.get_state(), "I": self._I.get_state(),
-                            "impact_count": self._impact_count, "h_prev": self._h_prev,
+                            "impact_count": self._impact_count, "h_prev": self._h_prev, "y": self._y,
                             "outputs": self.outputs})
 
     def set_state(self, state: dict) -> None:
@@ -200,4 +247,7 @@ class Fopid:
         self._I.set_state(state["I"])
         self._impact_count = state["impact_count"]
         self._h_prev = state["h_prev"]
-        self.outputs = {"qdot_r": qr, "e_x": np.array(state["outputs"]["e_x"], dtype=float)}
+        y = state.get("y")
+        self._y = None if y is None else np.array(y, dtype=float)
+        self.outputs = {"qdot_r": qr, "e_x": np.array(state["outputs"]["e_x"], dtype=float),
+                        "segment": int(state["outputs"].get("segment", 0))}

@@ -44,6 +44,22 @@ with the joint role), "relabel" (every history, the integrator state and e_v(t0)
 the robot's ``channel_perm``), "reset" (everything restarts: s starts again from 0 and the new
 sample becomes e_v(t0)).
 
+For engines that step blocks in parallel and for actuator latency (docs/equations.md §3a, §8; each
+departure off at its "printed" parameter value):
+
+* boundary layer ``Phi`` (units of e_v, >= 0): in f, sign(e_v) -> sat(e_v/Φ) and sig(e_v)^ζ ->
+  e_v Φ^(ζ-1) inside |e_v| < Φ (``control.sign_layer``, ``control.sig_layer``), the same f in s and
+  in D^(1-σ) f. Φ = 0 is the printed law. Without it e_v locks into a period-2 cycle and D^(1-σ) of
+  the switching terms turns each sign flip into a torque step of ~55 N m (measured);
+* stamp ``segment_r`` (the FOPID's ``segment``): when connected (>= 0) and different from
+  impact_count, q̇_r belongs to the other side of an impact: the block holds τ and commits nothing;
+* prediction over the known latency ``horizon`` (samples, >= 0): the torque computed from the
+  sample at t_k acts from t_(k+horizon) on (Gauss-Seidel: 0; a parallel engine: 1; plus any
+  actuator delay). The law is evaluated at the state predicted for t_(k+horizon): the nominal model
+  integrated (RK4, step h, no disturbance, no impact) from (q, p) with the torques already issued
+  and not yet applied (the block's last ``horizon`` outputs, oldest first). horizon = 0 is the
+  printed law.
+
 Diagnostics: with ``record_terms = True`` (an attribute, off by default, no effect on τ) each step
 leaves in ``terms`` the torque contribution of every term of the law (B_a⁻¹ or the implicit matrix
 applied to S∇_qH, -D^(1-σ)f, Sṗ_r, -K_s3 s, -K_s4 sig(s)^μ, -d̂ and the uncontrolled-acceleration
@@ -61,7 +77,8 @@ import numpy as np
 from ..core import (Port, check_step, check_vector, gain_matrix, params_from, require_open_unit, require_positive,
                     to_jsonable)
 from ..errors import InputError, ParameterError, StateError
-from . import DEFAULT_MEMORY_POLICY, TrapezoidIntegral, check_memory_policy, fast_vector, sig
+from . import (DEFAULT_MEMORY_POLICY, TrapezoidIntegral, check_memory_policy, fast_vector, sig, sig_layer,
+               sign_layer)
 from .fopid import METHODS, _diag_or_matrix, _freeze
 
 
@@ -91,6 +108,9 @@ class FsmcParams:
     method: fractional operator memory, "soe" or "full".
     robot: nominal model name ("two_link" | "rabbit"), built with ``robots.get_robot``.
     robot_params: overrides of the robot's parameters (mapping name -> value), e.g. {"slope": 0.13}.
+    Phi: boundary-layer half-width of the switching terms (units of e_v, kg.m^2/s, >= 0); 0 = printed law.
+    horizon: samples between the input sample and the first sample at which the torque acts (int,
+        0..50): the law is evaluated at the state predicted that far ahead; 0 = printed law.
     """
 
     sigma: float = 0.85
@@ -106,8 +126,19 @@ class FsmcParams:
     method: str = "soe"
     robot: str = "two_link"
     robot_params: Any = ()
+    Phi: float = 0.05
+    horizon: int = 0
 
     def __post_init__(self):
+        try:
+            phi = float(self.Phi)
+        except (TypeError, ValueError):
+            raise ParameterError(f"Phi = {self.Phi!r} is not a number") from None
+        if not (math.isfinite(phi) and phi >= 0.0):
+            raise ParameterError(f"Phi = {self.Phi!r} must be a finite number >= 0")
+        if isinstance(self.horizon, bool) or not isinstance(self.horizon, (int, np.integer)) \
+                or not 0 <= int(self.horizon) <= 50:
+            raise ParameterError(f"horizon = {self.horizon!r} must be an integer in [0, 50] (samples)")
         for name in ("Ks1", "Ks2", "Ks3", "Ks4"):
             object.__setattr__(self, name, _freeze(getattr(self, name)))
         object.__setattr__(self, "robot_params", _robot_params_tuple(self.robot_params))
@@ -155,11 +186,13 @@ class Fsmc:
         self._J = TrapezoidIntegral(m)                                             # ∫ f dt
         self._sigma = float(params.sigma)
         self._gamma1s = math.gamma(1.0 + self._sigma)
-        out = ("q", "p", "qdot_r", "d_hat")
+        self._Phi = float(params.Phi)
+        self._horizon = int(params.horizon)
+        out = ("q", "p", "qdot_r", "d_hat", "segment_r")
         self.record_terms = False   # diagnostics: self.terms = each term of the law mapped to torque
         self.terms: dict = {}
-        self.feedthrough = {"tau": out, "s": ("q", "p", "qdot_r"), "e_v": ("q", "p", "qdot_r"),
-                            "V_s": ("q", "p", "qdot_r")}
+        self.feedthrough = {"tau": out, "s": out[:3] + ("segment_r",), "e_v": out[:3] + ("segment_r",),
+                            "V_s": out[:3] + ("segment_r",)}
         self.reset()
 
     # ------------------------------------------------------------------ ports
@@ -169,7 +202,8 @@ class Fsmc:
                 Port("p", n, "Real", "kg.m2/s", "generalised momenta p = M(q) qdot (plant)"),
                 Port("qdot_r", m, "Real", "rad/s", "reference velocity of the controlled joints (FOPID)"),
                 Port("d_hat", m, "Real", "N.m", "disturbance estimate (estimator); used if use_estimate"),
-                Port("impact_count", 0, "Integer", "", "number of impacts so far (plant)")]
+                Port("impact_count", 0, "Integer", "", "number of impacts so far (plant)"),
+                Port("segment_r", 0, "Integer", "", "stamp of qdot_r: the FOPID's segment (-1: not connected)", -1)]
 
     def output_ports(self) -> list[Port]:
         m = self.m
@@ -190,6 +224,7 @@ class Fsmc:
         self._qdu_prev = None        # previous measured velocity of the uncontrolled coordinates
         self._impact_count = None
         self._h_prev = None
+        self._issued = []            # the last `horizon` torques issued, oldest first (prediction)
         m = self.m
         self.outputs = {"tau": np.zeros(m), "s": np.zeros(m), "e_v": np.zeros(m), "V_s": 0.0}
 
@@ -233,6 +268,14 @@ class Fsmc:
             raise InputError(f"missing input {exc.args[0]!r} (inputs: q, p, qdot_r, d_hat, impact_count)") from None
         d_hat = fast_vector("d_hat", inputs["d_hat"], m) if "d_hat" in inputs else np.zeros(m)
         ic = int(inputs.get("impact_count", self._impact_count if self._impact_count is not None else 0))
+        seg_r = int(inputs.get("segment_r", -1))
+        if seg_r >= 0 and seg_r != ic:   # qdot_r is from the other side of an impact: hold
+            if self._h_prev is not None:
+                self._h_prev += float(h)
+            self._issue(self.outputs["tau"])
+            return self.outputs
+        if self._horizon and self._issued:
+            q, p = self._predict(q, p, h)
         if self._impact_count is not None and ic != self._impact_count:
             self._apply_policy()
         self._impact_count = ic
@@ -268,7 +311,7 @@ class Fsmc:
             S_grad = self._S @ grad
         if self._ev0 is None:
             self._ev0 = e_v.copy()
-        f = self._mul(K["Ks1"], sig(e_v, P.zeta)) + self._mul(K["Ks2"], np.sign(e_v))
+        f = self._mul(K["Ks1"], sig_layer(e_v, P.zeta, self._Phi)) + self._mul(K["Ks2"], sign_layer(e_v, self._Phi))
         if self._f0 is None:
             self._f0 = f.copy()
             self._t_seg = float(t)
@@ -303,7 +346,30 @@ class Fsmc:
                                    -SMu @ Minv_u[:, m])
         self._h_prev = float(h)
         self.outputs = {"tau": tau, "s": s, "e_v": e_v, "V_s": float(np.dot(s, s)) ** P.beta}
+        self._issue(tau)
         return self.outputs
+
+    def _issue(self, tau: np.ndarray) -> None:
+        if self._horizon:
+            self._issued.append(np.array(tau, dtype=float))
+            del self._issued[:-self._horizon]
+
+    def _predict(self, q: np.ndarray, p: np.ndarray, h: float):
+        """(q, p) at t + horizon h: the nominal model under the issued, not yet applied torques (RK4)."""
+        issued = self._issued   # fewer than horizon at the start: the actuator pipeline starts empty
+        queue = [np.zeros(self.m)] * (self._horizon - len(issued)) + issued
+        x = np.concatenate([q, p])
+        rhs = self.model.rhs_fast
+        B = self._B
+        for tau in queue:
+            f = (B @ tau).tolist()
+            k1 = rhs(x.tolist(), f)
+            k2 = rhs((x + 0.5 * h * k1).tolist(), f)
+            k3 = rhs((x + 0.5 * h * k2).tolist(), f)
+            k4 = rhs((x + h * k3).tolist(), f)
+            x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        n = self.n
+        return x[:n], x[n:]
 
     def get_state(self) -> dict:
         return to_jsonable({"block": "fsmc", "I": self._I.get_state(), "D": self._D.get_state(),
@@ -313,7 +379,7 @@ class Fsmc:
                             "pr_prev": None if self._pr_prev is None else self._pr_prev,
                             "qdu_prev": None if self._qdu_prev is None else self._qdu_prev,
                             "impact_count": self._impact_count, "h_prev": self._h_prev,
-                            "outputs": self.outputs})
+                            "issued": self._issued, "outputs": self.outputs})
 
     def set_state(self, state: dict) -> None:
         if state.get("block") != "fsmc":
@@ -331,6 +397,7 @@ class Fsmc:
         self._qdu_prev = None if state.get("qdu_prev") is None else np.array(state["qdu_prev"], dtype=float)
         self._impact_count = state["impact_count"]
         self._h_prev = state["h_prev"]
+        self._issued = [np.array(x, dtype=float) for x in state.get("issued", [])]
         o = state["outputs"]
         self.outputs = {"tau": tau, "s": np.array(o["s"], dtype=float), "e_v": np.array(o["e_v"], dtype=float),
                         "V_s": float(o["V_s"])}

@@ -264,14 +264,19 @@ class Master:
                 problems.append("event-sync: no event output (no Integer output named 'impact_count')")
             if problems:
                 raise SystemError_("event-sync setup:\n  " + "\n  ".join(problems))
-        # ---- initialise: outputs first (start values), then inputs from them, then exit
+        # ---- initialise, propagating initial values (every algorithm): the integrating blocks'
+        # outputs (their initial state), then each sampled block in Gauss-Seidel order gets its
+        # inputs and answers with outputs computed from them (initial="calculated"), then exit
         for name in self.order:
             self._init_call(self._blocks[name], "enterInitializationMode")
         for name in self.order:
             self._get_outputs(self._blocks[name], self.t0)
         self._refresh_external(self.t0, constants=True)
         for name in self.order:
-            self._set_inputs(self._blocks[name], self.t0)
+            b = self._blocks[name]
+            self._set_inputs(b, self.t0)
+            if b.feedthrough:
+                self._get_outputs(b, self.t0)
         for name in self.order:
             self._init_call(self._blocks[name], "exitInitializationMode")
         for name in self.order:

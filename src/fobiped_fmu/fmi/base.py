@@ -17,7 +17,10 @@ else comes from the core itself (docs/architecture.md, "The Core protocol"):
   the new values and carries its state over (``get_state``/``set_state``).
 * **ModelStructure**: each output's ``dependencies`` are the input scalars named by the core's
   ``feedthrough`` table (empty for integrating blocks), so a master can derive its Gauss-Seidel
-  order; no InitialUnknowns are needed because all outputs are ``initial="exact"``.
+  order. Outputs of sampled blocks (with direct feedthrough) are ``initial="calculated"`` and listed
+  in ``InitialUnknowns`` with the same dependencies: in Initialization Mode they are the block's
+  step-0 evaluation from the inputs set so far (``_initial_outputs``), so a master that propagates
+  initial values starts from a consistent loop. Integrating blocks' outputs stay ``exact``.
 * **FMU state** (``canGetAndSetFMUstate``/``canSerializeFMUstate``): the core's ``get_state()``
   (fractional histories, integrators, plant solver state) plus every variable's value, as JSON.
 
@@ -93,6 +96,8 @@ def _fast_getter(kind: str):
     slow = _guarded(f"get_{kind.lower()}")
 
     def method(self, vrs):
+        if self._in_init:
+            self._initial_outputs()
         if self._vrs_of_kind[kind].issuperset(vrs):
             v = self._v
             return [v[i] for i in vrs]
@@ -172,6 +177,9 @@ class CoreSlave(Fmi2Slave):
     """
 
     factory: ClassVar[Any] = None
+    #: step size of the step-0 evaluation in Initialization Mode (s): FMI 2.0 tells a slave its
+    #: communication step only at the first doStep; the DefaultExperiment's and the scenarios' 1 ms
+    INIT_STEP: ClassVar[float] = 1e-3
     author = "fobiped_fmu"
     license = "MIT"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=1e-3)
@@ -207,6 +215,9 @@ class CoreSlave(Fmi2Slave):
         self._vrs_of_kind: dict[str, set[int]] = {k: set() for k in _KIND_CLASS}
         self._input_vrs_of_kind: dict[str, set[int]] = {k: set() for k in _KIND_CLASS}
         self._initialized = False
+        self._in_init = False        # between enter_ and exit_initialization_mode
+        self._init_key = None        # inputs + parameters the initial outputs were computed from
+        self._sampled = bool(any(getattr(self._core, "feedthrough", {}) .values()))
         self._params_dirty = False
         self._fallen_logged = False
         self._failed: str | None = None  # reason once a step failed inside the core
@@ -222,6 +233,8 @@ class CoreSlave(Fmi2Slave):
                            _PY_TYPE[p.kind], p) for p in self._outputs]
         self._param_vrs = [(s, [v_of[n] for n in s.element_names()], s.flat_default()) for s in self._params]
         self._fallen_vr = v_of.get("fallen")
+        self._key_vrs = [v_of[n] for p in self._inputs for n in p.element_names()] + \
+            [i for _, vrs, _ in self._param_vrs for i in vrs]
 
     def _register(self, kind: str, name: str, start: Any, causality, variability, initial,
                   unit: str = "", description: str = "", setter=None, is_input: bool = False):
@@ -261,12 +274,13 @@ class CoreSlave(Fmi2Slave):
                 self._register(port.kind, n, port.start, Fmi2Causality.input, var, None,
                                port.unit, port.description, is_input=True)
         out = self._core.outputs
+        initial = Fmi2Initial.calculated if self._sampled else Fmi2Initial.exact
         for port in self._outputs:
             var = Fmi2Variability.continuous if port.kind == "Real" else Fmi2Variability.discrete
             vals = self._port_values(port, out.get(port.name, port.start))
             for n, v in zip(port.element_names(), vals):
                 unique(n)
-                self._register(port.kind, n, v, Fmi2Causality.output, var, Fmi2Initial.exact,
+                self._register(port.kind, n, v, Fmi2Causality.output, var, initial,
                                port.unit, port.description,
                                setter=lambda v, n=n: None)  # outputs are not settable by the host
         for spec in self._params:
@@ -330,6 +344,11 @@ class CoreSlave(Fmi2Slave):
                 deps = sorted(set(deps))
                 node.set("dependencies", " ".join(map(str, deps)))
                 node.set("dependenciesKind", " ".join(["dependent"] * len(deps)))
+            if self._sampled:  # outputs computed from the inputs in Initialization Mode
+                structure = root.find("ModelStructure")
+                initial = SubElement(structure, "InitialUnknowns")
+                for node in outputs:
+                    SubElement(initial, "Unknown", attrib=dict(node.attrib))
         return root
 
     # -- values <-> core --------------------------------------------------------------------------
@@ -423,10 +442,42 @@ class CoreSlave(Fmi2Slave):
     def setup_experiment(self, start_time: float, stop_time=None, tolerance=None):
         self._start_time = float(start_time)
 
+    def enter_initialization_mode(self):
+        self._in_init = True
+        self._init_key = None
+
+    def _initial_outputs(self) -> None:
+        """Initialization Mode: an integrating block's outputs are its initial outputs for the
+        parameters set so far (a plant's q0, qdot0, ...); a sampled block's outputs are its step-0
+        evaluation from the current inputs and parameters (``core.evaluate`` at t0 with h = INIT_STEP, nothing committed), so
+        a master that propagates initial values starts from a consistent loop. Recomputed only when
+        an input or a parameter changed. A failure (e.g. an invalid parameter, reported at
+        exit_initialization_mode) leaves the previous values and is logged as a warning."""
+        v = self._v
+        key = tuple(v[i] for i in self._key_vrs)
+        if key == self._init_key:
+            return
+        self._init_key = key
+        try:
+            from ..core import evaluate
+            self._build_core()
+            if self._sampled:
+                self._write_outputs(evaluate(self._core, self._start_time, self.INIT_STEP, self._read_inputs()))
+            else:   # an integrating block: its initial state, from the parameters set so far
+                self._write_outputs(self._core.outputs)
+        except Exception as exc:
+            self.log(f"{self._label()} initial outputs not computed: {type(exc).__name__}: {exc}",
+                     Fmi2Status.warning)
+
     def exit_initialization_mode(self):
+        self._in_init = False
         try:
             self._build_core()
-            self._write_outputs(self._core.outputs)
+            if self._sampled:
+                self._init_key = None
+                self._initial_outputs()   # evaluate() left the core as built: do_step samples t0
+            else:
+                self._write_outputs(self._core.outputs)
             self._initialized = True
             self._params_dirty = False
             self._fallen_logged = False

@@ -33,6 +33,9 @@ FMUS: tuple[FmuEntry, ...] = (
     FmuEntry("Disturbance2", "disturbance", "two_link"),
     FmuEntry("Disturbance5", "disturbance", "rabbit"),
     FmuEntry("Pid2", "pid", "two_link"),
+    # actuator latency as a block (cosim.latency)
+    FmuEntry("Delay2", "delay", "two_link"),
+    FmuEntry("Delay4", "delay", "rabbit"),
 )
 
 FMU_NAMES: tuple[str, ...] = tuple(e.name for e in FMUS)

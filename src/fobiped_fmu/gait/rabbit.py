@@ -370,7 +370,8 @@ class RabbitGaitParams:
 class RabbitGait:
     """Sampled block: q_d = h_d(theta(q)), qdot_d = h_d'(theta) theta_dot (see module docstring)."""
 
-    feedthrough = {"q_d": ("q",), "qdot_d": ("q", "qdot"), "theta": ("q",), "s_phase": ("q",)}
+    feedthrough = {"q_d": ("q",), "qdot_d": ("q", "qdot"), "theta": ("q",), "s_phase": ("q",),
+                   "segment": ("impact_count",), "t_sample": ()}
 
     def __init__(self, params: RabbitGaitParams | None = None, model=None, gait: RabbitGaitData | None = None,
                  **overrides):
@@ -401,12 +402,15 @@ class RabbitGait:
         return [Port("q_d", self.m, "Real", "rad", "desired actuated joint angles h_d(theta)"),
                 Port("qdot_d", self.m, "Real", "rad/s", "desired actuated joint velocities h_d'(theta) theta_dot"),
                 Port("theta", 0, "Real", "rad", "phase variable (stance hip-to-toe angle)"),
-                Port("s_phase", 0, "Real", "", "normalised phase, clipped to [0, 1]")]
+                Port("s_phase", 0, "Real", "", "normalised phase, clipped to [0, 1]"),
+                Port("segment", 0, "Integer", "", "stamp: the impact count these outputs were computed for"),
+                Port("t_sample", 0, "Real", "s", "stamp: the time these outputs were computed for")]
 
     def reset(self) -> None:
         self._impact_count = 0
         q0 = self.gait.q_plus
         self.outputs = self._evaluate(q0, self.gait.qdot_plus)
+        self.outputs.update(segment=0, t_sample=0.0)
 
     def _evaluate(self, q: np.ndarray, qdot: np.ndarray) -> dict:
         vc = self.vc
@@ -439,6 +443,7 @@ class RabbitGait:
             raise InputError(f"impact_count = {count!r} is not an integer") from None
         self._impact_count = count
         self.outputs = self._evaluate(q, qdot)
+        self.outputs.update(segment=count, t_sample=float(t))   # stamps (see gait/two_link.py)
         return self.outputs
 
     def get_state(self) -> dict:
@@ -449,7 +454,8 @@ class RabbitGait:
             self._impact_count = int(state["impact_count"])
             o = state["outputs"]
             self.outputs = {"q_d": np.asarray(o["q_d"], dtype=float), "qdot_d": np.asarray(o["qdot_d"], dtype=float),
-                            "theta": float(o["theta"]), "s_phase": float(o["s_phase"])}
+                            "theta": float(o["theta"]), "s_phase": float(o["s_phase"]),
+                            "segment": int(o.get("segment", 0)), "t_sample": float(o.get("t_sample", 0.0))}
         except (KeyError, TypeError, ValueError) as exc:
             raise StateError(f"RabbitGait.set_state: bad state ({exc})") from None
 

@@ -26,6 +26,10 @@ q_d = q(T) + q̇(T)(τ - T), q̇_d = q̇(T) (C¹; σ keeps decreasing, so the fo
 ground and the impact follows). τ < 0 cannot happen (last_impact_time ≤ t); it is clipped to 0.
 
 Discrete time: a sampled block without memory; ``step(t_k, h, u_k)`` returns q_d(t_k), q̇_d(t_k).
+
+Stamps (docs/equations.md §8, for engines that step blocks in parallel): the outputs carry
+``segment`` (the impact count they were computed for) and ``t_sample`` (t_k), so a consumer that
+reads them a sample late can tell their age and the step they belong to.
 """
 
 from __future__ import annotations
@@ -151,7 +155,8 @@ class TwoLinkGait:
         self._T = T
         self._end = self._eval(T)
         self.feedthrough = {"q_d": ("impact_count", "last_impact_time"), "qdot_d": ("impact_count", "last_impact_time"),
-                            "phase": ("impact_count", "last_impact_time")}
+                            "phase": ("impact_count", "last_impact_time"), "segment": ("impact_count",),
+                            "t_sample": ()}
         self.reset()
 
     @staticmethod
@@ -185,11 +190,13 @@ class TwoLinkGait:
     def output_ports(self) -> list[Port]:
         return [Port("q_d", 2, "Real", "rad", "desired leg angles (stance, swing)"),
                 Port("qdot_d", 2, "Real", "rad/s", "desired leg angular velocities"),
-                Port("phase", 0, "Real", "s", "time since the last impact")]
+                Port("phase", 0, "Real", "s", "time since the last impact"),
+                Port("segment", 0, "Integer", "", "stamp: the impact count these outputs were computed for"),
+                Port("t_sample", 0, "Real", "s", "stamp: the time these outputs were computed for")]
 
     def reset(self) -> None:
         q_d, qdot_d = self.desired(0.0)
-        self.outputs = {"q_d": q_d, "qdot_d": qdot_d, "phase": 0.0}
+        self.outputs = {"q_d": q_d, "qdot_d": qdot_d, "phase": 0.0, "segment": 0, "t_sample": 0.0}
 
     def step(self, t: float, h: float, inputs: dict) -> dict:
         check_step(t, h)
@@ -201,7 +208,8 @@ class TwoLinkGait:
             raise InputError(f"non-finite input: last_impact_time = {t_imp}")
         tau = t - t_imp
         q_d, qdot_d = self.desired(tau)
-        self.outputs = {"q_d": q_d, "qdot_d": qdot_d, "phase": max(tau, 0.0)}
+        self.outputs = {"q_d": q_d, "qdot_d": qdot_d, "phase": max(tau, 0.0),
+                        "segment": int(inputs.get("impact_count", 0)), "t_sample": float(t)}
         return self.outputs
 
     def get_state(self) -> dict:
@@ -212,4 +220,5 @@ class TwoLinkGait:
             raise StateError(f"state of block {state.get('block')!r} given to a two-link gait")
         o = state["outputs"]
         self.outputs = {"q_d": np.array(o["q_d"], dtype=float), "qdot_d": np.array(o["qdot_d"], dtype=float),
-                        "phase": float(o["phase"])}
+                        "phase": float(o["phase"]), "segment": int(o.get("segment", 0)),
+                        "t_sample": float(o.get("t_sample", 0.0))}
