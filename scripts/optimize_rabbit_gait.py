@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Optimise the RABBIT virtual-constraint gait and write src/fobiped_fmu/gait/data/rabbit_gait.json.
 
-Formulation (DESIGN.md "RABBIT gait"; the equations are in fobiped_fmu/gait/rabbit.py):
+Formulation (docs/rabbit_gait.md; the equations are in fobiped_fmu/gait/rabbit.py):
 
 * decision variables: the Bezier coefficients alpha_2..alpha_5 (4 x 4 = 16 shape parameters) of the
   actuated joints (q31, q32, q41, q42) as functions of s = (theta - theta+)/(theta- - theta+).

@@ -1,4 +1,4 @@
-"""FOPID (EQUATIONS.md §2) and FSMC (§3) cores: closed forms, classical limit, reaching, state."""
+"""FOPID (docs/equations.md §2) and FSMC (§3) cores: closed forms, classical limit, reaching, state."""
 
 import json
 import math
@@ -73,9 +73,9 @@ def test_fopid_on_sin_against_closed_form(alpha):
 
 def test_fopid_feedthrough_ports_and_output_sign():
     core = Fopid()
-    assert [p.name for p in core.input_ports()] == ["q", "q_d", "qdot_d", "impact_count"]
+    assert [p.name for p in core.input_ports()] == ["q", "q_d", "qdot_d", "impact_count", "segment_d", "t_d"]
     assert [p.name for p in core.output_ports()][0] == "qdot_r"
-    assert set(core.feedthrough["qdot_r"]) == {"q", "q_d", "qdot_d"}
+    assert set(core.feedthrough["qdot_r"]) == {"q", "q_d", "qdot_d", "segment_d", "t_d"}
     out = core.step(0.0, H, {"q": [0.1, -0.2], "q_d": [0.0, 0.0], "qdot_d": [1.0, 2.0]})
     # first sample: D^a e = D^-a e = 0, so qdot_r = qdot_d - Kp e (negative feedback)
     np.testing.assert_allclose(out["qdot_r"], [1.0 - 4.0, 2.0 + 8.0], rtol=0, atol=1e-14)
@@ -164,6 +164,8 @@ def test_sliding_variable_reaches_the_band_within_theorem2_bound():
     sc["disturbance"] = []
     sc["time"]["stop"] = 0.9
     sc["plant"]["qdot0"] = [sc["plant"]["qdot0"][0] + 0.3, sc["plant"]["qdot0"][1] - 0.2]
+    sc["fsmc"]["Phi"] = 0.0       # Theorem 2 is about the printed law (no boundary layer)
+    sc["fopid"]["Tf"] = 0.0
     res = run_reference(sc)
     assert res.summary["n_impacts"] == 0
     s = np.stack([res.columns["fsmc.s[1]"], res.columns["fsmc.s[2]"]], axis=1)
@@ -187,7 +189,7 @@ def _continue(blocks, sc, k0, k1):
     """Run the reference order from step k0 to k1 on existing blocks; return every output row."""
     import fobiped_fmu.reference as ref
     rows = []
-    plant, gait, fopid, fsmc, est = (blocks[k] for k in ref.INSTANCES)
+    plant, gait, fopid, fsmc, est = (blocks[k] for k in ref.INSTANCES[:5])
     h = sc.step
     for k in range(k0, k1):
         t = sc.start + k * h

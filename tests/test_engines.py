@@ -4,15 +4,18 @@ Both engines are fixed-step Jacobi masters, so the yardstick is our master's Jac
 same package (``engines.run_fobiped`` reads the .ssp back). Each run is a child process
 (``engines.run_isolated``). Measured here (see docs/other-tools.md for the figures):
 
-* paper case two_link_fractional, 10 s at 1 ms: under Jacobi the walker falls at t = 1.586 s in
-  all three engines (each feedthrough block adds a step of delay; Gauss-Seidel walks the 10 s);
-  before the fall the joint angles agree to ~1e-12 rad (libcosim's nanosecond clock moves the
-  times the FMUs see by an ulp), and the frozen state after the fall agrees as closely.
+* paper case two_link_fractional, 10 s at 1 ms: the walker walks the 10 s (9 impacts) in all three
+  engines, with the loop of docs/equations.md §8 (before it, it fell at t = 1.586 s in all three);
+  the joint angles agree with our Jacobi run to ~1e-13 rad (libcosim's nanosecond clock moves the
+  times the FMUs see by an ulp); tracking RMSE under the paper's 1e-3 rad in every engine.
 * the same case with its disturbances moved inside [0, 1.5) s (so that the disturbance FMU acts
   before the fall) run 1.5 s: same agreement; our master with the disturbance as an external
   input equals the package with the Disturbance2 FMU bit for bit.
-* the swap: FOPID -> Pid2 (Kd = 0.2) walks the 10 s under Jacobi in libcosim (9 impacts), within
-  5.1e-8 rad of our master's Jacobi run (the ulp-level time differences grow across impacts).
+* the swap: FOPID -> Pid2 (Kd = 0.2) walks the 10 s under Jacobi in libcosim, within 1e-6 rad of
+  our master's Jacobi run (the ulp-level time differences grow across impacts).
+
+Engines record row k after the step that ends at t_k: a sampled block's output there was computed
+at t_(k-1), so tracking errors pair plant.q at row k with gait.q_d at row k + 1 (:func:`rmse`).
 """
 
 import json
@@ -28,7 +31,7 @@ from fobiped_fmu.scenario import load_scenario
 from fobiped_fmu.ssp import export_ssp
 
 Q = ["plant.q[1]", "plant.q[2]"]
-RECORD = Q + ["plant.impact_count", "disturbance.d[1]", "disturbance.d[2]"]
+RECORD = Q + ["plant.impact_count", "disturbance.d[1]", "disturbance.d[2]", "gait.q_d[1]", "gait.q_d[2]"]
 AGREE = 1e-9  # rad, up to the fall / over 1.5 s; measured <= 3e-12 (goal of the issue: 1e-6)
 AGREE_WALK = 1e-6  # rad, 10 s of walking with 9 impacts (the PID swap); measured 5.1e-8
 
@@ -72,22 +75,28 @@ def test_tbb_is_found_from_the_distribution_and_ecospy_imports():
     assert proc.returncode == 0 and proc.stdout.startswith("v0.7"), proc.stderr
 
 
-def test_paper_case_10s_same_fall_and_same_angles(paper_runs):
+def rmse(res, i: int, shift: int, t_from: float = 0.5) -> float:
+    """Tracking RMSE of joint i over t >= t_from; shift = 1 for the engines' recording (see above)."""
+    q, qd = res.columns[f"plant.q[{i}]"], res.columns[f"gait.q_d[{i}]"]
+    e = q[:len(q) - shift] - qd[shift:]
+    return float(np.sqrt(np.mean(e[res.time[:len(e)] >= t_from] ** 2)))
+
+
+def test_paper_case_10s_walks_in_every_engine(paper_runs):
     ours = paper_runs["fobiped-jacobi"]
-    fall = frozen_from(ours)
-    # our master's fall flag and the frozen state say the same thing
-    assert float(ours.time[np.flatnonzero(ours.columns["plant.fallen"])[0]]) == fall
-    assert fall == pytest.approx(1.586, abs=1e-9)
+    assert not ours.columns["plant.fallen"].any()
     for name in ("fobiped-jacobi", "libcosim", "ecos"):
         res = paper_runs[name]
         assert len(res.time) == 10001 and not np.isnan(res.columns["plant.q[1]"]).any(), name
-        assert frozen_from(res) == fall, name
-        assert res.columns["plant.impact_count"][-1] == 2, name
-        assert max_dq(res, ours) <= AGREE, (name, max_dq(res, ours))
+        assert math.isnan(frozen_from(res)), name            # never frozen: no fall
+        assert res.columns["plant.impact_count"][-1] == 9, name
+        assert max_dq(res, ours) <= AGREE_WALK, (name, max_dq(res, ours))
+        shift = 0 if name.startswith("fobiped") else 1
+        assert max(rmse(res, i, shift) for i in (1, 2)) < 1e-3, name      # the paper's figure
         # the disturbance FMU's output is the master's d_ext(t_k), bit for bit, in every engine
         for c in ("disturbance.d[1]", "disturbance.d[2]"):
             assert np.array_equal(res.columns[c], ours.columns[c]), (name, c)
-    assert np.flatnonzero(paper_runs["ecos"].columns["plant.fallen"])[0] == 1586
+    assert not paper_runs["ecos"].columns["plant.fallen"].any()
     d1 = ours.columns["disturbance.d[1]"]
     assert d1[1999] == 0.0 and d1[2000] == 25.0 * math.cos(4.0) and d1[4000] == 0.0
 
@@ -128,15 +137,13 @@ def test_swap_fopid_for_pid_runs_in_libcosim(fmu_dir, tmp_path, paper_runs):
     the 10 s under Jacobi (9 impacts), and agrees with our master's Jacobi run of the package."""
     ssp = export_ssp("two_link_fractional", tmp_path / "pid.ssp", fmu_dir=fmu_dir,
                      swap={"fopid": "Pid2"}, parameters={"fopid": {"Kd": 0.2}})
-    lc = run_isolated("libcosim", ssp, 1e-3, 10.0, RECORD + ["gait.q_d[1]", "gait.q_d[2]"])
+    lc = run_isolated("libcosim", ssp, 1e-3, 10.0, RECORD)
     ours = run_isolated("fobiped-jacobi", ssp, 1e-3, 10.0, RECORD)
     assert math.isnan(frozen_from(lc)) and lc.columns["plant.impact_count"][-1] == 9
     assert max_dq(lc, ours) <= AGREE_WALK, max_dq(lc, ours)
-    # tracking difference against the FOPID: the paper's run (our master, Gauss-Seidel, walks the
-    # 10 s; under Jacobi the FOPID oscillates from the start and falls at 1.586 s)
-    rec = Q + ["gait.q_d[1]", "gait.q_d[2]"]
+    # tracking difference against the FOPID: the paper's package in our Jacobi master (walks the 10 s)
     pid = lc
-    fop = run_isolated("fobiped-gauss-seidel", paper_runs["ssp"], 1e-3, 10.0, rec)
+    fop = paper_runs["fobiped-jacobi"]
     rmse = [float(np.sqrt(np.mean((pid.columns[c] - fop.columns[c]) ** 2))) for c in Q]
     track = {name: [float(np.sqrt(np.mean((r.columns[f"plant.q[{i}]"] - r.columns[f"gait.q_d[{i}]"]) ** 2)))
                     for i in (1, 2)] for name, r in (("pid", pid), ("fopid", fop))}
@@ -144,4 +151,4 @@ def test_swap_fopid_for_pid_runs_in_libcosim(fmu_dir, tmp_path, paper_runs):
           f"tracking RMSE q - q_d: {track}")
     assert all(0.01 < r < 0.2 for r in rmse), rmse  # measured 0.078, 0.086
     assert all(1e-3 < r < 0.1 for r in track["pid"]), track  # measured 0.024, 0.042
-    assert all(r < 1e-4 for r in track["fopid"]), track  # measured 1.4e-5, 4.8e-5
+    assert all(r < 1e-3 for r in track["fopid"]), track  # the paper's bound

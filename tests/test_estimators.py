@@ -1,4 +1,4 @@
-"""Fractional and adaptive estimators (EQUATIONS.md §4) in closed loop with the FSMC on a unit
+"""Fractional and adaptive estimators (docs/equations.md §4) in closed loop with the FSMC on a unit
 double integrator (M = 1, H = p²/2, B = S = 1; a test model, not a robot), and parameter checks."""
 
 import json

@@ -17,6 +17,8 @@ import textwrap
 from pathlib import Path
 
 import numpy as np
+
+from fobiped_fmu.core import evaluate
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException, calloc, free
@@ -65,6 +67,9 @@ def make_core(name: str, **params):
     if name.startswith("Pid"):
         from fobiped_fmu.control.pid import Pid
         return Pid(channels=len(perm), channel_perm=perm, **params)
+    if name.startswith("Delay"):
+        from fobiped_fmu.delay import Delay
+        return Delay(channels=len(perm), **params)
     from fobiped_fmu.estimators.adaptive import AdaptiveEstimator
     return AdaptiveEstimator(robot=robot, **params)
 
@@ -83,6 +88,7 @@ CHANGED = {
     "Disturbance5": {"amplitude": ((1.5, 0.0, 0.0, 0.0),) + ((0.0,) * 4,) * 4,
                      "kind": ((0, 0, 0, 0),) * 5, "t_end": ((100.0, 0.0, 0.0, 0.0),) + ((0.0,) * 4,) * 4},
     "Pid2": {"Kp": 30.0, "Kd": 0.5},
+    "Delay2": {"samples": 3}, "Delay4": {"samples": 2},
 }
 
 
@@ -222,6 +228,7 @@ EXPECTED = {  # (inputs, outputs that must exist, parameters that must exist) fr
     "adaptive_estimator": ({"q", "p", "tau", "s", "impact_count"}, {"d_hat"}, {"Ke1", "Ke2"}),
     "disturbance": (set(), {"d"}, {"amplitude", "omega", "kind", "t_start", "t_end", "t0", "grid_step"}),
     "pid": ({"q", "q_d", "qdot_d", "impact_count"}, {"qdot_r", "e_x"}, {"Kp", "Kd", "Ki"}),
+    "delay": ({"u"}, {"y"}, {"samples"}),
 }
 ROBOT_PARAMS = {"two_link": {"a", "b", "m", "m_H", "g", "slope"},
                 "rabbit": {"L_torso", "m_torso", "I_rotor", "c_tibia"}}
@@ -252,12 +259,17 @@ def test_model_description(fmu_dir, name):
     # structured names, index from 1, and the size of each port
     for p in core.input_ports() + core.output_ports():
         assert [n for n in p.element_names() if n in {v.name for v in md.modelVariables}] == p.element_names()
-    # outputs: initial exact; Integer/Boolean discrete; dependencies = feedthrough inputs
+    # outputs: initial exact (integrating blocks) or calculated (sampled blocks, also listed in
+    # InitialUnknowns: computed from the inputs in Initialization Mode); Integer/Boolean discrete;
+    # dependencies = feedthrough inputs
     index = {v.name: v for v in md.modelVariables}
     in_ports = {p.name: p for p in core.input_ports()}
+    sampled = any(core.feedthrough.values())
+    assert {u.variable.name for u in md.initialUnknowns} == (
+        {u.variable.name for u in md.outputs} if sampled else set())
     for unknown in md.outputs:
         v = unknown.variable
-        assert v.initial == "exact"
+        assert v.initial == ("calculated" if sampled else "exact")
         if v.type in ("Integer", "Boolean"):
             assert v.variability == "discrete"
         port = base(v.name)
@@ -288,7 +300,11 @@ def test_all_twelve_in_one_process_equal_their_cores(fmu_dir, unzipped):
             host = Host(fmu_dir / f"{name}.fmu", f"{name}_{i}", unzipped[name])
             host.init(params)
             core = make_core(name, **params)
-            assert host.outputs(core.output_ports()) == as_lists(core.outputs, core.output_ports())
+            # after initialisation: a sampled block's step-0 evaluation from its (start-valued)
+            # inputs, an integrating block's initial outputs
+            start = {p.name: (np.full(p.size, p.start) if p.size else p.start) for p in core.input_ports()}
+            init = evaluate(core, 0.0, 1e-3, start) if any(core.feedthrough.values()) else core.outputs
+            assert host.outputs(core.output_ports()) == as_lists(init, core.output_ports())
             pairs.append((host, core))
     _run_pair(pairs, uneven_grid(30))
     # the two instances of each FMU really differ (separate state, parameters in effect)

@@ -1,4 +1,4 @@
-"""Fractional operators (EQUATIONS.md §7): closed forms, SOE vs full memory, convergence order,
+"""Fractional operators (docs/equations.md §7): closed forms, SOE vs full memory, convergence order,
 non-uniform grids, state round trip, reset, channel permutation, bad input, alpha = 1.
 
 Cost: the full-memory (O(N^2)) method runs over 20 s at h = 1e-3 through the batch interface
@@ -38,7 +38,7 @@ H = 1e-3
 T_END = 20.0
 N = int(round(T_END / H)) + 1
 TIME = np.arange(N) * H
-LATE = TIME >= 1.0  # EQUATIONS.md §7: tolerances on t >= 1 s
+LATE = TIME >= 1.0  # docs/equations.md §7: tolerances on t >= 1 s
 
 
 def ml(z, a, b):
@@ -49,7 +49,7 @@ def ml(z, a, b):
 
 
 def closed_caputo(t, a):
-    """Closed forms of EQUATIONS.md §7, columns: D^a t, D^a t^2, D^a sin t."""
+    """Closed forms of docs/equations.md §7, columns: D^a t, D^a t^2, D^a sin t."""
     return np.column_stack([
         t ** (1 - a) / gamma(2 - a),
         2 * t ** (2 - a) / gamma(3 - a),

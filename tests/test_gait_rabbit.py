@@ -135,7 +135,7 @@ def test_qdot_d_against_finite_difference_of_q_d(model, gait):
 def test_block_outputs_and_protocol(model, gait):
     blk = RabbitGait(model=model)
     names = [p.name for p in blk.output_ports()]
-    assert names == ["q_d", "qdot_d", "theta", "s_phase"]
+    assert names == ["q_d", "qdot_d", "theta", "s_phase", "segment", "t_sample"]
     assert [p.size for p in blk.input_ports()] == [0, 0, 5, 5]
     out = blk.outputs   # valid after reset: the fixed point just after impact
     assert out["s_phase"] == pytest.approx(0.0, abs=1e-12)

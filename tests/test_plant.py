@@ -1,4 +1,4 @@
-"""HybridPlant (EQUATIONS.md §1): energy in swing, event location, impacts, falls, state, errors."""
+"""HybridPlant (docs/equations.md §1): energy in swing, event location, impacts, falls, state, errors."""
 
 import json
 import math

@@ -1,4 +1,4 @@
-"""Physics of the robot models (EQUATIONS.md §1): M, V, G, grad_qH, guard, phase, impact map."""
+"""Physics of the robot models (docs/equations.md §1): M, V, G, grad_qH, guard, phase, impact map."""
 
 import math
 import subprocess

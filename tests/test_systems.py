@@ -34,7 +34,10 @@ def test_two_link_fractional_wiring(fmu_dir):
     assert src["fsmc.qdot_r[2]"] == "fopid.qdot_r[2]" and src["fsmc.p[1]"] == "plant.p[1]"
     assert src["fsmc.d_hat[2]"] == "estimator.d_hat[2]" and src["estimator.s[1]"] == "fsmc.s[1]"
     assert src["plant.tau[1]"] == "fsmc.tau[1]"
-    assert len(system.connections) == 2 + 2 + 4 + 1 + 6 + 1 + 2 + 1 + 2 + 2
+    # stamps (docs/equations.md §8): the gait's segment and sample time to the FOPID, its segment to the FSMC
+    assert src["fopid.segment_d"] == "gait.segment" and src["fopid.t_d"] == "gait.t_sample"
+    assert src["fsmc.segment_r"] == "fopid.segment"
+    assert len(system.connections) == 2 + 2 + 4 + 1 + 6 + 1 + 2 + 1 + 2 + 2 + 3
     # parameters as the reference loop completes them
     plant = system.component("plant").parameters
     assert plant["kappa"] == 0.1 and plant["t0"] == 0.0 and plant["q0"] == list(sc.plant["q0"])

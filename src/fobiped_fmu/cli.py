@@ -159,7 +159,7 @@ def cmd_list(args) -> int:
 def cmd_report(args) -> int:
     from .report import build_report
 
-    text = build_report(quick=args.quick, reference=args.reference, fmu_dir=args.fmu_dir,
+    text = build_report(quick=args.quick, reference=args.reference, fmu_dir=args.fmu_dir, algorithm=args.algorithm,
                         echo=lambda line: print(line, file=sys.stderr))
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
@@ -233,6 +233,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("report", help="Markdown comparison tables with the paper, from fresh runs")
     p.add_argument("--out", help="write the report to FILE (default: stdout)")
+    p.add_argument("--algorithm", choices=ALGORITHMS, default=None,
+                   help="master algorithm for every case (default: each scenario's)")
     p.add_argument("--quick", action="store_true", help=f"short runs (stop at the report's QUICK_STOP)")
     p.add_argument("--reference", action="store_true", help="use the reference loop instead of the FMUs")
     p.add_argument("--fmu-dir", help="FMU folder (default fmus/ or $FOBIPED_FMU_DIR)")

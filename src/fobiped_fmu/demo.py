@@ -1,4 +1,4 @@
-"""A small, real demonstration of the fractional operators (EQUATIONS.md §7).
+"""A small, real demonstration of the fractional operators (docs/equations.md §7).
 
 Solves the fractional relaxation D^a y = -y, y(0) = 1 with the streaming Caputo derivative for
 several orders a (implicit L1 step, sum-of-exponentials memory) and plots it against the exact

@@ -1,4 +1,4 @@
-"""Result -> summary figures of a closed-loop run (the JSON summary of DESIGN.md).
+"""Result -> summary figures of a closed-loop run (the JSON summary written by every run).
 
 ``summarize(result, scenario)`` returns (channels keyed "1".."m", the controlled coordinates):
 
@@ -13,6 +13,11 @@
   error q̇_c - q̇_c,d (rad/s) on the window samples inside / outside the disturbance windows
   [t_start, t_end), with the same post-impact exclusion;
 * ``peak_tau``: max |tau| over the window (N m); ``steps``: macro steps of the run;
+* ``chattering``: the chattering index of the commanded torque ``fsmc.tau`` (docs/equations.md
+  §3a): ``rms_dtau`` per joint, RMS of tau_k - tau_(k-1) over the window, excluding
+  ``exclude_after_impact`` after each impact (N m per sample), and ``hf_fraction`` per joint, the
+  fraction of tau's power (mean removed, Hann window, over the window) above ``hf_cutoff`` = 50 Hz
+  (see :func:`chattering_index`); None when the run is not recorded at every sample;
 * ``window``, ``exclude_after_impact``: the settings used.
 """
 
@@ -31,6 +36,36 @@ def impact_times(result) -> list[float]:
     lt = np.asarray(result.columns["plant.last_impact_time"], dtype=float)
     idx = np.nonzero(np.diff(lt) != 0.0)[0] + 1
     return [float(lt[i]) for i in idx]
+
+
+HF_CUTOFF = 50.0   # Hz: above the gait's bandwidth (steps of 0.7-1 s, joint motion below ~10 Hz)
+
+
+def chattering_index(t: np.ndarray, tau: np.ndarray, keep_diff: np.ndarray, in_win: np.ndarray,
+                     cutoff: float = HF_CUTOFF) -> dict:
+    """Chattering index of a torque record ``tau`` (rows = samples at times ``t``, uniform step).
+
+    rms_dtau[j]: RMS of tau[k, j] - tau[k-1, j] over the k with keep_diff[k] (N m per sample);
+    hf_fraction[j]: share of the power of tau[in_win, j] (mean removed, Hann window) at
+    frequencies above ``cutoff`` (Hz); nan when fewer than 8 samples.
+    """
+    tau = np.asarray(tau, dtype=float)
+    m = tau.shape[1]
+    d = np.diff(tau, axis=0)[np.asarray(keep_diff[1:], dtype=bool)]
+    rms = {str(j + 1): _rms(d[:, j]) for j in range(m)}
+    seg = tau[np.asarray(in_win, dtype=bool)]
+    hf = {}
+    for j in range(m):
+        x = seg[:, j] - seg[:, j].mean() if len(seg) else seg[:, j]
+        if len(x) < 8:
+            hf[str(j + 1)] = math.nan
+            continue
+        dt = float(np.median(np.diff(t)))
+        spec = np.abs(np.fft.rfft(x * np.hanning(len(x)))) ** 2
+        f = np.fft.rfftfreq(len(x), dt)
+        total = float(spec[1:].sum())
+        hf[str(j + 1)] = float(spec[f > cutoff].sum() / total) if total > 0 else 0.0
+    return {"rms_dtau": rms, "hf_fraction": hf, "hf_cutoff_hz": cutoff, "unit": "N.m per sample"}
 
 
 def _controlled(scenario):
@@ -80,9 +115,11 @@ def summarize(result, scenario=None) -> dict:
     tau = np.stack([q("fsmc.tau", i + 1) for i in range(m)], axis=1)
     out["peak_tau"] = {str(i + 1): float(np.max(np.abs(tau[in_win, i]))) if np.any(in_win) else math.nan
                        for i in range(m)}
+    every = int(sc.cosim.get("record_every", 1))
+    out["chattering"] = chattering_index(t, tau, keep, in_win) if every == 1 else None
     finite = all(np.all(np.isfinite(np.asarray(v, dtype=float))) for v in cols.values())
     out["finite"] = bool(finite)
     return out
 
 
-__all__ = ["summarize", "impact_times"]
+__all__ = ["summarize", "impact_times", "chattering_index", "HF_CUTOFF"]

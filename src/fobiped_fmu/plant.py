@@ -1,4 +1,4 @@
-"""HybridPlant: the hybrid port-Hamiltonian biped as an integrating block (EQUATIONS.md §1).
+"""HybridPlant: the hybrid port-Hamiltonian biped as an integrating block (docs/equations.md §1).
 
 Continuous phase (flow), with x = (q, p) and the inputs held over the communication step:
 
@@ -11,7 +11,7 @@ above while the swing foot is ahead of the stance foot by more than ``min_swing_
 down, q+ = Delta_n q-, qdot+ = Delta_s(q-) qdot-, p+ = M(q+) qdot+ (RobotModel.impact, the
 floating-base map). The mid-stance scuff (h = 0 with the legs side by side, or the trailing foot
 dipping just after lift-off) is not an impact: there the swing foot is not ahead of the stance foot.
-For RABBIT this is DESIGN.md's "ignore the first half of the step": in the first half the swing
+For RABBIT this is the design's "ignore the first half of the step": in the first half the swing
 foot is behind the stance foot.
 
 Numerics: classical RK4 with equal substeps of at most ``substep`` (default 1 ms) inside each

@@ -18,7 +18,7 @@ output port of each block, plus ``plant.d_ext[j]`` (the disturbance input). If t
 fall the run stops after recording the first fallen row.
 
 ``run_fopid_sweep`` runs the outer loop alone on an ideal inner loop (paper Fig. 2,
-EQUATIONS.md §6): ė = q̇_r = -(Kp e + Kd D^α e + Ki D^-α e) with the Fopid core (q = e, q_d = 0,
+docs/equations.md §6): ė = q̇_r = -(Kp e + Kd D^α e + Ki D^-α e) with the Fopid core (q = e, q_d = 0,
 q̇_d = 0), integrated by backward Euler, e_(k+1) = e_k + h q̇_r(e_(k+1)) (the ideal inner loop has
 no sample delay; the explicit sample-and-hold version diverges at α = 1 because Kd = 1.5 > 1).
 """

@@ -1,4 +1,4 @@
-"""Markdown comparison tables with the paper (Farid & Ruggiero, §4; EQUATIONS.md §6) from fresh runs.
+"""Markdown comparison tables with the paper (Farid & Ruggiero, §4; docs/equations.md §6) from fresh runs.
 
     from fobiped_fmu.report import build_report
     text = build_report(quick=True)          # Markdown
@@ -77,6 +77,11 @@ def _channels(summary: dict) -> list[str]:
     return list(summary.get("rmse", {}))
 
 
+def _chatter(summary: dict, key: str, chans: list[str]) -> str:
+    ch = summary.get("chattering")
+    return "-" if not ch else ", ".join(_fmt(ch[key].get(c), 2) for c in chans)
+
+
 def table_rows(results: list[tuple[Case, dict]]) -> list[str]:
     """Markdown table (header + rows) for one robot from (case, summary) pairs."""
     if not results:
@@ -86,7 +91,7 @@ def table_rows(results: list[tuple[Case, dict]]) -> list[str]:
             + [f"paper RMSE q{c}" for c in chans if any(c in PAPER.get(cs.scenario, {}).get("rmse", {})
                                                         for cs, _ in results)]
             + ["estimator error RMS [N m]"] + [f"peak abs(tau{c}) [N m]" for c in chans]
-            + ["impacts", "fallen"])
+            + ["chattering [N m/sample]", "power > 50 Hz", "impacts", "fallen"])
     paper_chans = [c for c in chans if any(c in PAPER.get(cs.scenario, {}).get("rmse", {}) for cs, _ in results)]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
     for case, s in results:
@@ -97,6 +102,7 @@ def table_rows(results: list[tuple[Case, dict]]) -> list[str]:
         row = ([case.label, f"`{case.scenario}`"] + [_fmt(rmse.get(c)) for c in chans]
                + [_fmt(paper.get(c)) for c in paper_chans] + [est_txt]
                + [_fmt(s.get("peak_tau", {}).get(c), 3) for c in chans]
+               + [_chatter(s, "rms_dtau", chans), _chatter(s, "hf_fraction", chans)]
                + [str(s.get("n_impacts", len(s.get("impacts", [])))),
                   ("yes" + (f" (t = {_fmt(s['stop_time'], 3)} s)" if s.get("stop_time") is not None else ""))
                   if s.get("fallen") else "no"])
@@ -105,16 +111,20 @@ def table_rows(results: list[tuple[Case, dict]]) -> list[str]:
 
 
 def build_report(quick: bool = False, reference: bool = False, fmu_dir=None, progress: bool = False,
-                 echo=None, tables=TABLES) -> str:
-    """Run every case and return the Markdown report (see the module docstring)."""
+                 echo=None, tables=TABLES, algorithm: str | None = None) -> str:
+    """Run every case and return the Markdown report (see the module docstring); ``algorithm``
+    overrides the scenarios' (e.g. "jacobi", the stepping of every other engine)."""
     from .api import run
 
     overrides = {"time.stop": QUICK_STOP, "metrics.window": [0.5, QUICK_STOP]} if quick else None
     out = ["# fobiped_fmu: comparison with the paper", ""]
     how = "reference loop (monolithic)" if reference else "co-simulation of the FMUs (fmpy master)"
+    if algorithm:
+        how += f", algorithm {algorithm}"
     out.append(f"Fresh runs: {how}; h = 1 ms; RMSE of q_c - q_c,d over the scenario's metrics window; "
                "estimator error: RMS of S d - d_hat per channel, excluding 0.05 s after each impact; "
-               "peak torque over the window.")
+               "peak torque over the window; chattering: RMS of tau_k - tau_(k-1) per joint over the window "
+               "without 0.05 s after each impact, and the share of tau's power above 50 Hz.")
     if quick:
         out.append("")
         out.append(f"**Quick report**: runs stop at {QUICK_STOP} s (window [0.5, {QUICK_STOP}] s); "
@@ -125,7 +135,8 @@ def build_report(quick: bool = False, reference: bool = False, fmu_dir=None, pro
         results = []
         for case in tab.cases:
             t0 = time.perf_counter()
-            res = run(case.scenario, overrides=overrides, reference=reference, fmu_dir=fmu_dir, progress=progress)
+            res = run(case.scenario, overrides=overrides, reference=reference, fmu_dir=fmu_dir, progress=progress,
+                      algorithm=algorithm)
             if echo is not None:
                 echo(f"{case.scenario}: {time.perf_counter() - t0:.1f} s")
             results.append((case, res.summary))

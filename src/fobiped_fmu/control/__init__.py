@@ -1,4 +1,4 @@
-"""Controllers: the FOPID outer loop (EQUATIONS.md §2) and the fractional sliding-mode inner loop (§3).
+"""Controllers: the FOPID outer loop (docs/equations.md §2) and the fractional sliding-mode inner loop (§3).
 
 This module also holds the small pieces the controllers and the estimators share:
 

@@ -1,4 +1,4 @@
-"""FOPID outer loop: the fractional PID filter (EQUATIONS.md §2, paper [eq:f_pid_filter]).
+"""FOPID outer loop: the fractional PID filter (docs/equations.md §2, paper [eq:f_pid_filter]).
 
 For the controlled coordinates q_c (two-link walker: q; RABBIT: the four actuated joints):
 
@@ -8,7 +8,7 @@ For the controlled coordinates q_c (two-link walker: q; RABBIT: the four actuate
 
 D^α is the Caputo derivative (it subtracts e_x(t0), the first sample of a segment), D^-α the
 Riemann-Liouville integral, both from ``fobiped_fmu.fractional`` (L1 / product trapezoid, "soe" or
-"full" memory). Departure from the print (EQUATIONS.md §2): the paper sets e_v = x2 - v, positive
+"full" memory). Departure from the print (docs/equations.md §2): the paper sets e_v = x2 - v, positive
 feedback; here q̇_r = q̇_d - v, so that with q̇ = q̇_r the error obeys
 ė_x + Kd D^α e_x + Kp e_x + Ki D^-α e_x = 0, stable for positive gains.
 
@@ -102,7 +102,7 @@ class FopidParams:
     memory_policy: str = DEFAULT_MEMORY_POLICY
     channels: int = 2
     channel_perm: tuple = (1, 0)
-    Tf: float = 0.01
+    Tf: float = 0.0
 
     def __post_init__(self):
         try:

@@ -1,4 +1,4 @@
-"""Fractional non-singular terminal sliding-mode inner loop (EQUATIONS.md §3).
+"""Fractional non-singular terminal sliding-mode inner loop (docs/equations.md §3).
 
 With the nominal model (κ = 0) held by the block:
 
@@ -126,7 +126,7 @@ class FsmcParams:
     method: str = "soe"
     robot: str = "two_link"
     robot_params: Any = ()
-    Phi: float = 0.05
+    Phi: float = 0.0
     horizon: int = 0
 
     def __post_init__(self):

@@ -1,4 +1,4 @@
-"""Disturbance estimators (EQUATIONS.md §4): fractional-calculus and adaptive. Both are integrating
+"""Disturbance estimators (docs/equations.md §4): fractional-calculus and adaptive. Both are integrating
 blocks (docs/architecture.md): ``step(t_k, h, u_k)`` returns d̂_(k+1), which breaks the algebraic loop
 fsmc -> estimator -> fsmc."""
 

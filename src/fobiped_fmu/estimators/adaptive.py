@@ -1,4 +1,4 @@
-"""Adaptive disturbance estimator (EQUATIONS.md §4, paper [eq:adaptive_dis_est]).
+"""Adaptive disturbance estimator (docs/equations.md §4, paper [eq:adaptive_dis_est]).
 
     d̂ = φ + K_e1 S p
     φ̇ = -K_e1 ( -S ∇_qH + B_a τ + d̂ ) + K_e2 sign(s)

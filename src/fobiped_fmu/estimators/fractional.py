@@ -1,4 +1,4 @@
-"""Fractional-calculus disturbance estimator (EQUATIONS.md §4, paper [eq:frac_est_dis]).
+"""Fractional-calculus disturbance estimator (docs/equations.md §4, paper [eq:frac_est_dis]).
 
     d̂ = (1/ρ) [ ∫ (K_s3 s + K_s4 sig(s)^μ) dt + D^(1-σ) s ],   ρ > 0
 

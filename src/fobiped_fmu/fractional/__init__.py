@@ -1,4 +1,4 @@
-"""Fractional operators of fobiped_fmu: Caputo D^alpha and Riemann-Liouville D^-alpha (EQUATIONS.md §7).
+"""Fractional operators of fobiped_fmu: Caputo D^alpha and Riemann-Liouville D^-alpha (docs/equations.md §7).
 
 Streaming blocks ``CaputoDerivative`` / ``RiemannLiouvilleIntegral`` (one sample in, one value out,
 step size per call, any grid) and batch functions ``caputo`` / ``rl_integral``. Two methods:

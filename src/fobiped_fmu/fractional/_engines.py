@@ -1,4 +1,4 @@
-"""Numerical engines behind CaputoDerivative / RiemannLiouvilleIntegral (EQUATIONS.md §7).
+"""Numerical engines behind CaputoDerivative / RiemannLiouvilleIntegral (docs/equations.md §7).
 
 Grid: samples x_0 .. x_n at t_0 < t_1 < ... < t_n, steps h_k = t_k - t_{k-1} (any, per call).
 Both schemes treat the samples as the piecewise-linear interpolant x~ and integrate it *exactly*
@@ -8,7 +8,7 @@ against the kernel:
       D^a x(t_n) = 1/Gamma(1-a) int_{t0}^{t_n} (t_n - s)^-a x~'(s) ds
                  = sum_k d_k [(b_k + h_k)^(1-a) - b_k^(1-a)] / Gamma(2-a),
   d_k = (x_k - x_{k-1}) / h_k, b_k = t_n - t_k. Only differences of samples enter, so x(t_0) is
-  subtracted implicitly (the Caputo "subtract the initial value" of EQUATIONS.md §2). Note that a
+  subtracted implicitly (the Caputo "subtract the initial value" of docs/equations.md §2). Note that a
   very short step amplifies noise on the samples by ~h^-a / Gamma(2-a): that is the operator, not
   the scheme.
 * Riemann-Liouville integral, product trapezoid (order 2):

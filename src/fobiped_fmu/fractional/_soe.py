@@ -1,6 +1,6 @@
 """Sum-of-exponentials (SOE) approximation of the power kernel u^-beta, 0 < beta < 1.
 
-EQUATIONS.md §7: "the same schemes with the history kernel compressed into a sum of exponentials
+docs/equations.md §7: "the same schemes with the history kernel compressed into a sum of exponentials
 (about 64 terms; kernel relative error ~ 2e-10)".
 
 Construction (computed once per beta, cached): the Gamma-function integral

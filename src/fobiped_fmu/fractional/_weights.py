@@ -1,4 +1,4 @@
-"""Exact integrals of piecewise-linear data against the fractional kernels (EQUATIONS.md §7).
+"""Exact integrals of piecewise-linear data against the fractional kernels (docs/equations.md §7).
 
 Everything here is a closed form evaluated without catastrophic cancellation, for any interval
 length ``h > 0`` and any distance ``b >= 0`` from the evaluation time to the interval's right end

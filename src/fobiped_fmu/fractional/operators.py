@@ -12,7 +12,7 @@ its ``h`` is validated but not used. The Caputo derivative returns 0 there and r
 L1 scheme only uses differences, i.e. it subtracts x(t0)); the RL integral returns 0 there. Every
 later ``step(x, h)`` is the sample at t_prev + h, and h may change from call to call.
 
-Methods (EQUATIONS.md §7):
+Methods (docs/equations.md §7):
 
 * ``"full"``: the reference, L1 scheme for D^alpha (order 2 - alpha) and product trapezoid for
   D^-alpha (order 2), both with piecewise-linear interpolation of the samples; stores the whole
@@ -28,7 +28,7 @@ Methods (EQUATIONS.md §7):
 State: ``get_state()`` returns plain JSON data (numbers, lists, dicts, strings); after
 ``set_state`` the next outputs are bit-for-bit those of the original run. ``permute_channels(perm)``
 makes new channel i carry the history of old channel ``perm[i]`` (numpy's ``x[perm]``), which is
-the "relabel" memory policy at an impact (EQUATIONS.md §5).
+the "relabel" memory policy at an impact (docs/equations.md §5).
 """
 
 from __future__ import annotations
@@ -155,7 +155,7 @@ class _FractionalOperator:
 class CaputoDerivative(_FractionalOperator):
     """Caputo derivative D^alpha of n channels at once, 0 < alpha <= 1 (alpha = 1: backward difference).
 
-    L1 scheme on the piecewise-linear interpolant of the samples (EQUATIONS.md §7), on any grid.
+    L1 scheme on the piecewise-linear interpolant of the samples (docs/equations.md §7), on any grid.
     ``method="soe"`` (default) has constant cost per step; ``method="full"`` is the reference.
     """
 
@@ -165,8 +165,8 @@ class CaputoDerivative(_FractionalOperator):
 class RiemannLiouvilleIntegral(_FractionalOperator):
     """Riemann-Liouville integral D^-alpha of n channels at once, 0 < alpha <= 1 (alpha = 1: trapezoid).
 
-    Product trapezoid on the piecewise-linear interpolant of the samples (EQUATIONS.md §7), any grid.
-    Pitfall (EQUATIONS.md §7): a non-zero x(t0) contributes x(t0) t^alpha / Gamma(1 + alpha) here,
+    Product trapezoid on the piecewise-linear interpolant of the samples (docs/equations.md §7), any grid.
+    Pitfall (docs/equations.md §7): a non-zero x(t0) contributes x(t0) t^alpha / Gamma(1 + alpha) here,
     and e(0) t^-alpha / Gamma(1 - alpha) to its derivative; subtract it upstream if unwanted.
     """
 

@@ -1,7 +1,7 @@
 """Gait planners: desired trajectories for the controlled coordinates (a sampled block each).
 
-    TwoLinkGait   time-indexed compass-gait step (gait/two_link.py, EQUATIONS.md §1a, §6)
-    RabbitGait    virtual constraints on a phase variable (gait/rabbit.py, DESIGN.md "RABBIT gait")
+    TwoLinkGait   time-indexed compass-gait step (gait/two_link.py, docs/equations.md §1a, §6)
+    RabbitGait    virtual constraints on a phase variable (gait/rabbit.py, docs/rabbit_gait.md)
 
 ``make_gait(robot, **params)`` builds the gait of a robot by name; RabbitGait is imported lazily.
 """

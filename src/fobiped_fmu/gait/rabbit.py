@@ -1,7 +1,7 @@
 """RABBIT gait: virtual constraints on a phase variable and their hybrid zero dynamics.
 
-A point-foot robot with an unactuated torso cannot follow a gait indexed by time alone (DESIGN.md,
-"RABBIT gait"; EQUATIONS.md §1b, §6). The desired actuated joint angles are functions of a phase
+A point-foot robot with an unactuated torso cannot follow a gait indexed by time alone (docs/rabbit_gait.md,
+"RABBIT gait"; docs/equations.md §1b, §6). The desired actuated joint angles are functions of a phase
 variable measured from the state (Westervelt et al. 2007, ch. 5-6):
 
     theta = c . q + c0              (the robot's ``phase(q)``; RABBIT: pi - q1 - q31 - q41/2, the

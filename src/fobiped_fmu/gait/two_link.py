@@ -1,4 +1,4 @@
-"""Time-indexed gait of the two-link walker (EQUATIONS.md §1a and §6, paper's two-link case).
+"""Time-indexed gait of the two-link walker (docs/equations.md §1a and §6, paper's two-link case).
 
 Each step moves (q1, q2) from q_start = (12.5°, -27.5°) to q_end = (-27.5°, 12.5°) in T = 1 s
 (absolute leg angles, §1a). Both ends lie on the impact surface σ = q1 + q2 + 2φ = 0 (φ the slope).

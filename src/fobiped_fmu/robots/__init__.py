@@ -1,4 +1,4 @@
-"""Robot models of fobiped_fmu: planar bipeds described as data (EQUATIONS.md §1).
+"""Robot models of fobiped_fmu: planar bipeds described as data (docs/equations.md §1).
 
     two_link(**overrides) -> RobotModel       compass-gait walker (§1a), e.g. two_link(a=0.6, b=0.4)
     rabbit(**overrides)   -> RobotModel       five-link RABBIT (§1b)
@@ -65,12 +65,12 @@ def nominal_model(robot: str, robot_params=(), model: RobotModel | None = None) 
 
 
 def two_link(params: TwoLinkParams | None = None, **overrides) -> RobotModel:
-    """Compass-gait walker (EQUATIONS.md §1a); overrides: a, b, m, m_H, g, slope, mu."""
+    """Compass-gait walker (docs/equations.md §1a); overrides: a, b, m, m_H, g, slope, mu."""
     return get_robot("two_link", params, **overrides)
 
 
 def rabbit(params: RabbitParams | None = None, **overrides) -> RobotModel:
-    """RABBIT (EQUATIONS.md §1b); overrides: any RabbitParams field."""
+    """RABBIT (docs/equations.md §1b); overrides: any RabbitParams field."""
     return get_robot("rabbit", params, **overrides)
 
 

@@ -3,7 +3,7 @@
 Used only offline (``scripts/derive_robots.py``) and by the regeneration test: the run-time model
 imports the generated modules in ``robots/_generated``, never sympy.
 
-Derivation (EQUATIONS.md §1), with the physical parameters kept as symbols:
+Derivation (docs/equations.md §1), with the physical parameters kept as symbols:
 every point and COM is r = sum_k s_k e(theta_k) (s_k signed offsets, theta_k link angles), so with
 e'(theta) = (-cos theta, -sin theta) the velocities are v = sum_k s_k e'(theta_k) dtheta_k and
 

@@ -1,4 +1,4 @@
-"""Planar bipeds described as data (EQUATIONS.md §1).
+"""Planar bipeds described as data (docs/equations.md §1).
 
 A robot is a tree of straight rigid links rooted at the stance foot, which is pinned at the origin
 of the robot frame (world x forward, y up). Every angle is absolute, measured from the upward

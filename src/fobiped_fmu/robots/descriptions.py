@@ -1,4 +1,4 @@
-"""The two robots of the paper as data: parameters (EQUATIONS.md §1a, §1b) and descriptions.
+"""The two robots of the paper as data: parameters (docs/equations.md §1a, §1b) and descriptions.
 
 Conventions (both robots): robot frame x forward (walking direction), y up, stance foot at the
 origin; absolute angles from the upward vertical, counter-clockwise positive, link direction
@@ -56,7 +56,7 @@ def validate_params(params) -> None:
 
 @dataclass(frozen=True)
 class TwoLinkParams:
-    """Compass-gait walker, paper Table 1 (EQUATIONS.md §1a)."""
+    """Compass-gait walker, paper Table 1 (docs/equations.md §1a)."""
 
     a: float = _p(0.5, "m", "foot to leg centre of mass")
     b: float = _p(0.5, "m", "leg centre of mass to hip")
@@ -72,7 +72,7 @@ class TwoLinkParams:
 
 @dataclass(frozen=True)
 class RabbitParams:
-    """RABBIT (EQUATIONS.md §1b table)."""
+    """RABBIT (docs/equations.md §1b table)."""
 
     L_torso: float = _p(0.625, "m", "torso length")
     L_femur: float = _p(0.4, "m", "femur length")

@@ -1,4 +1,4 @@
-"""RobotModel: the numeric port-Hamiltonian model of a described biped (EQUATIONS.md §1).
+"""RobotModel: the numeric port-Hamiltonian model of a described biped (docs/equations.md §1).
 
     H(q, p) = 1/2 p^T M(q)^-1 p + V(q),   qdot = M^-1 p,
     pdot = -grad_q H + B tau + d,          grad_q H = -1/2 qdot^T (dM/dq_k) qdot + G_k
