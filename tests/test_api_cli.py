@@ -75,7 +75,7 @@ def test_run_writes_every_file(two_link_runs):
     assert SUMMARY_KEYS <= set(s)
     assert set(s["rmse"]) == {"1", "2"} and set(s["estimator_error_rms"]) == {"1", "2"}
     assert s["algorithm"] == "gauss-seidel" and s["steps"] == 1500 and s["fallen"] is False
-    assert s["impacts"] == [pytest.approx(0.99999332529, abs=1e-10)]
+    assert s["impacts"] == [pytest.approx(0.999996797629, abs=1e-10)]   # measured (Tf, Phi of the scenario)
     assert 0.0 < s["rmse"]["1"] < 1e-3 and s["wall_time_s"] > 0
     assert str(d / "results.csv") in stdout and "RMSE" in stdout and "impacts: 1" in stdout
 
@@ -154,6 +154,11 @@ def test_report_table_rows():
     lines = table_rows([(Case("rabbit_robustness_adaptive", "adaptive x1.5"), s)])
     assert "paper RMSE q1" in lines[0] and "paper RMSE q4" in lines[0]
     assert "| 0.0106 | 0.0139 |" in lines[2] and "| 0.0120 |" in lines[2]
+    assert "chattering [N m/sample]" in lines[0] and lines[2].count("| - |") >= 2   # no index: "-"
+    s["chattering"] = {"rms_dtau": {"1": 0.25, "2": 0.5, "3": 1.5, "4": 0.125}, "hf_fraction": {c: 0.01 for c in "1234"}}
+    row = table_rows([(Case("rabbit_robustness_adaptive", "adaptive x1.5", "printed_law"), s)])[2]
+    assert "| 0.25, 0.12, 0.50, 1.5 |" in row and "(printed_law)" in row   # channels in rmse order 1, 4, 2, 3
+    assert "0.0106" not in row      # the paper's figure is for the default law only
 
 
 def test_run_model_exchange_plant_from_an_empty_fmu_dir(fmu_dir, tmp_path):

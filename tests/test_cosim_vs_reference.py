@@ -69,19 +69,20 @@ def test_gauss_seidel_equals_reference_10s(fmu_dir):
     _check_gauss_seidel(fmu_dir, 10.0)
 
 
-def test_jacobi_differs_and_falls(fmu_dir, ref3):
+def test_jacobi_walks_and_differs(fmu_dir, ref3):
     """Jacobi: each sampled block sees the previous one's output one step late (gait -> fopid ->
-    fsmc: tau lags the state by up to 3 steps). On the paper's two-link case that is enough to
-    make the walker fall (measured: at t = 1.586 s, hip below fall_height)."""
+    fsmc: tau lags the state by up to 3 steps). With the loop of docs/equations.md §8 the walker
+    still walks the paper's case (before it, it fell at t = 1.586 s); the trajectory differs from
+    the Gauss-Seidel reference by the latency's effect (equality with the reference loop's Jacobi
+    emulation is tests/test_latency.py)."""
     sc = load_scenario(SCENARIO, {"time.stop": 3.0})
     res, _ = _cosim(fmu_dir, sc, "jacobi")
-    assert res.summary.get("stopped_on") == "plant.fallen"
-    assert 1.4 <= res.summary["stop_time"] <= 1.8           # measured 1.586
-    assert not ref3.summary["fallen"]
+    assert not res.summary["fallen"] and res.summary["n_impacts"] == ref3.summary["n_impacts"] == 2
+    assert max(res.summary["rmse"].values()) < 1e-3
     before = res.time <= 0.5
     dq = _max_dq(res, ref3, np.nonzero(before)[0])
-    print(f"jacobi: max |dq| on [0, 0.5] s = {dq:.3e} rad, fell at {res.summary['stop_time']} s")
-    assert 1e-4 <= dq <= 2e-2                                    # measured 1.114e-2 rad on [0, 0.5] s
+    print(f"jacobi: max |dq| on [0, 0.5] s = {dq:.3e} rad")
+    assert 1e-7 <= dq <= 1e-2
 
 
 def test_event_sync_differs_by_the_impact_timing(fmu_dir):

@@ -120,7 +120,7 @@ from fobiped_fmu.cosim import Master
 from fobiped_fmu.scenario import load_scenario
 from fobiped_fmu.systems import system_from_scenario
 sc = load_scenario(json.loads(sys.argv[1]))
-with Master(system_from_scenario(sc, sys.argv[2]), step=sc.step, algorithm="jacobi") as m:
+with Master(system_from_scenario(sc, sys.argv[2], "jacobi"), step=sc.step, algorithm="jacobi") as m:
     r = m.run(sc.stop, record={Q!r}, stop_on=[])
 np.save(sys.argv[3], np.column_stack([r.columns[c] for c in {Q!r}]))
 """

@@ -64,10 +64,10 @@ def test_package_contents(two_link_ssp, fmu_dir):
     assert comps["plant"].find(f".//{q('ssd', 'ParameterBinding')}").get("source") == "resources/plant.ssv"
     assert "resources/plant.ssv" in names
     assert comps["fopid"].find(f".//{q('ssv', 'ParameterSet')}") is not None
-    # every connection: the scenario system's 23 + d_ext[1], d_ext[2] from the source
+    # every connection: the scenario system's 26 (3 of them stamps) + d_ext[1], d_ext[2] from the source
     cons = [(c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector"))
             for c in sysel.find(q("ssd", "Connections"))]
-    assert len(cons) == len(system.connections) == 25
+    assert len(cons) == len(system.connections) == 28
     assert ("disturbance", "d[1]", "plant", "d_ext[1]") in cons and ("fsmc", "tau[2]", "plant", "tau[2]") in cons
     assert system.inputs == []
 
@@ -92,7 +92,7 @@ def test_parameters_round_trip(two_link_ssp, fmu_dir, tmp_path):
 def test_swap_fopid_for_pid(fmu_dir):
     system = closed_system("two_link_fractional", fmu_dir)
     swapped, dropped = swap_component(system, "fopid", fmu_dir / "Pid2.fmu")
-    assert sorted(dropped) == ["alpha", "method"]
+    assert sorted(dropped) == ["Tf", "alpha", "method"]   # Pid2 has no fractional order, no filter
     assert swapped.component("fopid").parameters == {"Kp": 40.0, "Kd": 5.0, "Ki": 15.0}
     with pytest.raises(SystemError_, match="unknown variable"):
         swap_component(system, "fopid", fmu_dir / "Disturbance2.fmu")  # no q, qdot_r ports

@@ -34,6 +34,7 @@ QUICK_STOP = 2.0
 class Case:
     scenario: str
     label: str
+    variant: str | None = None
 
 
 @dataclass(frozen=True)
@@ -47,13 +48,16 @@ TABLES = (
     Table("Two-link walker (kappa = +0.1, d1 = 25 cos 2t on [2, 4) s, d2 = 25 sin 2.5t on [5, 7) s)", "two_link",
           (Case("two_link_fractional", "fractional estimator"),
            Case("two_link_no_estimate", "no estimate (tau_eq)"),
-           Case("two_link_adaptive", "adaptive estimator"))),
+           Case("two_link_adaptive", "adaptive estimator"),
+           Case("two_link_fractional", "fractional, printed law", "printed_law"))),
     Table("RABBIT (kappa = +0.1, d1 = 30 cos 1.5t on [2, 5) s, d4 = 25 sin 1.5t on [6, 9) s)", "rabbit",
           (Case("rabbit_adaptive", "adaptive estimator"),
            Case("rabbit_fractional", "fractional estimator"),
            Case("rabbit_no_estimate", "no estimate (tau_eq)"),
            Case("rabbit_robustness_adaptive", "adaptive, disturbances x1.5"),
-           Case("rabbit_robustness_fractional", "fractional, disturbances x1.5"))),
+           Case("rabbit_robustness_fractional", "fractional, disturbances x1.5"),
+           Case("rabbit_robustness_adaptive", "adaptive, x1.5, printed law", "printed_law"),
+           Case("rabbit_robustness_fractional", "fractional, x1.5, printed law", "printed_law"))),
 )
 
 
@@ -96,10 +100,10 @@ def table_rows(results: list[tuple[Case, dict]]) -> list[str]:
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
     for case, s in results:
         rmse = s.get("rmse", {})
-        paper = PAPER.get(case.scenario, {}).get("rmse", {})
+        paper = PAPER.get(case.scenario, {}).get("rmse", {}) if case.variant is None else {}
         est = s.get("estimator_error_rms")
         est_txt = "-" if not est else ", ".join(_fmt(est[c]) for c in chans if c in est)
-        row = ([case.label, f"`{case.scenario}`"] + [_fmt(rmse.get(c)) for c in chans]
+        row = ([case.label, f"`{case.scenario}`" + (f" ({case.variant})" if case.variant else "")] + [_fmt(rmse.get(c)) for c in chans]
                + [_fmt(paper.get(c)) for c in paper_chans] + [est_txt]
                + [_fmt(s.get("peak_tau", {}).get(c), 3) for c in chans]
                + [_chatter(s, "rms_dtau", chans), _chatter(s, "hf_fraction", chans)]
@@ -136,7 +140,7 @@ def build_report(quick: bool = False, reference: bool = False, fmu_dir=None, pro
         for case in tab.cases:
             t0 = time.perf_counter()
             res = run(case.scenario, overrides=overrides, reference=reference, fmu_dir=fmu_dir, progress=progress,
-                      algorithm=algorithm)
+                      algorithm=algorithm, variant=case.variant)
             if echo is not None:
                 echo(f"{case.scenario}: {time.perf_counter() - t0:.1f} s")
             results.append((case, res.summary))
