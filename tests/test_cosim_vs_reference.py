@@ -25,7 +25,8 @@ MEASURED_ES = 2e-4   # event-sync vs reference, max |dq| over [0, 1.5] s: measur
 
 
 def _master(fmu_dir, sc, algorithm, **kwargs):
-    return Master(system_from_scenario(sc, fmu_dir), step=sc.step, t0=sc.start, algorithm=algorithm, **kwargs)
+    return Master(system_from_scenario(sc, fmu_dir, algorithm), step=sc.step, t0=sc.start, algorithm=algorithm,
+                  **kwargs)
 
 
 def _cosim(fmu_dir, sc, algorithm, **kwargs):
@@ -76,9 +77,11 @@ def test_jacobi_walks_and_differs(fmu_dir, ref3):
     the Gauss-Seidel reference by the latency's effect (equality with the reference loop's Jacobi
     emulation is tests/test_latency.py)."""
     sc = load_scenario(SCENARIO, {"time.stop": 3.0})
+    from fobiped_fmu.metrics import summarize
     res, _ = _cosim(fmu_dir, sc, "jacobi")
-    assert not res.summary["fallen"] and res.summary["n_impacts"] == ref3.summary["n_impacts"] == 2
-    assert max(res.summary["rmse"].values()) < 1e-3
+    s = summarize(res, sc)
+    assert not s["fallen"] and s["n_impacts"] >= 2   # one a second (Gauss-Seidel: the third lands at 2.99999 s)
+    assert max(s["rmse"].values()) < 1e-3
     before = res.time <= 0.5
     dq = _max_dq(res, ref3, np.nonzero(before)[0])
     print(f"jacobi: max |dq| on [0, 0.5] s = {dq:.3e} rad")
