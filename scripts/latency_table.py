@@ -29,9 +29,9 @@ PRINTED = {"fopid.Tf": 0.0, "fsmc.Phi": 0.0, "fsmc.horizon": 0}
 
 
 def one(job):
-    case, alg, latency, law, stop, fmu = job
+    case, alg, latency, law, stop, fmu, extra = job
     import fobiped_fmu
-    ov = {"time.stop": stop, "cosim.latency": latency, **(PRINTED if law == "printed" else {})}
+    ov = {"time.stop": stop, "cosim.latency": latency, **extra, **(PRINTED if law == "printed" else {})}
     t0 = time.perf_counter()
     try:
         if fmu:
@@ -68,15 +68,19 @@ def main(argv=None) -> int:
     ap.add_argument("--stop", type=float, default=10.0)
     ap.add_argument("--fmu", action="store_true", help="run the FMUs through the fmpy master")
     ap.add_argument("--out", help="also write the Markdown table to this file")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="scenario override for every default-law run, e.g. fsmc.horizon=0 (TOML value)")
     args = ap.parse_args(argv)
+    import tomllib
+    extra = {k: tomllib.loads(f"v = {v}")["v"] for k, v in (item.split("=", 1) for item in args.set)}
     lats = [int(x) for x in args.latencies.split(",")]
     jobs = []
     for case in args.cases.split(","):
         for alg in args.algorithms.split(","):
             for lat in lats:
-                jobs.append((case, alg, lat, "default", args.stop, args.fmu))
+                jobs.append((case, alg, lat, "default", args.stop, args.fmu, extra))
                 if args.printed or lat == 0:
-                    jobs.append((case, alg, lat, "printed", args.stop, args.fmu))
+                    jobs.append((case, alg, lat, "printed", args.stop, args.fmu, {}))
     t0 = time.perf_counter()
     rows = []
     with ProcessPoolExecutor(max_workers=args.jobs) as ex:
@@ -93,7 +97,8 @@ def main(argv=None) -> int:
     for r in rows:
         walks = (f"no, falls by t = {r['t_end']:.3f} s" if r["fallen"] else f"yes ({r['impacts']})") \
             + (f" [{r['error']}]" if r["error"] else "")
-        lines.append(f"| {r['case']} | {r['alg']} | {r['latency']} | {r['law']} | {walks} | {fmt(r['rmse'])} | "
+        law = r["law"] + (" " + " ".join(args.set) if r["law"] == "default" and args.set else "")
+        lines.append(f"| {r['case']} | {r['alg']} | {r['latency']} | {law} | {walks} | {fmt(r['rmse'])} | "
                      f"{fmt(r['chatter'], 2, 'f')} | {fmt(r['peak'], 0, 'f')} |")
     lines += ["", f"_{len(rows)} runs in {time.perf_counter() - t0:.0f} s "
               f"(`python3 scripts/latency_table.py {' '.join(argv if argv is not None else sys.argv[1:])}`)._"]

@@ -211,13 +211,13 @@ def run_reference(scenario, progress: bool = False, overrides: dict | None = Non
             row += 1
         if k == N or fallen_stop:
             break
+        tau = delay.outputs["y"] if delay is not None else ins["delay"]["u"]   # what the plant applies
         if est is not None:
+            if "tau" in ins["estimator"]:    # the adaptive estimator reads the applied torque
+                ins["estimator"]["tau"] = tau
             est.step(t, h, ins["estimator"])
         if delay is not None:
-            tau = delay.outputs["y"]
             delay.step(t, h, ins["delay"])
-        else:
-            tau = ins["delay"]["u"]
         plant.step(t, h, {"tau": tau, "d_ext": d_ext})
         c = c_new
         steps += 1

@@ -23,7 +23,8 @@ the controlled coordinates / dimensions (from the robot description). Connection
     gait.q_d, gait.qdot_d      -> fopid
     gait.segment, t_sample     -> fopid.segment_d, fopid.t_d   (stamps, docs/equations.md §8)
     fopid.qdot_r, segment      -> fsmc.qdot_r, fsmc.segment_r
-    fsmc.tau                   -> plant (or delay.u -> delay.y -> plant with cosim.latency), adaptive estimator
+    fsmc.tau                   -> plant (or delay.u -> delay.y -> plant with cosim.latency)
+    fsmc.tau (or delay.y)      -> adaptive estimator (the torque the plant applies)
     fsmc.s                     -> estimator
     estimator.d_hat            -> fsmc
 
@@ -221,8 +222,8 @@ def system_from_scenario(scenario, fmu_dir: str | Path, algorithm: str | None = 
         con += _vec("fsmc.s", "estimator.s", m)
         for sig in ESTIMATOR_PLANT_INPUTS[sc.estimator]:
             con += _vec(f"plant.{sig}", f"estimator.{sig}", n)
-        if sc.estimator == "adaptive":
-            con += _vec("fsmc.tau", "estimator.tau", m)
+        if sc.estimator == "adaptive":   # the torque the plant applies (after the actuator delay)
+            con += _vec("delay.y" if "delay" in names else "fsmc.tau", "estimator.tau", m)
         con.append(Connection("plant.impact_count", "estimator.impact_count"))
         con += _vec("estimator.d_hat", "fsmc.d_hat", m)
     # plant (through the actuator latency, cosim.latency samples, when there is one)
