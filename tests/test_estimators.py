@@ -142,3 +142,83 @@ def test_fractional_estimator_bad_parameters(kw, needle):
 def test_adaptive_estimator_bad_parameters(kw, needle):
     with pytest.raises(ParameterError, match=needle):
         AdaptiveEstimator(**kw)
+
+
+# ---- the estimators' target on an underactuated robot (docs/equations.md §4a) -----------------------
+def _const_disturbance_run(estimator: str):
+    from fobiped_fmu.reference import run_reference
+    from fobiped_fmu.scenario import load_scenario
+
+    raw = load_scenario("rabbit_robustness_fractional").to_dict()
+    raw.update(estimator=estimator, estimator_params={})
+    raw.pop("variants", None)
+    raw["plant"]["kappa"] = 0.0
+    raw["disturbance"] = [{"joint": 1, "kind": "const", "amplitude": 10.0, "t_start": 0.2, "t_end": 100.0}]
+    raw["time"]["stop"] = 2.5
+    return run_reference(raw)
+
+
+@pytest.mark.parametrize("estimator", ["adaptive", "fractional"])
+def test_rabbit_estimators_converge_to_the_sliding_target(estimator):
+    """RABBIT, kappa = 0, a constant 10 N m on joint 1 (q31) from 0.2 s, 2.5 s (3 impacts): each
+    estimator converges to P d, the disturbance in the sliding dynamics, not to S d. Measured on the
+    kept samples (t >= 0.5 s, 0.3 s after each impact excluded: both estimators restart at an impact,
+    time constants 1/K_e1 = 80 ms and rho = 0.1 s): error vs P d 0.45 / 0.09 / 0.19 / 0.08 N m
+    (adaptive), 1.5 / 0.24 / 0.64 / 0.08 (fractional), with P d of RMS 60.5 / 0.45 / 25.7 / 0.19;
+    against S d the error is ~50 / 25 N m on channels 1 and 3. Bounds: 5 % of the target's RMS on the
+    channels it loads (1, 3), 0.5 N m (5 % of the amplitude) on the others."""
+    from fobiped_fmu.metrics import estimator_target, impact_times
+    from fobiped_fmu.robots import get_robot
+
+    r = _const_disturbance_run(estimator)
+    t = r.time
+    q = np.stack([r.columns[f"plant.q[{j}]"] for j in range(1, 6)], axis=1)
+    d = np.stack([r.columns[f"plant.d_ext[{j}]"] + r.columns[f"plant.d_model[{j}]"] for j in range(1, 6)], axis=1)
+    target = estimator_target(get_robot("rabbit"), q, d)
+    dh = np.stack([r.columns[f"estimator.d_hat[{i}]"] for i in range(1, 5)], axis=1)
+    keep = t >= 0.5
+    for ti in impact_times(r):
+        keep &= ~((t >= ti) & (t < ti + 0.3))
+    err = np.sqrt(np.mean((target - dh)[keep] ** 2, axis=0))
+    rms = np.sqrt(np.mean(target[keep] ** 2, axis=0))
+    assert len(impact_times(r)) == 3 and rms[0] > 4 * 10.0   # P amplifies joint 1 on channel 1
+    assert err[0] < 0.05 * rms[0] and err[2] < 0.05 * rms[2], (err, rms)
+    assert err[1] < 0.5 and err[3] < 0.5, err
+    err_Sd = np.sqrt(np.mean((d[:, :4] - dh)[keep] ** 2, axis=0))
+    assert err_Sd[0] > 10 * err[0]
+
+
+def test_target_is_S_d_on_the_two_link_walker():
+    from fobiped_fmu.metrics import estimator_target
+    from fobiped_fmu.robots import get_robot
+
+    model = get_robot("two_link")
+    rng = np.random.default_rng(3)
+    q, d = rng.standard_normal((50, 2)), rng.standard_normal((50, 2))
+    assert np.array_equal(model.sliding_projection(q[0]), model.S)
+    assert np.array_equal(estimator_target(model, q, d), d @ model.S.T)
+    # on RABBIT P differs from S exactly in the torso column's coupling: P B = S B - S M_u (M^-1 B)_u
+    rabbit = get_robot("rabbit")
+    qr = np.array([0.1, -0.2, -0.3, -0.1, 0.05])
+    P = rabbit.sliding_projection(qr)
+    M = rabbit.M(qr)
+    np.testing.assert_allclose(P, rabbit.S - rabbit.S @ M[:, [4]] @ np.linalg.inv(M)[[4], :], atol=1e-12)
+    np.testing.assert_allclose(P @ M[:, 4], 0.0, atol=1e-9)   # a pure torso acceleration is invisible
+
+
+@pytest.mark.parametrize("policy", ["reset", "relabel", "keep"])
+def test_fsmc_applies_the_policy_to_a_pre_impact_estimate(policy):
+    """At the impact sample the FSMC's d_hat is stamped with the old impact count: it uses the policy's
+    value at that sample (reset 0, relabel permuted, keep as is); estimate_policy = False uses it raw."""
+    from fobiped_fmu.control import Fsmc
+    from fobiped_fmu.core import evaluate
+
+    q, p = np.array([0.2, -0.45]), np.array([-9.5, 1.0])
+    d_hat = np.array([30.0, -7.0])
+    ins = {"q": q, "p": p, "qdot_r": np.array([-0.6, -0.1]), "impact_count": 1}
+    expect = {"reset": np.zeros(2), "relabel": d_hat[[1, 0]], "keep": d_hat}[policy]
+    for rule in (True, False):
+        c = Fsmc(memory_policy=policy, estimate_policy=rule)
+        got = evaluate(c, 0.0, 1e-3, {**ins, "d_hat": d_hat, "segment_e": 0})["tau"]
+        ref = evaluate(c, 0.0, 1e-3, {**ins, "d_hat": expect if rule else d_hat, "segment_e": 1})["tau"]
+        assert np.array_equal(got, ref), (policy, rule)

@@ -53,7 +53,7 @@ def test_initial_outputs_are_the_step0_evaluation(fmu_dir, name, robot):
     y = blocks["plant"].outputs
     values = {"q": y["q"] + 0.01 * rng.standard_normal(len(y["q"])), "p": y["p"] + 0.1 * rng.standard_normal(len(y["p"])),
               "qdot": y["qdot"], "impact_count": 0, "last_impact_time": 0.0, "segment_d": 0, "t_d": 0.0,
-              "segment_r": 0, "d_hat": rng.standard_normal(core.m if hasattr(core, "m") else 2)}
+              "segment_r": 0, "segment_e": 0, "d_hat": rng.standard_normal(core.m if hasattr(core, "m") else 2)}
     s, md, var = _slave(fmu_dir, name)
     s.instantiate()
     s.setupExperiment(startTime=0.0)

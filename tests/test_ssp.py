@@ -64,10 +64,10 @@ def test_package_contents(two_link_ssp, fmu_dir):
     assert comps["plant"].find(f".//{q('ssd', 'ParameterBinding')}").get("source") == "resources/plant.ssv"
     assert "resources/plant.ssv" in names
     assert comps["fopid"].find(f".//{q('ssv', 'ParameterSet')}") is not None
-    # every connection: the scenario system's 26 (3 of them stamps) + d_ext[1], d_ext[2] from the source
+    # every connection: the scenario system's 27 (4 of them stamps) + d_ext[1], d_ext[2] from the source
     cons = [(c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector"))
             for c in sysel.find(q("ssd", "Connections"))]
-    assert len(cons) == len(system.connections) == 28
+    assert len(cons) == len(system.connections) == 29
     assert ("disturbance", "d[1]", "plant", "d_ext[1]") in cons and ("fsmc", "tau[2]", "plant", "tau[2]") in cons
     assert system.inputs == []
 

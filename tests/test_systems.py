@@ -36,8 +36,8 @@ def test_two_link_fractional_wiring(fmu_dir):
     assert src["plant.tau[1]"] == "fsmc.tau[1]"
     # stamps (docs/equations.md §8): the gait's segment and sample time to the FOPID, its segment to the FSMC
     assert src["fopid.segment_d"] == "gait.segment" and src["fopid.t_d"] == "gait.t_sample"
-    assert src["fsmc.segment_r"] == "fopid.segment"
-    assert len(system.connections) == 2 + 2 + 4 + 1 + 6 + 1 + 2 + 1 + 2 + 2 + 3
+    assert src["fsmc.segment_r"] == "fopid.segment" and src["fsmc.segment_e"] == "estimator.segment"
+    assert len(system.connections) == 2 + 2 + 4 + 1 + 6 + 1 + 2 + 1 + 2 + 2 + 4
     # parameters as the reference loop completes them
     plant = system.component("plant").parameters
     assert plant["kappa"] == 0.1 and plant["t0"] == 0.0 and plant["q0"] == list(sc.plant["q0"])
@@ -69,7 +69,8 @@ def test_no_estimator_leaves_d_hat_at_its_start(fmu_dir):
     assert system.component("fsmc").parameters["use_estimate"] is False
     warnings = system.validate()
     assert warnings == ["input 'fsmc.d_hat[1]' is unconnected (start value 0.0 used)",
-                        "input 'fsmc.d_hat[2]' is unconnected (start value 0.0 used)"]
+                        "input 'fsmc.d_hat[2]' is unconnected (start value 0.0 used)",
+                        "input 'fsmc.segment_e' is unconnected (start value -1 used)"]
 
 
 def test_disturbance_is_the_reference_function_bit_for_bit():

@@ -5,10 +5,16 @@
 * ``rmse``: RMS of q_c - q_c,d (``plant.q[c]`` - ``gait.q_d[i]``) over the window [t_from, t_to] (rad);
 * ``impacts``: times at which ``plant.last_impact_time`` changes (its new values, s);
 * ``fallen``: whether ``plant.fallen`` was ever true;
-* ``estimator_error_rms``: RMS of S d - d_hat with d = d_ext + d_model (``plant.d_ext``,
-  ``plant.d_model``, ``estimator.d_hat``) on the window samples, excluding ``exclude_after_impact``
-  seconds after each impact (None without an estimator);
-* ``disturbance_rms``: RMS of S d on the same samples (the scale of the estimator error);
+* ``estimator_error_rms``: RMS of target - d_hat, the estimator's target being the disturbance as it
+  enters the sliding dynamics, P(q) d (:func:`estimator_target`, docs/equations.md §4a; P = S on
+  the two-link walker), with d = d_ext + d_model (``plant.d_ext``, ``plant.d_model``,
+  ``estimator.d_hat``) on the window samples, excluding ``exclude_after_impact`` seconds after each
+  impact (None without an estimator); ``estimator_error_rms_Sd``: the same against S d;
+* ``disturbance_rms``: RMS of S d on the same samples; ``target_rms``: RMS of P d (the scales of
+  the estimator errors);
+* ``reconstruction_time``: per disturbance window [t_start, t_end) with amplitude A: the time from
+  t_start until |target - d_hat| stays below 10 % of |A| on every channel up to t_end (kept samples
+  only; s, None if never), with its joint and t_start (None without an estimator);
 * ``velocity_error_rms_in_windows`` / ``velocity_error_rms_outside``: RMS of the joint velocity
   error q̇_c - q̇_c,d (rad/s) on the window samples inside / outside the disturbance windows
   [t_start, t_end), with the same post-impact exclusion;
@@ -68,6 +74,34 @@ def chattering_index(t: np.ndarray, tau: np.ndarray, keep_diff: np.ndarray, in_w
     return {"rms_dtau": rms, "hf_fraction": hf, "hf_cutoff_hz": cutoff, "unit": "N.m per sample"}
 
 
+RECONSTRUCTION_BAND = 0.1   # fraction of the disturbance amplitude
+
+
+def estimator_target(model, q: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """The estimator's target per row: P(q_k) d_k (rows of q (N, n) and d (N, n)) -> (N, m)."""
+    if sorted(model.controlled) == list(range(model.n)):
+        return d @ np.asarray(model.S, dtype=float).T
+    return np.stack([model.sliding_projection(qk) @ dk for qk, dk in zip(q, d)])
+
+
+def reconstruction_times(t, err, keep, windows, band: float = RECONSTRUCTION_BAND) -> list[dict]:
+    """For each (joint, t_start, t_end, amplitude): time from t_start until max_i |err[:, i]| stays
+    below band |amplitude| on the kept samples of [t_start, t_end) (None if it never does)."""
+    out = []
+    big = np.max(np.abs(err), axis=1)
+    for joint, a, b, amp in windows:
+        sel = np.flatnonzero(keep & (t >= a) & (t < b))
+        time = None
+        if len(sel):
+            bad = np.flatnonzero(big[sel] >= band * abs(amp))
+            if len(bad) == 0:
+                time = float(t[sel[0]] - a)
+            elif bad[-1] + 1 < len(sel):
+                time = float(t[sel[bad[-1] + 1]] - a)
+        out.append({"joint": int(joint), "t_start": float(a), "amplitude": float(amp), "time": time})
+    return out
+
+
 def _controlled(scenario):
     from .robots import get_robot
     model = get_robot(scenario.robot, **scenario.robot_params())
@@ -102,10 +136,17 @@ def summarize(result, scenario=None) -> dict:
     Sd = d @ S.T
     out["disturbance_rms"] = {str(i + 1): _rms(Sd[keep, i]) for i in range(m)}
     if "estimator.d_hat[1]" in cols:
+        qs = np.stack([q("plant.q", j + 1) for j in range(n)], axis=1)
+        target = estimator_target(model, qs, d)
         dh = np.stack([q("estimator.d_hat", i + 1) for i in range(m)], axis=1)
-        out["estimator_error_rms"] = {str(i + 1): _rms((Sd - dh)[keep, i]) for i in range(m)}
+        out["target_rms"] = {str(i + 1): _rms(target[keep, i]) for i in range(m)}
+        out["estimator_error_rms"] = {str(i + 1): _rms((target - dh)[keep, i]) for i in range(m)}
+        out["estimator_error_rms_Sd"] = {str(i + 1): _rms((Sd - dh)[keep, i]) for i in range(m)}
+        windows = [(dd.joint, dd.t_start, dd.t_end, dd.amplitude) for dd in sc.disturbances if dd.amplitude != 0.0]
+        out["reconstruction_time"] = reconstruction_times(t, target - dh, keep, windows)
     else:
-        out["estimator_error_rms"] = None
+        out["estimator_error_rms"] = out["estimator_error_rms_Sd"] = out["target_rms"] = None
+        out["reconstruction_time"] = None
     inside = np.zeros_like(keep)
     for a, b in sc.disturbance_windows():
         inside |= (t >= a) & (t < b)
@@ -122,4 +163,5 @@ def summarize(result, scenario=None) -> dict:
     return out
 
 
-__all__ = ["summarize", "impact_times", "chattering_index", "HF_CUTOFF"]
+__all__ = ["summarize", "impact_times", "chattering_index", "HF_CUTOFF", "estimator_target",
+           "reconstruction_times"]

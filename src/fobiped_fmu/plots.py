@@ -147,10 +147,20 @@ def plot_all(result, out_dir: str | Path, *, controlled: Sequence[int], selectio
         d = np.array(d_ext) + (np.array(d_model) if len(d_model) == n else 0.0)
         S = np.asarray(selection) if selection is not None else np.eye(n)[list(controlled)]
         sd = S @ d
-        fig, axes = _grid_of(plt, sd.shape[0], pre + "lumped disturbance S d (black) and estimate d_hat (red)", "d{i} [N m]")
+        target = None
+        if robot is not None and len(q) == n:   # the estimators' target P(q) d (docs/equations.md §4a)
+            from .metrics import estimator_target
+            target = estimator_target(robot, np.array(q).T, d.T).T
+        what = "P d, the disturbance in the sliding dynamics (black), S d (grey)" if target is not None \
+            else "lumped disturbance S d (black)"
+        fig, axes = _grid_of(plt, sd.shape[0], pre + what + " and estimate d_hat (red)", "d{i} [N m]")
         for i in range(sd.shape[0]):
             _shade(axes[i], windows)
-            axes[i].plot(t, sd[i], "k", lw=0.9, label="S d")
+            if target is not None:
+                axes[i].plot(t, sd[i], color="0.6", lw=0.8, label="S d")
+                axes[i].plot(t, target[i], "k", lw=0.9, label="P d (target)")
+            else:
+                axes[i].plot(t, sd[i], "k", lw=0.9, label="S d")
             if d_hat:
                 axes[i].plot(t, d_hat[i], "r--", lw=0.8, label="d_hat")
         axes[0].legend(loc="upper right", fontsize=8)

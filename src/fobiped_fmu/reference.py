@@ -135,6 +135,7 @@ def _inputs(sc, blocks, ctrl, gait_inputs, y, g, f, c):
                      "segment_d": g["segment"], "t_d": g["t_sample"]},
            "fsmc": {"q": y["q"], "p": y["p"], "qdot_r": f["qdot_r"], "segment_r": f["segment"],
                     "d_hat": est.outputs["d_hat"] if est is not None else np.zeros(len(ctrl)),
+                    "segment_e": est.outputs["segment"] if est is not None else -1,
                     "impact_count": ic}}
     if est is not None:
         if sc.estimator == "adaptive":

@@ -94,7 +94,8 @@ def table_rows(results: list[tuple[Case, dict]]) -> list[str]:
     head = (["case", "scenario"] + [f"RMSE q{c} [rad]" for c in chans]
             + [f"paper RMSE q{c}" for c in chans if any(c in PAPER.get(cs.scenario, {}).get("rmse", {})
                                                         for cs, _ in results)]
-            + ["estimator error RMS [N m]"] + [f"peak abs(tau{c}) [N m]" for c in chans]
+            + ["estimator error vs P d [N m]", "vs S d [N m]", "reconstruction [s]"]
+            + [f"peak abs(tau{c}) [N m]" for c in chans]
             + ["chattering [N m/sample]", "power > 50 Hz", "impacts", "fallen"])
     paper_chans = [c for c in chans if any(c in PAPER.get(cs.scenario, {}).get("rmse", {}) for cs, _ in results)]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
@@ -103,8 +104,12 @@ def table_rows(results: list[tuple[Case, dict]]) -> list[str]:
         paper = PAPER.get(case.scenario, {}).get("rmse", {}) if case.variant is None else {}
         est = s.get("estimator_error_rms")
         est_txt = "-" if not est else ", ".join(_fmt(est[c]) for c in chans if c in est)
+        est_sd = s.get("estimator_error_rms_Sd")
+        sd_txt = "-" if not est_sd else ", ".join(_fmt(est_sd[c]) for c in chans if c in est_sd)
+        rec = s.get("reconstruction_time")
+        rec_txt = "-" if not rec else ", ".join("never" if r["time"] is None else _fmt(r["time"], 3) for r in rec)
         row = ([case.label, f"`{case.scenario}`" + (f" ({case.variant})" if case.variant else "")] + [_fmt(rmse.get(c)) for c in chans]
-               + [_fmt(paper.get(c)) for c in paper_chans] + [est_txt]
+               + [_fmt(paper.get(c)) for c in paper_chans] + [est_txt, sd_txt, rec_txt]
                + [_fmt(s.get("peak_tau", {}).get(c), 3) for c in chans]
                + [_chatter(s, "rms_dtau", chans), _chatter(s, "hf_fraction", chans)]
                + [str(s.get("n_impacts", len(s.get("impacts", [])))),
@@ -126,7 +131,10 @@ def build_report(quick: bool = False, reference: bool = False, fmu_dir=None, pro
     if algorithm:
         how += f", algorithm {algorithm}"
     out.append(f"Fresh runs: {how}; h = 1 ms; RMSE of q_c - q_c,d over the scenario's metrics window; "
-               "estimator error: RMS of S d - d_hat per channel, excluding 0.05 s after each impact; "
+               "estimator error: RMS of P d - d_hat per channel (P d: the disturbance in the sliding dynamics, "
+               "= S d on the two-link walker; docs/equations.md §4a) and of S d - d_hat, excluding 0.05 s after "
+               "each impact; reconstruction: per disturbance window, the time until |P d - d_hat| stays below 10 % "
+               "of the amplitude; "
                "peak torque over the window; chattering: RMS of tau_k - tau_(k-1) per joint over the window "
                "without 0.05 s after each impact, and the share of tau's power above 50 Hz.")
     if quick:

@@ -26,7 +26,7 @@ the controlled coordinates / dimensions (from the robot description). Connection
     fsmc.tau                   -> plant (or delay.u -> delay.y -> plant with cosim.latency)
     fsmc.tau (or delay.y)      -> adaptive estimator (the torque the plant applies)
     fsmc.s                     -> estimator
-    estimator.d_hat            -> fsmc
+    estimator.d_hat, segment   -> fsmc.d_hat, fsmc.segment_e
 
 Disturbances: one :class:`~fobiped_fmu.cosim.ExternalInput` per plant coordinate on
 ``plant.d_ext[j]``; a coordinate without a disturbance gets the constant 0.0, the others a callable
@@ -226,6 +226,7 @@ def system_from_scenario(scenario, fmu_dir: str | Path, algorithm: str | None = 
             con += _vec("delay.y" if "delay" in names else "fsmc.tau", "estimator.tau", m)
         con.append(Connection("plant.impact_count", "estimator.impact_count"))
         con += _vec("estimator.d_hat", "fsmc.d_hat", m)
+        con.append(Connection("estimator.segment", "fsmc.segment_e"))
     # plant (through the actuator latency, cosim.latency samples, when there is one)
     if "delay" in names:
         con += _vec("fsmc.tau", "delay.u", m) + _vec("delay.y", "plant.tau", m)

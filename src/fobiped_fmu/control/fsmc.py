@@ -53,6 +53,11 @@ departure off at its "printed" parameter value):
   the switching terms turns each sign flip into a torque step of ~55 N m (measured);
 * stamp ``segment_r`` (the FOPID's ``segment``): when connected (>= 0) and different from
   impact_count, q̇_r belongs to the other side of an impact: the block holds τ and commits nothing;
+* stamp ``segment_e`` (the estimator's ``segment``): when connected (>= 0) and different from
+  impact_count, d̂ was computed before the impact (the estimator is an integrating block, one
+  sample late): the block applies its memory policy to d̂ for this sample (reset: 0; relabel:
+  d̂[channel_perm]; keep: d̂), so the estimate used at the impact sample follows the policy at that
+  same sample (docs/equations.md §5);
 * prediction over the known latency ``horizon`` (samples, >= 0): the torque computed from the
   sample at t_k acts from t_(k+horizon) on (Gauss-Seidel: 0; a parallel engine: 1; plus any
   actuator delay). The law is evaluated at the state predicted for t_(k+horizon): the nominal model
@@ -109,6 +114,8 @@ class FsmcParams:
     robot: nominal model name ("two_link" | "rabbit"), built with ``robots.get_robot``.
     robot_params: overrides of the robot's parameters (mapping name -> value), e.g. {"slope": 0.13}.
     Phi: boundary-layer half-width of the switching terms (units of e_v, kg.m^2/s, >= 0); 0 = printed law.
+    estimate_policy: apply the memory policy to a d_hat stamped before the impact (segment_e) at the
+        impact sample (true) or use it as it is (false, the behaviour before; for measurements).
     horizon: samples between the input sample and the first sample at which the torque acts (int,
         0..50): the law is evaluated at the state predicted that far ahead; 0 = printed law.
     """
@@ -128,6 +135,7 @@ class FsmcParams:
     robot_params: Any = ()
     Phi: float = 0.0
     horizon: int = 0
+    estimate_policy: bool = True
 
     def __post_init__(self):
         try:
@@ -146,8 +154,9 @@ class FsmcParams:
         require_positive("beta", self.beta)
         require_open_unit("zeta", self.zeta)
         require_open_unit("mu", self.mu)
-        if not isinstance(self.use_estimate, (bool, np.bool_)):
-            raise ParameterError(f"use_estimate = {self.use_estimate!r} is not a boolean")
+        for name in ("use_estimate", "estimate_policy"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ParameterError(f"{name} = {getattr(self, name)!r} is not a boolean")
         check_memory_policy("memory_policy", self.memory_policy)
         if self.method not in METHODS:
             raise ParameterError(f"method = {self.method!r} is not one of {METHODS}")
@@ -188,7 +197,7 @@ class Fsmc:
         self._gamma1s = math.gamma(1.0 + self._sigma)
         self._Phi = float(params.Phi)
         self._horizon = int(params.horizon)
-        out = ("q", "p", "qdot_r", "d_hat", "segment_r")
+        out = ("q", "p", "qdot_r", "d_hat", "segment_r", "segment_e")
         self.record_terms = False   # diagnostics: self.terms = each term of the law mapped to torque
         self.terms: dict = {}
         self.feedthrough = {"tau": out, "s": out[:3] + ("segment_r",), "e_v": out[:3] + ("segment_r",),
@@ -203,7 +212,8 @@ class Fsmc:
                 Port("qdot_r", m, "Real", "rad/s", "reference velocity of the controlled joints (FOPID)"),
                 Port("d_hat", m, "Real", "N.m", "disturbance estimate (estimator); used if use_estimate"),
                 Port("impact_count", 0, "Integer", "", "number of impacts so far (plant)"),
-                Port("segment_r", 0, "Integer", "", "stamp of qdot_r: the FOPID's segment (-1: not connected)", -1)]
+                Port("segment_r", 0, "Integer", "", "stamp of qdot_r: the FOPID's segment (-1: not connected)", -1),
+                Port("segment_e", 0, "Integer", "", "stamp of d_hat: the estimator's segment (-1: not connected)", -1)]
 
     def output_ports(self) -> list[Port]:
         m = self.m
@@ -279,6 +289,11 @@ class Fsmc:
         if self._impact_count is not None and ic != self._impact_count:
             self._apply_policy()
         self._impact_count = ic
+        P = self.params
+        seg_e = int(inputs.get("segment_e", -1))
+        if seg_e >= 0 and seg_e != ic and P.estimate_policy:   # d_hat from before the impact: policy now
+            policy = self.params.memory_policy
+            d_hat = np.zeros(m) if policy == "reset" else (d_hat[self._perm] if policy == "relabel" else d_hat)
         hs = h if self._h_prev is None else self._h_prev
         P = self.params
         K = self._K

@@ -18,6 +18,20 @@ t_k (the block cannot see p_(k+1) when it outputs d̂_(k+1)). No y at the first 
 (and never across an impact: p jumps there), where only the K_e2 term acts. Before the first step
 d̂ = 0. The estimator needs the applied τ (input ``tau``).
 
+Target (docs/equations.md §4a, departure): with ``target = "sliding"`` (default) the measurement
+is projected with P(q) (``RobotModel.sliding_projection``), the way a generalised force enters the
+FSMC's sliding dynamics, instead of S:
+
+    r_k = (p_k - p_(k-1)) / h_(k-1) + (∇_qH_(k-1) + ∇_qH_k)/2 - B τ_(k-1)      (≈ mean d, n-vector)
+    y_k = P(q_k) r_k                                                           (≈ P d)
+
+On the fully actuated two-link walker P = S and nothing changes; on RABBIT P = S - S M[:,u] M⁻¹[u,:]
+(u: the torso) also carries what d does to the torso acceleration, which is what the loop sees.
+``target = "Sd"`` is the printed law (y_k = S r_k), kept as a variant.
+
+Output ``segment``: the impact count of the sample d_hat was computed from (a stamp the FSMC uses
+to apply its memory policy to a d_hat from before an impact, docs/equations.md §5).
+
 Impacts (§5), when ``impact_count`` changes: the memory is the estimate d̂ itself: "keep" (d̂ stays
 with the joint role; in the φ-form: φ re-anchored to d̂ - K_e1 S p⁺, else d̂ would jump by K_e1 S Δp),
 "relabel" (d̂ ← d̂[channel_perm]), "reset" (d̂ ← 0).
@@ -37,6 +51,9 @@ from ..core import Port, check_step, check_vector, gain_matrix, params_from, to_
 from ..errors import InputError, ParameterError, StateError
 
 
+TARGETS = ("sliding", "Sd")
+
+
 @dataclass(frozen=True)
 class AdaptiveEstimatorParams:
     """Parameters of the adaptive estimator.
@@ -46,6 +63,7 @@ class AdaptiveEstimatorParams:
     memory_policy: "keep" | "relabel" | "reset".
     robot: nominal model name ("two_link" | "rabbit").
     robot_params: overrides of the robot's parameters (mapping name -> value).
+    target: "sliding" (estimate P d, the disturbance in the sliding dynamics) or "Sd" (the printed law).
     """
 
     Ke1: Any = 12.5
@@ -53,8 +71,11 @@ class AdaptiveEstimatorParams:
     memory_policy: str = DEFAULT_MEMORY_POLICY
     robot: str = "two_link"
     robot_params: Any = ()
+    target: str = "sliding"
 
     def __post_init__(self):
+        if self.target not in TARGETS:
+            raise ParameterError(f"target = {self.target!r} is not one of {TARGETS}")
         for name in ("Ke1", "Ke2"):
             object.__setattr__(self, name, _freeze(getattr(self, name)))
         object.__setattr__(self, "robot_params", _robot_params_tuple(self.robot_params))
@@ -75,6 +96,8 @@ class AdaptiveEstimator:
         self.n, self.m = int(model.n), int(model.m)
         m = self.m
         self._S, self._Ba, self._perm = nominal.S, nominal.Ba, nominal.perm
+        self._B = np.asarray(model.B, dtype=float)
+        self._project = (params.target == "sliding" and sorted(model.controlled) != list(range(self.n)))
         self._K1 = _diag_or_matrix(gain_matrix("Ke1", params.Ke1, m))
         self._K2 = _diag_or_matrix(gain_matrix("Ke2", params.Ke2, m))
         self.feedthrough = {"d_hat": ()}
@@ -89,21 +112,22 @@ class AdaptiveEstimator:
                 Port("impact_count", 0, "Integer", "", "number of impacts so far (plant)")]
 
     def output_ports(self) -> list[Port]:
-        return [Port("d_hat", self.m, "Real", "N.m", "estimate of S d (lumped disturbance)")]
+        return [Port("d_hat", self.m, "Real", "N.m", "estimate of the disturbance in the sliding dynamics, P d"),
+                Port("segment", 0, "Integer", "", "stamp: impact count of the sample d_hat was computed from")]
 
     def reset(self) -> None:
-        self._prev = None            # (S p, S grad_qH, B_a tau) of the previous sample, or None
+        self._prev = None            # (p, grad_qH, B tau) of the previous sample, or None
         self._impact_count = None
         self._h_prev = None
-        self.outputs = {"d_hat": np.zeros(self.m)}
+        self.outputs = {"d_hat": np.zeros(self.m), "segment": 0}
 
     def _apply_policy(self) -> None:
         self._prev = None            # never difference p across the impact
         policy = self.params.memory_policy
         if policy == "relabel":
-            self.outputs = {"d_hat": self.outputs["d_hat"][self._perm]}
+            self.outputs = {**self.outputs, "d_hat": self.outputs["d_hat"][self._perm]}
         elif policy == "reset":
-            self.outputs = {"d_hat": np.zeros(self.m)}
+            self.outputs = {**self.outputs, "d_hat": np.zeros(self.m)}
 
     def step(self, t: float, h: float, inputs: dict) -> dict:
         check_step(t, h)
@@ -119,22 +143,21 @@ class AdaptiveEstimator:
         if self._impact_count is not None and ic != self._impact_count:
             self._apply_policy()
         self._impact_count = ic
-        S = self._S
-        Sp = S @ p
-        Sg = S @ self.model.grad_qH(q, p)
-        Bt = self._Ba @ tau
+        g = self.model.grad_qH(q, p)
+        Bt = self._B @ tau
         d_hat = self.outputs["d_hat"]
         g1, diag1 = self._K1
         g2, diag2 = self._K2
         rate = g2 * np.sign(s) if diag2 else g2 @ np.sign(s)
         if self._prev is not None:
-            Sp0, Sg0, Bt0 = self._prev
-            y = (Sp - Sp0) / self._h_prev + 0.5 * (Sg0 + Sg) - Bt0
-            innov = y - d_hat
+            p0, g0, Bt0 = self._prev
+            r = (p - p0) / self._h_prev + 0.5 * (g0 + g) - Bt0       # ≈ mean d over the last interval
+            P = self.model.sliding_projection(q) if self._project else self._S
+            innov = P @ r - d_hat
             rate = rate + (g1 * innov if diag1 else g1 @ innov)
-        self._prev = (Sp, Sg, Bt)
+        self._prev = (p, g, Bt)
         self._h_prev = float(h)
-        self.outputs = {"d_hat": d_hat + h * rate}
+        self.outputs = {"d_hat": d_hat + h * rate, "segment": ic}
         return self.outputs
 
     def get_state(self) -> dict:
@@ -151,4 +174,4 @@ class AdaptiveEstimator:
         self._prev = None if state["prev"] is None else tuple(np.array(v, dtype=float) for v in state["prev"])
         self._impact_count = state["impact_count"]
         self._h_prev = state["h_prev"]
-        self.outputs = {"d_hat": d}
+        self.outputs = {"d_hat": d, "segment": int(state["outputs"].get("segment", 0))}

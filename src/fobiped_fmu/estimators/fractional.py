@@ -93,14 +93,15 @@ class FractionalEstimator:
                 Port("impact_count", 0, "Integer", "", "number of impacts so far (plant)")]
 
     def output_ports(self) -> list[Port]:
-        return [Port("d_hat", self.m, "Real", "N.m", "estimate of S d (lumped disturbance)")]
+        return [Port("d_hat", self.m, "Real", "N.m", "estimate of the disturbance in the sliding dynamics, P d"),
+                Port("segment", 0, "Integer", "", "stamp: impact count of the sample d_hat was computed from")]
 
     def reset(self) -> None:
         self._D.reset()
         self._J.reset()
         self._impact_count = None
         self._h_prev = None
-        self.outputs = {"d_hat": np.zeros(self.m)}
+        self.outputs = {"d_hat": np.zeros(self.m), "segment": 0}
 
     def _apply_policy(self) -> None:
         policy = self.params.memory_policy
@@ -129,7 +130,7 @@ class FractionalEstimator:
         g = (g3 * s if d3 else g3 @ s) + (g4 * ss if d4 else g4 @ ss)
         d_hat = (self._J.step(g, hs) + self._D.step(s, hs)) / self.params.rho
         self._h_prev = float(h)
-        self.outputs = {"d_hat": d_hat}
+        self.outputs = {"d_hat": d_hat, "segment": ic}
         return self.outputs
 
     def get_state(self) -> dict:
@@ -147,4 +148,4 @@ class FractionalEstimator:
         self._J.set_state(state["J"])
         self._impact_count = state["impact_count"]
         self._h_prev = state["h_prev"]
-        self.outputs = {"d_hat": d}
+        self.outputs = {"d_hat": d, "segment": int(state["outputs"].get("segment", 0))}

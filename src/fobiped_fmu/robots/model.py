@@ -104,6 +104,18 @@ class RobotModel:
     def Minv(self, q) -> np.ndarray:
         return np.linalg.inv(self.M(q))
 
+    def sliding_projection(self, q) -> np.ndarray:
+        """P(q) (m, n): how a generalised force d enters the sliding dynamics of the inner loop
+        (docs/equations.md §4a). P = S - S M[:, u] (M^-1)[u, :], u the coordinates that are not
+        controlled (RABBIT: the torso), whose acceleration the FSMC solves with the nominal model;
+        P = S when every coordinate is controlled (two-link walker)."""
+        u = [i for i in range(self.n) if i not in set(self.controlled)]
+        if not u:
+            return self.S.copy()
+        Mq = self.M(q)
+        Minv_u = np.linalg.solve(Mq, np.eye(self.n))[u, :]
+        return self.S - self.S @ Mq[:, u] @ Minv_u
+
     def solve(self, q, p) -> np.ndarray:
         """M(q)^-1 p."""
         return np.linalg.solve(self.M(q), check_vector("p", p, self.n))
