@@ -25,6 +25,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
+from _tables import finish  # noqa: E402  (scripts/_tables.py)
+
 CASES = ("two_link_fractional", "two_link_no_estimate", "two_link_adaptive",
          "rabbit_robustness_adaptive", "rabbit_robustness_fractional")
 
@@ -75,13 +77,7 @@ def main(argv=None) -> int:
             walks = ("no, falls" if fallen else "yes") + f" ({int(r.columns['plant.impact_count'][-1])})"
             lines.append(f"| {case} | {eng} | {walks} | {' / '.join(f'{x:.2e}' for x in rmse)} | "
                          f"{' / '.join(f'{x:.2f}' for x in chat)} | {' / '.join(f'{x:.0f}' for x in peak)} | {dq} |")
-    lines += ["", f"_{args.stop:g} s runs at 1 ms, {time.perf_counter() - t_all:.0f} s in all "
-              f"(`python3 scripts/engine_table.py {' '.join(argv if argv is not None else sys.argv[1:])}`)._"]
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.out:
-        Path(args.out).write_text(text)
-    return 0
+    return finish(lines, f"{args.stop:g} s runs at 1 ms", time.perf_counter() - t_all, "engine_table.py", argv, args.out)
 
 
 if __name__ == "__main__":

@@ -25,6 +25,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
+from _tables import finish  # noqa: E402  (scripts/_tables.py)
+
 ROWS = [
     ("two_link_fractional", "fractional", {}),
     ("two_link_fractional", "fractional, pre-impact estimate at the impact sample", {"fsmc.estimate_policy": False}),
@@ -70,13 +72,7 @@ def main(argv=None) -> int:
             rec = " / ".join("never" if r["time"] is None else f"{r['time']:.2f}" for r in s["reconstruction_time"] or [])
             lines.append(f"| {case} | {label} | {rmse} | {f(s['estimator_error_rms'])} | {f(s['target_rms'])} | "
                          f"{f(s['estimator_error_rms_Sd'])} | {rec} | {f(s['peak_tau'], '{:.0f}')} |")
-    lines += ["", f"_{len(jobs)} runs of {args.stop:g} s, {time.perf_counter() - t_all:.0f} s "
-              f"(`python3 scripts/estimator_table.py {' '.join(argv if argv is not None else sys.argv[1:])}`)._"]
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.out:
-        Path(args.out).write_text(text)
-    return 0
+    return finish(lines, f"{len(jobs)} runs of {args.stop:g} s", time.perf_counter() - t_all, "estimator_table.py", argv, args.out)
 
 
 if __name__ == "__main__":

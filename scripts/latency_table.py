@@ -23,6 +23,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
+from _tables import finish  # noqa: E402  (scripts/_tables.py)
+
 CASES = ("two_link_fractional", "two_link_adaptive", "two_link_no_estimate",
          "rabbit_robustness_fractional", "rabbit_robustness_adaptive")
 PRINTED = {"fopid.Tf": 0.0, "fsmc.Phi": 0.0, "fsmc.horizon": 0}
@@ -100,13 +102,7 @@ def main(argv=None) -> int:
         law = r["law"] + (" " + " ".join(args.set) if r["law"] == "default" and args.set else "")
         lines.append(f"| {r['case']} | {r['alg']} | {r['latency']} | {law} | {walks} | {fmt(r['rmse'])} | "
                      f"{fmt(r['chatter'], 2, 'f')} | {fmt(r['peak'], 0, 'f')} |")
-    lines += ["", f"_{len(rows)} runs in {time.perf_counter() - t0:.0f} s "
-              f"(`python3 scripts/latency_table.py {' '.join(argv if argv is not None else sys.argv[1:])}`)._"]
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.out:
-        Path(args.out).write_text(text)
-    return 0
+    return finish(lines, f"{len(rows)} runs", time.perf_counter() - t0, "latency_table.py", argv, args.out)
 
 
 if __name__ == "__main__":
