@@ -261,13 +261,15 @@ class HybridPlant:
         return np.concatenate([res.q_plus, res.p_plus]), res
 
     # ---- for an external integrator (FMI Model Exchange: fobiped_fmu.fmi3) ------------------------
-    def set_continuous_state(self, x) -> bool:
+    def set_continuous_state(self, x, check_fall: bool = True) -> bool:
         """Take x = (q, p) from an external integrator: the fall check of a substep end, then the
-        outputs. Returns ``fallen``; a fallen plant keeps its last state and ignores x."""
+        outputs. Returns ``fallen``; a fallen plant keeps its last state and ignores x.
+        check_fall=False: no fall check (outputs as pure functions of x; Model Exchange outside
+        Event Mode, where a discrete state must not change)."""
         x = np.array(x, dtype=float)
         if x.shape != (2 * self.model.n,):
             raise StateError(f"continuous state has shape {x.shape}, expected ({2 * self.model.n},)")
-        if not self._fallen and not self._check_fall(x):
+        if not self._fallen and not (check_fall and self._check_fall(x)):
             self._x = x
         self._update_outputs()
         return self._fallen
@@ -348,7 +350,8 @@ class HybridPlant:
         pts = model.named_points(q)
         hip_h = float(model.height(pts[model._hip_index]))
         if hip_h < self.params.fall_height:
-            self._fall(x, f"hip height {hip_h:.4g} m below fall_height = {self.params.fall_height:.4g} m")
+            fh = self.params.fall_height
+            self._fall(x, f"hip height {hip_h:.9g} m below fall_height = {fh:.9g} m (by {fh - hip_h:.3g} m)")
             return True
         heights = model.height(pts[model._body_points])
         if heights.size and float(heights.min()) < 0.0:

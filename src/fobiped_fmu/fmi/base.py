@@ -55,32 +55,18 @@ from pythonfmu.variables import Boolean, Integer, Real, String
 
 from ..core import Port, to_jsonable
 from ..errors import InputError, ParameterError, StateError
+from . import compat
 from .params import _CAST, ParamSpec, _balance_fatal, field_docs, guarded, param_spec  # noqa: F401  (also re-exported)
 from .params import same_values as _same
+from .compat import binary_call, pin_script_globals  # noqa: F401  (FMU scripts call base.pin_script_globals)
 
 _KIND_CLASS = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 STATE_FORMAT = 1  # version of the serialised FMU state
+compat.require("pythonfmu")  # every workaround here was measured on pythonfmu 0.7.0's binary only
 
 
-def pin_script_globals(script_globals: dict) -> None:
-    """Compensate a reference-count bug of pythonfmu 0.7.0's binary; call once at the top of every
-    FMU script with ``globals()``.
-
-    At each instantiation the binary (``findClass`` in PySlaveInstance.cpp) re-executes the FMU
-    script with the module's ``__dict__`` as globals, obtained with ``PyModule_GetDict`` (a
-    *borrowed* reference), and then calls ``Py_DECREF`` on it. Every instantiation therefore
-    steals one reference from the script module's globals dict; once it reaches zero the dict is
-    freed while the module still uses it, and the host crashes later (seen here: a segfault in the
-    garbage collector after the first instance, "class attribute 'factory' is not set" on the
-    second). The script's top-level code runs exactly once per instantiation (plus once at the
-    first import), so adding one reference each time it runs restores the balance exactly.
-    """
-    ctypes.pythonapi.Py_IncRef(ctypes.py_object(script_globals))
-
-
-def _guarded(name: str):
-    """A CoreSlave method ``name`` that calls Fmi2Slave's and balances the books on an exception."""
-    return guarded(Fmi2Slave, name)
+class AccessError(ParameterError):
+    """A get/set call naming an unknown value reference, one of another type or an output."""
 
 
 def _fast_getter(kind: str):
@@ -88,15 +74,18 @@ def _fast_getter(kind: str):
 
     The values live in ``self._v`` (index = value reference), already of the variable's type, so
     a request for variables of that type is one list comprehension; anything else (a value
-    reference of another type or unknown) goes through Fmi2Slave's accessor, which raises as before.
+    reference of another type or unknown) is rejected naming it (:meth:`CoreSlave._check_access`).
     """
-    slow = _guarded(f"get_{kind.lower()}")
 
     def method(self, vrs):
-        if self._vrs_of_kind[kind].issuperset(vrs):
-            v = self._v
-            return [v[i] for i in vrs]
-        return slow(self, vrs)
+        try:
+            if self._vrs_of_kind[kind].issuperset(vrs):
+                v = self._v
+                return [v[i] for i in vrs]
+            self._check_access(f"get{kind}", kind, vrs, setting=False)
+        except BaseException:
+            _balance_fatal(self)
+            raise
 
     method.__name__ = f"get_{kind.lower()}"
     method.__doc__ = f"Fmi2Slave.get_{kind.lower()} on the flat value list (see _fast_getter)."
@@ -104,18 +93,24 @@ def _fast_getter(kind: str):
 
 
 def _fast_setter(kind: str):
-    """set_real/...: inputs of that type are stored directly (cast as before); parameters, outputs
-    and wrong types go through the variables' setters (Fmi2Slave's accessor, guarded)."""
-    slow = _guarded(f"set_{kind.lower()}")
+    """set_real/...: inputs of that type are stored directly (cast as before); parameters go
+    through their setters; unknown references, other types and outputs are rejected."""
     cast = _CAST[kind]
 
     def method(self, vrs, values):
-        if self._input_vrs_of_kind[kind].issuperset(vrs):
-            v = self._v
-            for i, x in zip(vrs, values):
-                v[i] = cast(x)
-            return None
-        return slow(self, vrs, values)
+        try:
+            if self._input_vrs_of_kind[kind].issuperset(vrs):
+                v = self._v
+                for i, x in zip(vrs, values):
+                    v[i] = cast(x)
+                return None
+            vrs = list(vrs)
+            self._check_access(f"set{kind}", kind, vrs, setting=True)
+            for vr, x in zip(vrs, values):
+                self.vars[vr].setter(x)
+        except BaseException:
+            _balance_fatal(self)
+            raise
 
     method.__name__ = f"set_{kind.lower()}"
     method.__doc__ = f"Fmi2Slave.set_{kind.lower()} on the flat value list (see _fast_setter)."
@@ -180,7 +175,7 @@ class CoreSlave(Fmi2Slave):
     set_real = _fast_setter("Real")
     set_integer = _fast_setter("Integer")
     set_boolean = _fast_setter("Boolean")
-    set_string = _guarded("set_string")
+    set_string = _fast_setter("String")
     get_real = _fast_getter("Real")
     get_integer = _fast_getter("Integer")
     get_boolean = _fast_getter("Boolean")
@@ -210,6 +205,8 @@ class CoreSlave(Fmi2Slave):
         self._params_dirty = False
         self._fallen_logged = False
         self._failed: str | None = None  # reason once a step failed inside the core
+        self._in_init = False  # between enter_ and exit_initialization_mode
+        self._terminated = False
         self._start_time = 0.0
         self._units: set[str] = set()
         self._register_all()
@@ -276,6 +273,24 @@ class CoreSlave(Fmi2Slave):
                 self._register(spec.kind, n, v, Fmi2Causality.parameter, var, Fmi2Initial.exact,
                                spec.unit, spec.description,
                                setter=self._param_setter(spec, n, len(self._v)))
+
+    def _check_access(self, call: str, kind: str, vrs, setting: bool) -> None:
+        """Raise AccessError (after an error-status log) naming every value reference of ``vrs``
+        that is unknown, not of ``kind`` or (``setting``) an output; return if none is."""
+        bad = []
+        kind_of = {float: "Real", int: "Integer", bool: "Boolean", str: "String"}
+        for vr in vrs:
+            var = self.vars.get(vr)
+            if var is None:
+                bad.append(f"unknown value reference {vr}")
+            elif vr not in self._vrs_of_kind[kind]:
+                bad.append(f"{var.name} (value reference {vr}) is {kind_of[self._casts[vr]]}, not {kind}")
+            elif setting and var.causality == Fmi2Causality.output:
+                bad.append(f"{var.name} (value reference {vr}) is an output: it cannot be set")
+        if bad:
+            msg = f"{self._label()} fmi2{call}: " + "; ".join(bad)
+            self.log(msg, Fmi2Status.error)
+            raise AccessError(msg)
 
     def _param_setter(self, spec: ParamSpec, name: str, vr: int):
         cast = _CAST[spec.kind]
@@ -420,22 +435,46 @@ class CoreSlave(Fmi2Slave):
     def _fail(self, where: str, exc: BaseException):
         self.log(f"{self._label()} {where}: {type(exc).__name__}: {exc}", Fmi2Status.error)
 
+    def _misuse(self, call: str, why: str):
+        """Reject a call made in the wrong state: error-status log, then StateError (-> Fatal)."""
+        msg = f"{self._label()} {call}: {why}"
+        self.log(msg, Fmi2Status.error)
+        raise StateError(msg)
+
+    @binary_call
     def setup_experiment(self, start_time: float, stop_time=None, tolerance=None):
+        if self._initialized or self._in_init:
+            self._misuse("setup_experiment", "only allowed before enter_initialization_mode")
         self._start_time = float(start_time)
 
+    @binary_call
+    def enter_initialization_mode(self):
+        if self._initialized or self._in_init:
+            self._misuse("enter_initialization_mode", "already initialised (or in initialisation mode)")
+        self._in_init = True
+
+    @binary_call
+    def terminate(self):
+        self._terminated = True
+
+    @binary_call
     def exit_initialization_mode(self):
+        if not self._in_init:
+            self._misuse("exit_initialization_mode", "not in initialisation mode "
+                         "(enter_initialization_mode was not called, or initialisation is over)")
         try:
             self._build_core()
             self._write_outputs(self._core.outputs)
             self._initialized = True
+            self._in_init = False
             self._params_dirty = False
             self._fallen_logged = False
             self._failed = None
-        except Exception as exc:
+        except BaseException as exc:
             self._fail("exit_initialization_mode", exc)
-            _balance_fatal(self)
             raise
 
+    @binary_call
     def do_step(self, current_time: float, step_size: float) -> bool:
         """One communication step; False (fmi2Discard) with an error-status log on any problem.
 
@@ -452,6 +491,8 @@ class CoreSlave(Fmi2Slave):
         try:
             if not self._initialized:
                 raise StateError("do_step called before exit_initialization_mode")
+            if self._terminated:
+                raise StateError("do_step called after terminate")
             inputs = self._read_inputs()
         except Exception as exc:  # nothing has changed: the host may retry
             self._fail(f"do_step(t = {current_time!r}, h = {step_size!r})", exc)
@@ -461,9 +502,11 @@ class CoreSlave(Fmi2Slave):
                 self._build_core(carry_state=True)
                 self._params_dirty = False
             self._write_outputs(self._core.step(current_time, step_size, inputs))
-        except Exception as exc:
+        except BaseException as exc:
             where = f"do_step(t = {current_time!r}, h = {step_size!r})"
             self._failed = f"{where}: {type(exc).__name__}: {exc}"
+            if not isinstance(exc, Exception):  # KeyboardInterrupt, SystemExit: fmi2Fatal (balanced)
+                raise
             self._fail(where, exc)
             return False
         if self._fallen_vr is not None and self._v[self._fallen_vr] and not self._fallen_logged:
@@ -474,6 +517,7 @@ class CoreSlave(Fmi2Slave):
         return True
 
     # -- FMU state --------------------------------------------------------------------------------
+    @binary_call
     def _get_fmu_state(self) -> _Snapshot:
         """Every variable's value and the core's complete ``get_state()``, as a :class:`_Snapshot`.
 
@@ -488,29 +532,34 @@ class CoreSlave(Fmi2Slave):
                              self._fallen_logged, self._core_overrides, core)
         except Exception as exc:
             self._fail("get_fmu_state", exc)
-            _balance_fatal(self)
             raise
 
     @staticmethod
     def _fmu_state_to_bytes(state) -> bytes:
-        """The serialised state: a JSON document (format STATE_FORMAT), see :class:`_Snapshot`."""
-        doc = state.to_document() if isinstance(state, _Snapshot) else state
-        return json.dumps(doc).encode("utf-8")
+        """The serialised state: a JSON document (format STATE_FORMAT), see :class:`_Snapshot`.
+        Never raises (called on the class: compat, bug 3); a failure serialises as invalid."""
+        return compat.encode_state(state, lambda st: st.to_document() if isinstance(st, _Snapshot) else st)
 
     @staticmethod
-    def _fmu_state_from_bytes(state: bytes) -> dict:
-        return json.loads(state.decode("utf-8"))
+    def _fmu_state_from_bytes(state: bytes):
+        """The JSON document, or a compat.InvalidState that _set_fmu_state rejects (never raises)."""
+        return compat.decode_state(state)
 
+    @binary_call
     def _set_fmu_state(self, state):
+        changed = False
         try:
             if isinstance(state, _Snapshot):  # taken in this process
                 if state.model != type(self).__name__ or state.names != self._names:
                     raise StateError(f"FMU state of {state.model!r} does not fit {type(self).__name__}")
                 values, initialized, fallen_logged = state.values, state.initialized, state.fallen_logged
                 core_state = None if state.core is None else pickle.loads(state.core)  # fresh copy
+            elif compat.rejected_state(state) is not None:  # undecodable bytes (KeyboardInterrupt re-raised)
+                raise StateError(compat.rejected_state(state))
             else:  # a deserialised JSON document
-                if state.get("format") != STATE_FORMAT or state.get("model") != type(self).__name__:
-                    raise StateError(f"FMU state of {state.get('model')!r} (format {state.get('format')!r}) "
+                if not isinstance(state, dict) or state.get("format") != STATE_FORMAT or state.get("model") != type(self).__name__:
+                    doc = state if isinstance(state, dict) else {}
+                    raise StateError(f"FMU state of {doc.get('model')!r} (format {doc.get('format')!r}) "
                                      f"does not fit {type(self).__name__}")
                 doc = state["values"]
                 values = [x if n not in doc else c(doc[n]) for n, x, c in zip(self._names, self._v, self._casts)]
@@ -519,17 +568,20 @@ class CoreSlave(Fmi2Slave):
                               else pickle.loads(pickle.dumps(state["core"], pickle.HIGHEST_PROTOCOL)))
             if len(values) != len(self._v):
                 raise StateError(f"FMU state has {len(values)} values, expected {len(self._v)}")
+            changed = True
             self._v[:] = values  # in place: the variables' getters hold this list
             self._initialized = bool(initialized)
             self._fallen_logged = bool(fallen_logged)
             self._params_dirty = False
             self._failed = None
+            self._in_init = self._in_init and not self._initialized
             if core_state is not None:
                 overrides = self._changed_parameters()
                 if not _same(overrides, self._core_overrides):
                     self._core, self._core_overrides = self.factory.build(overrides), overrides
                 self._core.set_state(core_state)
         except Exception as exc:
+            if changed:  # half set: refuse steps until a good state is set
+                self._failed = f"set_fmu_state: {type(exc).__name__}: {exc}"
             self._fail("set_fmu_state", exc)
-            _balance_fatal(self)
             raise

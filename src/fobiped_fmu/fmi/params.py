@@ -3,8 +3,7 @@
     ParamSpec            one core parameter (a dataclass field) as one or more FMI scalars
     param_spec(field, value, unit, description, tunable) -> ParamSpec | None
     field_docs(cls)      {field: (description, unit)} from a parameter dataclass's docstring
-    _balance_fatal(slave)    extra references before an exception leaves a pythonfmu(3) binary call
-    guarded(base, name)  ``base.name`` with _balance_fatal on an exception (FMI accessors)
+    _balance_fatal, guarded  re-exported from fobiped_fmu.fmi.compat (the pythonfmu workarounds)
     same_values(a, b)    equal as JSON (parameter overrides holding numpy arrays or tuples)
 
 Used by fobiped_fmu.fmi.base (pythonfmu 0.7.0, co-simulation), fobiped_fmu.fmi.factories and
@@ -14,7 +13,6 @@ Model Exchange FMUs load no pythonfmu 0.7.0 (and do not bundle it).
 
 from __future__ import annotations
 
-import ctypes
 import dataclasses
 import re
 from typing import Any
@@ -22,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from ..core import to_jsonable
+from .compat import balance_fatal, guarded  # noqa: F401  (re-exported)
 
 _CAST = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
 
@@ -136,35 +135,8 @@ def param_spec(field: dataclasses.Field, value: Any, unit: str = "", description
     return None
 
 
-def _balance_fatal(slave) -> None:
-    """Compensate pythonfmu 0.7.0's second refcount bug (pythonfmu3 0.3.4's binary has the same
-    one); call just before an exception leaves any method the binary calls.
-
-    On a Python exception the binary's ``handle_py_exception`` runs ``cleanPyObject()``, which
-    releases its references to the slave class, the instance and the log queue *without clearing
-    the pointers*; ``fmi2FreeInstance`` later releases them again. Without one extra reference on
-    each, a host that sees an fmi2Fatal (an invalid parameter at initialisation, say) and then frees
-    the instance drives the class's refcount negative and crashes in a later garbage collection.
-    """
-    for obj in (type(slave), slave, slave.log_queue):
-        ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
-
-
-def guarded(base: type, name: str):
-    """A method calling ``base.name`` (Fmi2Slave's or Fmi3SlaveBase's) that balances the binary's
-    books (:func:`_balance_fatal`) when an exception leaves it."""
-    base_method = getattr(base, name)
-
-    def method(self, *args):
-        try:
-            return base_method(self, *args)
-        except BaseException:
-            _balance_fatal(self)
-            raise
-
-    method.__name__ = name
-    method.__doc__ = f"{base.__name__}.{name}, made safe for the binary's double release (see _balance_fatal)."
-    return method
+# the binary's double release after an exception: fobiped_fmu.fmi.compat (all pythonfmu workarounds)
+_balance_fatal = balance_fatal
 
 
 def same_values(a: dict, b: dict) -> bool:

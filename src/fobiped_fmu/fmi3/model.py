@@ -37,7 +37,7 @@ Errors (pythonfmu3 0.3.4's binary turns every Python exception into fmi3Fatal an
 error status): an invalid parameter (at exitInitializationMode), a non-finite input value or
 continuous state, a fixed parameter changed after initialisation: logged with status fmi3Error
 naming the variable and value, then the call returns fmi3Fatal. The binary's double release after
-an exception is compensated (fobiped_fmu.fmi.params._balance_fatal: the host survives freeing the
+an exception is compensated (fobiped_fmu.fmi.compat.balance_fatal: the host survives freeing the
 instance). pythonfmu3 imports the script module once per process (no re-execution per instance,
 so no globals refcount bug: docs/model-exchange.md gives the measurement).
 """
@@ -56,7 +56,9 @@ from pythonfmu3.default_experiment import DefaultExperiment
 
 from ..core import to_jsonable
 from ..errors import InputError, ParameterError, StateError
-from ..fmi.params import _CAST, _balance_fatal, guarded, same_values
+from ..fmi import compat
+from ..fmi.compat import binary_call
+from ..fmi.params import _CAST, guarded, same_values
 from ..fmi.factories import PlantFactory
 
 #: |impact_indicator| (m) below which an event is taken to be on the guard (see module docstring)
@@ -65,6 +67,7 @@ STATE_FORMAT = 1
 _KIND = {"Real": Float64, "Integer": Int32, "Boolean": Boolean, "String": String}
 #: co-simulation plant parameters that have no meaning in Model Exchange
 SKIP_PARAMETERS = ("substep",)
+compat.require("pythonfmu3")  # the workarounds (fobiped_fmu.fmi.compat) were measured on 0.3.4 only
 
 
 @dataclass
@@ -249,9 +252,10 @@ class PlantModelExchange(Fmi3SlaveBase, ModelExchange):
         return [float(z_impact), float(z_fall)]
 
     def _sync(self) -> None:
-        """Bring the core to self._x (fall check included) so its outputs are current."""
+        """Bring the core's outputs to self._x: a pure function of the state set (no fall check,
+        no discrete change; those happen in update_discrete_states, i.e. Event Mode only)."""
         if self._dirty:
-            self._core.set_continuous_state(self._x)
+            self._core.set_continuous_state(self._x, check_fall=False)
             self._dirty = False
 
     def _output(self, name: str):
@@ -278,6 +282,7 @@ class PlantModelExchange(Fmi3SlaveBase, ModelExchange):
         return changed
 
     # ------------------------------------------------------------------ FMI calls
+    @binary_call
     def exit_initialization_mode(self):
         try:
             overrides = self._changed_parameters()
@@ -292,18 +297,18 @@ class PlantModelExchange(Fmi3SlaveBase, ModelExchange):
             self._fallen_logged = False
         except Exception as exc:
             self.log(f"{self._label()} exit_initialization_mode: {type(exc).__name__}: {exc}", Fmi3Status.error)
-            _balance_fatal(self)
             raise
 
+    @binary_call
     def get_continuous_states(self) -> list[float]:
         return self._x.tolist()
 
+    @binary_call
     def set_continuous_states(self, values: list[float]):
         x = np.array(values, dtype=float)
         if x.shape != (2 * self._n,) or not np.all(np.isfinite(x)):
             self.log(f"{self._label()}: bad continuous state {values!r} (expected {2 * self._n} finite values)",
                      Fmi3Status.error)
-            _balance_fatal(self)
             raise StateError(f"bad continuous state {values!r}")
         if not self._core.outputs["fallen"]:
             self._x = x
@@ -312,26 +317,27 @@ class PlantModelExchange(Fmi3SlaveBase, ModelExchange):
     def get_number_of_continuous_states(self) -> int:
         return 2 * self._n
 
+    @binary_call
     def get_continuous_state_derivatives(self) -> list[float]:
-        try:
-            return self._derivatives().tolist()
-        except BaseException:
-            _balance_fatal(self)
-            raise
+        return self._derivatives().tolist()
 
     def get_nominals_of_continuous_states(self, size: int) -> list[float]:
         return [1.0] * size
 
+    @binary_call
     def get_event_indicators(self) -> list[float]:
         return self._indicators()
 
     def get_number_of_event_indicators(self) -> int:
         return 2
 
+    @binary_call
     def update_discrete_states(self) -> UpdateResult:
+        """Event Mode: the only place where a discrete state (fallen, impact bookkeeping) changes."""
         res = UpdateResult()
         core = self._core
-        self._sync()
+        core.set_continuous_state(self._x)  # the fall check (latches fallen)
+        self._dirty = False
         if not core.outputs["fallen"]:
             q = self._x[: self._n]
             h, ahead = core.model.contact_fast(q.tolist())
@@ -349,10 +355,34 @@ class PlantModelExchange(Fmi3SlaveBase, ModelExchange):
             res.terminateSimulation = True
         return res
 
+    @binary_call
     def terminate(self):
         pass
 
+    @binary_call
+    def set_time(self, time: float):
+        self.time = float(time)
+
+    @binary_call
+    def setup_experiment(self, *args):
+        Fmi3SlaveBase.setup_experiment(self, *args)
+
+    @binary_call
+    def enter_initialization_mode(self):
+        Fmi3SlaveBase.enter_initialization_mode(self)
+
+    @staticmethod
+    def _fmu_state_to_bytes(state) -> bytes:
+        """JSON bytes (never raises: called on the class, see fobiped_fmu.fmi.compat, bug 3)."""
+        return compat.encode_state(state, lambda st: st)
+
+    @staticmethod
+    def _fmu_state_from_bytes(state: bytes):
+        """The JSON document or a compat.InvalidState that _set_fmu_state rejects (never raises)."""
+        return compat.decode_state(state)
+
     # ------------------------------------------------------------------ FMU state
+    @binary_call
     def _get_fmu_state(self) -> dict:
         self._sync()
         state = {"format": STATE_FORMAT, "model": type(self).__name__, "values": dict(self._values),
@@ -361,8 +391,14 @@ class PlantModelExchange(Fmi3SlaveBase, ModelExchange):
                  "core": to_jsonable(self._core.get_state())}
         return json.loads(json.dumps(state))
 
+    @binary_call
     def _set_fmu_state(self, state: dict):
         try:
+            reason = compat.rejected_state(state)
+            if reason is not None:
+                raise StateError(reason)
+            if not isinstance(state, dict):
+                raise StateError(f"FMU state is a {type(state).__name__}, not a state of {type(self).__name__}")
             if state.get("format") != STATE_FORMAT or state.get("model") != type(self).__name__:
                 raise StateError(f"FMU state of {state.get('model')!r} (format {state.get('format')!r}) "
                                  f"does not fit {type(self).__name__}")
@@ -378,5 +414,4 @@ class PlantModelExchange(Fmi3SlaveBase, ModelExchange):
             self._fallen_logged = bool(state["fallen_logged"])
         except Exception as exc:
             self.log(f"{self._label()} set_fmu_state: {type(exc).__name__}: {exc}", Fmi3Status.error)
-            _balance_fatal(self)
             raise
