@@ -129,3 +129,61 @@ def test_me_plant_outputs_are_pure_and_fall_latches_only_in_event_mode(fmu_dir):
     assert fmu.getBoolean([vr["fallen"]]) == [True]
     assert res[1]  # terminateSimulation
     fmu.freeInstance()
+
+
+# ---- 2. Ctrl-C -------------------------------------------------------------------------------------
+def _env(fmu_dir):
+    import os
+
+    return {**os.environ, "FOBIPED_FMU_DIR": str(fmu_dir)}
+
+
+def test_sigint_during_stepping_exits_130_without_crash(fmu_dir, tmp_path):
+    """10 tries: SIGINT 0.3 s after the progress bar shows stepping -> 10 x exit 130, one line."""
+    import os
+    import signal
+    import time
+
+    codes, lines = [], []
+    for i in range(10):
+        p = subprocess.Popen([sys.executable, "-m", "fobiped_fmu", "run", "two_link_fractional",
+                              "--out", str(tmp_path / f"r{i}")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             env=_env(fmu_dir))
+        buf = b""
+        t0 = time.monotonic()
+        while b"step/s" not in buf and p.poll() is None and time.monotonic() - t0 < 60:
+            buf += os.read(p.stderr.fileno(), 4096)
+        time.sleep(0.3)
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=60)
+        codes.append(p.returncode)
+        lines.append((buf + err).decode(errors="replace").replace("\r", "\n").strip().splitlines()[-1])
+        assert not (tmp_path / f"r{i}").exists()  # nothing written for an interrupted run
+    assert codes == [130] * 10, (codes, lines)
+    assert all(ln.startswith("fobiped run: interrupted at t = ") and ln.endswith(" s") for ln in lines), lines
+
+
+API_INTERRUPT = r"""
+import gc, os, signal, threading, sys
+import fobiped_fmu
+from fobiped_fmu.interrupts import RunInterrupted
+threading.Timer(float(sys.argv[1]), os.kill, (os.getpid(), signal.SIGINT)).start()
+try:
+    fobiped_fmu.run("two_link_fractional", fmu_dir=sys.argv[2])
+    print("not interrupted")
+except RunInterrupted as exc:
+    print("interrupted", exc.t, isinstance(exc, KeyboardInterrupt))
+gc.collect()
+res = fobiped_fmu.run("two_link_fractional", overrides={"time.stop": 0.05}, fmu_dir=sys.argv[2])
+gc.collect()
+print("second run", res.steps)
+"""
+
+
+def test_sigint_through_the_api_raises_keyboardinterrupt_and_process_lives(fmu_dir):
+    proc = subprocess.run([sys.executable, "-c", API_INTERRUPT, "2.5", str(fmu_dir)], capture_output=True,
+                          text=True, timeout=120)
+    out = proc.stdout.split()
+    assert proc.returncode == 0, (proc.returncode, proc.stdout, proc.stderr[-2000:])
+    assert out[0] == "interrupted" and 0.0 < float(out[1]) < 10.0 and out[2] == "True", proc.stdout
+    assert out[-2:] == ["run", "50"], proc.stdout

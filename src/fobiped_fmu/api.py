@@ -33,6 +33,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from . import interrupts
 from .cosim.result import Result
 from .errors import FobipedError, ScenarioError
 from .scenario import Scenario, load_scenario, list_scenarios
@@ -136,7 +137,8 @@ def run(scenario, overrides: dict | None = None, algorithm: str | None = None, r
             names["plant"] = me_fmu_for(sc.robot)
         d = ensure_fmus(names.values(), fmu_dir)
         system = system_from_scenario(sc, d, alg)
-        with Master(system, step=sc.step, t0=sc.start, algorithm=alg) as master:
+        # Ctrl-C: deferred while FMU code runs, raised as interrupts.RunInterrupted between steps
+        with interrupts.deferred_sigint(), Master(system, step=sc.step, t0=sc.start, algorithm=alg) as master:
             res = master.run(sc.stop, record_every=int(sc.cosim.get("record_every", 1)), progress=progress)
         extra = dict(res.summary)
     res.scenario = sc

@@ -285,8 +285,10 @@ def _main(argv=None) -> int:
         msg = " ".join(str(exc).split())
         print(f"fobiped {args.command}: failed: {type(exc).__name__}: {msg}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:  # one line; interrupts.RunInterrupted knows the time reached
+        t = getattr(exc, "t", None)
+        print(f"fobiped {args.command}: interrupted" + (f" at t = {t:.6g} s" if t is not None else ""),
+              file=sys.stderr)
         return 130
 
 

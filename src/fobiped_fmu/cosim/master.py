@@ -50,6 +50,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from .. import interrupts
 from ..errors import FobipedError, ParameterError, SystemError_
 from .result import Result
 from .system import System, VarInfo, _suggest, split_name
@@ -603,7 +604,7 @@ class Master:
         wall0 = _time.perf_counter()
         macro = self._macro
         stopped = None
-        for k in range(k_start, n_total):
+        for k in interrupts.steps(range(k_start, n_total), self.time_at, bar):  # Ctrl-C between steps
             if (k - k_start) % record_every == 0:
                 macro(k, record_row)
                 row[0] += 1
