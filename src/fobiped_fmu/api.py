@@ -35,7 +35,7 @@ from typing import Any
 
 from . import interrupts
 from .cosim.result import Result
-from .errors import FobipedError, ScenarioError
+from .errors import FobipedError, ParameterError, ScenarioError
 from .scenario import Scenario, load_scenario, list_scenarios
 
 
@@ -111,12 +111,21 @@ def run(scenario, overrides: dict | None = None, algorithm: str | None = None, r
         out_dir: str | Path | None = None, progress: bool = False, fmu_dir: str | Path | None = None,
         variant: str | None = None) -> Result:
     """Run a closed-loop scenario; see the module docstring."""
-    from .metrics import summarize
-
     sc = resolve_scenario(scenario, overrides, variant)
     if sc.experiment != "closed_loop":
         raise ScenarioError(f"scenario {sc.name!r} is a {sc.experiment!r} experiment; "
                             "run it with fobiped_fmu.reference.run_fopid_sweep")
+    guard = OutputDir(out_dir) if out_dir is not None else None  # checked and locked before any work
+    try:
+        return _run(sc, algorithm, reference, guard, progress, fmu_dir)
+    finally:
+        if guard is not None:
+            guard.close()
+
+
+def _run(sc: Scenario, algorithm, reference: bool, guard: OutputDir | None, progress: bool, fmu_dir) -> Result:
+    from .metrics import summarize
+
     if reference:
         from .reference import run_reference
         res = run_reference(sc, progress=progress, summarize=False)
@@ -149,9 +158,90 @@ def run(scenario, overrides: dict | None = None, algorithm: str | None = None, r
                     "steps": int(res.steps), "wall_time_s": float(res.wall_time_s),
                     "step": sc.step, "stop": sc.stop})
     res.summary = summary
-    if out_dir is not None:
-        write_outputs(res, sc, out_dir)
+    if guard is not None:
+        write_outputs(res, sc, guard.target, guard)
     return res
+
+
+class OutputDir:
+    """The results folder of one run, checked and locked *before* the run, written atomically.
+
+    ``OutputDir(path)`` raises ParameterError (one line naming the folder) when the path is an
+    existing file, its parent cannot be created or is not writable, or another run holds the
+    folder's lock (``.<name>.lock`` beside it, an exclusive ``flock`` held until :meth:`close`).
+    :meth:`stage` gives a fresh temporary folder beside the target; :meth:`commit` renames it into
+    place (the previous folder is renamed aside first, then removed): a reader sees the complete
+    previous folder or the complete new one, never a mix. :meth:`close` removes what was staged
+    and not committed (an interrupted or failed run) and releases the lock.
+    """
+
+    def __init__(self, path: str | Path):
+        self.target = Path(path).absolute()
+        t = self.target
+        if t.exists() and not t.is_dir():
+            raise ParameterError(f"results folder {path}: exists and is not a folder")
+        try:
+            t.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ParameterError(f"results folder {path}: cannot create {t.parent}: {exc.strerror or exc}") from None
+        if not os.access(t.parent, os.W_OK | os.X_OK) or (t.exists() and not os.access(t, os.W_OK | os.X_OK)):
+            raise ParameterError(f"results folder {path}: not writable")
+        self._staged: list[Path] = []
+        self._lock = None
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover  (no flock: no lock)
+            return
+        lock = t.parent / f".{t.name}.lock"
+        try:
+            fh = open(lock, "a")
+        except OSError as exc:
+            raise ParameterError(f"results folder {path}: cannot create the lock {lock.name}: "
+                                 f"{exc.strerror or exc}") from None
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.close()
+            raise ParameterError(f"results folder {path}: another run is writing into it "
+                                 f"(lock {lock}); wait for it or choose another folder") from None
+        self._lock = fh
+
+    def stage(self) -> Path:
+        import tempfile
+
+        d = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.part-", dir=self.target.parent))
+        self._staged.append(d)
+        return d
+
+    def commit(self, staged: Path) -> None:
+        import shutil
+
+        with interrupts.deferred_sigint():  # the two renames are not split by Ctrl-C
+            old = None
+            if self.target.exists():
+                old = self.target.parent / f".{self.target.name}.old-{os.getpid()}"
+                shutil.rmtree(old, ignore_errors=True)
+                os.rename(self.target, old)
+            os.rename(staged, self.target)
+            self._staged.remove(staged)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+
+    def close(self) -> None:
+        import shutil
+
+        for d in self._staged:
+            shutil.rmtree(d, ignore_errors=True)
+        self._staged.clear()
+        if self._lock is not None:
+            self._lock.close()  # releases the flock
+            self._lock = None
+
+    def __enter__(self) -> "OutputDir":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
 def _jsonable(x: Any) -> Any:
@@ -175,13 +265,22 @@ def _jsonable(x: Any) -> Any:
     return str(x)
 
 
-def write_outputs(res: Result, sc: Scenario, out_dir: str | Path) -> dict[str, Path]:
-    """results.csv, summary.json and the PNG plots into out_dir; returns {kind: path}."""
+def write_outputs(res: Result, sc: Scenario, out_dir: str | Path, guard: OutputDir | None = None) -> dict[str, Path]:
+    """results.csv, summary.json and the PNG plots into out_dir, atomically (:class:`OutputDir`:
+    written into a folder beside it, then renamed into place); returns {kind: path}."""
+    if guard is None:
+        with OutputDir(out_dir) as g:
+            return write_outputs(res, sc, out_dir, g)
+    staged = guard.stage()
+    files = _write_into(res, sc, staged)
+    guard.commit(staged)
+    return {k: guard.target / p.relative_to(staged) for k, p in files.items()}
+
+
+def _write_into(res: Result, sc: Scenario, out: Path) -> dict[str, Path]:
     from . import plots
     from .robots import get_robot
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     files: dict[str, Path] = {"csv": res.to_csv(out / "results.csv")}
     model = get_robot(sc.robot, **sc.robot_params())
     pngs = plots.plot_all(res, out, controlled=[int(c) for c in model.controlled], selection=model.S,
@@ -199,4 +298,4 @@ def write_outputs(res: Result, sc: Scenario, out_dir: str | Path) -> dict[str, P
 
 
 __all__ = ["run", "ensure_fmus", "default_fmu_dir", "resolve_scenario", "write_outputs", "list_scenarios",
-           "BuildFailed"]
+           "BuildFailed", "OutputDir"]

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
 import sys
 import tomllib
 from pathlib import Path
@@ -94,6 +95,11 @@ def cmd_run(args) -> int:
     if args.stop is not None:
         overrides["time.stop"] = args.stop
     sc = resolve_scenario(args.scenario, overrides, args.variant)
+    w0 = sc.metrics["window"][0]
+    if w0 >= sc.stop:  # the metrics would have no sample: refuse before the work
+        raise ScenarioError(f"{Path(sc.source).name + ': ' if sc.source else ''}metrics.window = "
+                            f"{sc.metrics['window']} starts at or after time.stop = {sc.stop:g} s: the metrics "
+                            "would have no sample (lower metrics.window or raise the stop time)")
     out = Path(args.out) if args.out else Path("results") / sc.name.replace(":", "_")
     res = run(sc, algorithm=args.algorithm, reference=args.reference, out_dir=out,
               progress=not args.no_progress, fmu_dir=args.fmu_dir)
@@ -104,11 +110,18 @@ def cmd_run(args) -> int:
     print(f"summary: {out / 'summary.json'}")
     pngs = [f for f in s.get("files", []) if f.endswith(".png")]
     print(f"plots:   {out}/ ({', '.join(pngs)})")
-    print(f"RMSE [rad] over {s['window']}: {_chan(s['rmse'])}")
+    clipped = f" (clipped to the run; scenario window {s['window_requested']})" if s.get("window_requested") else ""
+    print(f"RMSE [rad] over {s['window']}{clipped}: {_chan(s['rmse'])}")
     print(f"estimator error RMS [N m]: {_chan(s.get('estimator_error_rms'))}")
     print(f"peak |tau| [N m]: {_chan(s.get('peak_tau'))}")
     print(f"impacts: {s['n_impacts']}; fallen: {'yes' if s['fallen'] else 'no'}"
           + (f" (stopped at t = {s['stop_time']:g} s)" if s.get("stop_time") is not None else ""))
+    bad = [k for k, v in (s.get("rmse") or {}).items() if v is None or not math.isfinite(v)]
+    if bad:  # NaN metrics never end with status 0
+        why = "no sample in the metrics window" if s.get("window_empty") else "non-finite signals"
+        print(f"fobiped run: failed: RMSE of joint(s) {', '.join(bad)} is not a number ({why}); "
+              f"results kept in {out}", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -267,6 +280,10 @@ def main(argv=None) -> int:
 
 
 def _main(argv=None) -> int:
+    if argv is None:  # the console entry point: SIGTERM unwinds like Ctrl-C (temporary folders removed)
+        from .interrupts import raise_on_sigterm
+
+        raise_on_sigterm()
     ap = build_parser()
     args = ap.parse_args(argv)
     try:
@@ -286,10 +303,13 @@ def _main(argv=None) -> int:
         print(f"fobiped {args.command}: failed: {type(exc).__name__}: {msg}", file=sys.stderr)
         return 1
     except KeyboardInterrupt as exc:  # one line; interrupts.RunInterrupted knows the time reached
+        from .interrupts import last_signal
+
         t = getattr(exc, "t", None)
-        print(f"fobiped {args.command}: interrupted" + (f" at t = {t:.6g} s" if t is not None else ""),
+        what = "terminated" if last_signal[0] == signal.SIGTERM else "interrupted"
+        print(f"fobiped {args.command}: {what}" + (f" at t = {t:.6g} s" if t is not None else ""),
               file=sys.stderr)
-        return 130
+        return 128 + int(last_signal[0])
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -14,6 +14,10 @@ every FMU call has returned. The master's ``close()`` then frees the FMUs normal
 
 A SIGINT that arrives after the last check raises ``KeyboardInterrupt`` when the outermost
 ``deferred_sigint`` ends. A second SIGINT while one is pending is kept as one.
+
+SIGTERM: :func:`raise_on_sigterm` (the command line calls it) makes SIGTERM raise
+``KeyboardInterrupt`` like SIGINT (so every ``finally`` runs: temporary folders are removed) and
+is deferred the same way; :data:`last_signal` tells which signal it was (exit status 128 + it).
 """
 
 from __future__ import annotations
@@ -24,17 +28,31 @@ import threading
 
 _pending: list[int] = []  # signals received while deferred (at most one kept)
 _depth = [0]  # nesting of deferred_sigint blocks that installed (or inherited) our handler
+last_signal = [signal.SIGINT]  # the signal behind the last interrupt
+
+
+def _raise(signum, frame):
+    last_signal[0] = signum
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
+def raise_on_sigterm() -> None:
+    """SIGTERM raises KeyboardInterrupt (deferred inside :func:`deferred_sigint`); main thread only."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _raise)
 
 
 class RunInterrupted(KeyboardInterrupt):
     """Ctrl-C during a run; ``t`` is the time reached (s): every step up to t is complete."""
 
-    def __init__(self, t: float):
+    def __init__(self, t: float, signum: int = signal.SIGINT):
         super().__init__(f"interrupted at t = {t:.6g} s")
         self.t = float(t)
+        self.signum = signum
 
 
 def _handler(signum, frame):
+    last_signal[0] = signum
     if not _pending:
         _pending.append(signum)
 
@@ -49,12 +67,15 @@ def deferred_sigint():
         finally:
             _depth[0] -= 1
         return
-    if (threading.current_thread() is not threading.main_thread()
-            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler):
-        yield  # someone else handles SIGINT (or we cannot): leave it alone
+    if threading.current_thread() is not threading.main_thread():
+        yield  # signal handlers live in the main thread only
+        return
+    ours = [s for s in (signal.SIGINT, signal.SIGTERM) if signal.getsignal(s) in (signal.default_int_handler, _raise)]
+    if not ours:
+        yield  # someone else handles SIGINT: leave it alone
         return
     _pending.clear()
-    old = signal.signal(signal.SIGINT, _handler)
+    old = {s: signal.signal(s, _handler) for s in ours}
     _depth[0] = 1
     failed = True
     try:
@@ -62,7 +83,8 @@ def deferred_sigint():
         failed = False
     finally:
         _depth[0] = 0
-        signal.signal(signal.SIGINT, old)
+        for s, h in old.items():
+            signal.signal(s, h)
         late = bool(_pending)
         _pending.clear()
         if late and not failed:
@@ -72,8 +94,8 @@ def deferred_sigint():
 def check(t: float) -> None:
     """Raise RunInterrupted(t) if a SIGINT arrived since the last check."""
     if _pending:
-        _pending.clear()
-        raise RunInterrupted(t)
+        signum = _pending.pop()
+        raise RunInterrupted(t, signum)
 
 
 def steps(ks, time_at, bar=None):

@@ -13,7 +13,8 @@
   error q̇_c - q̇_c,d (rad/s) on the window samples inside / outside the disturbance windows
   [t_start, t_end), with the same post-impact exclusion;
 * ``peak_tau``: max |tau| over the window (N m); ``steps``: macro steps of the run;
-* ``window``, ``exclude_after_impact``: the settings used.
+* ``window``, ``exclude_after_impact``: the settings used; the window is clipped to the run
+  (``window_requested`` then holds the scenario's); ``window_empty`` when no sample is in it.
 """
 
 from __future__ import annotations
@@ -46,7 +47,9 @@ def summarize(result, scenario=None) -> dict:
     S = np.asarray(model.S, dtype=float)
     t = np.asarray(result.time, dtype=float)
     cols = result.columns
-    w0, w1 = sc.metrics["window"]
+    w0, w1 = requested = [float(w) for w in sc.metrics["window"]]
+    if len(t):  # the window clipped to the run (a shorter --stop, a stop on a fall)
+        w0, w1 = max(w0, float(t[0])), min(w1, float(t[-1]))
     excl = float(sc.metrics["exclude_after_impact"])
     in_win = (t >= w0 - 1e-12) & (t <= w1 + 1e-12)
     impacts = impact_times(result)
@@ -58,6 +61,9 @@ def summarize(result, scenario=None) -> dict:
         return np.asarray(cols[f"{name}[{i}]"], dtype=float)
 
     out: dict = {"window": [w0, w1], "exclude_after_impact": excl, "steps": int(result.steps)}
+    if [w0, w1] != requested:
+        out["window_requested"] = requested  # the scenario's; "window" is what the run covers
+    out["window_empty"] = not bool(np.any(in_win))
     out["rmse"] = {str(i + 1): _rms((q("plant.q", c + 1) - q("gait.q_d", i + 1))[in_win])
                    for i, c in enumerate(ctrl)}
     out["impacts"] = impacts

@@ -212,16 +212,25 @@ def _build_fmu_here(name: str, dest: Path | str, scripts_dir: Path | str) -> Pat
 def _build_with(builder, name: str, dest: Path | str, scripts_dir: Path | str, source_hash,
                 options: dict) -> Path:
     """``builder.build_FMU`` (pythonfmu's or pythonfmu3's) on ``scripts_dir/<name>.py`` with the
-    package and the build stamp as project files."""
+    package and the build stamp as project files.
+
+    Built into a temporary folder beside the target and renamed into place (atomic): a run that
+    opens the .fmu meanwhile reads the old or the new file, never a partial one; concurrent builds
+    into one folder both succeed (the last rename wins)."""
     scripts_dir, dest = Path(scripts_dir), Path(dest)
-    with tempfile.TemporaryDirectory(prefix="fobiped_stamp_") as tmp:
+    dest.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="fobiped_stamp_") as tmp, \
+            tempfile.TemporaryDirectory(prefix=f".{name}.building-", dir=dest) as part:
         stamp = Path(tmp) / STAMP
         stamp.write_text(json.dumps({"name": name, "source_hash": source_hash(name, scripts_dir)}))
         try:
-            return Path(builder.build_FMU(scripts_dir / f"{name}.py", dest=dest,
-                                          project_files=[PACKAGE_DIR, stamp], **options))
+            built = Path(builder.build_FMU(scripts_dir / f"{name}.py", dest=part,
+                                           project_files=[PACKAGE_DIR, stamp], **options))
         except Exception as exc:
             raise BuildError(f"build failed: {type(exc).__name__}: {exc}") from exc
+        target = dest / built.name
+        os.replace(built, target)
+        return target
 
 
 def build_fmus(dest: Path | str | None = None, names: Iterable[str] | None = None, *,
