@@ -192,18 +192,25 @@ class OutputDir:
             import fcntl
         except ImportError:  # pragma: no cover  (no flock: no lock)
             return
-        lock = t.parent / f".{t.name}.lock"
-        try:
-            fh = open(lock, "a")
-        except OSError as exc:
-            raise ParameterError(f"results folder {path}: cannot create the lock {lock.name}: "
-                                 f"{exc.strerror or exc}") from None
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
+        lock = self._lock_path = t.parent / f".{t.name}.lock"
+        while True:  # the lock file is removed by its holder: lock it, then check it is still the file
+            try:
+                fh = open(lock, "a")
+            except OSError as exc:
+                raise ParameterError(f"results folder {path}: cannot create the lock {lock.name}: "
+                                     f"{exc.strerror or exc}") from None
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                fh.close()
+                raise ParameterError(f"results folder {path}: another run is writing into it "
+                                     f"(lock {lock}); wait for it or choose another folder") from None
+            try:
+                if os.stat(lock).st_ino == os.fstat(fh.fileno()).st_ino:
+                    break
+            except FileNotFoundError:
+                pass
             fh.close()
-            raise ParameterError(f"results folder {path}: another run is writing into it "
-                                 f"(lock {lock}); wait for it or choose another folder") from None
         self._lock = fh
 
     def stage(self) -> Path:
@@ -234,6 +241,10 @@ class OutputDir:
             shutil.rmtree(d, ignore_errors=True)
         self._staged.clear()
         if self._lock is not None:
+            try:
+                os.unlink(self._lock_path)  # while holding it (see __init__)
+            except OSError:
+                pass
             self._lock.close()  # releases the flock
             self._lock = None
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import signal
 import sys
 import tomllib
@@ -71,12 +72,30 @@ def _chan(d) -> str:
     return ", ".join(f"{k}: {_fmt(v)}" for k, v in d.items())
 
 
+def _check_target(flag: str, path, folder: bool) -> Path:
+    """UsageError (one line naming the flag) unless ``path`` can be written as a folder
+    (``folder``) or a file: checked before any work."""
+    p = Path(path)
+    if folder and p.exists() and not p.is_dir():
+        raise UsageError(f"{flag} {path}: exists and is not a folder")
+    if not folder and p.is_dir():
+        raise UsageError(f"{flag} {path}: is a folder; give a file name")
+    anc = p if folder and p.exists() else p.absolute().parent
+    while not anc.exists():
+        anc = anc.parent
+    if not anc.is_dir():
+        raise UsageError(f"{flag} {path}: {anc} is not a folder")
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise UsageError(f"{flag} {path}: {anc} is not writable")
+    return p
+
+
 # ------------------------------------------------------------------------------------ commands
 def cmd_build(args) -> int:
     from .fmi.build import BuildError, build_fmus
     from .api import default_fmu_dir
 
-    dest = Path(args.dest) if args.dest else default_fmu_dir()
+    dest = _check_target("--dest", args.dest, folder=True) if args.dest else default_fmu_dir()
     dest.mkdir(parents=True, exist_ok=True)
     try:
         reports = build_fmus(dest, only_stale=not args.force, echo=print)
@@ -91,6 +110,10 @@ def cmd_build(args) -> int:
 def cmd_run(args) -> int:
     from .api import run, resolve_scenario
 
+    if args.out:
+        _check_target("--out", args.out, folder=True)  # before any work
+    if args.fmu_dir:
+        _check_target("--fmu-dir", args.fmu_dir, folder=True)
     overrides = parse_set(args.set)
     if args.stop is not None:
         overrides["time.stop"] = args.stop
@@ -172,11 +195,21 @@ def cmd_list(args) -> int:
 def cmd_report(args) -> int:
     from .report import build_report
 
+    if args.out:
+        _check_target("--out", args.out, folder=False)  # before the runs
+    if args.fmu_dir:
+        _check_target("--fmu-dir", args.fmu_dir, folder=True)
     text = build_report(quick=args.quick, reference=args.reference, fmu_dir=args.fmu_dir,
                         echo=lambda line: print(line, file=sys.stderr))
     if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(text)
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_name(f".{out.name}.part-{os.getpid()}")
+        try:
+            tmp.write_text(text)
+            os.replace(tmp, out)  # atomic: the previous report or the new one
+        finally:
+            tmp.unlink(missing_ok=True)
         print(f"report written to {args.out}")
     else:
         print(text, end="")
@@ -186,6 +219,9 @@ def cmd_report(args) -> int:
 def cmd_export_ssp(args) -> int:
     from .ssp import export_ssp
 
+    _check_target("export-ssp OUT", args.out, folder=False)  # before any work
+    if args.fmu_dir:
+        _check_target("--fmu-dir", args.fmu_dir, folder=True)
     swap = {}
     for item in args.swap:
         if "=" not in item:

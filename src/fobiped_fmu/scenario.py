@@ -276,10 +276,23 @@ def _validate_block(where: str, table: dict, cls, derived: tuple, build=None) ->
     return dict(table)
 
 
+#: largest number of plant RK4 substeps per communication step (plant.substep >= time.step / this)
+MAX_SUBSTEPS = 1000
+#: largest number of communication steps of one run
+MAX_STEPS = 10 ** 7
+
+
 def _check_gains(where: str, table: dict, names, m: int) -> None:
+    """The one rule for gains in a scenario: a positive number (times the identity). The cores
+    also take vectors and matrices, but the FMUs carry one value per gain, and the reference loop
+    and the co-simulation must run the same scenario."""
     from .core import gain_matrix
     for k in names:
         if k in table:
+            v = table[k]
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise _err(f"{where}.{k}", f"{v!r}: a gain is one positive number (times the identity) "
+                           "on every path (reference loop and FMUs)")
             try:
                 gain_matrix(k, table[k], m)
             except (ValueError, TypeError) as exc:
@@ -287,6 +300,17 @@ def _check_gains(where: str, table: dict, names, m: int) -> None:
 
 
 def _from_dict(d: dict, source: str | None = None) -> Scenario:
+    """_validated with the file's name in front of any error (errors name the file and the key)."""
+    try:
+        return _validated(d, source)
+    except ScenarioError as exc:
+        name = Path(source).name if source else ""
+        if name and not str(exc).startswith(name + ":"):
+            raise ScenarioError(f"{name}: {exc}") from None
+        raise
+
+
+def _validated(d: dict, source: str | None = None) -> Scenario:
     if not isinstance(d, dict):
         raise ScenarioError(f"a scenario must be a table/dict, got {type(d).__name__}")
     _check_keys("scenario", d, TOP_KEYS)
@@ -311,6 +335,9 @@ def _from_dict(d: dict, source: str | None = None) -> Scenario:
     nsteps = (stop - start) / step
     if abs(nsteps - round(nsteps)) > 1e-6 * max(1.0, nsteps):
         raise _err("time.step", f"{step!r} does not divide stop - start = {stop - start!r}")
+    if nsteps > MAX_STEPS:
+        raise _err("time.step", f"{step!r} makes {round(nsteps)} steps over [{start!r}, {stop!r}] "
+                   f"(at most {MAX_STEPS})")
     cosim = dict(_table("cosim", d.get("cosim")))
     _check_keys("cosim", cosim, ("algorithm", "record_every"))
     cosim.setdefault("algorithm", "gauss-seidel")
@@ -364,6 +391,12 @@ def _from_dict(d: dict, source: str | None = None) -> Scenario:
                     raise _err(f"plant.{key}", f"expected a list of {n} numbers, got {v!r}")
                 for i, x in enumerate(v):
                     _number(f"plant.{key}[{i}]", x)
+        if "substep" in plant:
+            sub = _number("plant.substep", plant["substep"])
+            if not step / MAX_SUBSTEPS <= sub <= step * (1 + 1e-12):
+                raise _err("plant.substep", f"{sub!r} s is outside [time.step / {MAX_SUBSTEPS} = "
+                           f"{step / MAX_SUBSTEPS:g}, time.step = {step:g}] s (the RK4 substep of one "
+                           "communication step)")
         try:
             opts = {k: v for k, v in plant.items() if k in PLANT_OWN_KEYS}
             HybridPlant(model, **opts)
@@ -376,6 +409,7 @@ def _from_dict(d: dict, source: str | None = None) -> Scenario:
         _validate_block("gait", gait, gait_par, DERIVED_KEYS["gait"], lambda t: gait_par(**t))
         _validate_block("fopid", fopid, FopidParams, DERIVED_KEYS["fopid"],
                         lambda t: FopidParams(**t, channels=m, channel_perm=tuple(model.channel_perm)))
+        _check_gains("fopid", fopid, ("Kp", "Kd", "Ki"), m)
         _validate_block("fsmc", fsmc, FsmcParams, DERIVED_KEYS["fsmc"], lambda t: FsmcParams(**t))
         _check_gains("fsmc", fsmc, ("Ks1", "Ks2", "Ks3", "Ks4"), m)
         if "use_estimate" in fsmc and not isinstance(fsmc["use_estimate"], bool):
@@ -479,11 +513,17 @@ def load_scenario(spec: "str | os.PathLike | dict | Scenario", overrides: dict |
                 raise ScenarioError(f"no scenario {text!r}: not a file and not in {scenarios_dir()} "
                                     f"(available: {', '.join(list_scenarios()) or 'none'})")
             path = cand
+        if path.is_dir():
+            raise ScenarioError(f"{path}: is a folder, not a scenario file (.toml)")
         try:
             with path.open("rb") as fh:
                 data = tomllib.load(fh)
         except tomllib.TOMLDecodeError as exc:
             raise ScenarioError(f"{path.name}: invalid TOML: {exc}") from None
+        except UnicodeDecodeError as exc:
+            raise ScenarioError(f"{path.name}: not UTF-8 text (byte {exc.start}: {exc.reason})") from None
+        except OSError as exc:
+            raise ScenarioError(f"{path}: cannot be read: {exc.strerror or exc}") from None
         sc = _from_dict(data, str(path))
         if variant:
             sc = sc.variant(variant)

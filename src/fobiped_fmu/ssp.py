@@ -226,16 +226,21 @@ def export_system_ssp(system: System, out_path: str | Path, name: str = "system"
     ssv = {c.name: f"resources/{c.name}.ssv" for c in system.components if c.name in set(ssv_files) and c.parameters}
     root = _ssd(system, name, sources, ssv, start, stop, step, description)
     out = Path(out_path)
+    if out.is_dir():
+        raise SystemError_(f"SSP target {out_path}: is a folder; give a file name (e.g. {out / 'system.ssp'})")
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".part")
-    with zipfile.ZipFile(tmp, "w") as z:
-        z.writestr("SystemStructure.ssd", _xml_bytes(root), compress_type=zipfile.ZIP_DEFLATED)
-        for inst, arc in ssv.items():
-            z.writestr(arc, _xml_bytes(_parameter_set(system, system.component(inst))),
-                       compress_type=zipfile.ZIP_DEFLATED)
-        for arc, path in files.items():
-            z.write(path, arc, compress_type=zipfile.ZIP_STORED)  # an FMU is a zip already
-    os.replace(tmp, out)
+    tmp = out.with_name(f".{out.name}.part-{os.getpid()}")  # renamed into place: never a partial .ssp
+    try:
+        with zipfile.ZipFile(tmp, "w") as z:
+            z.writestr("SystemStructure.ssd", _xml_bytes(root), compress_type=zipfile.ZIP_DEFLATED)
+            for inst, arc in ssv.items():
+                z.writestr(arc, _xml_bytes(_parameter_set(system, system.component(inst))),
+                           compress_type=zipfile.ZIP_DEFLATED)
+            for arc, path in files.items():
+                z.write(path, arc, compress_type=zipfile.ZIP_STORED)  # an FMU is a zip already
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
     return out
 
 
@@ -253,15 +258,26 @@ def export_ssp(scenario, out_path: str | Path, fmu_dir: str | Path | None = None
     """
     from .api import ensure_fmus, resolve_scenario
 
+    from .scenario import SECTIONS
+
     sc = resolve_scenario(scenario, overrides)
     if sc.experiment != "closed_loop":
         raise ScenarioError(f"scenario {sc.name!r} is a {sc.experiment!r} experiment, not a closed loop")
+    # parameters of blocks that stay the scenario's are validated as `fobiped run --set` does
+    section = {"estimator": "estimator_params"}
+    checked = {f"{section.get(i, i)}.{k}": v for i, kv in (parameters or {}).items()
+               if i not in (swap or {}) and section.get(i, i) in SECTIONS for k, v in kv.items()}
+    if checked:
+        sc.apply_overrides(checked)
     system = closed_system(sc, fmu_dir)
     for inst, fmu in (swap or {}).items():
         path = Path(fmu)
         if path.suffix != ".fmu":
             path = ensure_fmus([str(fmu)], fmu_dir) / f"{fmu}.fmu"
+        old = system.component(inst) if inst in {c.name for c in system.components} else None
         system, _ = swap_component(system, inst, path)
+        if old is not None:
+            _check_swapped_parameters(system.component(inst), old, path, (parameters or {}).get(inst, {}))
     if parameters:
         comps = []
         for c in system.components:
@@ -272,6 +288,29 @@ def export_ssp(scenario, out_path: str | Path, fmu_dir: str | Path | None = None
         system = System(comps, system.connections, [])
     return export_system_ssp(system, out_path, name=sc.name, start=sc.start, stop=sc.stop, step=sc.step,
                              description=_one_line(sc.description))
+
+
+def _check_swapped_parameters(new: Component, old: Component, fmu: Path, given: dict) -> None:
+    """Refuse a swap that would copy the old block's parameter values onto the new FMU where they
+    differ from the new FMU's own defaults (tuned for another block: the FOPID's Kd = 5 makes Pid2
+    walk into a fall), unless the value is given explicitly (``--param INSTANCE.NAME=VALUE``)."""
+    variables = read_fmu_info(fmu).variables
+    problems = []
+    for k, v in new.parameters.items():
+        var = variables.get(k)
+        if k in given or var is None or getattr(var, "start", None) is None or isinstance(v, (list, tuple)):
+            continue
+        start = var.start
+        try:
+            same = float(v) == float(start) if var.type in ("Real", "Integer") else str(v).lower() == str(start).lower()
+        except (TypeError, ValueError):
+            same = False
+        if not same:
+            problems.append(f"{k} = {v!r} (default of {fmu.stem}: {start})")
+    if problems:
+        raise SystemError_(f"--swap {new.name}={fmu.stem}: the values of {Path(old.fmu).stem} would be copied onto "
+                           f"{fmu.stem} but differ from its defaults: {', '.join(problems)}; give each with "
+                           f"--param {new.name}.NAME=VALUE")
 
 
 def _one_line(text: str) -> str:
