@@ -98,37 +98,51 @@ def test_me_fmu_malformed_state_is_balanced_and_host_survives(fmu_dir):
 
 
 # ---- 5. Model Exchange: discrete state changes only in Event Mode ---------------------------------
-def test_me_plant_outputs_are_pure_and_fall_latches_only_in_event_mode(fmu_dir):
-    from fmpy import extract, read_model_description
-    from fmpy.fmi3 import FMU3Model
+ME_PURE = r"""
+import ctypes, sys
+from fmpy import extract, read_model_description
+from fmpy.fmi3 import FMU3Model
 
-    path = str(fmu_dir / "TwoLinkWalkerME.fmu")
-    md = read_model_description(path)
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    fmu = FMU3Model(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.modelExchange.modelIdentifier,
-                    instanceName="me")
-    fmu.instantiate()
-    fmu.enterInitializationMode()
-    fmu.exitInitializationMode()
-    x0 = list(fmu.getFloat64([vr["q[1]"], vr["q[2]"], vr["p[1]"], vr["p[2]"]]))
-    der = (ctypes.c_double * 4)()
-    ind = (ctypes.c_double * 2)()
-    trial = [1.3, -2.6, 0.0, 0.0]  # legs splayed: the hip far below fall_height (a solver's trial point)
-    fmu.setContinuousStates((ctypes.c_double * 4)(*trial), 4)
-    fmu.getEventIndicators(ind, 2)
-    assert ind[1] < 0.0  # fall_indicator says "fallen" there ...
-    assert fmu.getBoolean([vr["fallen"]]) == [False]  # ... but reading outputs changes nothing
-    fmu.setContinuousStates((ctypes.c_double * 4)(*x0), 4)  # the solver goes back
-    fmu.getContinuousStateDerivatives(der, 4)
-    assert any(abs(d) > 1e-6 for d in der), list(der)  # not frozen (derivatives were 0 once latched)
-    assert fmu.getFloat64([vr["q[1]"]]) == [x0[0]]
-    # at the trial point in Event Mode the fall is taken
-    fmu.setContinuousStates((ctypes.c_double * 4)(*trial), 4)
-    fmu.enterEventMode()
-    res = fmu.updateDiscreteStates()
-    assert fmu.getBoolean([vr["fallen"]]) == [True]
-    assert res[1]  # terminateSimulation
-    fmu.freeInstance()
+path = sys.argv[1]
+md = read_model_description(path)
+vr = {v.name: v.valueReference for v in md.modelVariables}
+fmu = FMU3Model(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.modelExchange.modelIdentifier,
+                instanceName="me")
+fmu.instantiate()
+fmu.enterInitializationMode()
+fmu.exitInitializationMode()
+x0 = list(fmu.getFloat64([vr["q[1]"], vr["q[2]"], vr["p[1]"], vr["p[2]"]]))
+der, ind = (ctypes.c_double * 4)(), (ctypes.c_double * 2)()
+trial = [1.3, -2.6, 0.0, 0.0]  # legs splayed: the hip far below fall_height (a solver's trial point)
+fmu.setContinuousStates((ctypes.c_double * 4)(*trial), 4)
+fmu.getEventIndicators(ind, 2)
+print("fall_indicator_at_trial", ind[1])
+print("fallen_after_read", fmu.getBoolean([vr["fallen"]])[0])
+fmu.setContinuousStates((ctypes.c_double * 4)(*x0), 4)  # the solver goes back
+fmu.getContinuousStateDerivatives(der, 4)
+print("max_abs_derivative_after_going_back", max(abs(d) for d in der))
+print("q1_after_going_back", fmu.getFloat64([vr["q[1]"]])[0] == x0[0])
+fmu.setContinuousStates((ctypes.c_double * 4)(*trial), 4)
+fmu.enterEventMode()
+res = fmu.updateDiscreteStates()
+print("fallen_after_event_mode", fmu.getBoolean([vr["fallen"]])[0], "terminate", bool(res[1]))
+fmu.freeInstance()
+"""
+
+
+def test_me_plant_outputs_are_pure_and_fall_latches_only_in_event_mode(fmu_dir):
+    """A host reading outputs at a trial state past the fall (variable-step solvers do) changes no
+    discrete state; the fall is taken in Event Mode (update_discrete_states). Subprocess: the
+    pythonfmu3 binary is loaded in no test process of its own."""
+    proc = subprocess.run([sys.executable, "-c", ME_PURE, str(fmu_dir / "TwoLinkWalkerME.fmu")],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, (proc.stdout, proc.stderr[-2000:])
+    got = {ln.split()[0]: ln.split()[1:] for ln in proc.stdout.splitlines()}
+    assert float(got["fall_indicator_at_trial"][0]) < 0.0  # the indicator says "fallen" there ...
+    assert got["fallen_after_read"] == ["False"]  # ... but reading outputs latched nothing
+    assert float(got["max_abs_derivative_after_going_back"][0]) > 1e-6  # not frozen (was 0 once latched)
+    assert got["q1_after_going_back"] == ["True"]
+    assert got["fallen_after_event_mode"] == ["True", "terminate", "True"]
 
 
 # ---- 2. Ctrl-C -------------------------------------------------------------------------------------
@@ -187,3 +201,168 @@ def test_sigint_through_the_api_raises_keyboardinterrupt_and_process_lives(fmu_d
     assert proc.returncode == 0, (proc.returncode, proc.stdout, proc.stderr[-2000:])
     assert out[0] == "interrupted" and 0.0 < float(out[1]) < 10.0 and out[2] == "True", proc.stdout
     assert out[-2:] == ["run", "50"], proc.stdout
+
+
+def test_1000_instantiate_step_free_cycles_report_memory_growth(fmu_dir):
+    """1000 cycles in one process (the script's top level reruns each time: pinned globals).
+    Measured: 3.8 kB per cycle, the same before and after issue 13 (the binary's own leaks in
+    findClass and its log buffer); bound 20 kB/cycle, 5x that, so a per-instance leak of the core
+    (tens of kB) would fail."""
+    proc = subprocess.run([sys.executable, str(HERE / "reliability_cycles.py"), str(fmu_dir / "Fopid2.fmu"), "1000"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0 and "survived" in proc.stdout, (proc.returncode, proc.stdout, proc.stderr[-2000:])
+    words = proc.stdout.split()
+    per_cycle = float(words[words.index("per_cycle_kb") + 1])
+    print(proc.stdout.splitlines()[0])
+    assert per_cycle < 20.0, proc.stdout
+
+
+# ---- 3. results written atomically, locked; FMU builds atomic; SIGTERM cleans up -----------------
+def _folder(d: Path) -> dict:
+    return {p.name: p.read_bytes() for p in sorted(d.iterdir())}
+
+
+def test_interrupted_write_leaves_the_previous_folder_intact(tmp_path, monkeypatch):
+    import fobiped_fmu
+    from fobiped_fmu import plots
+
+    out = tmp_path / "res"
+    fobiped_fmu.run("two_link_fractional", overrides={"time.stop": 0.6}, reference=True, out_dir=out)
+    before = _folder(out)
+    real = plots.plot_all
+
+    def interrupted(res, folder, **kw):  # the CSV is written, one plot, then Ctrl-C
+        real(res, folder, **kw)
+        (Path(folder) / "joint_angles.png").write_bytes(b"\x89PNG truncated")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(plots, "plot_all", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        fobiped_fmu.run("two_link_fractional", overrides={"time.stop": 0.7}, reference=True, out_dir=out)
+    assert _folder(out) == before  # bit for bit the complete previous folder
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]  # no staging folder, no lock left
+
+
+CONCURRENT = [sys.executable, "-m", "fobiped_fmu", "run", "two_link_fractional", "--reference", "--no-progress"]
+
+
+def test_two_runs_into_one_folder_one_refused_or_both_complete(tmp_path):
+    import json
+
+    out = tmp_path / "res"
+    procs = [subprocess.Popen(CONCURRENT + ["--stop", stop, "--out", str(out)], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for stop in ("1.0", "1.2")]
+    results = [(p.wait(timeout=300), p.stderr.read()) for p in procs]
+    codes = sorted(rc for rc, _ in results)
+    assert codes in ([0, 0], [0, 2]), results
+    if codes == [0, 2]:
+        assert any("another run is writing into it" in err for _, err in results), results
+    summary = json.loads((out / "summary.json").read_text())
+    rows = (out / "results.csv").read_text().count("\n") - 1
+    assert rows == summary["steps"] + 1  # CSV and summary from the same run
+    assert sorted(summary["files"]) == sorted(p.name for p in out.iterdir())
+
+
+def test_concurrent_builds_into_one_folder_both_succeed(tmp_path):
+    from fobiped_fmu.fmi.build import validate
+
+    cmd = [sys.executable, str(HERE.parent / "build_fmus.py"), "--dest", str(tmp_path), "Pid2"]
+    procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    results = [(p.wait(timeout=300), p.stderr.read()) for p in procs]
+    assert [rc for rc, _ in results] == [0, 0], results
+    assert validate(tmp_path / "Pid2.fmu") == []
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["Pid2.fmu"]  # no temporary left
+
+
+def test_sigterm_during_a_run_removes_temporary_folders(fmu_dir, tmp_path):
+    import os
+    import signal
+    import time
+
+    tmpdir = tmp_path / "tmp"
+    tmpdir.mkdir()
+    p = subprocess.Popen([sys.executable, "-m", "fobiped_fmu", "run", "two_link_fractional", "--out",
+                          str(tmp_path / "res")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         env={**_env(fmu_dir), "TMPDIR": str(tmpdir)})
+    buf = b""
+    t0 = time.monotonic()
+    while b"step/s" not in buf and p.poll() is None and time.monotonic() - t0 < 60:
+        buf += os.read(p.stderr.fileno(), 4096)
+    assert any(tmpdir.iterdir())  # the master's unpacked FMUs
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 128 + signal.SIGTERM, (p.returncode, err[-500:])
+    assert "fobiped run: terminated at t = " in err.decode()
+    assert list(tmpdir.iterdir()) == [] and not (tmp_path / "res").exists()
+
+
+# ---- 4. everything checked before work, one line naming file and key -----------------------------
+@pytest.mark.parametrize("args, text", [
+    (["run", "two_link_fractional", "--set", "plant.substep=1e-12"], "two_link_fractional.toml: plant.substep"),
+    (["run", "two_link_fractional", "--set", "plant.substep=2"], "two_link_fractional.toml: plant.substep"),
+    (["run", "two_link_fractional", "--set", "fopid.Kp=[40, 30]"], "fopid.Kp: [40, 30]: a gain is one positive number"),
+    (["run", "two_link_fractional", "--reference", "--set", "fopid.Kp=[40, 30]"], "fopid.Kp: [40, 30]"),
+    (["run", "two_link_fractional", "--stop", "0.3"], "metrics.window = [0.5, 10.0] starts at or after time.stop"),
+    (["run", "BAD_UTF8"], "bad.toml: not UTF-8 text"),
+    (["run", "A_FOLDER"], "is a folder, not a scenario file"),
+    (["run", "two_link_fractional", "--out", "A_FILE"], "--out"),
+    (["run", "two_link_fractional", "--fmu-dir", "A_FILE"], "--fmu-dir"),
+    (["build", "--dest", "A_FILE"], "--dest"),
+    (["report", "--out", "A_FOLDER"], "is a folder"),
+    (["export-ssp", "two_link_fractional", "A_FOLDER"], "is a folder"),
+    (["export-ssp", "two_link_fractional", "x.ssp", "--param", "fopid.Kp=-5"], "fopid: Kp = -5"),
+    (["export-ssp", "two_link_fractional", "x.ssp", "--swap", "fopid=Pid2"], "Kd = 5.0 (default of Pid2: 0.2)"),
+])
+def test_user_errors_are_one_line_before_any_work(fmu_dir, tmp_path, capsys, args, text):
+    from fobiped_fmu.cli import main
+
+    (tmp_path / "bad.toml").write_bytes(b'robot = "\xff"\n')
+    (tmp_path / "folder.toml").mkdir()
+    (tmp_path / "file").write_text("x")
+    subst = {"BAD_UTF8": str(tmp_path / "bad.toml"), "A_FOLDER": str(tmp_path / "folder.toml"),
+             "A_FILE": str(tmp_path / "file"), "x.ssp": str(tmp_path / "x.ssp")}
+    argv = [subst.get(a, a) for a in args]
+    if argv[0] in ("run", "export-ssp") and "--fmu-dir" not in argv:
+        argv += ["--fmu-dir", str(fmu_dir)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and text in err[0], err
+    assert not (tmp_path / "x.ssp").exists()
+
+
+def test_list_survives_unreadable_scenario_files(tmp_path, capsys, monkeypatch):
+    from fobiped_fmu.cli import main
+
+    (tmp_path / "bad.toml").write_bytes(b'robot = "\xff"\n')
+    (tmp_path / "folder.toml").mkdir()
+    (tmp_path / "good.toml").write_text('name = "good"\ndescription = "fine"\n')
+    monkeypatch.setenv("FOBIPED_SCENARIOS", str(tmp_path))
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    lines = {ln.split()[0]: " ".join(ln.split()[1:]) for ln in out.splitlines()}
+    assert lines["bad"].startswith("INVALID: bad.toml: not UTF-8") and lines["folder"].startswith("INVALID"), out
+    assert lines["good"] == "fine", out
+
+
+def test_metrics_window_is_clipped_to_the_run_and_said_so():
+    import fobiped_fmu
+
+    s = fobiped_fmu.run("two_link_fractional", overrides={"time.stop": 0.8}, reference=True).summary
+    assert s["window"] == [0.5, 0.8] and s["window_requested"] == [0.5, 10.0] and not s["window_empty"]
+    assert all(math.isfinite(v) for v in s["rmse"].values())
+
+
+def test_fall_message_tells_the_heights_apart():
+    import numpy as np
+
+    from fobiped_fmu.plant import HybridPlant
+    from fobiped_fmu.robots import get_robot
+
+    plant = HybridPlant(get_robot("two_link"), q0=[0.2, -0.4], qdot0=[0.0, 0.0])
+    fh = plant.params.fall_height
+    for q1 in np.linspace(0.2, 1.5, 2000):  # the first posture with the hip just under fall_height
+        if plant.set_continuous_state([q1, -2 * q1, 0.0, 0.0]):
+            break
+    m = plant.fall_reason
+    hip, limit = [float(w) for w in m.replace("(", " ").split() if w[:1].isdigit()][:2]
+    assert hip < limit == pytest.approx(fh, rel=1e-9) and str(hip) != str(limit), m
