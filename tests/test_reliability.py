@@ -307,6 +307,7 @@ def test_sigterm_during_a_run_removes_temporary_folders(fmu_dir, tmp_path):
     (["run", "A_FOLDER"], "is a folder, not a scenario file"),
     (["run", "two_link_fractional", "--out", "A_FILE"], "--out"),
     (["run", "two_link_fractional", "--fmu-dir", "A_FILE"], "--fmu-dir"),
+    (["run", "two_link_fractional", "--reference", "--out", "A_HOME"], "holds other files than a previous run's"),
     (["build", "--dest", "A_FILE"], "--dest"),
     (["report", "--out", "A_FOLDER"], "is a folder"),
     (["export-ssp", "two_link_fractional", "A_FOLDER"], "is a folder"),
@@ -319,7 +320,9 @@ def test_user_errors_are_one_line_before_any_work(fmu_dir, tmp_path, capsys, arg
     (tmp_path / "bad.toml").write_bytes(b'robot = "\xff"\n')
     (tmp_path / "folder.toml").mkdir()
     (tmp_path / "file").write_text("x")
-    subst = {"BAD_UTF8": str(tmp_path / "bad.toml"), "A_FOLDER": str(tmp_path / "folder.toml"),
+    (tmp_path / "home").mkdir()
+    (tmp_path / "home" / "notes.txt").write_text("mine")
+    subst = {"A_HOME": str(tmp_path / "home"), "BAD_UTF8": str(tmp_path / "bad.toml"), "A_FOLDER": str(tmp_path / "folder.toml"),
              "A_FILE": str(tmp_path / "file"), "x.ssp": str(tmp_path / "x.ssp")}
     argv = [subst.get(a, a) for a in args]
     if argv[0] in ("run", "export-ssp") and "--fmu-dir" not in argv:
@@ -328,6 +331,7 @@ def test_user_errors_are_one_line_before_any_work(fmu_dir, tmp_path, capsys, arg
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and text in err[0], err
     assert not (tmp_path / "x.ssp").exists()
+    assert (tmp_path / "home" / "notes.txt").read_text() == "mine"
 
 
 def test_list_survives_unreadable_scenario_files(tmp_path, capsys, monkeypatch):

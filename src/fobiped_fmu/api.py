@@ -186,6 +186,13 @@ class OutputDir:
             raise ParameterError(f"results folder {path}: cannot create {t.parent}: {exc.strerror or exc}") from None
         if not os.access(t.parent, os.W_OK | os.X_OK) or (t.exists() and not os.access(t, os.W_OK | os.X_OK)):
             raise ParameterError(f"results folder {path}: not writable")
+        if t.is_dir():  # it is replaced as a whole: only an empty folder or a previous run's results
+            others = [p.name for p in t.iterdir()
+                      if not (p.is_file() and (p.name in ("results.csv", "summary.json") or p.suffix == ".png"))]
+            if others or (any(t.iterdir()) and not (t / "summary.json").is_file()):
+                raise ParameterError(f"results folder {path}: holds other files than a previous run's results "
+                                     f"({', '.join(sorted(others)[:3]) or 'no summary.json'}); it would be replaced "
+                                     "as a whole: choose a new or empty folder")
         self._staged: list[Path] = []
         self._lock = None
         try:
