@@ -20,7 +20,12 @@ fmu_dir=None, variant=None) -> Result``:
   master, ``event_times`` (event-sync) / ``stopped_on``.
 * with ``out_dir``: results.csv (``time``, then ``<instance>.<variable>``: the reference loop
   writes the same names for the same quantities, in the same order), summary.json and the PNG
-  plots of :func:`fobiped_fmu.plots.plot_all` (file names in ``summary["files"]``).
+  plots of :func:`fobiped_fmu.plots.plot_all` (file names in ``summary["files"]``). The folder is
+  checked and locked before the run and written atomically (:class:`OutputDir`): an interrupted
+  or failed run leaves the previous folder as it was; a second run into a locked folder is refused.
+* Ctrl-C during the co-simulation raises :class:`fobiped_fmu.interrupts.RunInterrupted` (a
+  ``KeyboardInterrupt`` with the time reached ``t``) between steps; the FMUs are freed and the
+  process carries on.
 """
 
 from __future__ import annotations
