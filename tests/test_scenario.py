@@ -49,7 +49,7 @@ def test_variant_and_overrides():
     ({"plant.kapa": 0.1}, r"unknown key 'kapa'.*kappa"),
     ({"fopid.alpha": 1.5}, r"fopid: alpha = 1.5 is outside"),
     ({"fsmc.sigma": "x"}, r"fsmc"),
-    ({"fsmc.Ks3": [[1.0, 2.0], [0.0, 1.0]]}, r"Ks3.*symmetric"),
+    ({"fsmc.Ks3": [[1.0, 2.0], [0.0, 1.0]]}, r"Ks3.*(symmetric|one positive number)"),  # gains are scalars (issue 13)
     ({"estimator_params.rho": 0.0}, r"rho = 0.0 must be > 0"),
     ({"time.step": -1e-3}, r"time.step"),
     ({"time.stop": -1.0}, r"time.stop"),
