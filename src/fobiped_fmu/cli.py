@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+import signal
 import sys
 import tomllib
 from pathlib import Path
@@ -70,12 +72,30 @@ def _chan(d) -> str:
     return ", ".join(f"{k}: {_fmt(v)}" for k, v in d.items())
 
 
+def _check_target(flag: str, path, folder: bool) -> Path:
+    """UsageError (one line naming the flag) unless ``path`` can be written as a folder
+    (``folder``) or a file: checked before any work."""
+    p = Path(path)
+    if folder and p.exists() and not p.is_dir():
+        raise UsageError(f"{flag} {path}: exists and is not a folder")
+    if not folder and p.is_dir():
+        raise UsageError(f"{flag} {path}: is a folder; give a file name")
+    anc = p if folder and p.exists() else p.absolute().parent
+    while not anc.exists():
+        anc = anc.parent
+    if not anc.is_dir():
+        raise UsageError(f"{flag} {path}: {anc} is not a folder")
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise UsageError(f"{flag} {path}: {anc} is not writable")
+    return p
+
+
 # ------------------------------------------------------------------------------------ commands
 def cmd_build(args) -> int:
     from .fmi.build import BuildError, build_fmus
     from .api import default_fmu_dir
 
-    dest = Path(args.dest) if args.dest else default_fmu_dir()
+    dest = _check_target("--dest", args.dest, folder=True) if args.dest else default_fmu_dir()
     dest.mkdir(parents=True, exist_ok=True)
     try:
         reports = build_fmus(dest, only_stale=not args.force, echo=print)
@@ -90,10 +110,19 @@ def cmd_build(args) -> int:
 def cmd_run(args) -> int:
     from .api import run, resolve_scenario
 
+    if args.out:
+        _check_target("--out", args.out, folder=True)  # before any work
+    if args.fmu_dir:
+        _check_target("--fmu-dir", args.fmu_dir, folder=True)
     overrides = parse_set(args.set)
     if args.stop is not None:
         overrides["time.stop"] = args.stop
     sc = resolve_scenario(args.scenario, overrides, args.variant)
+    w0 = sc.metrics["window"][0]
+    if w0 >= sc.stop:  # the metrics would have no sample: refuse before the work
+        raise ScenarioError(f"{Path(sc.source).name + ': ' if sc.source else ''}metrics.window = "
+                            f"{sc.metrics['window']} starts at or after time.stop = {sc.stop:g} s: the metrics "
+                            "would have no sample (lower metrics.window or raise the stop time)")
     out = Path(args.out) if args.out else Path("results") / sc.name.replace(":", "_")
     res = run(sc, algorithm=args.algorithm, reference=args.reference, out_dir=out,
               progress=not args.no_progress, fmu_dir=args.fmu_dir)
@@ -104,11 +133,18 @@ def cmd_run(args) -> int:
     print(f"summary: {out / 'summary.json'}")
     pngs = [f for f in s.get("files", []) if f.endswith(".png")]
     print(f"plots:   {out}/ ({', '.join(pngs)})")
-    print(f"RMSE [rad] over {s['window']}: {_chan(s['rmse'])}")
+    clipped = f" (clipped to the run; scenario window {s['window_requested']})" if s.get("window_requested") else ""
+    print(f"RMSE [rad] over {s['window']}{clipped}: {_chan(s['rmse'])}")
     print(f"estimator error RMS [N m]: {_chan(s.get('estimator_error_rms'))}")
     print(f"peak |tau| [N m]: {_chan(s.get('peak_tau'))}")
     print(f"impacts: {s['n_impacts']}; fallen: {'yes' if s['fallen'] else 'no'}"
           + (f" (stopped at t = {s['stop_time']:g} s)" if s.get("stop_time") is not None else ""))
+    bad = [k for k, v in (s.get("rmse") or {}).items() if v is None or not math.isfinite(v)]
+    if bad:  # NaN metrics never end with status 0
+        why = "no sample in the metrics window" if s.get("window_empty") else "non-finite signals"
+        print(f"fobiped run: failed: RMSE of joint(s) {', '.join(bad)} is not a number ({why}); "
+              f"results kept in {out}", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -159,11 +195,21 @@ def cmd_list(args) -> int:
 def cmd_report(args) -> int:
     from .report import build_report
 
+    if args.out:
+        _check_target("--out", args.out, folder=False)  # before the runs
+    if args.fmu_dir:
+        _check_target("--fmu-dir", args.fmu_dir, folder=True)
     text = build_report(quick=args.quick, reference=args.reference, fmu_dir=args.fmu_dir, algorithm=args.algorithm,
                         echo=lambda line: print(line, file=sys.stderr))
     if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(text)
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_name(f".{out.name}.part-{os.getpid()}")
+        try:
+            tmp.write_text(text)
+            os.replace(tmp, out)  # atomic: the previous report or the new one
+        finally:
+            tmp.unlink(missing_ok=True)
         print(f"report written to {args.out}")
     else:
         print(text, end="")
@@ -173,6 +219,9 @@ def cmd_report(args) -> int:
 def cmd_export_ssp(args) -> int:
     from .ssp import export_ssp
 
+    _check_target("export-ssp OUT", args.out, folder=False)  # before any work
+    if args.fmu_dir:
+        _check_target("--fmu-dir", args.fmu_dir, folder=True)
     swap = {}
     for item in args.swap:
         if "=" not in item:
@@ -269,6 +318,10 @@ def main(argv=None) -> int:
 
 
 def _main(argv=None) -> int:
+    if argv is None:  # the console entry point: SIGTERM unwinds like Ctrl-C (temporary folders removed)
+        from .interrupts import raise_on_sigterm
+
+        raise_on_sigterm()
     ap = build_parser()
     args = ap.parse_args(argv)
     try:
@@ -287,9 +340,14 @@ def _main(argv=None) -> int:
         msg = " ".join(str(exc).split())
         print(f"fobiped {args.command}: failed: {type(exc).__name__}: {msg}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:  # one line; interrupts.RunInterrupted knows the time reached
+        from .interrupts import last_signal
+
+        t = getattr(exc, "t", None)
+        what = "terminated" if last_signal[0] == signal.SIGTERM else "interrupted"
+        print(f"fobiped {args.command}: {what}" + (f" at t = {t:.6g} s" if t is not None else ""),
+              file=sys.stderr)
+        return 128 + int(last_signal[0])
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -24,7 +24,8 @@
   ``exclude_after_impact`` after each impact (N m per sample), and ``hf_fraction`` per joint, the
   fraction of tau's power (mean removed, Hann window, over the window) above ``hf_cutoff`` = 50 Hz
   (see :func:`chattering_index`); None when the run is not recorded at every sample;
-* ``window``, ``exclude_after_impact``: the settings used.
+* ``window``, ``exclude_after_impact``: the settings used; the window is clipped to the run
+  (``window_requested`` then holds the scenario's); ``window_empty`` when no sample is in it.
 """
 
 from __future__ import annotations
@@ -115,7 +116,9 @@ def summarize(result, scenario=None) -> dict:
     S = np.asarray(model.S, dtype=float)
     t = np.asarray(result.time, dtype=float)
     cols = result.columns
-    w0, w1 = sc.metrics["window"]
+    w0, w1 = requested = [float(w) for w in sc.metrics["window"]]
+    if len(t):  # the window clipped to the run (a shorter --stop, a stop on a fall)
+        w0, w1 = max(w0, float(t[0])), min(w1, float(t[-1]))
     excl = float(sc.metrics["exclude_after_impact"])
     in_win = (t >= w0 - 1e-12) & (t <= w1 + 1e-12)
     impacts = impact_times(result)
@@ -127,6 +130,9 @@ def summarize(result, scenario=None) -> dict:
         return np.asarray(cols[f"{name}[{i}]"], dtype=float)
 
     out: dict = {"window": [w0, w1], "exclude_after_impact": excl, "steps": int(result.steps)}
+    if [w0, w1] != requested:
+        out["window_requested"] = requested  # the scenario's; "window" is what the run covers
+    out["window_empty"] = not bool(np.any(in_win))
     out["rmse"] = {str(i + 1): _rms((q("plant.q", c + 1) - q("gait.q_d", i + 1))[in_win])
                    for i, c in enumerate(ctrl)}
     out["impacts"] = impacts
