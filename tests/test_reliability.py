@@ -181,6 +181,9 @@ API_INTERRUPT = r"""
 import gc, os, signal, threading, sys
 import fobiped_fmu
 from fobiped_fmu.interrupts import RunInterrupted
+# a short run first: every import and the first instantiation are done before the timer starts
+# (under load the imports alone took more than 2.5 s, and the SIGINT then landed in an import)
+fobiped_fmu.run("two_link_fractional", overrides={"time.stop": 0.01}, fmu_dir=sys.argv[2])
 threading.Timer(float(sys.argv[1]), os.kill, (os.getpid(), signal.SIGINT)).start()
 try:
     fobiped_fmu.run("two_link_fractional", fmu_dir=sys.argv[2])
