@@ -111,7 +111,9 @@ def test_early_disturbances_before_the_fall(fmu_dir, tmp_path):
     assert np.count_nonzero(ours.columns["disturbance.d[2]"]) == 400
     for name, res in runs.items():
         assert math.isnan(frozen_from(res)), name  # still walking at 1.5 s
-        assert res.columns["plant.impact_count"][-1] == 2, name
+        # the gait's impact at ~1 s (the loop of docs/equations.md §8 holds the 1 s step through
+        # the early disturbances; before it, the second impact came at ~1.4 s)
+        assert res.columns["plant.impact_count"][-1] == 1, name
         assert max_dq(res, ours) <= AGREE, (name, max_dq(res, ours))
     # our master with ExternalInput functions (systems.system_from_scenario) = the package
     code = f"""

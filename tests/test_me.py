@@ -303,9 +303,10 @@ def _compare(fmu_dir, stop, algorithm="gauss-seidel"):
     dq = max(np.abs(cs.columns[f"plant.q[{i}]"] - me.columns[f"plant.q[{i}]"]).max() for i in (1, 2))
     print(f"\n{stop} s {algorithm}: impacts {t_me[1:]}; max |dt_impact| = {dt:.3g} s, max |dq| = {dq:.3g} rad")
     np.testing.assert_array_equal(cs.columns["plant.impact_count"], me.columns["plant.impact_count"])
-    # 10 s with the scenarios' loop (Tf, Phi): max |dq| measured 3.9e-6 rad (1.4e-9 s on the impact
-    # times): the RK4 plant's and DOP853's integration errors, carried through 9 impacts
-    assert dt < 1e-6 and dq < (1e-6 if stop <= 3.0 else 1e-5)
+    # with the scenarios' loop (Tf, Phi) max |dq| measured 3.9e-6 rad over 10 s (Gauss-Seidel) and
+    # 3.3e-6 over 3 s (event-sync), impact times within 1.4e-9 s: the RK4 plant's and DOP853's
+    # integration errors carried through the impacts; 3 s Gauss-Seidel stays under 1e-6
+    assert dt < 1e-6 and dq < (1e-6 if stop <= 3.0 and algorithm == "gauss-seidel" else 1e-5)
 
 
 def test_closed_loop_me_matches_cs(fmu_dir):

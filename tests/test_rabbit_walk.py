@@ -93,7 +93,9 @@ def test_fsmc_terms_sum_to_tau_and_no_spurious_disturbance_on_rabbit():
     for r in range(0, 800):
         o = fs.step(float(t[r]), sc.step, {"q": col("plant.q", 5, r), "p": col("plant.p", 5, r),
                                            "qdot_r": col("fopid.qdot_r", 4, r), "d_hat": dh[r],
-                                           "impact_count": int(c["plant.impact_count"][r])})
+                                           "impact_count": int(c["plant.impact_count"][r]),
+                                           "segment_r": int(c["fopid.segment"][r]),
+                                           "segment_e": int(c["estimator.segment"][r])})
         np.testing.assert_array_equal(o["tau"], col("fsmc.tau", 4, r))
         np.testing.assert_allclose(sum(fs.terms.values()), o["tau"], rtol=1e-9, atol=1e-9)
 
