@@ -5,12 +5,14 @@ libcosim and ecos, 10 s at 1 ms (issue: the loop works in any co-simulation engi
     python3 scripts/engine_table.py [--cases two_link_fractional,...] [--stop 10] [--out docs/engines.md]
 
 Per run: walks (no fall) and impacts, tracking RMSE per controlled joint over t >= 0.5 s (rad),
-chattering index of fsmc.tau (RMS of tau_k - tau_(k-1) per joint, N m per sample, all samples:
-the engines' records carry no impact exclusion here, so impact samples count) and peak |tau| (N m),
+chattering index of fsmc.tau (RMS of tau_k - tau_(k-1) per joint, N m per sample, without 50 ms
+after each impact, as in summary.json) and peak |tau| (N m),
 and for the external engines the largest |q - q_ours| against our Jacobi run of the same package.
 The engines record row k after the step ending at t_k, so their sampled outputs (gait.q_d,
 fsmc.tau) are one row late: the RMSE pairs q at row k with q_d at row k + 1. Each engine runs in
-its own process (fobiped_fmu.engines.run_isolated).
+its own process (fobiped_fmu.engines.run_isolated). The package is the one for parallel engines
+(fsmc.horizon = 1); the "fobiped-gauss-seidel" rows run that same package under Gauss-Seidel, where
+the loop's latency is 0: they show what a horizon larger than the engine's latency does.
 """
 
 from __future__ import annotations
@@ -67,7 +69,10 @@ def main(argv=None) -> int:
             sel = r.time[:len(e)] >= 0.5
             rmse = np.sqrt(np.mean(e[sel] ** 2, axis=0))
             tau = np.column_stack([r.columns[f"fsmc.tau[{i}]"] for i in range(1, lay.m + 1)])
-            chat = np.sqrt(np.mean(np.diff(tau[r.time >= 0.5], axis=0) ** 2, axis=0))
+            keep = r.time >= 0.5            # the chattering index's samples: 50 ms after each impact out
+            for k in np.flatnonzero(np.diff(r.columns["plant.impact_count"]) != 0) + 1:
+                keep[k:k + 50 + shift] = False
+            chat = np.sqrt(np.mean(np.diff(tau, axis=0)[keep[1:]] ** 2, axis=0))
             peak = np.max(np.abs(tau[r.time >= 0.5]), axis=0)
             qall = np.column_stack([r.columns[f"plant.q[{j}]"] for j in range(1, lay.n + 1)])
             qo = np.column_stack([ours.columns[f"plant.q[{j}]"] for j in range(1, lay.n + 1)])
