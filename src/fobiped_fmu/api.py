@@ -10,7 +10,8 @@ fmu_dir=None, variant=None) -> Result``:
 * scenario: a name in scenarios/, a path to a TOML file, a dict or a Scenario; ``variant`` applies
   one of its [[variants]] (also ``"name:variant"``), then ``overrides`` (dotted keys,
   ``{"plant.kappa": -0.1}``).
-* builds the FMUs it needs into ``fmu_dir`` (default: the FMU builder's default, fmus/) when they
+* builds the FMUs it needs into ``fmu_dir`` (default: resources.default_fmu_dir(): fmus/ of a checkout,
+  else a user cache folder) when they
   are missing or stale (fobiped_fmu.fmi.build, and fobiped_fmu.fmi3.build for the Model Exchange
   plant of ``plant_form = "me"``; in a subprocess: the test/host process must not import the FMU
   scripts), then runs the fmpy master with ``algorithm`` (default the scenario's
@@ -35,6 +36,7 @@ from typing import Any
 
 from .cosim.result import Result
 from .errors import FobipedError, ScenarioError
+from .resources import default_fmu_dir  # $FOBIPED_FMU_DIR, fmus/ of a checkout, else a user cache
 from .scenario import Scenario, load_scenario, list_scenarios
 
 
@@ -42,13 +44,6 @@ class BuildFailed(FobipedError, RuntimeError):
     """The FMUs a run needs could not be built."""
 
 
-def default_fmu_dir() -> Path:
-    """$FOBIPED_FMU_DIR, else the FMU builder's default folder (fmus/ of the checkout)."""
-    env = os.environ.get("FOBIPED_FMU_DIR")
-    if env:
-        return Path(env)
-    from .fmi.build import SCRIPTS_DIR
-    return SCRIPTS_DIR
 
 
 def resolve_scenario(scenario, overrides: dict | None = None, variant: str | None = None) -> Scenario:

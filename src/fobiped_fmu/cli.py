@@ -1,6 +1,7 @@
 """The ``fobiped`` command line: a thin layer over :mod:`fobiped_fmu.api`.
 
-    fobiped build [--dest DIR] [--force]          build the FMUs that are missing or stale
+    fobiped build [--dest DIR] [--force]          build the FMUs (co-simulation and Model Exchange)
+                                                  that are missing or stale
     fobiped run SCENARIO [--out DIR] [--algorithm jacobi|gauss-seidel|event-sync] [--reference]
                 [--variant NAME] [--set KEY=VALUE ...] [--stop T] [--no-progress]
     fobiped validate [--dir DIR]                  fmpy validation of every FMU (exit 1 on a problem)
@@ -27,6 +28,7 @@ from pathlib import Path
 from .errors import FobipedError, ParameterError, ScenarioError, SystemError_
 
 USER_ERRORS = (ScenarioError, ParameterError, SystemError_)
+FMU_DIR_HELP = "FMU folder (default $FOBIPED_FMU_DIR, else fmus/ of a source checkout, else the user cache)"
 
 
 class UsageError(Exception):
@@ -73,12 +75,14 @@ def _chan(d) -> str:
 # ------------------------------------------------------------------------------------ commands
 def cmd_build(args) -> int:
     from .fmi.build import BuildError, build_fmus
+    from .fmi3.build import build_me_fmus
     from .api import default_fmu_dir
 
     dest = Path(args.dest) if args.dest else default_fmu_dir()
     dest.mkdir(parents=True, exist_ok=True)
-    try:
+    try:  # the FMI 2.0 co-simulation FMUs, then the FMI 3.0 Model Exchange plants
         reports = build_fmus(dest, only_stale=not args.force, echo=print)
+        reports += build_me_fmus(dest, only_stale=not args.force, echo=print)
     except BuildError as exc:
         print(f"fobiped build: {exc}", file=sys.stderr)
         return 1
@@ -116,24 +120,27 @@ def cmd_validate(args) -> int:
     from .api import default_fmu_dir
     from .fmi.build import stale_fmus, validate
     from .fmi.table import FMU_NAMES
+    from .fmi3 import ME_FMU_NAMES
+    from .fmi3.build import stale_me_fmus, validate_me
 
     d = Path(args.dir) if args.dir else default_fmu_dir()
     bad = 0
-    stale = set(stale_fmus(d)) if d.is_dir() else set(FMU_NAMES)
-    for name in FMU_NAMES:
+    stale = (set(stale_fmus(d)) | set(stale_me_fmus(d))) if d.is_dir() else set(FMU_NAMES + ME_FMU_NAMES)
+    names = FMU_NAMES + ME_FMU_NAMES
+    for name in names:
         path = d / f"{name}.fmu"
         if not path.is_file():
             print(f"{name:26s} MISSING ({path}); run `fobiped build`")
             bad += 1
             continue
-        problems = validate(path)
+        problems = validate_me(path) if name in ME_FMU_NAMES else validate(path)
         note = " (stale: built from other sources; `fobiped build` rebuilds it)" if name in stale else ""
         if problems:
             bad += 1
             print(f"{name:26s} PROBLEMS: " + "; ".join(problems))
         else:
             print(f"{name:26s} valid{note}")
-    print(f"{len(FMU_NAMES) - bad} of {len(FMU_NAMES)} FMUs valid in {d}")
+    print(f"{len(names) - bad} of {len(names)} FMUs valid in {d}")
     return 1 if bad else 0
 
 
@@ -207,7 +214,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("build", help="build the FMUs that are missing or stale")
-    p.add_argument("--dest", help="destination folder (default fmus/ or $FOBIPED_FMU_DIR)")
+    p.add_argument("--dest", help="destination folder (" + FMU_DIR_HELP[len("FMU folder ("):])
     p.add_argument("--force", action="store_true", help="rebuild every FMU")
     p.set_defaults(func=cmd_build)
 
@@ -221,11 +228,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a scenario value, e.g. plant.kappa=-0.1 (repeatable)")
     p.add_argument("--stop", type=float, help="stop time (s), same as --set time.stop=T")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--fmu-dir", help="FMU folder (default fmus/ or $FOBIPED_FMU_DIR)")
+    p.add_argument("--fmu-dir", help=FMU_DIR_HELP)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("validate", help="fmpy validation of every FMU")
-    p.add_argument("--dir", help="FMU folder (default fmus/ or $FOBIPED_FMU_DIR)")
+    p.add_argument("--dir", help=FMU_DIR_HELP)
     p.set_defaults(func=cmd_validate)
 
     p = sub.add_parser("list", help="list the scenarios")
@@ -235,13 +242,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="write the report to FILE (default: stdout)")
     p.add_argument("--quick", action="store_true", help=f"short runs (stop at the report's QUICK_STOP)")
     p.add_argument("--reference", action="store_true", help="use the reference loop instead of the FMUs")
-    p.add_argument("--fmu-dir", help="FMU folder (default fmus/ or $FOBIPED_FMU_DIR)")
+    p.add_argument("--fmu-dir", help=FMU_DIR_HELP)
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("export-ssp", help="write the scenario's closed system as an SSP 1.0 package (.ssp)")
     p.add_argument("scenario", help="scenario name, NAME:VARIANT, or a .toml path")
     p.add_argument("out", help="the .ssp file to write")
-    p.add_argument("--fmu-dir", help="FMU folder (default fmus/ or $FOBIPED_FMU_DIR)")
+    p.add_argument("--fmu-dir", help=FMU_DIR_HELP)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scenario override (repeatable)")
     p.add_argument("--swap", action="append", default=[], metavar="INSTANCE=FMU",
                    help="run INSTANCE on another FMU, e.g. fopid=Pid2 (repeatable)")

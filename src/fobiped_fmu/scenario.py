@@ -32,8 +32,8 @@ the same files. Format (every section optional except where noted; units SI, ang
     [sweep]     (experiment = "fopid_sweep") alpha = [0.25, 0.6, 0.9, 1.0], Kp, Kd, Ki, e0 = 1.0,
                 method = "soe", settle_band = 0.02 (fraction of |e0|)
 
-Names passed to :func:`load_scenario` are resolved against the repository's ``scenarios/`` folder
-(or ``$FOBIPED_SCENARIOS``). Validation raises ScenarioError naming the key: unknown keys (with the
+Names passed to :func:`load_scenario` are resolved against the shipped ``scenarios/`` folder
+(or ``$FOBIPED_SCENARIOS``; fobiped_fmu.resources). Validation raises ScenarioError naming the key: unknown keys (with the
 valid ones), wrong types, values out of range; the blocks' own parameter checks (ParameterError)
 are run too, re-raised as ScenarioError with the section name.
 """
@@ -71,11 +71,9 @@ VARIANT_KEYS = ("name", "description", "overrides")
 
 
 def scenarios_dir() -> Path:
-    """The scenarios folder: $FOBIPED_SCENARIOS, else <repository>/scenarios next to src/."""
-    env = os.environ.get("FOBIPED_SCENARIOS")
-    if env:
-        return Path(env)
-    return Path(__file__).resolve().parents[2] / "scenarios"
+    """The scenarios folder: $FOBIPED_SCENARIOS, else the shipped scenarios (fobiped_fmu.resources)."""
+    from .resources import scenarios_dir as _scenarios_dir
+    return _scenarios_dir()
 
 
 def list_scenarios() -> list[str]:

@@ -36,11 +36,10 @@ from pathlib import Path
 from typing import Iterable
 
 from ..errors import FobipedError
+from ..resources import PACKAGE_DIR, default_fmu_dir, fmu_scripts_dir
 from .table import FMU_NAMES
 
-PACKAGE_DIR = Path(__file__).resolve().parents[1]  # src/fobiped_fmu
-REPO_DIR = PACKAGE_DIR.parents[1]
-SCRIPTS_DIR = REPO_DIR / "fmus"
+SCRIPTS_DIR = fmu_scripts_dir()  # the FMU scripts (fmus/ of a checkout, package data when installed)
 STAMP = "fobiped_build.json"
 #: capabilities every FMU declares (and the tests hold)
 FMU_OPTIONS = {
@@ -117,7 +116,7 @@ def stale_fmus(dest: Path | str | None = None, names: Iterable[str] | None = Non
 
 def _stale(names: list[str], dest: Path | str | None, scripts_dir: Path | None, source_hash) -> list[str]:
     """The ``names`` whose .fmu in ``dest`` has no stamp or one that differs from ``source_hash``."""
-    dest = Path(dest or SCRIPTS_DIR)
+    dest = Path(dest or default_fmu_dir())
     out = []
     for name in names:
         stamp = _stamp_of(dest / f"{name}.fmu")
@@ -175,7 +174,7 @@ def build_in_clean_process(package: str, build_here, name: str, dest: Path | str
     ``package`` from an FMU's bundled copy (module docstring). The fresh interpreter imports
     fobiped_fmu from the same folder as this one. Returns the .fmu path."""
     scripts_dir = Path(scripts_dir or SCRIPTS_DIR)
-    dest = Path(dest or SCRIPTS_DIR)
+    dest = Path(dest or default_fmu_dir())
     script = scripts_dir / f"{name}.py"
     if not script.is_file():
         raise BuildError(f"{name}: no FMU script {script.name} in {scripts_dir}")
@@ -227,7 +226,7 @@ def _build_with(builder, name: str, dest: Path | str, scripts_dir: Path | str, s
 def build_fmus(dest: Path | str | None = None, names: Iterable[str] | None = None, *,
                only_stale: bool = False, scripts_dir: Path | None = None,
                check: bool = True, echo=None) -> list[BuildReport]:
-    """Build (all or the named) FMUs into ``dest`` (default fmus/) and validate each.
+    """Build (all or the named) FMUs into ``dest`` (default resources.default_fmu_dir()) and validate each.
 
     only_stale: skip FMUs whose stamp matches the current sources (``fobiped build``).
     check: raise BuildError listing every FMU with a problem (after building them all).
@@ -243,7 +242,7 @@ def build_and_validate(names: list[str], dest: Path | str | None, stale, build_o
     """The loop of build_fmus (and fobiped_fmu.fmi3.build.build_me_fmus): build the ``names``
     (only the ``stale(dest, names, scripts_dir)`` ones with only_stale) with
     ``build_one(name, dest, scripts_dir)``, check every FMU with ``validate_one(path)``."""
-    dest = Path(dest or SCRIPTS_DIR)
+    dest = Path(dest or default_fmu_dir())
     todo = set(stale(dest, names, scripts_dir)) if only_stale else set(names)
     reports = []
     for name in names:

@@ -90,7 +90,8 @@ def _build_me_fmu_here(name: str, dest: Path | str, scripts_dir: Path | str) -> 
 def build_me_fmus(dest: Path | str | None = None, names: Iterable[str] | None = None, *,
                   only_stale: bool = False, scripts_dir: Path | None = None,
                   check: bool = True, echo=None) -> list[BuildReport]:
-    """Build (all or the named) Model Exchange plants into ``dest`` (default fmus/), validate each.
+    """Build (all or the named) Model Exchange plants into ``dest`` (default resources.default_fmu_dir()),
+    validate each.
 
     Same options and report as fobiped_fmu.fmi.build.build_fmus.
     """
