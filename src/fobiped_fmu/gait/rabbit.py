@@ -46,7 +46,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
-from pathlib import Path
+from importlib.resources import files
 from typing import Any
 
 import numpy as np
@@ -142,7 +142,7 @@ def load_rabbit_gait(path: str | None = None) -> RabbitGaitData:
         except OSError as exc:
             raise ParameterError(f"gait_file = {path!r} cannot be read: {exc}") from None
     else:
-        d = json.loads((Path(__file__).resolve().parent / "data" / DEFAULT_GAIT_FILE).read_text("utf-8"))
+        d = json.loads((files(__package__) / "data" / DEFAULT_GAIT_FILE).read_text("utf-8"))
     return RabbitGaitData.from_dict(d)
 
 
