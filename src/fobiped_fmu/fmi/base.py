@@ -56,6 +56,7 @@ from pythonfmu.variables import Boolean, Integer, Real, String
 from ..core import Port, to_jsonable
 from ..errors import InputError, ParameterError, StateError
 from .params import _CAST, ParamSpec, _balance_fatal, field_docs, guarded, param_spec  # noqa: F401  (also re-exported)
+from .params import DEFAULT_EXPERIMENT
 from .params import same_values as _same
 
 _KIND_CLASS = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
@@ -174,7 +175,7 @@ class CoreSlave(Fmi2Slave):
     factory: ClassVar[Any] = None
     author = "fobiped_fmu"
     license = "MIT"
-    default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=1e-3)
+    default_experiment = DefaultExperiment(**DEFAULT_EXPERIMENT)  # fobiped_fmu.fmi.params
 
     # the variable accessors the binary calls: parameter setters may raise (fixed parameter changed)
     set_real = _fast_setter("Real")

@@ -25,6 +25,13 @@ from ..core import to_jsonable
 
 _CAST = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
 
+#: the DefaultExperiment every FMU declares (FMI 2.0 CS and FMI 3.0 ME): start 0, 1 ms steps, stop
+#: 1 s. fmpy's simulate_fmu (and ``fmpy simulate``) takes the CS output interval from stepSize but
+#: doubles it until at most 1000 intervals fit in [start, stop]: stop 1 s is the longest run it
+#: steps at 1 ms by default (stop 10 s gave 16 ms steps). A host running a whole walk sets its own
+#: stop time (the scenarios use 10 s).
+DEFAULT_EXPERIMENT = {"start_time": 0.0, "stop_time": 1.0, "step_size": 1e-3}
+
 
 @dataclasses.dataclass(frozen=True)
 class ParamSpec:

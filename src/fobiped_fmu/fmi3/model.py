@@ -56,7 +56,7 @@ from pythonfmu3.default_experiment import DefaultExperiment
 
 from ..core import to_jsonable
 from ..errors import InputError, ParameterError, StateError
-from ..fmi.params import _CAST, _balance_fatal, guarded, same_values
+from ..fmi.params import _CAST, DEFAULT_EXPERIMENT, _balance_fatal, guarded, same_values
 from ..fmi.factories import PlantFactory
 
 #: |impact_indicator| (m) below which an event is taken to be on the guard (see module docstring)
@@ -106,7 +106,7 @@ class PlantModelExchange(Fmi3SlaveBase, ModelExchange):
         self.version = __version__
         doc = (type(self).__doc__ or "").strip().splitlines()
         self.description = doc[0] if doc else type(self).__name__
-        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=3.0, tolerance=1e-6)
+        self.default_experiment = DefaultExperiment(**DEFAULT_EXPERIMENT, tolerance=1e-6)
         if not self.robot:
             raise TypeError(f"{type(self).__name__}: class attribute 'robot' is not set")
         self._factory = PlantFactory(self.robot)
