@@ -212,3 +212,37 @@ def test_pid_is_the_fopid_at_alpha_one_and_rolls_back():
     assert np.array_equal(again.step(0.031, 1e-3, u)["qdot_r"], pid.step(0.031, 1e-3, u)["qdot_r"])
     with pytest.raises(ParameterError):
         Pid(Kd=-1.0)
+
+
+# ---- the ME-plant variant -------------------------------------------------------------------------
+def test_export_me_plant_variant(fmu_dir, tmp_path):
+    """plant_form = "me": the package holds the FMI 3.0 ME plant; read back (an MeSystem), our master
+    runs it and reproduces the scenario's own ME run (same components; the disturbance source is
+    zero before t = 2 s like the external input it replaces): expected bit-identical, bound 1e-12 rad."""
+    import fobiped_fmu
+    from fmpy import read_model_description
+
+    from fobiped_fmu.cosim.me import MeSystem
+    from fobiped_fmu.engines import run_isolated
+
+    out = tmp_path / "me.ssp"
+    rc = cli_main(["export-ssp", "two_link_fractional", str(out), "--fmu-dir", str(fmu_dir),
+                   "--set", "plant_form=me", "--set", "time.stop=1.5"])
+    assert rc == 0
+    assert validate_ssp(out, SCHEMAS) == []
+    root = ET.fromstring(read_ssd(out))
+    comps = {c.get("name"): c for c in root.find(q("ssd", "System")).find(q("ssd", "Elements"))}
+    assert comps["plant"].get("source") == "resources/TwoLinkWalkerME.fmu"
+    back = system_from_ssp(out, tmp_path / "unpacked")
+    assert isinstance(back, MeSystem) and back.me == ("plant",)
+    md = read_model_description(str(back.component("plant").fmu))
+    assert md.fmiVersion.startswith("3.") and md.modelExchange is not None
+    assert "substep" not in back.component("plant").parameters  # the CS plant's RK4 substep
+    record = ["plant.q[1]", "plant.q[2]", "plant.impact_count"]
+    pkg = run_isolated("fobiped-gauss-seidel", out, 1e-3, 1.5, record)
+    ref = fobiped_fmu.run("two_link_fractional", overrides={"plant_form": "me", "time.stop": 1.5},
+                          algorithm="gauss-seidel", fmu_dir=fmu_dir)
+    assert pkg.columns["plant.impact_count"][-1] >= 1  # an impact inside the window
+    for c in ("plant.q[1]", "plant.q[2]"):
+        assert len(pkg.columns[c]) == len(ref.columns[c])
+        assert np.max(np.abs(pkg.columns[c] - ref.columns[c])) <= 1e-12, c

@@ -125,10 +125,7 @@ def run(scenario, overrides: dict | None = None, algorithm: str | None = None, r
         if alg not in ALGORITHMS:
             raise ScenarioError(f"algorithm = {alg!r} is not one of {ALGORITHMS}")
         check_scenario(sc, alg)  # before any build
-        names = fmu_names(sc)
-        if sc.plant_form == "me":  # the plant is the robot's Model Exchange FMU (systems.me_plant_component)
-            from .fmi3 import me_fmu_for
-            names["plant"] = me_fmu_for(sc.robot)
+        names = fmu_names(sc)  # with plant_form = "me" the plant is the robot's Model Exchange FMU
         d = ensure_fmus(names.values(), fmu_dir)
         system = system_from_scenario(sc, d, alg)
         with Master(system, step=sc.step, t0=sc.start, algorithm=alg) as master:

@@ -31,6 +31,11 @@ given no step of its own. One worker thread because every pythonfmu FMU needs th
 anyway: measured on the two-link system, 713 us per step with it against 1018 us with libcosim's
 default thread pool (1000 steps each).
 
+The ME-plant variant (scenario ``plant_form = "me"``, ``fobiped export-ssp S OUT.ssp --set
+plant_form=me``) packs the robot's FMI 3.0 Model Exchange plant (TwoLinkWalkerME, RabbitME) as the
+``plant`` component, for hosts that integrate ME FMUs themselves; :func:`system_from_ssp` reads it
+back as an MeSystem so our master runs it. libcosim and ecos load FMI 2.0 co-simulation FMUs only.
+
 The .ssd validates against the SSP 1.0 XML schema (tests/fixtures/ssp/, the Modelica Association's
 SystemStructureDescription.xsd and the files it imports; :func:`validate_ssp`).
 """
@@ -92,7 +97,17 @@ def closed_system(scenario, fmu_dir: str | Path | None = None) -> System:
         cons.append(Connection(f"{DISTURBANCE_INSTANCE}.d[{m['j']}]", ext.target))
     comp = Component(DISTURBANCE_INSTANCE, Path(d) / f"{source}.fmu",
                      disturbance_parameters(sc.disturbances, n, t0=sc.start, grid_step=sc.step))
-    return System([*system.components, comp], cons, [])
+    return _same_kind(system, [*system.components, comp], cons)
+
+
+def _same_kind(system: System, components, connections, inputs=()) -> System:
+    """A System of the class of ``system``: an MeSystem (plant_form = "me") keeps its Model
+    Exchange components, which our master integrates (fobiped_fmu.cosim.me)."""
+    from .cosim.me import MeSystem
+
+    if isinstance(system, MeSystem):
+        return MeSystem(components, connections, inputs, me=system.me, driver_options=system.driver_options)
+    return System(list(components), list(connections), list(inputs))
 
 
 def swap_component(system: System, instance: str, fmu: str | Path,
@@ -114,7 +129,7 @@ def swap_component(system: System, instance: str, fmu: str | Path,
                 dropped.append(k)
     comps = [replace(c, fmu=Path(fmu), parameters=dict(parameters)) if c.name == instance else c
              for c in system.components]
-    new = System(comps, list(system.connections), list(system.inputs))
+    new = _same_kind(system, comps, system.connections, system.inputs)
     new.validate()
     return new, dropped
 
@@ -269,7 +284,7 @@ def export_ssp(scenario, out_path: str | Path, fmu_dir: str | Path | None = None
         unknown = sorted(set(parameters) - {c.name for c in comps})
         if unknown:
             raise SystemError_(f"parameters for unknown component(s) {unknown}")
-        system = System(comps, system.connections, [])
+        system = _same_kind(system, comps, system.connections)
     return export_system_ssp(system, out_path, name=sc.name, start=sc.start, stop=sc.stop, step=sc.step,
                              description=_one_line(sc.description))
 
@@ -364,7 +379,18 @@ def system_from_ssp(ssp_path: str | Path, unpack_dir: str | Path) -> System:
         comps.append(Component(el.get("name"), dest / el.get("source"), params))
     cons = [Connection(f"{c.get('startElement')}.{c.get('startConnector')}", f"{c.get('endElement')}.{c.get('endConnector')}")
             for c in system.find(_q("ssd", "Connections")).findall(_q("ssd", "Connection"))]
+    me = tuple(c.name for c in comps if _is_model_exchange_only(c.fmu))
+    if me:  # the ME-plant variant: our master integrates those components (fobiped_fmu.cosim.me)
+        from .cosim.me import MeSystem
+        return MeSystem(comps, cons, [], me=me)
     return System(comps, cons, [])
+
+
+def _is_model_exchange_only(fmu: Path) -> bool:
+    from fmpy import read_model_description
+
+    md = read_model_description(str(fmu))
+    return md.coSimulation is None and md.modelExchange is not None
 
 
 __all__ = ["export_ssp", "system_from_ssp", "export_system_ssp", "closed_system", "swap_component", "validate_ssp", "read_ssd",

@@ -88,10 +88,14 @@ def robot_layout(robot: str) -> RobotLayout:
 
 
 def fmu_names(scenario: Scenario) -> dict[str, str]:
-    """Instance -> FMU model identifier for a closed-loop scenario."""
+    """Instance -> FMU model identifier for a closed-loop scenario (the plant: the robot's Model
+    Exchange FMU when ``plant_form = "me"``)."""
     sc = scenario
     names = {"plant": fmu_for("plant", sc.robot), "gait": fmu_for("gait", sc.robot),
              "fopid": fmu_for("fopid", sc.robot), "fsmc": fmu_for("fsmc", sc.robot)}
+    if sc.plant_form == "me":
+        from .fmi3 import me_fmu_for
+        names["plant"] = me_fmu_for(sc.robot)
     if sc.estimator != "none":
         names["estimator"] = fmu_for(ESTIMATOR_BLOCKS[sc.estimator], sc.robot)
     return names
