@@ -26,6 +26,7 @@ from fmpy.logging import addLoggerProxy
 
 from fobiped_fmu.core import to_jsonable
 from fobiped_fmu.fmi.build import FMU_OPTIONS, build_fmu, stale_fmus, validate
+from fobiped_fmu.fmi.params import encode_parameter
 from fobiped_fmu.fmi.table import FMU_NAMES, FMUS, fmu_for
 
 REPO = Path(__file__).resolve().parents[1]
@@ -73,7 +74,7 @@ def make_core(name: str, **params):
 CHANGED = {
     "TwoLinkWalker": {"kappa": 0.1, "a": 0.6}, "Rabbit": {"kappa": -0.1},
     "TwoLinkGait": {"step_time": 0.8}, "RabbitGait": {"s_margin": 0.2},
-    "Fopid2": {"alpha": 0.6, "Kp": 30.0}, "Fopid4": {"alpha": 0.6, "memory_policy": "reset"},
+    "Fopid2": {"alpha": 0.6, "Kp": 30.0}, "Fopid4": {"alpha": 0.6, "memory_policy": "keep"},  # Integer code 0
     "FsmcTwoLink": {"sigma": 0.8, "use_estimate": False}, "FsmcRabbit": {"Ks3": 12.0},
     "FractionalEstimator2": {"rho": 0.2}, "FractionalEstimator4": {"rho": 0.2},
     "AdaptiveEstimatorTwoLink": {"Ke1": 10.0}, "AdaptiveEstimatorRabbit": {"Ke2": 5.0},
@@ -164,7 +165,7 @@ class Host:
         self.fmu.setupExperiment(startTime=t0)
         self.fmu.enterInitializationMode()
         for k, v in (params or {}).items():
-            self.set_param(k, v)
+            self.set_param(k, encode_parameter(k, v))  # method, memory_policy: Integer codes
         self.fmu.exitInitializationMode()
 
     def set_inputs(self, ports, values: dict):
@@ -366,7 +367,7 @@ def test_nonfinite_input_is_rejected_and_recoverable(fmu_dir, unzipped):
     ("FractionalEstimator2", "rho", 0.0, "rho = 0.0"),
     ("AdaptiveEstimatorRabbit", "Ke1", -1.0, "Ke1"),
     ("TwoLinkWalker", "a", -0.5, "a = -0.5"),
-    ("Fopid2", "method", "bogus", "method = 'bogus'"),
+    ("Fopid2", "method", 7, "method = 7 is not a valid code (0 = soe, 1 = full)"),  # an Integer code
 ])
 def test_invalid_parameter_fails_initialisation_and_host_survives(fmu_dir, unzipped, name, param, value, text):
     host = Host(fmu_dir / f"{name}.fmu", "bad", unzipped[name])

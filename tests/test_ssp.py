@@ -83,7 +83,7 @@ def test_parameters_round_trip(two_link_ssp, fmu_dir, tmp_path):
         assert b.parameters == exp, a.name
     assert back.components[0].parameters["kappa"] == 0.1
     assert back.components[0].parameters["q0[1]"] == 0.21816615649929116
-    assert back.components[2].parameters["method"] == "soe"
+    assert back.components[2].parameters["method"] == 0  # "soe" as its Integer code (fmi.params.ENUMERATIONS)
     assert back.components[5].parameters["amplitude[2,1]"] == 25.0
     assert back.components[5].parameters["kind[2,1]"] == 2  # sin
     assert [str(c) for c in back.connections] == [str(c) for c in system.connections]
@@ -219,7 +219,9 @@ def test_export_me_plant_variant(fmu_dir, tmp_path):
     """plant_form = "me": the package holds the FMI 3.0 ME plant; read back (an MeSystem), our master
     runs it and reproduces the scenario's own ME run (same components; the disturbance source is
     zero before t = 2 s like the external input it replaces): expected bit-identical, bound 1e-12 rad."""
-    import fobiped_fmu
+    import subprocess
+    import sys
+
     from fmpy import read_model_description
 
     from fobiped_fmu.cosim.me import MeSystem
@@ -240,9 +242,16 @@ def test_export_me_plant_variant(fmu_dir, tmp_path):
     assert "substep" not in back.component("plant").parameters  # the CS plant's RK4 substep
     record = ["plant.q[1]", "plant.q[2]", "plant.impact_count"]
     pkg = run_isolated("fobiped-gauss-seidel", out, 1e-3, 1.5, record)
-    ref = fobiped_fmu.run("two_link_fractional", overrides={"plant_form": "me", "time.stop": 1.5},
-                          algorithm="gauss-seidel", fmu_dir=fmu_dir)
+    # the scenario's own ME run, in a child process too (each run in a fresh process, like the package's)
+    code = ("import sys, numpy as np, fobiped_fmu\n"
+            "r = fobiped_fmu.run('two_link_fractional', overrides={'plant_form': 'me', 'time.stop': 1.5},\n"
+            "                    algorithm='gauss-seidel', fmu_dir=sys.argv[1])\n"
+            "np.savez(sys.argv[2], q1=r.columns['plant.q[1]'], q2=r.columns['plant.q[2]'])\n")
+    proc = subprocess.run([sys.executable, "-c", code, str(fmu_dir), str(tmp_path / "ref.npz")],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    ref = np.load(tmp_path / "ref.npz")
     assert pkg.columns["plant.impact_count"][-1] >= 1  # an impact inside the window
-    for c in ("plant.q[1]", "plant.q[2]"):
-        assert len(pkg.columns[c]) == len(ref.columns[c])
-        assert np.max(np.abs(pkg.columns[c] - ref.columns[c])) <= 1e-12, c
+    for c, k in (("plant.q[1]", "q1"), ("plant.q[2]", "q2")):
+        assert len(pkg.columns[c]) == len(ref[k])
+        assert np.max(np.abs(pkg.columns[c] - ref[k])) <= 1e-12, c

@@ -278,9 +278,11 @@ def export_ssp(scenario, out_path: str | Path, fmu_dir: str | Path | None = None
             path = ensure_fmus([str(fmu)], fmu_dir) / f"{fmu}.fmu"
         system, _ = swap_component(system, inst, path)
     if parameters:
+        from .fmi.params import encode_parameters  # method = "full" -> its Integer code
+
         comps = []
         for c in system.components:
-            comps.append(replace(c, parameters={**c.parameters, **parameters.get(c.name, {})}))
+            comps.append(replace(c, parameters={**c.parameters, **encode_parameters(parameters.get(c.name, {}))}))
         unknown = sorted(set(parameters) - {c.name for c in comps})
         if unknown:
             raise SystemError_(f"parameters for unknown component(s) {unknown}")

@@ -48,6 +48,7 @@ from pathlib import Path
 
 from .cosim.system import Component, Connection, ExternalInput, System
 from .errors import ScenarioError
+from .fmi.params import encode_parameters
 from .fmi.table import fmu_for
 from .scenario import Scenario, load_scenario
 
@@ -193,8 +194,8 @@ def system_from_scenario(scenario, fmu_dir: str | Path, algorithm: str | None = 
     fmu_dir = Path(fmu_dir)
     names = fmu_names(sc)
     params = scenario_parameters(sc)
-    components = [Component(inst, fmu_dir / f"{names[inst]}.fmu", params[inst])
-                  for inst in INSTANCES if inst in names]
+    components = [Component(inst, fmu_dir / f"{names[inst]}.fmu", encode_parameters(params[inst]))
+                  for inst in INSTANCES if inst in names]  # method, memory_policy: Integer codes
     if sc.plant_form == "me":  # hook: the FMI 3.0 Model Exchange plant, integrated by cosim.me
         components[0] = me_plant_component(sc, fmu_dir, params["plant"])
 

@@ -56,7 +56,7 @@ from pythonfmu.variables import Boolean, Integer, Real, String
 from ..core import Port, to_jsonable
 from ..errors import InputError, ParameterError, StateError
 from .params import _CAST, ParamSpec, _balance_fatal, field_docs, guarded, param_spec  # noqa: F401  (also re-exported)
-from .params import DEFAULT_EXPERIMENT
+from .params import DEFAULT_EXPERIMENT, real_accessors
 from .params import same_values as _same
 
 _KIND_CLASS = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
@@ -84,6 +84,10 @@ def _guarded(name: str):
     return guarded(Fmi2Slave, name)
 
 
+#: get_real/set_real that also serve Integer and Boolean variables (hosts reading all as Real)
+_REAL_GET, _REAL_SET = real_accessors(Fmi2Slave, "get_real", "set_real", Fmi2Status.error)
+
+
 def _fast_getter(kind: str):
     """get_real/get_integer/get_boolean/get_string: one list of the stored values.
 
@@ -91,7 +95,7 @@ def _fast_getter(kind: str):
     a request for variables of that type is one list comprehension; anything else (a value
     reference of another type or unknown) goes through Fmi2Slave's accessor, which raises as before.
     """
-    slow = _guarded(f"get_{kind.lower()}")
+    slow = _REAL_GET if kind == "Real" else _guarded(f"get_{kind.lower()}")
 
     def method(self, vrs):
         if self._vrs_of_kind[kind].issuperset(vrs):
@@ -107,7 +111,7 @@ def _fast_getter(kind: str):
 def _fast_setter(kind: str):
     """set_real/...: inputs of that type are stored directly (cast as before); parameters, outputs
     and wrong types go through the variables' setters (Fmi2Slave's accessor, guarded)."""
-    slow = _guarded(f"set_{kind.lower()}")
+    slow = _REAL_SET if kind == "Real" else _guarded(f"set_{kind.lower()}")
     cast = _CAST[kind]
 
     def method(self, vrs, values):

@@ -56,7 +56,7 @@ from pythonfmu3.default_experiment import DefaultExperiment
 
 from ..core import to_jsonable
 from ..errors import InputError, ParameterError, StateError
-from ..fmi.params import _CAST, DEFAULT_EXPERIMENT, _balance_fatal, guarded, same_values
+from ..fmi.params import _CAST, DEFAULT_EXPERIMENT, _balance_fatal, guarded, real_accessors, same_values
 from ..fmi.factories import PlantFactory
 
 #: |impact_indicator| (m) below which an event is taken to be on the guard (see module docstring)
@@ -86,11 +86,11 @@ class PlantModelExchange(Fmi3SlaveBase, ModelExchange):
 
     robot: ClassVar[str] = ""
 
-    set_float64 = guarded(Fmi3SlaveBase, "set_float64")
+    # Float64 accessors also serve Int32/Boolean scalars (hosts reading all as Real, fmi.params)
+    get_float64, set_float64 = real_accessors(Fmi3SlaveBase, "get_float64", "set_float64", Fmi3Status.error)
     set_int32 = guarded(Fmi3SlaveBase, "set_int32")
     set_boolean = guarded(Fmi3SlaveBase, "set_boolean")
     set_string = guarded(Fmi3SlaveBase, "set_string")
-    get_float64 = guarded(Fmi3SlaveBase, "get_float64")
     get_int32 = guarded(Fmi3SlaveBase, "get_int32")
     get_boolean = guarded(Fmi3SlaveBase, "get_boolean")
     get_string = guarded(Fmi3SlaveBase, "get_string")
