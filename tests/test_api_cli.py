@@ -20,6 +20,7 @@ import pytest
 
 from fobiped_fmu import cli
 from fobiped_fmu.fmi.table import FMU_NAMES
+from fobiped_fmu.fmi3 import ME_FMU_NAMES
 from fobiped_fmu.scenario import list_scenarios
 
 SUMMARY_KEYS = {"rmse", "impacts", "fallen", "estimator_error_rms", "steps", "wall_time_s", "algorithm",
@@ -141,7 +142,7 @@ def test_list_and_validate(fmu_dir, tmp_path, capsys):
     out = capsys.readouterr().out.splitlines()
     assert [line.split()[0] for line in out] == list_scenarios()
     assert cli.main(["validate", "--dir", str(fmu_dir)]) == 0
-    n = len(FMU_NAMES)
+    n = len(FMU_NAMES) + len(ME_FMU_NAMES)  # validate covers the Model Exchange plants too
     assert f"{n} of {n} FMUs valid" in capsys.readouterr().out
     assert cli.main(["validate", "--dir", str(tmp_path)]) == 1
     assert "TwoLinkWalker" in capsys.readouterr().out
@@ -173,3 +174,36 @@ def test_run_model_exchange_plant_from_an_empty_fmu_dir(fmu_dir, tmp_path):
     assert np.array_equal(me.time, cs.time)
     dq = max(float(np.max(np.abs(me.columns[f"plant.q[{i}]"] - cs.columns[f"plant.q[{i}]"]))) for i in (1, 2))
     assert dq < 1e-6, dq
+
+
+def test_run_writes_the_animated_walk(two_link_runs):
+    """walk.gif: one frame per 1/20 s of simulated time (1.5 s -> 31 frames, 50 ms each), small."""
+    from PIL import Image
+
+    from fobiped_fmu.plots import WALK_FPS
+
+    d, stdout = two_link_runs["cosim"]
+    gif = d / "walk.gif"
+    assert gif.read_bytes()[:6] == b"GIF89a"
+    with Image.open(gif) as im:
+        assert im.n_frames == int(1.5 * WALK_FPS) + 1
+        assert im.info["duration"] == 1000 // WALK_FPS
+        first = np.asarray(im.convert("RGB"))
+        im.seek(im.n_frames - 1)
+        last = np.asarray(im.convert("RGB"))
+    assert (first != last).any()  # the figure moves
+    # <= 2 MB for 10 s (issue 17): scaled to 1.5 s, with margin for the frame overhead
+    assert gif.stat().st_size < 2e6 * 1.5 / 10, gif.stat().st_size
+    assert "walk.gif" in json.loads((d / "summary.json").read_text())["files"] and "walk:" in stdout
+
+
+def test_no_animation(tmp_path):
+    d = tmp_path / "noanim"
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert cli.main(["run", "two_link_fractional", "--reference", "--stop", "0.2", "--no-progress",
+                         "--no-animation", "--out", str(d)]) == 0
+    assert (d / "strobe.png").is_file() and not (d / "walk.gif").exists()
+    import fobiped_fmu
+    res = fobiped_fmu.run("two_link_fractional", reference=True, overrides={"time.stop": 0.2},
+                          out_dir=tmp_path / "api", animation=False)
+    assert "walk.gif" not in res.summary["files"] and not (tmp_path / "api" / "walk.gif").exists()

@@ -21,7 +21,8 @@ fmu_dir=None, variant=None) -> Result``:
   master, ``event_times`` (event-sync) / ``stopped_on``.
 * with ``out_dir``: results.csv (``time``, then ``<instance>.<variable>``: the reference loop
   writes the same names for the same quantities, in the same order), summary.json and the PNG
-  plots of :func:`fobiped_fmu.plots.plot_all` (file names in ``summary["files"]``).
+  plots of :func:`fobiped_fmu.plots.plot_all` and the animated walk ``walk.gif`` (unless
+  ``animation=False``; file names in ``summary["files"]``).
 """
 
 from __future__ import annotations
@@ -103,7 +104,7 @@ def ensure_fmus(names, fmu_dir: str | Path | None = None, force: bool = False, e
 
 def run(scenario, overrides: dict | None = None, algorithm: str | None = None, reference: bool = False,
         out_dir: str | Path | None = None, progress: bool = False, fmu_dir: str | Path | None = None,
-        variant: str | None = None) -> Result:
+        variant: str | None = None, animation: bool = True) -> Result:
     """Run a closed-loop scenario; see the module docstring."""
     from .metrics import summarize
 
@@ -140,7 +141,7 @@ def run(scenario, overrides: dict | None = None, algorithm: str | None = None, r
                     "step": sc.step, "stop": sc.stop})
     res.summary = summary
     if out_dir is not None:
-        write_outputs(res, sc, out_dir)
+        write_outputs(res, sc, out_dir, animation=animation)
     return res
 
 
@@ -165,8 +166,8 @@ def _jsonable(x: Any) -> Any:
     return str(x)
 
 
-def write_outputs(res: Result, sc: Scenario, out_dir: str | Path) -> dict[str, Path]:
-    """results.csv, summary.json and the PNG plots into out_dir; returns {kind: path}."""
+def write_outputs(res: Result, sc: Scenario, out_dir: str | Path, animation: bool = True) -> dict[str, Path]:
+    """results.csv, summary.json, the PNG plots and (animation) walk.gif into out_dir; returns {kind: path}."""
     from . import plots
     from .robots import get_robot
 
@@ -176,7 +177,7 @@ def write_outputs(res: Result, sc: Scenario, out_dir: str | Path) -> dict[str, P
     model = get_robot(sc.robot, **sc.robot_params())
     pngs = plots.plot_all(res, out, controlled=[int(c) for c in model.controlled], selection=model.S,
                           windows=sc.disturbance_windows(), impacts=res.summary.get("impacts", ()),
-                          robot=model, title=sc.name)
+                          robot=model, title=sc.name, animation=animation)
     res.summary["files"] = ["results.csv", "summary.json"] + [p.name for p in pngs]
     path = out / "summary.json"
     with path.open("w") as fh:

@@ -3,7 +3,7 @@
     fobiped build [--dest DIR] [--force]          build the FMUs (co-simulation and Model Exchange)
                                                   that are missing or stale
     fobiped run SCENARIO [--out DIR] [--algorithm jacobi|gauss-seidel|event-sync] [--reference]
-                [--variant NAME] [--set KEY=VALUE ...] [--stop T] [--no-progress]
+                [--variant NAME] [--set KEY=VALUE ...] [--stop T] [--no-progress] [--no-animation]
     fobiped validate [--dir DIR]                  fmpy validation of every FMU (exit 1 on a problem)
     fobiped list                                  scenarios with a one-line description
     fobiped report [--out FILE] [--quick] [--reference]   Markdown comparison with the paper
@@ -100,7 +100,7 @@ def cmd_run(args) -> int:
     sc = resolve_scenario(args.scenario, overrides, args.variant)
     out = Path(args.out) if args.out else Path("results") / sc.name.replace(":", "_")
     res = run(sc, algorithm=args.algorithm, reference=args.reference, out_dir=out,
-              progress=not args.no_progress, fmu_dir=args.fmu_dir)
+              progress=not args.no_progress, fmu_dir=args.fmu_dir, animation=not args.no_animation)
     s = res.summary
     print(f"scenario {sc.name} ({sc.robot}, estimator {sc.estimator}), {s['algorithm']}, "
           f"{s['steps']} steps of {sc.step:g} s in {s['wall_time_s']:.2f} s")
@@ -108,6 +108,8 @@ def cmd_run(args) -> int:
     print(f"summary: {out / 'summary.json'}")
     pngs = [f for f in s.get("files", []) if f.endswith(".png")]
     print(f"plots:   {out}/ ({', '.join(pngs)})")
+    if "walk.gif" in s.get("files", []):
+        print(f"walk:    {out / 'walk.gif'} ({(out / 'walk.gif').stat().st_size / 1e6:.2f} MB)")
     print(f"RMSE [rad] over {s['window']}: {_chan(s['rmse'])}")
     print(f"estimator error RMS [N m]: {_chan(s.get('estimator_error_rms'))}")
     print(f"peak |tau| [N m]: {_chan(s.get('peak_tau'))}")
@@ -228,6 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a scenario value, e.g. plant.kappa=-0.1 (repeatable)")
     p.add_argument("--stop", type=float, help="stop time (s), same as --set time.stop=T")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-animation", action="store_true", help="no walk.gif (the animated walk)")
     p.add_argument("--fmu-dir", help=FMU_DIR_HELP)
     p.set_defaults(func=cmd_run)
 

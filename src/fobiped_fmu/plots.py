@@ -5,12 +5,13 @@ Every function takes a result-like object with ``time`` (ndarray) and ``columns`
 Missing columns are skipped, so the same code serves the reference loop and every co-simulation.
 
 Figures: joint angles desired vs measured, phase portraits q-qdot, position errors, torques,
-lumped disturbance S*d vs its estimate d_hat (disturbance windows shaded), sliding variables, and a
-stick-figure strobe of the walk.
+lumped disturbance S*d vs its estimate d_hat (disturbance windows shaded), sliding variables, a
+stick-figure strobe of the walk, and the walk animated (walk.gif, :func:`animate_walk`).
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Iterable, Sequence
 
@@ -58,7 +59,7 @@ def _grid_of(plt, k: int, title: str, ylabel: str):
 
 def plot_all(result, out_dir: str | Path, *, controlled: Sequence[int], selection=None,
              windows: Sequence[tuple[float, float]] = (), impacts: Sequence[float] = (),
-             robot=None, title: str = "") -> list[Path]:
+             robot=None, title: str = "", animation: bool = True) -> list[Path]:
     """Write every figure for ``result`` into ``out_dir``; return the written paths.
 
     controlled: 0-based indices of the plant coordinates that the controllers track (their order
@@ -67,6 +68,7 @@ def plot_all(result, out_dir: str | Path, *, controlled: Sequence[int], selectio
       for the lumped disturbance S*(d_ext + d_model); default: rows of the identity at ``controlled``.
     windows: disturbance windows (t_start, t_end) to shade.
     robot: a RobotModel with ``points(q)``, for the stick-figure strobe (skipped when None).
+    animation: also write the animated walk ``walk.gif`` (:func:`animate_walk`; needs ``robot``).
     """
     plt = _plt()
     out = Path(out_dir)
@@ -169,7 +171,85 @@ def plot_all(result, out_dir: str | Path, *, controlled: Sequence[int], selectio
         path = plot_strobe(result, out / "strobe.png", robot=robot, title=pre + "stick-figure strobe")
         if path is not None:
             written.append(path)
+        if animation:
+            path = animate_walk(result, out / "walk.gif", robot=robot, windows=windows, title=title)
+            if path is not None:
+                written.append(path)
     return written
+
+
+#: walk.gif: frames per second of the GIF (one frame per 1/FPS s of simulated time: real time)
+WALK_FPS = 20
+#: walk.gif: at most this many frames (a longer run is shown faster, with the same frame count)
+WALK_MAX_FRAMES = 300
+
+
+def animate_walk(result, path: str | Path, *, robot, windows: Sequence[tuple[float, float]] = (),
+                 title: str = "", fps: int = WALK_FPS, max_frames: int = WALK_MAX_FRAMES) -> Path | None:
+    """Animated stick figure of the walk over the ground (``walk.gif``, matplotlib's PillowWriter).
+
+    One frame per 1/fps s of simulated time (decimated from the recorded steps; at most
+    ``max_frames``, else spread evenly), real-time playback. The camera follows the hip; the ground
+    is the slope line through the stance foot; the time stamp is in the corner, and while a
+    disturbance window is active the frame says so in red, with a time bar at the bottom marking
+    every window. Needs ``plant.q[i]`` and ``plant.foot_x`` (None otherwise). Small by design:
+    a 10 s run is about 1 MB (README).
+    """
+    plt = _plt()
+    from matplotlib.animation import PillowWriter
+
+    c = result.columns
+    t = np.asarray(result.time, dtype=float)
+    q = _vector(c, "plant.q")
+    if not q or "plant.foot_x" not in c or len(t) < 2:
+        return None
+    q = np.array(q)
+    foot_x = np.asarray(c["plant.foot_x"], dtype=float)
+    foot_y = np.asarray(c.get("plant.foot_y", np.zeros_like(foot_x)), dtype=float)
+    n_frames = int(min(max_frames, max(2, math.floor((t[-1] - t[0]) * fps) + 1)))
+    picks = np.unique(np.clip(np.searchsorted(t, np.linspace(t[0], t[-1], n_frames)), 0, len(t) - 1))
+    pts = [np.asarray(robot.points(q[:, i]), dtype=float) + (foot_x[i], foot_y[i]) for i in picks]
+    size = max(float(np.ptp(np.concatenate(pts)[:, 1])), 0.5)
+    tan = math.tan(float(getattr(robot, "slope", 0.0)))
+
+    fig = plt.figure(figsize=(4.8, 3.0))
+    ax = fig.add_axes((0.02, 0.2, 0.96, 0.72))
+    bar = fig.add_axes((0.06, 0.05, 0.88, 0.07))
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    for a, b in windows:
+        bar.axvspan(a, b, color="tab:red", alpha=0.35, lw=0)
+    bar.set_xlim(t[0], t[-1])
+    bar.set_yticks([])
+    bar.tick_params(labelsize=6, length=2, pad=1)
+    marker = bar.axvline(t[0], color="k", lw=1.5)
+    ground, = ax.plot([], [], color="0.35", lw=1.5)
+    body, = ax.plot([], [], "-o", color="tab:blue", lw=2.0, ms=3)
+    stamp = ax.text(0.02, 0.95, "", transform=ax.transAxes, va="top", fontsize=8)
+    alert = ax.text(0.98, 0.95, "", transform=ax.transAxes, va="top", ha="right", fontsize=8, color="tab:red")
+    ax.set_title(title or "walk", fontsize=8)
+    half = 0.9 * size + 0.3
+    path = Path(path)
+    writer = PillowWriter(fps=fps)
+    with writer.saving(fig, str(path), dpi=80):
+        for k, idx in enumerate(picks):
+            p = pts[k]
+            cx = float(np.mean(p[:, 0]))
+            x0, x1 = cx - half, cx + half
+            gx = np.array([x0, x1])
+            ground.set_data(gx, foot_y[idx] - (gx - foot_x[idx]) * tan)
+            body.set_data(p[:, 0], p[:, 1])
+            ax.set_xlim(x0, x1)
+            base = foot_y[idx] - (cx - foot_x[idx]) * tan
+            ax.set_ylim(base - 0.15 * size, base + 1.25 * size)
+            ti = float(t[idx])
+            stamp.set_text(f"t = {ti:5.2f} s")
+            alert.set_text("disturbance" if any(a <= ti < b for a, b in windows) else "")
+            marker.set_xdata([ti, ti])
+            writer.grab_frame()
+    plt.close(fig)
+    return path
 
 
 def plot_strobe(result, path: str | Path, *, robot, every: float = 0.1, title: str = "") -> Path | None:
