@@ -7,6 +7,8 @@
     fobiped validate [--dir DIR]                  fmpy validation of every FMU (exit 1 on a problem)
     fobiped list                                  scenarios with a one-line description
     fobiped report [--out FILE] [--quick] [--reference]   Markdown comparison with the paper
+    fobiped export-controller SCENARIO OUT.fmu [--set K=V] [--variant NAME]
+                                                  gait + FOPID + FSMC + estimator as one FMU (fobiped_fmu.controller)
     fobiped demo                                  fractional relaxation demo (fobiped_fmu.demo)
     fobiped export-ssp SCENARIO OUT.ssp [--fmu-dir DIR] [--set K=V] [--swap fopid=Pid2] [--param fopid.Kd=0.2]
                                                   SSP 1.0 package of the closed system (fobiped_fmu.ssp)
@@ -200,6 +202,13 @@ def cmd_export_ssp(args) -> int:
     return 0
 
 
+def cmd_export_controller(args) -> int:
+    from .controller import export_controller
+
+    export_controller(args.scenario, args.out, overrides=parse_set(args.set), variant=args.variant, echo=print)
+    return 0
+
+
 def cmd_demo(args) -> int:
     from . import demo
 
@@ -258,6 +267,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--param", action="append", default=[], metavar="INSTANCE.NAME=VALUE",
                    help="set a component parameter, e.g. fopid.Kd=0.2 (repeatable)")
     p.set_defaults(func=cmd_export_ssp)
+
+    p = sub.add_parser("export-controller", help="the scenario's controller (gait, FOPID, FSMC, estimator) "
+                       "as one FMI 2.0 co-simulation FMU")
+    p.add_argument("scenario", help="scenario name, NAME:VARIANT, or a .toml path")
+    p.add_argument("out", help="the .fmu file to write (its stem is the model identifier when valid)")
+    p.add_argument("--variant", help="one of the scenario's [[variants]]")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scenario override (repeatable)")
+    p.set_defaults(func=cmd_export_controller)
 
     p = sub.add_parser("demo", help="fractional relaxation demo (writes results/demo/relaxation.png)")
     p.set_defaults(func=cmd_demo)
