@@ -1,7 +1,7 @@
 """The exported controller FMU (fobiped export-controller): gait + FOPID + FSMC + estimator as one
 FMI 2.0 CS FMU, next to the plant FMU in a plain fmpy loop, reproduces our Gauss-Seidel run.
 
-The loop (each run in its own child process): at t_k read the plant's outputs, set them on the
+The loop (each run in its own child process; the plant FMI 2.0 CS, or the FMI 3.0 ME plant): at t_k read the plant's outputs, set them on the
 controller, step the controller (its tau_k is for [t_k, t_k + h)), set tau_k and d_ext(t_k) on the
 plant, step the plant. That is the Gauss-Seidel order of docs/architecture.md, so the expected
 difference is zero; the bound is 1e-9 rad over 1.5 s (one impact at t = 1.0 s).
@@ -33,8 +33,8 @@ from fmpy.fmi2 import FMU2Slave
 from fobiped_fmu.scenario import load_scenario
 from fobiped_fmu.systems import system_from_scenario
 
-ctrl_path, fmu_dir, scenario, stop, out = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4]), sys.argv[5]
-sc = load_scenario(scenario, {"time.stop": stop})
+ctrl_path, fmu_dir, scenario, stop, out, form = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4]), sys.argv[5], sys.argv[6]
+sc = load_scenario(scenario, {"time.stop": stop, "plant_form": form})
 system = system_from_scenario(sc, fmu_dir)           # only for the plant's parameter values
 plant_params, problems = system.expanded_parameters(system.component("plant"), system.info("plant"))
 assert not problems, problems
@@ -53,7 +53,19 @@ def put(f, vr, name, x):
     {"Real": f.setReal, "Integer": f.setInteger, "Boolean": f.setBoolean}[typ]([r], [{"Real": float, "Integer": int, "Boolean": bool}[typ](x)])
 
 
-plant, pvr, pdir = open_fmu(str(system.component("plant").fmu), "plant")
+if form == "me":  # fmpy's FMU3Model integrated by cosim.me.MeDriver (solve_ivp, events), FMU2Slave-like
+    from fobiped_fmu.cosim.me import MeDriver
+    path = str(system.component("plant").fmu)
+    md = read_model_description(path)
+    pdir = extract(path)
+    plant = MeDriver(guid=md.guid, unzipDirectory=pdir, modelIdentifier=md.modelExchange.modelIdentifier, instanceName="plant")
+    plant.instantiate()
+    pvr = {v.name: (v.valueReference, {"Float64": "Real", "Int32": "Integer"}.get(v.type, v.type)) for v in md.modelVariables}
+    plant.getInteger = lambda vrs: plant._fmu.getInt32(vrs)
+    plant.doStep = lambda currentCommunicationPoint, communicationStepSize: plant.integrate(
+        currentCommunicationPoint, currentCommunicationPoint + communicationStepSize)
+else:
+    plant, pvr, pdir = open_fmu(str(system.component("plant").fmu), "plant")
 ctrl, cvr, cdir = open_fmu(ctrl_path, "controller")
 for f in (plant, ctrl):
     f.setupExperiment(startTime=sc.start)
@@ -92,7 +104,8 @@ np.savez(out, q=np.array(rows), impacts=impacts)
 
 OURS = r"""
 import sys, numpy as np, fobiped_fmu
-r = fobiped_fmu.run(sys.argv[1], overrides={"time.stop": float(sys.argv[2])}, algorithm="gauss-seidel", fmu_dir=sys.argv[3])
+r = fobiped_fmu.run(sys.argv[1], overrides={"time.stop": float(sys.argv[2]), "plant_form": sys.argv[5]},
+                    algorithm="gauss-seidel", fmu_dir=sys.argv[3])
 np.savez(sys.argv[4], q=np.column_stack([r.columns["plant.q[1]"], r.columns["plant.q[2]"]]))
 """
 
@@ -123,9 +136,12 @@ def test_controller_fmu_ports(controller_fmu):
     assert deps["tau[1]"] == inputs  # sampled with direct feedthrough (Gauss-Seidel orders it first)
 
 
-def test_controller_plus_plant_in_fmpy_reproduce_gauss_seidel(controller_fmu, fmu_dir, tmp_path):
-    _child(LOOP, controller_fmu, fmu_dir, "two_link_fractional", STOP, tmp_path / "loop.npz")
-    _child(OURS, "two_link_fractional", STOP, fmu_dir, tmp_path / "ours.npz")
+@pytest.mark.parametrize("form", ["cs", "me"])
+def test_controller_plus_plant_in_fmpy_reproduce_gauss_seidel(controller_fmu, fmu_dir, tmp_path, form):
+    """cs: TwoLinkWalker.fmu (FMI 2.0 CS); me: TwoLinkWalkerME.fmu (FMI 3.0 ME) integrated by
+    cosim.me.MeDriver in the loop; each against our master's Gauss-Seidel run of the same plant."""
+    _child(LOOP, controller_fmu, fmu_dir, "two_link_fractional", STOP, tmp_path / "loop.npz", form)
+    _child(OURS, "two_link_fractional", STOP, fmu_dir, tmp_path / "ours.npz", form)
     loop, ours = np.load(tmp_path / "loop.npz"), np.load(tmp_path / "ours.npz")
     assert int(loop["impacts"]) == 1  # the impact at t = 1.0 s is inside the window
     assert loop["q"].shape == ours["q"].shape == (int(round(STOP / 1e-3)) + 1, 2)
