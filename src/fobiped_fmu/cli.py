@@ -225,7 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("build", help="build the FMUs that are missing or stale")
-    p.add_argument("--dest", help="destination folder (" + FMU_DIR_HELP[len("FMU folder ("):])
+    p.add_argument("--dest", help="destination folder" + FMU_DIR_HELP[len("FMU folder"):])
     p.add_argument("--force", action="store_true", help="rebuild every FMU")
     p.set_defaults(func=cmd_build)
 

@@ -9,7 +9,8 @@ else comes from the core itself (docs/architecture.md, "The Core protocol"):
   Integer/Boolean ones discrete; every output has ``initial="exact"`` (its value after
   initialisation is ``core.outputs``) and Integer/Boolean outputs are ``variability="discrete"``.
 * **parameters** from the fields of the core's parameter dataclass(es): floats -> Real, ints ->
-  Integer, bools -> Boolean, strings (``method``, ``memory_policy``, ...) -> String; a vector field
+  Integer, bools -> Boolean, the enumerated strings ``method``, ``memory_policy`` -> Integer codes
+  (fmi.params.ENUMERATIONS), other strings (a file path) -> String; a vector field
   ``q0`` of length n -> ``q0[1]`` .. ``q0[n]``; an (r, c) matrix -> ``K[i,j]``. Units and
   descriptions come from the field metadata (``unit``, ``description``) or the factory's table.
   Parameters are ``variability="fixed"`` (set before ``exit_initialization_mode``) unless the
