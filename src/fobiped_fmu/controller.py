@@ -49,14 +49,18 @@ class ControllerStack:
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         if sc.experiment != "closed_loop":
             raise ScenarioError(f"scenario {sc.name!r} is a {sc.experiment!r} experiment, not a closed loop")
+        if int(sc.cosim.get("latency", 0) or 0):
+            raise ScenarioError(f"export-controller: scenario {sc.name!r} has cosim.latency = "
+                                f"{sc.cosim['latency']!r}; the actuator delay sits between controller and plant "
+                                "and is not part of the exported controller (use --set cosim.latency=0)")
         self.scenario = sc
-        blocks = build_blocks(sc)
+        blocks = build_blocks(sc, "gauss-seidel")  # the FSMC's horizon of a Gauss-Seidel host
+        self._all = blocks
         self.gait, self.fopid, self.fsmc, self.estimator = (blocks[k] for k in ("gait", "fopid", "fsmc", "estimator"))
         model = blocks["plant"].model
         self.n, self.m = model.n, model.m
         self._ctrl = np.asarray(model.controlled, dtype=int)
         self._gait_inputs = tuple(p.name for p in self.gait.input_ports())
-        self._adaptive = type(self.estimator).__name__ == "AdaptiveEstimator"
         wants = set(GAIT_INPUTS[sc.robot]) | set(self._gait_inputs)
         n, m = self.n, self.m
         ports = [Port("q", n, "Real", "rad", "plant generalised coordinates q(t_k)"),
@@ -96,19 +100,18 @@ class ControllerStack:
         return [b for b in (self.gait, self.fopid, self.fsmc, self.estimator) if b is not None]
 
     def step(self, t: float, h: float, inputs: dict) -> dict:
-        q, p, ic = inputs["q"], inputs["p"], inputs["impact_count"]
-        avail = {"impact_count": ic, "last_impact_time": inputs.get("last_impact_time"), "q": q,
-                 "qdot": inputs.get("qdot")}
-        g = self.gait.step(t, h, {name: avail[name] for name in self._gait_inputs})
-        f = self.fopid.step(t, h, {"q": q[self._ctrl], "q_d": g["q_d"], "qdot_d": g["qdot_d"], "impact_count": ic})
-        d_hat = self.estimator.outputs["d_hat"] if self.estimator is not None else np.zeros(self.m)
-        d_hat = np.array(d_hat, dtype=float)  # the value used now (the estimator steps below)
-        c = self.fsmc.step(t, h, {"q": q, "p": p, "qdot_r": f["qdot_r"], "d_hat": d_hat, "impact_count": ic})
+        from .reference import _inputs  # the wiring of systems.py, as the reference loop uses it
+
+        y = {"q": inputs["q"], "p": inputs["p"], "qdot": inputs.get("qdot"),
+             "impact_count": inputs["impact_count"], "last_impact_time": inputs.get("last_impact_time")}
+        args = (self.scenario, self._all, self._ctrl, self._gait_inputs, y)
+        g = self.gait.step(t, h, _inputs(*args, self.gait.outputs, self.fopid.outputs, self.fsmc.outputs)["gait"])
+        f = self.fopid.step(t, h, _inputs(*args, g, self.fopid.outputs, self.fsmc.outputs)["fopid"])
+        ins = _inputs(*args, g, f, self.fsmc.outputs)
+        d_hat = np.array(ins["fsmc"]["d_hat"], dtype=float)  # the value used now (the estimator steps below)
+        c = self.fsmc.step(t, h, ins["fsmc"])
         if self.estimator is not None:
-            if self._adaptive:
-                self.estimator.step(t, h, {"q": q, "p": p, "tau": c["tau"], "s": c["s"], "impact_count": ic})
-            else:
-                self.estimator.step(t, h, {"s": c["s"], "impact_count": ic})
+            self.estimator.step(t, h, _inputs(*args, g, f, c)["estimator"])
         self.outputs = {"tau": np.array(c["tau"], dtype=float), "q_d": np.array(g["q_d"], dtype=float),
                         "qdot_r": np.array(f["qdot_r"], dtype=float), "s": np.array(c["s"], dtype=float),
                         "d_hat": d_hat, "V_s": float(c.get("V_s", 0.0))}
