@@ -26,6 +26,7 @@ STRING_PARAMETERS = {("RabbitGait", "gait_file")}
 
 def test_encoding_is_the_index_and_checked():
     assert ENUMERATIONS["method"] == ("soe", "full") and ENUMERATIONS["memory_policy"] == ("keep", "relabel", "reset")
+    assert ENUMERATIONS["target"] == ("sliding", "Sd")
     assert encode_parameters({"method": "full", "memory_policy": "reset", "alpha": 0.6}) == \
         {"method": 1, "memory_policy": 2, "alpha": 0.6}
     assert encode_parameter("method", 1) == 1  # already a code

@@ -26,6 +26,7 @@ import numpy as np
 from ..control import MEMORY_POLICIES
 from ..core import to_jsonable
 from ..errors import ParameterError
+from ..estimators.adaptive import TARGETS as ADAPTIVE_TARGETS
 from ..fractional.operators import METHODS
 
 _CAST = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
@@ -40,7 +41,8 @@ DEFAULT_EXPERIMENT = {"start_time": 0.0, "stop_time": 1.0, "step_size": 1e-3}
 #: string fields of the cores that the FMUs expose as Integer parameters (String parameters are
 #: poorly supported by FMI hosts): field -> its values; the FMI code is the index (0, 1, ...).
 #: The cores keep their strings; the mapping lives here only (ParamSpec, encode_parameters).
-ENUMERATIONS: dict[str, tuple[str, ...]] = {"method": tuple(METHODS), "memory_policy": tuple(MEMORY_POLICIES)}
+ENUMERATIONS: dict[str, tuple[str, ...]] = {"method": tuple(METHODS), "memory_policy": tuple(MEMORY_POLICIES),
+                                             "target": tuple(ADAPTIVE_TARGETS)}
 
 
 def enum_doc(values: tuple[str, ...]) -> str:
