@@ -217,8 +217,9 @@ def test_pid_is_the_fopid_at_alpha_one_and_rolls_back():
 # ---- the ME-plant variant -------------------------------------------------------------------------
 def test_export_me_plant_variant(fmu_dir, tmp_path):
     """plant_form = "me": the package holds the FMI 3.0 ME plant; read back (an MeSystem), our master
-    runs it and reproduces the scenario's own ME run (same components; the disturbance source is
-    zero before t = 2 s like the external input it replaces): expected bit-identical, bound 1e-12 rad."""
+    runs it and reproduces the scenario's own ME run under Jacobi (same components; the disturbance
+    source is zero before t = 2 s like the external input it replaces): expected bit-identical,
+    bound 1e-12 rad."""
     import subprocess
     import sys
 
@@ -241,11 +242,12 @@ def test_export_me_plant_variant(fmu_dir, tmp_path):
     assert md.fmiVersion.startswith("3.") and md.modelExchange is not None
     assert "substep" not in back.component("plant").parameters  # the CS plant's RK4 substep
     record = ["plant.q[1]", "plant.q[2]", "plant.impact_count"]
-    pkg = run_isolated("fobiped-gauss-seidel", out, 1e-3, 1.5, record)
+    # the package is written for a parallel engine (FSMC horizon 1): run both under Jacobi
+    pkg = run_isolated("fobiped-jacobi", out, 1e-3, 1.5, record)
     # the scenario's own ME run, in a child process too (each run in a fresh process, like the package's)
     code = ("import sys, numpy as np, fobiped_fmu\n"
             "r = fobiped_fmu.run('two_link_fractional', overrides={'plant_form': 'me', 'time.stop': 1.5},\n"
-            "                    algorithm='gauss-seidel', fmu_dir=sys.argv[1])\n"
+            "                    algorithm='jacobi', fmu_dir=sys.argv[1])\n"
             "np.savez(sys.argv[2], q1=r.columns['plant.q[1]'], q2=r.columns['plant.q[2]'])\n")
     proc = subprocess.run([sys.executable, "-c", code, str(fmu_dir), str(tmp_path / "ref.npz")],
                           capture_output=True, text=True, timeout=600)
