@@ -10,7 +10,8 @@ fmu_dir=None, variant=None) -> Result``:
 * scenario: a name in scenarios/, a path to a TOML file, a dict or a Scenario; ``variant`` applies
   one of its [[variants]] (also ``"name:variant"``), then ``overrides`` (dotted keys,
   ``{"plant.kappa": -0.1}``).
-* builds the FMUs it needs into ``fmu_dir`` (default: the FMU builder's default, fmus/) when they
+* builds the FMUs it needs into ``fmu_dir`` (default: resources.default_fmu_dir(): fmus/ of a checkout,
+  else a user cache folder) when they
   are missing or stale (fobiped_fmu.fmi.build, and fobiped_fmu.fmi3.build for the Model Exchange
   plant of ``plant_form = "me"``; in a subprocess: the test/host process must not import the FMU
   scripts), then runs the fmpy master with ``algorithm`` (default the scenario's
@@ -20,7 +21,8 @@ fmu_dir=None, variant=None) -> Result``:
   master, ``event_times`` (event-sync) / ``stopped_on``.
 * with ``out_dir``: results.csv (``time``, then ``<instance>.<variable>``: the reference loop
   writes the same names for the same quantities, in the same order), summary.json and the PNG
-  plots of :func:`fobiped_fmu.plots.plot_all` (file names in ``summary["files"]``). The folder is
+  plots of :func:`fobiped_fmu.plots.plot_all` and the animated walk ``walk.gif`` (unless
+  ``animation=False``; file names in ``summary["files"]``). The folder is
   checked and locked before the run and written atomically (:class:`OutputDir`): an interrupted
   or failed run leaves the previous folder as it was; a second run into a locked folder is refused.
 * Ctrl-C during the co-simulation raises :class:`fobiped_fmu.interrupts.RunInterrupted` (a
@@ -41,6 +43,7 @@ from typing import Any
 from . import interrupts
 from .cosim.result import Result
 from .errors import FobipedError, ParameterError, ScenarioError
+from .resources import default_fmu_dir  # $FOBIPED_FMU_DIR, fmus/ of a checkout, else a user cache
 from .scenario import Scenario, load_scenario, list_scenarios
 
 
@@ -48,13 +51,6 @@ class BuildFailed(FobipedError, RuntimeError):
     """The FMUs a run needs could not be built."""
 
 
-def default_fmu_dir() -> Path:
-    """$FOBIPED_FMU_DIR, else the FMU builder's default folder (fmus/ of the checkout)."""
-    env = os.environ.get("FOBIPED_FMU_DIR")
-    if env:
-        return Path(env)
-    from .fmi.build import SCRIPTS_DIR
-    return SCRIPTS_DIR
 
 
 def resolve_scenario(scenario, overrides: dict | None = None, variant: str | None = None) -> Scenario:
@@ -114,7 +110,7 @@ def ensure_fmus(names, fmu_dir: str | Path | None = None, force: bool = False, e
 
 def run(scenario, overrides: dict | None = None, algorithm: str | None = None, reference: bool = False,
         out_dir: str | Path | None = None, progress: bool = False, fmu_dir: str | Path | None = None,
-        variant: str | None = None) -> Result:
+        variant: str | None = None, animation: bool = True) -> Result:
     """Run a closed-loop scenario; see the module docstring."""
     sc = resolve_scenario(scenario, overrides, variant)
     if sc.experiment != "closed_loop":
@@ -122,13 +118,14 @@ def run(scenario, overrides: dict | None = None, algorithm: str | None = None, r
                             "run it with fobiped_fmu.reference.run_fopid_sweep")
     guard = OutputDir(out_dir) if out_dir is not None else None  # checked and locked before any work
     try:
-        return _run(sc, algorithm, reference, guard, progress, fmu_dir)
+        return _run(sc, algorithm, reference, guard, progress, fmu_dir, animation)
     finally:
         if guard is not None:
             guard.close()
 
 
-def _run(sc: Scenario, algorithm, reference: bool, guard: OutputDir | None, progress: bool, fmu_dir) -> Result:
+def _run(sc: Scenario, algorithm, reference: bool, guard: OutputDir | None, progress: bool, fmu_dir,
+         animation: bool = True) -> Result:
     from .metrics import summarize
 
     if reference:
@@ -146,10 +143,7 @@ def _run(sc: Scenario, algorithm, reference: bool, guard: OutputDir | None, prog
         if alg not in ALGORITHMS:
             raise ScenarioError(f"algorithm = {alg!r} is not one of {ALGORITHMS}")
         check_scenario(sc, alg)  # before any build
-        names = fmu_names(sc)
-        if sc.plant_form == "me":  # the plant is the robot's Model Exchange FMU (systems.me_plant_component)
-            from .fmi3 import me_fmu_for
-            names["plant"] = me_fmu_for(sc.robot)
+        names = fmu_names(sc)  # with plant_form = "me" the plant is the robot's Model Exchange FMU
         d = ensure_fmus(names.values(), fmu_dir)
         system = system_from_scenario(sc, d, alg)
         # Ctrl-C: deferred while FMU code runs, raised as interrupts.RunInterrupted between steps
@@ -165,7 +159,7 @@ def _run(sc: Scenario, algorithm, reference: bool, guard: OutputDir | None, prog
                     "step": sc.step, "stop": sc.stop})
     res.summary = summary
     if guard is not None:
-        write_outputs(res, sc, guard.target, guard)
+        write_outputs(res, sc, guard.target, guard, animation=animation)
     return res
 
 
@@ -289,19 +283,20 @@ def _jsonable(x: Any) -> Any:
     return str(x)
 
 
-def write_outputs(res: Result, sc: Scenario, out_dir: str | Path, guard: OutputDir | None = None) -> dict[str, Path]:
-    """results.csv, summary.json and the PNG plots into out_dir, atomically (:class:`OutputDir`:
+def write_outputs(res: Result, sc: Scenario, out_dir: str | Path, guard: OutputDir | None = None,
+                  animation: bool = True) -> dict[str, Path]:
+    """results.csv, summary.json, the PNG plots and (animation) walk.gif into out_dir, atomically (:class:`OutputDir`:
     written into a folder beside it, then renamed into place); returns {kind: path}."""
     if guard is None:
         with OutputDir(out_dir) as g:
-            return write_outputs(res, sc, out_dir, g)
+            return write_outputs(res, sc, out_dir, g, animation)
     staged = guard.stage()
-    files = _write_into(res, sc, staged)
+    files = _write_into(res, sc, staged, animation)
     guard.commit(staged)
     return {k: guard.target / p.relative_to(staged) for k, p in files.items()}
 
 
-def _write_into(res: Result, sc: Scenario, out: Path) -> dict[str, Path]:
+def _write_into(res: Result, sc: Scenario, out: Path, animation: bool = True) -> dict[str, Path]:
     from . import plots
     from .robots import get_robot
 
@@ -309,7 +304,7 @@ def _write_into(res: Result, sc: Scenario, out: Path) -> dict[str, Path]:
     model = get_robot(sc.robot, **sc.robot_params())
     pngs = plots.plot_all(res, out, controlled=[int(c) for c in model.controlled], selection=model.S,
                           windows=sc.disturbance_windows(), impacts=res.summary.get("impacts", ()),
-                          robot=model, title=sc.name)
+                          robot=model, title=sc.name, animation=animation)
     res.summary["files"] = ["results.csv", "summary.json"] + [p.name for p in pngs]
     path = out / "summary.json"
     with path.open("w") as fh:

@@ -1,11 +1,14 @@
 """The ``fobiped`` command line: a thin layer over :mod:`fobiped_fmu.api`.
 
-    fobiped build [--dest DIR] [--force]          build the FMUs that are missing or stale
+    fobiped build [--dest DIR] [--force]          build the FMUs (co-simulation and Model Exchange)
+                                                  that are missing or stale
     fobiped run SCENARIO [--out DIR] [--algorithm jacobi|gauss-seidel|event-sync] [--reference]
-                [--variant NAME] [--set KEY=VALUE ...] [--stop T] [--no-progress]
+                [--variant NAME] [--set KEY=VALUE ...] [--stop T] [--no-progress] [--no-animation]
     fobiped validate [--dir DIR]                  fmpy validation of every FMU (exit 1 on a problem)
     fobiped list                                  scenarios with a one-line description
     fobiped report [--out FILE] [--quick] [--reference]   Markdown comparison with the paper
+    fobiped export-controller SCENARIO OUT.fmu [--set K=V] [--variant NAME]
+                                                  gait + FOPID + FSMC + estimator as one FMU (fobiped_fmu.controller)
     fobiped demo                                  fractional relaxation demo (fobiped_fmu.demo)
     fobiped export-ssp SCENARIO OUT.ssp [--fmu-dir DIR] [--set K=V] [--swap fopid=Pid2] [--param fopid.Kd=0.2]
                                                   SSP 1.0 package of the closed system (fobiped_fmu.ssp)
@@ -29,6 +32,7 @@ from pathlib import Path
 from .errors import FobipedError, ParameterError, ScenarioError, SystemError_
 
 USER_ERRORS = (ScenarioError, ParameterError, SystemError_)
+FMU_DIR_HELP = "FMU folder (default $FOBIPED_FMU_DIR, else fmus/ of a source checkout, else the user cache)"
 
 
 class UsageError(Exception):
@@ -93,12 +97,14 @@ def _check_target(flag: str, path, folder: bool) -> Path:
 # ------------------------------------------------------------------------------------ commands
 def cmd_build(args) -> int:
     from .fmi.build import BuildError, build_fmus
+    from .fmi3.build import build_me_fmus
     from .api import default_fmu_dir
 
     dest = _check_target("--dest", args.dest, folder=True) if args.dest else default_fmu_dir()
     dest.mkdir(parents=True, exist_ok=True)
-    try:
+    try:  # the FMI 2.0 co-simulation FMUs, then the FMI 3.0 Model Exchange plants
         reports = build_fmus(dest, only_stale=not args.force, echo=print)
+        reports += build_me_fmus(dest, only_stale=not args.force, echo=print)
     except BuildError as exc:
         print(f"fobiped build: {exc}", file=sys.stderr)
         return 1
@@ -125,7 +131,7 @@ def cmd_run(args) -> int:
                             "would have no sample (lower metrics.window or raise the stop time)")
     out = Path(args.out) if args.out else Path("results") / sc.name.replace(":", "_")
     res = run(sc, algorithm=args.algorithm, reference=args.reference, out_dir=out,
-              progress=not args.no_progress, fmu_dir=args.fmu_dir)
+              progress=not args.no_progress, fmu_dir=args.fmu_dir, animation=not args.no_animation)
     s = res.summary
     print(f"scenario {sc.name} ({sc.robot}, estimator {sc.estimator}), {s['algorithm']}, "
           f"{s['steps']} steps of {sc.step:g} s in {s['wall_time_s']:.2f} s")
@@ -133,10 +139,15 @@ def cmd_run(args) -> int:
     print(f"summary: {out / 'summary.json'}")
     pngs = [f for f in s.get("files", []) if f.endswith(".png")]
     print(f"plots:   {out}/ ({', '.join(pngs)})")
+    if "walk.gif" in s.get("files", []):
+        print(f"walk:    {out / 'walk.gif'} ({(out / 'walk.gif').stat().st_size / 1e6:.2f} MB)")
     clipped = f" (clipped to the run; scenario window {s['window_requested']})" if s.get("window_requested") else ""
     print(f"RMSE [rad] over {s['window']}{clipped}: {_chan(s['rmse'])}")
-    print(f"estimator error RMS [N m]: {_chan(s.get('estimator_error_rms'))}")
+    print(f"estimator error RMS [N m] (vs P d, the disturbance in the sliding dynamics): "
+          f"{_chan(s.get('estimator_error_rms'))}")
     print(f"peak |tau| [N m]: {_chan(s.get('peak_tau'))}")
+    if s.get("chattering"):
+        print(f"chattering [N m per sample]: {_chan(s['chattering']['rms_dtau'])}")
     print(f"impacts: {s['n_impacts']}; fallen: {'yes' if s['fallen'] else 'no'}"
           + (f" (stopped at t = {s['stop_time']:g} s)" if s.get("stop_time") is not None else ""))
     bad = [k for k, v in (s.get("rmse") or {}).items() if v is None or not math.isfinite(v)]
@@ -152,24 +163,27 @@ def cmd_validate(args) -> int:
     from .api import default_fmu_dir
     from .fmi.build import stale_fmus, validate
     from .fmi.table import FMU_NAMES
+    from .fmi3 import ME_FMU_NAMES
+    from .fmi3.build import stale_me_fmus, validate_me
 
     d = Path(args.dir) if args.dir else default_fmu_dir()
     bad = 0
-    stale = set(stale_fmus(d)) if d.is_dir() else set(FMU_NAMES)
-    for name in FMU_NAMES:
+    stale = (set(stale_fmus(d)) | set(stale_me_fmus(d))) if d.is_dir() else set(FMU_NAMES + ME_FMU_NAMES)
+    names = FMU_NAMES + ME_FMU_NAMES
+    for name in names:
         path = d / f"{name}.fmu"
         if not path.is_file():
             print(f"{name:26s} MISSING ({path}); run `fobiped build`")
             bad += 1
             continue
-        problems = validate(path)
+        problems = validate_me(path) if name in ME_FMU_NAMES else validate(path)
         note = " (stale: built from other sources; `fobiped build` rebuilds it)" if name in stale else ""
         if problems:
             bad += 1
             print(f"{name:26s} PROBLEMS: " + "; ".join(problems))
         else:
             print(f"{name:26s} valid{note}")
-    print(f"{len(FMU_NAMES) - bad} of {len(FMU_NAMES)} FMUs valid in {d}")
+    print(f"{len(names) - bad} of {len(names)} FMUs valid in {d}")
     return 1 if bad else 0
 
 
@@ -240,6 +254,13 @@ def cmd_export_ssp(args) -> int:
     return 0
 
 
+def cmd_export_controller(args) -> int:
+    from .controller import export_controller
+
+    export_controller(args.scenario, args.out, overrides=parse_set(args.set), variant=args.variant, echo=print)
+    return 0
+
+
 def cmd_demo(args) -> int:
     from . import demo
 
@@ -256,7 +277,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("build", help="build the FMUs that are missing or stale")
-    p.add_argument("--dest", help="destination folder (default fmus/ or $FOBIPED_FMU_DIR)")
+    p.add_argument("--dest", help="destination folder" + FMU_DIR_HELP[len("FMU folder"):])
     p.add_argument("--force", action="store_true", help="rebuild every FMU")
     p.set_defaults(func=cmd_build)
 
@@ -270,11 +291,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a scenario value, e.g. plant.kappa=-0.1 (repeatable)")
     p.add_argument("--stop", type=float, help="stop time (s), same as --set time.stop=T")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--fmu-dir", help="FMU folder (default fmus/ or $FOBIPED_FMU_DIR)")
+    p.add_argument("--no-animation", action="store_true", help="no walk.gif (the animated walk)")
+    p.add_argument("--fmu-dir", help=FMU_DIR_HELP)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("validate", help="fmpy validation of every FMU")
-    p.add_argument("--dir", help="FMU folder (default fmus/ or $FOBIPED_FMU_DIR)")
+    p.add_argument("--dir", help=FMU_DIR_HELP)
     p.set_defaults(func=cmd_validate)
 
     p = sub.add_parser("list", help="list the scenarios")
@@ -286,19 +308,27 @@ def build_parser() -> argparse.ArgumentParser:
                    help="master algorithm for every case (default: each scenario's)")
     p.add_argument("--quick", action="store_true", help=f"short runs (stop at the report's QUICK_STOP)")
     p.add_argument("--reference", action="store_true", help="use the reference loop instead of the FMUs")
-    p.add_argument("--fmu-dir", help="FMU folder (default fmus/ or $FOBIPED_FMU_DIR)")
+    p.add_argument("--fmu-dir", help=FMU_DIR_HELP)
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("export-ssp", help="write the scenario's closed system as an SSP 1.0 package (.ssp)")
     p.add_argument("scenario", help="scenario name, NAME:VARIANT, or a .toml path")
     p.add_argument("out", help="the .ssp file to write")
-    p.add_argument("--fmu-dir", help="FMU folder (default fmus/ or $FOBIPED_FMU_DIR)")
+    p.add_argument("--fmu-dir", help=FMU_DIR_HELP)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scenario override (repeatable)")
     p.add_argument("--swap", action="append", default=[], metavar="INSTANCE=FMU",
                    help="run INSTANCE on another FMU, e.g. fopid=Pid2 (repeatable)")
     p.add_argument("--param", action="append", default=[], metavar="INSTANCE.NAME=VALUE",
                    help="set a component parameter, e.g. fopid.Kd=0.2 (repeatable)")
     p.set_defaults(func=cmd_export_ssp)
+
+    p = sub.add_parser("export-controller", help="the scenario's controller (gait, FOPID, FSMC, estimator) "
+                       "as one FMI 2.0 co-simulation FMU")
+    p.add_argument("scenario", help="scenario name, NAME:VARIANT, or a .toml path")
+    p.add_argument("out", help="the .fmu file to write (its stem is the model identifier when valid)")
+    p.add_argument("--variant", help="one of the scenario's [[variants]]")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scenario override (repeatable)")
+    p.set_defaults(func=cmd_export_controller)
 
     p = sub.add_parser("demo", help="fractional relaxation demo (writes results/demo/relaxation.png)")
     p.set_defaults(func=cmd_demo)

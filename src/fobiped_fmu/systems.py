@@ -50,6 +50,7 @@ from pathlib import Path
 
 from .cosim.system import Component, Connection, ExternalInput, System
 from .errors import ScenarioError
+from .fmi.params import encode_parameters
 from .fmi.table import fmu_for
 from .scenario import Scenario, load_scenario
 
@@ -90,10 +91,14 @@ def robot_layout(robot: str) -> RobotLayout:
 
 
 def fmu_names(scenario: Scenario) -> dict[str, str]:
-    """Instance -> FMU model identifier for a closed-loop scenario."""
+    """Instance -> FMU model identifier for a closed-loop scenario (the plant: the robot's Model
+    Exchange FMU when ``plant_form = "me"``)."""
     sc = scenario
     names = {"plant": fmu_for("plant", sc.robot), "gait": fmu_for("gait", sc.robot),
              "fopid": fmu_for("fopid", sc.robot), "fsmc": fmu_for("fsmc", sc.robot)}
+    if sc.plant_form == "me":
+        from .fmi3 import me_fmu_for
+        names["plant"] = me_fmu_for(sc.robot)
     if sc.estimator != "none":
         names["estimator"] = fmu_for(ESTIMATOR_BLOCKS[sc.estimator], sc.robot)
     if sc.cosim.get("latency", 0):
@@ -196,8 +201,8 @@ def system_from_scenario(scenario, fmu_dir: str | Path, algorithm: str | None = 
     fmu_dir = Path(fmu_dir)
     names = fmu_names(sc)
     params = scenario_parameters(sc, algorithm)
-    components = [Component(inst, fmu_dir / f"{names[inst]}.fmu", params[inst])
-                  for inst in INSTANCES if inst in names]
+    components = [Component(inst, fmu_dir / f"{names[inst]}.fmu", encode_parameters(params[inst]))
+                  for inst in INSTANCES if inst in names]  # method, memory_policy: Integer codes
     if sc.plant_form == "me":  # hook: the FMI 3.0 Model Exchange plant, integrated by cosim.me
         components[0] = me_plant_component(sc, fmu_dir, params["plant"])
 

@@ -9,7 +9,8 @@ else comes from the core itself (docs/architecture.md, "The Core protocol"):
   Integer/Boolean ones discrete; every output has ``initial="exact"`` (its value after
   initialisation is ``core.outputs``) and Integer/Boolean outputs are ``variability="discrete"``.
 * **parameters** from the fields of the core's parameter dataclass(es): floats -> Real, ints ->
-  Integer, bools -> Boolean, strings (``method``, ``memory_policy``, ...) -> String; a vector field
+  Integer, bools -> Boolean, the enumerated strings ``method``, ``memory_policy`` -> Integer codes
+  (fmi.params.ENUMERATIONS), other strings (a file path) -> String; a vector field
   ``q0`` of length n -> ``q0[1]`` .. ``q0[n]``; an (r, c) matrix -> ``K[i,j]``. Units and
   descriptions come from the field metadata (``unit``, ``description``) or the factory's table.
   Parameters are ``variability="fixed"`` (set before ``exit_initialization_mode``) unless the
@@ -60,6 +61,7 @@ from ..core import Port, to_jsonable
 from ..errors import InputError, ParameterError, StateError
 from . import compat
 from .params import _CAST, ParamSpec, _balance_fatal, field_docs, guarded, param_spec  # noqa: F401  (also re-exported)
+from .params import DEFAULT_EXPERIMENT, _real_to
 from .params import same_values as _same
 from .compat import binary_call, pin_script_globals  # noqa: F401  (FMU scripts call base.pin_script_globals)
 
@@ -88,6 +90,8 @@ def _fast_getter(kind: str):
                 v = self._v
                 return [v[i] for i in vrs]
             self._check_access(f"get{kind}", kind, vrs, setting=False)
+            v = self._v   # get_real of Integer/Boolean scalars (hosts that read every variable as Real)
+            return [float(v[i]) for i in vrs]
         except BaseException:
             _balance_fatal(self)
             raise
@@ -99,7 +103,9 @@ def _fast_getter(kind: str):
 
 def _fast_setter(kind: str):
     """set_real/...: inputs of that type are stored directly (cast as before); parameters go
-    through their setters; unknown references, other types and outputs are rejected."""
+    through their setters; unknown references, other types and outputs are rejected, except that
+    set_real also sets Integer/Boolean scalars from integral / any Reals (hosts that address every
+    variable as Real; fmi.params._real_to)."""
     cast = _CAST[kind]
 
     def method(self, vrs, values):
@@ -112,7 +118,8 @@ def _fast_setter(kind: str):
             vrs = list(vrs)
             self._check_access(f"set{kind}", kind, vrs, setting=True)
             for vr, x in zip(vrs, values):
-                self.vars[vr].setter(x)
+                var = self.vars[vr]
+                var.setter(_real_to(var, x, vr) if kind == "Real" and self._casts[vr] is not float else x)
         except BaseException:
             _balance_fatal(self)
             raise
@@ -177,7 +184,7 @@ class CoreSlave(Fmi2Slave):
     INIT_STEP: ClassVar[float] = 1e-3
     author = "fobiped_fmu"
     license = "MIT"
-    default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=1e-3)
+    default_experiment = DefaultExperiment(**DEFAULT_EXPERIMENT)  # fobiped_fmu.fmi.params
 
     # the variable accessors the binary calls: parameter setters may raise (fixed parameter changed)
     set_real = _fast_setter("Real")
@@ -296,7 +303,7 @@ class CoreSlave(Fmi2Slave):
             var = self.vars.get(vr)
             if var is None:
                 bad.append(f"unknown value reference {vr}")
-            elif vr not in self._vrs_of_kind[kind]:
+            elif vr not in self._vrs_of_kind[kind] and not (kind == "Real" and self._casts[vr] in (int, bool)):
                 bad.append(f"{var.name} (value reference {vr}) is {kind_of[self._casts[vr]]}, not {kind}")
             elif setting and var.causality == Fmi2Causality.output:
                 bad.append(f"{var.name} (value reference {vr}) is an output: it cannot be set")

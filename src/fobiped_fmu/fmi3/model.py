@@ -58,7 +58,7 @@ from ..core import to_jsonable
 from ..errors import InputError, ParameterError, StateError
 from ..fmi import compat
 from ..fmi.compat import binary_call
-from ..fmi.params import _CAST, guarded, same_values
+from ..fmi.params import _CAST, DEFAULT_EXPERIMENT, _balance_fatal, guarded, real_accessors, same_values
 from ..fmi.factories import PlantFactory
 
 #: |impact_indicator| (m) below which an event is taken to be on the guard (see module docstring)
@@ -89,11 +89,11 @@ class PlantModelExchange(Fmi3SlaveBase, ModelExchange):
 
     robot: ClassVar[str] = ""
 
-    set_float64 = guarded(Fmi3SlaveBase, "set_float64")
+    # Float64 accessors also serve Int32/Boolean scalars (hosts reading all as Real, fmi.params)
+    get_float64, set_float64 = real_accessors(Fmi3SlaveBase, "get_float64", "set_float64", Fmi3Status.error)
     set_int32 = guarded(Fmi3SlaveBase, "set_int32")
     set_boolean = guarded(Fmi3SlaveBase, "set_boolean")
     set_string = guarded(Fmi3SlaveBase, "set_string")
-    get_float64 = guarded(Fmi3SlaveBase, "get_float64")
     get_int32 = guarded(Fmi3SlaveBase, "get_int32")
     get_boolean = guarded(Fmi3SlaveBase, "get_boolean")
     get_string = guarded(Fmi3SlaveBase, "get_string")
@@ -109,7 +109,7 @@ class PlantModelExchange(Fmi3SlaveBase, ModelExchange):
         self.version = __version__
         doc = (type(self).__doc__ or "").strip().splitlines()
         self.description = doc[0] if doc else type(self).__name__
-        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=3.0, tolerance=1e-6)
+        self.default_experiment = DefaultExperiment(**DEFAULT_EXPERIMENT, tolerance=1e-6)
         if not self.robot:
             raise TypeError(f"{type(self).__name__}: class attribute 'robot' is not set")
         self._factory = PlantFactory(self.robot)
