@@ -27,6 +27,10 @@ the same files. Format (every section optional except where noted; units SI, ang
     [[disturbance]]  joint = 1 (1-based, of the n plant coordinates), kind = "cos" | "sin" | "const",
                      amplitude = 25.0 (N.m), omega = 2.0 (rad/s), t_start = 2.0, t_end = 4.0 (s)
                      # d_ext[joint] += A cos(omega t) | A sin(omega t) | A  for t_start <= t < t_end
+    disturbance_scale = 1.0                 # factor on every [[disturbance]] amplitude (>= 0)
+    disturbance_phase = 0.0                 # rad added to omega t of every cos/sin term: A cos(omega t + phi)
+                     # (applied as the two terms A cos(phi) cos(omega t) - A sin(phi) sin(omega t),
+                     # so every consumer of Scenario.disturbances sees plain cos/sin terms)
     [metrics]   window = [0.5, 10.0] (s), exclude_after_impact = 0.05 (s)
     [[variants]] name = "kappa_minus", description = "...", overrides = { "plant.kappa" = -0.1 }
     [sweep]     (experiment = "fopid_sweep") alpha = [0.25, 0.6, 0.9, 1.0], Kp, Kd, Ki, e0 = 1.0,
@@ -68,6 +72,8 @@ DERIVED_KEYS = {"fopid": ("channels", "channel_perm"), "fsmc": ("robot", "robot_
 DISTURBANCE_KEYS = ("joint", "kind", "amplitude", "omega", "t_start", "t_end")
 SWEEP_KEYS = ("alpha", "Kp", "Kd", "Ki", "e0", "method", "settle_band")
 VARIANT_KEYS = ("name", "description", "overrides")
+DISTURBANCE_ALL_KEYS = ("disturbance_scale", "disturbance_phase")  # top-level: every [[disturbance]] at once
+TOP_KEYS = TOP_KEYS + DISTURBANCE_ALL_KEYS
 
 
 def scenarios_dir() -> Path:
@@ -209,7 +215,7 @@ class Scenario:
         return d
 
     def disturbance_windows(self) -> list[tuple[float, float]]:
-        return [(d.t_start, d.t_end) for d in self.disturbances if d.amplitude != 0.0]
+        return list(dict.fromkeys((d.t_start, d.t_end) for d in self.disturbances if d.amplitude != 0.0))
 
     # --------------------------------------------------------------- overrides / variants
     def to_dict(self) -> dict:
@@ -284,6 +290,25 @@ def _check_gains(where: str, table: dict, names, m: int) -> None:
                 gain_matrix(k, table[k], m)
             except (ValueError, TypeError) as exc:
                 raise _err(where, str(exc)) from None
+
+
+def _scaled_and_phased(disturbances: list, d: dict) -> list:
+    """disturbance_scale multiplies every amplitude; disturbance_phase phi turns A cos(w t) into
+    A cos(phi) cos(w t) - A sin(phi) sin(w t) and A sin(w t) into A cos(phi) sin(w t) + A sin(phi) cos(w t)
+    (const terms unchanged). Defaults (1, 0) leave the terms exactly as written."""
+    scale = _number("disturbance_scale", d.get("disturbance_scale", 1.0), lo=0.0)
+    phase = _number("disturbance_phase", d.get("disturbance_phase", 0.0))
+    out = []
+    for dist in disturbances:
+        a = dist.amplitude * scale if scale != 1.0 else dist.amplitude
+        if phase == 0.0 or dist.kind == "const":
+            out.append(dataclasses.replace(dist, amplitude=a))
+            continue
+        other = "sin" if dist.kind == "cos" else "cos"
+        sign = -1.0 if dist.kind == "cos" else 1.0
+        out.append(dataclasses.replace(dist, amplitude=a * math.cos(phase)))
+        out.append(dataclasses.replace(dist, kind=other, amplitude=sign * a * math.sin(phase)))
+    return out
 
 
 def _from_dict(d: dict, source: str | None = None) -> Scenario:
@@ -411,6 +436,7 @@ def _from_dict(d: dict, source: str | None = None) -> Scenario:
                                             amplitude=_number(f"{where}.amplitude", dd.get("amplitude", 0.0)),
                                             omega=_number(f"{where}.omega", dd.get("omega", 0.0)),
                                             t_start=t_s, t_end=t_e))
+        disturbances = _scaled_and_phased(disturbances, d)
         if sweep:
             raise _err("sweep", "only for experiment = 'fopid_sweep'")
     else:
