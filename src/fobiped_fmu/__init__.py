@@ -4,17 +4,21 @@ See README.md for the commands and docs/architecture.md for the layers and contr
 
     import fobiped_fmu
     res = fobiped_fmu.run("two_link_fractional", out_dir="results/two_link")   # -> Result
+    table = fobiped_fmu.sweep("two_link_robustness")                          # -> SweepTable (Dask)
 """
 
 __version__ = "0.1.0"
 
-__all__ = ["run", "load_scenario", "Result", "__version__"]
+__all__ = ["run", "sweep", "load_scenario", "Result", "__version__"]
 
 
 def __getattr__(name):  # lazy: importing fobiped_fmu (e.g. inside an FMU) stays cheap
     if name == "run":
         from .api import run
         return run
+    if name == "sweep":  # the module fobiped_fmu.sweep, callable as its sweep() (no name clash)
+        import importlib
+        return importlib.import_module(".sweep", __name__)
     if name == "load_scenario":
         from .scenario import load_scenario
         return load_scenario

@@ -9,6 +9,8 @@
     fobiped demo                                  fractional relaxation demo (fobiped_fmu.demo)
     fobiped export-ssp SCENARIO OUT.ssp [--fmu-dir DIR] [--set K=V] [--swap fopid=Pid2] [--param fopid.Kd=0.2]
                                                   SSP 1.0 package of the closed system (fobiped_fmu.ssp)
+    fobiped sweep STUDY [--out DIR] [--workers N] [--scheduler ADDRESS] [--resume] [--keep-runs]
+                                                  a parameter study on Dask (fobiped_fmu.sweep, docs/sweep.md)
 
 Errors in what the user gave (a missing scenario, an unknown key, a value of the wrong type or out
 of range) end with exit status 2 and one line on stderr, no traceback. ``--set`` values are TOML
@@ -191,6 +193,24 @@ def cmd_export_ssp(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    from .sweep import sweep
+
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers {args.workers}: need at least 1")
+    table = sweep(args.study, out_dir=args.out, workers=args.workers, scheduler=args.scheduler,
+                  resume=args.resume, keep_runs=args.keep_runs, fmu_dir=args.fmu_dir,
+                  echo=lambda line: print(line, flush=True))
+    c = table.counts()
+    print("runs: " + ", ".join(f"{k} {v}" for k, v in c.items() if v))
+    print(f"table:   {table.csv}")
+    if table.summary:
+        print(f"summary: {table.summary}")
+    if table.plots:
+        print(f"plots:   {', '.join(p.name for p in table.plots)}")
+    return 0
+
+
 def cmd_demo(args) -> int:
     from . import demo
 
@@ -248,6 +268,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--param", action="append", default=[], metavar="INSTANCE.NAME=VALUE",
                    help="set a component parameter, e.g. fopid.Kd=0.2 (repeatable)")
     p.set_defaults(func=cmd_export_ssp)
+
+    p = sub.add_parser("sweep", help="run a parameter study (studies/*.toml) on Dask, write sweep.csv, plots")
+    p.add_argument("study", help="study name (studies/ or $FOBIPED_STUDIES) or a .toml path")
+    p.add_argument("--out", help="results folder (default results/sweep/<study>)")
+    p.add_argument("--workers", type=int, help="LocalCluster worker processes (default: the machine's cores)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler, e.g. tcp://host:8786")
+    p.add_argument("--resume", action="store_true", help="keep the finished rows of DIR/sweep.csv")
+    p.add_argument("--keep-runs", action="store_true", help="keep each run's results folder in DIR/runs/")
+    p.add_argument("--fmu-dir", help="FMU folder (default fmus/ or $FOBIPED_FMU_DIR)")
+    p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("demo", help="fractional relaxation demo (writes results/demo/relaxation.png)")
     p.set_defaults(func=cmd_demo)
