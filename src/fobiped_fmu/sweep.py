@@ -562,7 +562,8 @@ def read_table(path: str | Path) -> tuple[list[str], list[dict]]:
         header = next(rd, None)
         if not header:
             return [], []
-        rows = [{h: _parse(v) for h, v in zip(header, line)} for line in rd if line]
+        # a line cut short (the process stopped while writing it) is not a finished row
+        rows = [{h: _parse(v) for h, v in zip(header, line)} for line in rd if len(line) == len(header)]
     return header, rows
 
 
