@@ -902,7 +902,8 @@ def draw_plots(st: Study, table: SweepTable, out: Path) -> list[Path]:
                 ax.set_xticks(range(len(xs)), [f"{v:g}" if _numeric(v) else str(v) for v in xs], fontsize=7)
                 ax.set_yticks(range(len(ys)), [f"{v:g}" if _numeric(v) else str(v) for v in ys], fontsize=7)
                 ax.set_xlabel(_label(p["x"]))
-                ax.set_ylabel(_label(p["y"]))
+                if ax is axs[0][0]:
+                    ax.set_ylabel(_label(p["y"]))
                 ax.set_title(f"{by} = {g}" if by else _label(p["value"]), fontsize=9)
             fig.colorbar(im, ax=list(axs[0]), label=_label(p["value"]))
             fig.suptitle(title, fontsize=10)
@@ -980,6 +981,7 @@ def write_summary(st: Study, table: SweepTable, out: Path) -> Path:
               "", f"Table: `{table.csv.name if table.csv else 'sweep.csv'}`. Metrics are means over the runs "
               "that finished ok (fall rates over the runs that finished ok or fell).", ""]
     bad = [r for r in rows if r.get("status") not in ("ok", "fallen")]
+    shown: set = set()
     for p in st.plots:
         kind, by = p["kind"], p.get("by")
         if kind in ("line", "heatmap", "bar"):
@@ -997,9 +999,10 @@ def write_summary(st: Study, table: SweepTable, out: Path) -> Path:
                 lines += [f"| {p['x']} | " + " | ".join(f"{by} = {g}" if by else y for g in groups) + " |",
                           "|---" * (len(groups) + 1) + "|"]
                 lines += [f"| {_fmt(x)} | " + " | ".join(_fmt(means[g].get((x,))) for g in groups) + " |" for x in xs]
-                if all(_numeric(x) for x in xs):
+                if all(_numeric(x) for x in xs) and (p["x"], by) not in shown:
+                    shown.add((p["x"], by))
                     hu = holds_up_to(rows, p["x"], by)
-                    lines += ["", f"Every run ok up to {p['x']} =", ""]
+                    lines += ["", f"Every run ok (over all the other axes) up to {p['x']} =", ""]
                     lines += [f"- {by + ' = ' + str(g) if by else 'all'}: {_fmt(v)}" for g, v in hu.items()]
             else:
                 groups = _levels(rows, by) if by else [None]
