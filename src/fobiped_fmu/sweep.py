@@ -25,7 +25,8 @@ keep_runs=False, fmu_dir=None, echo=None, plots=True) -> SweepTable``
   values); a run whose scenario is invalid is a row with status ``invalid`` and its reason, never
   sent. The FMUs the runs need are built once on the client before anything is sent (workers on
   other machines need them built there: ``fobiped build``).
-* in a worker: the ordinary ``fobiped_fmu.run`` (or ``reference.run_fopid_sweep`` for a
+* in a worker: FMUs missing or stale there are built first under a machine-wide lock (one worker
+  process builds, the others wait and find them fresh), then the ordinary ``fobiped_fmu.run`` (or ``reference.run_fopid_sweep`` for a
   ``fopid_sweep`` scenario: one alpha per run). Status: ``ok``; ``fallen`` (the robot fell);
   ``nan`` (a non-finite value in the results); ``error`` (the run raised: the exception's type
   and message); ``invalid``; ``killed`` (the worker process died during the run).
@@ -476,6 +477,8 @@ def run_one(task: dict) -> dict:
             cells["status"], cells["error"] = ("ok", "") if finite else ("nan", "non-finite error trace")
         else:
             from .api import run
+            if not task.get("reference"):   # FMUs missing/stale on this machine: one process builds
+                _ensure_fmus_locked(_fmus_of(sc), task.get("fmu_dir"))
             res = run(sc, reference=bool(task.get("reference")), out_dir=task.get("out_dir"),
                       fmu_dir=task.get("fmu_dir"))
             s = res.summary
@@ -598,23 +601,45 @@ def _fmt_s(s: float) -> str:
     return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else (f"{s // 60}m{s % 60:02d}s" if s >= 60 else f"{s}s")
 
 
+def _fmus_of(sc) -> list[str]:
+    """The FMU names a closed-loop scenario runs on (as api.run builds them)."""
+    from .systems import fmu_names
+    nm = fmu_names(sc)
+    if sc.plant_form == "me":
+        from .fmi3 import me_fmu_for
+        nm["plant"] = me_fmu_for(sc.robot)
+    return list(nm.values())
+
+
+def _ensure_fmus_locked(names: list[str], fmu_dir, echo=None) -> None:
+    """api.ensure_fmus under an exclusive lock (a file in the temporary folder, one per FMU folder):
+    worker processes of one machine never build into the same folder at once (the first builds,
+    the others then find the FMUs fresh)."""
+    import fcntl
+    import tempfile
+
+    from .api import default_fmu_dir, ensure_fmus
+    d = Path(fmu_dir) if fmu_dir else default_fmu_dir()
+    tag = hashlib.sha256(str(d.resolve()).encode()).hexdigest()[:16]
+    with open(Path(tempfile.gettempdir()) / f"fobiped-fmu-build-{tag}.lock", "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            ensure_fmus(names, d, echo=echo)
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
 def _ensure_study_fmus(runs: list[RunSpec], reference: bool, fmu_dir, echo) -> None:
     if reference:
         return
-    from .api import ensure_fmus
-    from .systems import fmu_names
     names: list[str] = []
     for r in runs:
         sc = r.scenario
         if sc is None or sc.experiment != "closed_loop":
             continue
-        nm = fmu_names(sc)
-        if sc.plant_form == "me":
-            from .fmi3 import me_fmu_for
-            nm["plant"] = me_fmu_for(sc.robot)
-        names += [n for n in nm.values() if n not in names]
+        names += [n for n in _fmus_of(sc) if n not in names]
     if names:
-        ensure_fmus(names, fmu_dir, echo=echo)
+        _ensure_fmus_locked(names, fmu_dir, echo=echo)
 
 
 def local_cluster(workers: int | None = None, silence_logs: int | None = None):
@@ -832,7 +857,7 @@ def _mean_by(rows, keys, col):
     acc: dict = {}
     for r in rows:
         v = _value(r, col)
-        if v is None or not _numeric(v) or not math.isfinite(v):
+        if v is None or not _numeric(v) or math.isnan(v):   # inf kept: e.g. never settled
             continue
         k = tuple(r.get(c) for c in keys)
         acc.setdefault(k, []).append(float(v))
