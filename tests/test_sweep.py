@@ -101,7 +101,7 @@ def test_holds_up_to():
 
 
 # ------------------------------------------------------------------------------- LocalCluster
-def test_local_cluster_rows_failures_kill_and_resume(tmp_path, monkeypatch):
+def test_local_cluster_rows_failures_kill_and_resume(tmp_path, monkeypatch, fmu_dir):
     """4 runs on 2 worker processes: alpha 0.5 kills its worker (test hook, SIGKILL), 1.5 is an
     invalid value, 0.75 and 0.6 finish; the study goes on. Then resume of a changed study."""
     study = _study(tmp_path, "tiny", [0.5, 0.75, 1.5, 0.6])
@@ -109,7 +109,7 @@ def test_local_cluster_rows_failures_kill_and_resume(tmp_path, monkeypatch):
     monkeypatch.setenv(TEST_KILL_ENV, "fopid.alpha=0.5")   # inherited by the worker processes
     lines: list[str] = []
     t0 = time.perf_counter()
-    table = sweep(study, out_dir=out, workers=2, echo=lines.append)
+    table = sweep(study, out_dir=out, workers=2, echo=lines.append, fmu_dir=fmu_dir)
     first_s = time.perf_counter() - t0
     monkeypatch.delenv(TEST_KILL_ENV)
     assert len(table) == 4
@@ -117,12 +117,12 @@ def test_local_cluster_rows_failures_kill_and_resume(tmp_path, monkeypatch):
     assert by[0.5]["status"] == "killed" and "KilledWorker" in by[0.5]["error"]
     assert by[1.5]["status"] == "invalid" and "alpha = 1.5 is outside (0, 1]" in by[1.5]["error"]
     for a in (0.75, 0.6):
-        assert by[a]["status"] == "ok" and by[a]["error"] in (None, "")
+        assert by[a]["status"] == "ok" and by[a]["error"] in (None, ""), by[a]
         assert by[a]["worker"].startswith("tcp://127.0.0.1:")
     assert any("dashboard:" in ln for ln in lines) and any("[4/4]" in ln or "[3/4]" in ln for ln in lines)
     # a sweep row is the ordinary run: the same RMSE as fobiped_fmu.run in this process, bit for bit
     direct = fobiped_fmu.run("two_link_fractional", overrides={"time.stop": STOP, "metrics.window": [0.0, STOP],
-                                                                "fopid.alpha": 0.75})
+                                                                "fopid.alpha": 0.75}, fmu_dir=fmu_dir)
     assert by[0.75]["rmse_1"] == direct.summary["rmse"]["1"] and by[0.75]["rmse_2"] == direct.summary["rmse"]["2"]
     assert by[0.75]["n_impacts"] == direct.summary["n_impacts"] and by[0.75]["fallen"] is False
     # the CSV on disk holds the same 4 rows (written as they finished)
@@ -135,12 +135,12 @@ def test_local_cluster_rows_failures_kill_and_resume(tmp_path, monkeypatch):
     # 0.65 is new, the killed 0.5 runs again (a worker death may be transient); 0.6 is dropped.
     study2 = _study(tmp_path, "tiny", [0.5, 0.75, 1.5, 0.65])
     lines2: list[str] = []
-    table2 = sweep(study2, out_dir=out, workers=2, resume=True, echo=lines2.append)
+    table2 = sweep(study2, out_dir=out, workers=2, resume=True, echo=lines2.append, fmu_dir=fmu_dir)
     assert any("resume: 2 of 4 runs already finished" in ln for ln in lines2), lines2
     by2 = {r["fopid.alpha"]: r for r in table2.rows}
     assert sorted(by2) == [0.5, 0.65, 0.75, 1.5]
     assert by2[0.75]["wall_time_s"] == by[0.75]["wall_time_s"] and by2[0.75]["key"] == by[0.75]["key"]
-    assert by2[0.5]["status"] == "ok" and by2[0.65]["status"] == "ok"
+    assert by2[0.5]["status"] == "ok" and by2[0.65]["status"] == "ok", (by2[0.5], by2[0.65])
     assert by2[0.65]["key"] != by[0.6]["key"]
     _, disk2 = read_table(out / "sweep.csv")
     assert len(disk2) == 4 and 0.6 not in [r["fopid.alpha"] for r in disk2]
@@ -168,7 +168,7 @@ ok = {{}}
     by = {r["what"]: r for r in table.rows}
     assert by["missing_gait"]["status"] == "error"
     assert "no_such_gait.json" in by["missing_gait"]["error"] and "Error" in by["missing_gait"]["error"]
-    assert by["ok"]["status"] == "ok" and by["ok"]["robot"] == "two_link"
+    assert by["ok"]["status"] == "ok" and by["ok"]["robot"] == "two_link", by["ok"]
     assert by["falls"]["status"] == "fallen" and by["falls"]["fallen"] is True
     assert by["falls"]["error"].startswith("fell")
 
@@ -179,7 +179,7 @@ def _spawn(args, env, log):
                             stdin=subprocess.DEVNULL)
 
 
-def test_external_scheduler_two_workers(tmp_path):
+def test_external_scheduler_two_workers(tmp_path, fmu_dir):
     """`dask scheduler` + two `dask worker` processes on 127.0.0.1, a tiny study through
     `fobiped sweep --scheduler`, then everything shut down (bounded waits)."""
     from distributed import Client
@@ -210,10 +210,10 @@ def test_external_scheduler_two_workers(tmp_path):
             assert c.run_on_scheduler(lambda dask_scheduler: dask_scheduler.allowed_failures) == 0
         study = _study(tmp_path, "ext", [0.75, 0.6])
         out = tmp_path / "ext_out"
-        rc = cli.main(["sweep", str(study), "--scheduler", addr, "--out", str(out)])
+        rc = cli.main(["sweep", str(study), "--scheduler", addr, "--out", str(out), "--fmu-dir", str(fmu_dir)])
         assert rc == 0
         _, rows = read_table(out / "sweep.csv")
-        assert len(rows) == 2 and all(r["status"] == "ok" for r in rows)
+        assert len(rows) == 2 and all(r["status"] == "ok" for r in rows), rows
         assert {r["worker"] for r in rows} <= workers       # ran on the external workers
         assert all(r["rmse_1"] > 0 and math.isfinite(r["rmse_1"]) for r in rows)
     finally:
