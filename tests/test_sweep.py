@@ -107,6 +107,14 @@ def test_local_cluster_rows_failures_kill_and_resume(tmp_path, monkeypatch, fmu_
     study = _study(tmp_path, "tiny", [0.5, 0.75, 1.5, 0.6])
     out = tmp_path / "out"
     monkeypatch.setenv(TEST_KILL_ENV, "fopid.alpha=0.5")   # inherited by the worker processes
+    # what a process that has run FMUs looks like: an FMU's extracted resources/ folder, with a
+    # bundled copy of fobiped_fmu, in front of sys.path (spawned workers inherit sys.path). The
+    # workers must import the real package, not this copy (it raises on import).
+    fake = tmp_path / "extracted_fmu"
+    (fake / "resources" / "fobiped_fmu").mkdir(parents=True)
+    (fake / "modelDescription.xml").write_text("<fmiModelDescription/>")
+    (fake / "resources" / "fobiped_fmu" / "__init__.py").write_text("raise ImportError('the bundled copy')\n")
+    monkeypatch.syspath_prepend(str(fake / "resources"))
     lines: list[str] = []
     t0 = time.perf_counter()
     table = sweep(study, out_dir=out, workers=2, echo=lines.append, fmu_dir=fmu_dir)

@@ -446,6 +446,37 @@ def _worker_name() -> str:
         return f"{socket.gethostname()}:{os.getpid()}"
 
 
+# A worker process spawned by a process that has run FMUs inherits its sys.path (multiprocessing's
+# spawn passes it on), with the FMUs' extracted resources/ folders in front: each holds a bundled
+# copy of fobiped_fmu, which the worker would then import instead of the installed package
+# (measured: sys.path gains one <tmp>/fmuN/resources entry per FMU of a run; in the full test suite
+# a worker imported the copy of an FMU an earlier test had extracted and failed on its fmus/ path).
+# This preload runs first in every LocalCluster worker: it drops FMU resources/ folders and every
+# entry that holds another fobiped_fmu than the client's.
+_CLEAN_SYS_PATH = """
+import os, sys
+KEEP = {keep!r}
+def _bad(p):
+    q = os.path.normpath(p or os.getcwd())
+    if os.path.basename(q) == "resources" and (not os.path.isdir(q) or os.path.isfile(
+            os.path.join(os.path.dirname(q), "modelDescription.xml"))):
+        return True
+    return os.path.isdir(os.path.join(q, "fobiped_fmu")) and os.path.realpath(q) != KEEP
+sys.path[:] = [p for p in sys.path if not _bad(p)]
+"""
+
+
+def _clean_sys_path_preload() -> str:
+    return _CLEAN_SYS_PATH.format(keep=os.path.realpath(str(Path(__file__).resolve().parents[1])))
+
+
+def _drop_stale_fmu_paths() -> None:
+    """Remove the resources/ folders of FMUs that no longer exist from sys.path (every run of an
+    FMU adds some; a long-lived worker would collect thousands)."""
+    sys.path[:] = [p for p in sys.path if not (os.path.basename(os.path.normpath(p)) == "resources"
+                                               and not os.path.isdir(p))]
+
+
 def _test_kill_hook(overrides: dict) -> None:
     spec = os.environ.get(TEST_KILL_ENV)
     if not spec or "=" not in spec:
@@ -461,6 +492,7 @@ def run_one(task: dict) -> dict:
     "fmu_dir"}; returns the row's result cells (status, error, metrics, wall time, worker).
     Never raises for a failing run: the exception becomes ``status = "error"`` with its message."""
     t0 = time.perf_counter()
+    _drop_stale_fmu_paths()
     cells: dict = {"worker": _worker_name()}
     _test_kill_hook(task.get("overrides", {}))
     sc = task["scenario"]
@@ -655,7 +687,7 @@ def local_cluster(workers: int | None = None, silence_logs: int | None = None):
     with dask.config.set({"distributed.scheduler.allowed-failures": 0,
                           "distributed.scheduler.worker-saturation": 1.0}):
         return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                            dashboard_address="127.0.0.1:0", scheduler_port=0,
+                            dashboard_address="127.0.0.1:0", scheduler_port=0, preload=[_clean_sys_path_preload()],
                             silence_logs=logging.ERROR if silence_logs is None else silence_logs)
 
 
