@@ -69,6 +69,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import FobipedError, ScenarioError
+from .resources import studies_dir  # $FOBIPED_STUDIES, else the shipped studies (re-exported)
 
 STUDY_KEYS = ("name", "description", "scenario", "reference", "set", "grid", "cases", "random", "metrics",
               "plot")
@@ -88,14 +89,6 @@ TEST_KILL_ENV = "FOBIPED_SWEEP_TEST_KILL"
 
 class StudyError(ScenarioError):
     """A study file or dict is malformed (names the key and the bad value)."""
-
-
-def studies_dir() -> Path:
-    """The studies folder: $FOBIPED_STUDIES, else <repository>/studies next to src/."""
-    env = os.environ.get("FOBIPED_STUDIES")
-    if env:
-        return Path(env)
-    return Path(__file__).resolve().parents[2] / "studies"
 
 
 def list_studies() -> list[str]:
