@@ -83,10 +83,12 @@ def test_wheel_in_a_fresh_venv(tmp_path):
     venv = tmp_path / "venv"
     _run([sys.executable, "-m", "venv", str(venv)])
     py = venv / "bin" / "python"
-    _run([str(py), "-m", "pip", "install", "-q", str(wheel)])
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("FOBIPED_", "PYTHON", "VIRTUAL_ENV"))}
+    # the install too runs without PYTHONPATH: a source tree on it would make pip think the package is
+    # already installed (its egg-info is there) and skip the wheel
+    _run([str(py), "-m", "pip", "install", "-q", str(wheel)], env=env)
     work = tmp_path / "work"
     work.mkdir()
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("FOBIPED_", "PYTHON", "VIRTUAL_ENV"))}
     env.update(XDG_CACHE_HOME=str(tmp_path / "cache"), MPLBACKEND="Agg", HOME=str(tmp_path))
     fobiped = [str(venv / "bin" / "fobiped")]
     where = _run([str(py), "-c", "import fobiped_fmu; print(fobiped_fmu.__file__)"], cwd=work, env=env).stdout

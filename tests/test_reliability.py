@@ -74,7 +74,9 @@ def test_compat_balance_adds_one_reference_each():
     ("interrupt_exit_init", {"exitInitializationMode": [FATAL]}),
     ("bad_blob", {"deSerializeFMUstate": [OK], "setFMUstate": [FATAL]}),   # malformed state bytes
     ("bad_document", {"deSerializeFMUstate": [OK], "setFMUstate": [FATAL]}),  # JSON, not a state
-    ("type_mismatch", {"getInteger": [FATAL], "getReal": [FATAL], "setBoolean": [FATAL]}),
+    # getReal of an Integer scalar is served on purpose (hosts that read every variable as Real,
+    # issue 17: tests/test_fmi_hosts.py); the other mismatches are rejected naming the variable
+    ("type_mismatch", {"getInteger": [FATAL], "getReal": [OK], "setBoolean": [FATAL]}),
     ("unknown_vr", {"getReal": [FATAL], "setReal": [FATAL]}),
     ("fixed_parameter", {"setReal": [FATAL]}),
     ("set_output", {"setReal": [FATAL]}),             # was OK (silently ignored)

@@ -163,6 +163,10 @@ def _run(sc: Scenario, algorithm, reference: bool, guard: OutputDir | None, prog
     return res
 
 
+#: the files a run writes besides its PNG plots (a folder holding only these may be replaced)
+RESULT_FILES = ("results.csv", "summary.json", "walk.gif")
+
+
 class OutputDir:
     """The results folder of one run, checked and locked *before* the run, written atomically.
 
@@ -188,7 +192,7 @@ class OutputDir:
             raise ParameterError(f"results folder {path}: not writable")
         if t.is_dir():  # it is replaced as a whole: only an empty folder or a previous run's results
             others = [p.name for p in t.iterdir()
-                      if not (p.is_file() and (p.name in ("results.csv", "summary.json") or p.suffix == ".png"))]
+                      if not (p.is_file() and (p.name in RESULT_FILES or p.suffix == ".png"))]
             if others or (any(t.iterdir()) and not (t / "summary.json").is_file()):
                 raise ParameterError(f"results folder {path}: holds other files than a previous run's results "
                                      f"({', '.join(sorted(others)[:3]) or 'no summary.json'}); it would be replaced "
