@@ -205,10 +205,10 @@ def test_run_writes_the_animated_walk(two_link_runs):
 def test_no_animation(tmp_path):
     d = tmp_path / "noanim"
     with contextlib.redirect_stdout(io.StringIO()):
-        assert cli.main(["run", "two_link_fractional", "--reference", "--stop", "0.2", "--no-progress",
+        assert cli.main(["run", "two_link_fractional", "--reference", "--stop", "0.6", "--no-progress",
                          "--no-animation", "--out", str(d)]) == 0
     assert (d / "strobe.png").is_file() and not (d / "walk.gif").exists()
     import fobiped_fmu
-    res = fobiped_fmu.run("two_link_fractional", reference=True, overrides={"time.stop": 0.2},
+    res = fobiped_fmu.run("two_link_fractional", reference=True, overrides={"time.stop": 0.6},
                           out_dir=tmp_path / "api", animation=False)
     assert "walk.gif" not in res.summary["files"] and not (tmp_path / "api" / "walk.gif").exists()
