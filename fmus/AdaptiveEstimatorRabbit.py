@@ -1,4 +1,4 @@
-"""FMU AdaptiveEstimatorRabbit: Adaptive disturbance estimator (EQUATIONS.md 4) with the nominal RABBIT model."""
+"""FMU AdaptiveEstimatorRabbit: Adaptive disturbance estimator (docs/equations.md §4) with the nominal RABBIT model."""
 from fobiped_fmu.fmi.boot import ensure_fresh_package
 
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
@@ -10,6 +10,6 @@ base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_
 
 
 class AdaptiveEstimatorRabbit(base.CoreSlave):
-    """Adaptive disturbance estimator (EQUATIONS.md 4) with the nominal RABBIT model."""
+    """Adaptive disturbance estimator (docs/equations.md §4) with the nominal RABBIT model."""
 
     factory = CoreFactory(AdaptiveEstimator, robot="rabbit")

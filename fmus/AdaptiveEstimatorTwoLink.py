@@ -1,4 +1,4 @@
-"""FMU AdaptiveEstimatorTwoLink: Adaptive disturbance estimator (EQUATIONS.md 4) with the nominal two-link model."""
+"""FMU AdaptiveEstimatorTwoLink: Adaptive disturbance estimator (docs/equations.md §4) with the nominal two-link model."""
 from fobiped_fmu.fmi.boot import ensure_fresh_package
 
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
@@ -10,6 +10,6 @@ base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_
 
 
 class AdaptiveEstimatorTwoLink(base.CoreSlave):
-    """Adaptive disturbance estimator (EQUATIONS.md 4) with the nominal two-link model."""
+    """Adaptive disturbance estimator (docs/equations.md §4) with the nominal two-link model."""
 
     factory = CoreFactory(AdaptiveEstimator, robot="two_link")

@@ -1,4 +1,4 @@
-"""FMU Fopid2: FOPID outer loop (EQUATIONS.md 2) on the two-link walker's 2 joints."""
+"""FMU Fopid2: FOPID outer loop (docs/equations.md §2) on the two-link walker's 2 joints."""
 from fobiped_fmu.fmi.boot import ensure_fresh_package
 
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
@@ -10,6 +10,6 @@ base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_
 
 
 class Fopid2(base.CoreSlave):
-    """FOPID outer loop (EQUATIONS.md 2) on the two-link walker's 2 joints."""
+    """FOPID outer loop (docs/equations.md §2) on the two-link walker's 2 joints."""
 
     factory = CoreFactory(Fopid, tunable=("Kp", "Kd", "Ki"), **channels_of("two_link"))

@@ -1,4 +1,4 @@
-"""FMU Fopid4: FOPID outer loop (EQUATIONS.md 2) on RABBIT's 4 actuated joints."""
+"""FMU Fopid4: FOPID outer loop (docs/equations.md §2) on RABBIT's 4 actuated joints."""
 from fobiped_fmu.fmi.boot import ensure_fresh_package
 
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
@@ -10,6 +10,6 @@ base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_
 
 
 class Fopid4(base.CoreSlave):
-    """FOPID outer loop (EQUATIONS.md 2) on RABBIT's 4 actuated joints."""
+    """FOPID outer loop (docs/equations.md §2) on RABBIT's 4 actuated joints."""
 
     factory = CoreFactory(Fopid, tunable=("Kp", "Kd", "Ki"), **channels_of("rabbit"))

@@ -1,4 +1,4 @@
-"""FMU FractionalEstimator2: Fractional-calculus disturbance estimator (EQUATIONS.md 4), 2 channels (two-link)."""
+"""FMU FractionalEstimator2: Fractional-calculus disturbance estimator (docs/equations.md §4), 2 channels (two-link)."""
 from fobiped_fmu.fmi.boot import ensure_fresh_package
 
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
@@ -10,6 +10,6 @@ base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_
 
 
 class FractionalEstimator2(base.CoreSlave):
-    """Fractional-calculus disturbance estimator (EQUATIONS.md 4), 2 channels (two-link)."""
+    """Fractional-calculus disturbance estimator (docs/equations.md §4), 2 channels (two-link)."""
 
     factory = CoreFactory(FractionalEstimator, **channels_of("two_link"))

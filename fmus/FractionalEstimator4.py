@@ -1,4 +1,4 @@
-"""FMU FractionalEstimator4: Fractional-calculus disturbance estimator (EQUATIONS.md 4), 4 channels (RABBIT)."""
+"""FMU FractionalEstimator4: Fractional-calculus disturbance estimator (docs/equations.md §4), 4 channels (RABBIT)."""
 from fobiped_fmu.fmi.boot import ensure_fresh_package
 
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
@@ -10,6 +10,6 @@ base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_
 
 
 class FractionalEstimator4(base.CoreSlave):
-    """Fractional-calculus disturbance estimator (EQUATIONS.md 4), 4 channels (RABBIT)."""
+    """Fractional-calculus disturbance estimator (docs/equations.md §4), 4 channels (RABBIT)."""
 
     factory = CoreFactory(FractionalEstimator, **channels_of("rabbit"))

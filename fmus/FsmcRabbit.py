@@ -1,4 +1,4 @@
-"""FMU FsmcRabbit: Fractional sliding-mode inner loop (EQUATIONS.md 3) with the nominal RABBIT model."""
+"""FMU FsmcRabbit: Fractional sliding-mode inner loop (docs/equations.md §3) with the nominal RABBIT model."""
 from fobiped_fmu.fmi.boot import ensure_fresh_package
 
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
@@ -10,6 +10,6 @@ base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_
 
 
 class FsmcRabbit(base.CoreSlave):
-    """Fractional sliding-mode inner loop (EQUATIONS.md 3) with the nominal RABBIT model."""
+    """Fractional sliding-mode inner loop (docs/equations.md §3) with the nominal RABBIT model."""
 
     factory = CoreFactory(Fsmc, tunable=("Ks1", "Ks2", "Ks3", "Ks4", "use_estimate"), robot="rabbit")

@@ -1,4 +1,4 @@
-"""FMU Rabbit: RABBIT plant, HybridPlant of robots.rabbit (EQUATIONS.md 1, 1b)."""
+"""FMU Rabbit: RABBIT plant, HybridPlant of robots.rabbit (docs/equations.md §1, 1b)."""
 from fobiped_fmu.fmi.boot import ensure_fresh_package
 
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
@@ -9,6 +9,6 @@ base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_
 
 
 class Rabbit(base.CoreSlave):
-    """RABBIT plant, HybridPlant of robots.rabbit (EQUATIONS.md 1, 1b)."""
+    """RABBIT plant, HybridPlant of robots.rabbit (docs/equations.md §1, 1b)."""
 
     factory = PlantFactory("rabbit")

@@ -1,4 +1,4 @@
-"""FMU RabbitME: RABBIT plant, FMI 3.0 Model Exchange with event indicators (EQUATIONS.md 1, 1b)."""
+"""FMU RabbitME: RABBIT plant, FMI 3.0 Model Exchange with event indicators (docs/equations.md §1, 1b)."""
 from fobiped_fmu.fmi.boot import ensure_fresh_package
 
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
@@ -8,6 +8,6 @@ from fobiped_fmu.fmi3.model import PlantModelExchange
 
 
 class RabbitME(PlantModelExchange, Fmi3SlaveBase, ModelExchange):
-    """RABBIT plant, HybridPlant of robots.rabbit, FMI 3.0 Model Exchange (EQUATIONS.md 1, 1b)."""
+    """RABBIT plant, HybridPlant of robots.rabbit, FMI 3.0 Model Exchange (docs/equations.md §1, 1b)."""
 
     robot = "rabbit"

@@ -1,4 +1,4 @@
-"""FMU TwoLinkGait: Time-indexed gait planner of the two-link walker (EQUATIONS.md 6)."""
+"""FMU TwoLinkGait: Time-indexed gait planner of the two-link walker (docs/equations.md §6)."""
 from fobiped_fmu.fmi.boot import ensure_fresh_package
 
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
@@ -10,6 +10,6 @@ base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_
 
 
 class TwoLinkGait(base.CoreSlave):
-    """Time-indexed gait planner of the two-link walker (EQUATIONS.md 6)."""
+    """Time-indexed gait planner of the two-link walker (docs/equations.md §6)."""
 
     factory = CoreFactory(Core)

@@ -1,4 +1,4 @@
-"""FMU TwoLinkWalker: Two-link walker (compass gait) plant, HybridPlant of robots.two_link (EQUATIONS.md 1, 1a)."""
+"""FMU TwoLinkWalker: Two-link walker (compass gait) plant, HybridPlant of robots.two_link (docs/equations.md §1, 1a)."""
 from fobiped_fmu.fmi.boot import ensure_fresh_package
 
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
@@ -9,6 +9,6 @@ base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_
 
 
 class TwoLinkWalker(base.CoreSlave):
-    """Two-link walker (compass gait) plant, HybridPlant of robots.two_link (EQUATIONS.md 1, 1a)."""
+    """Two-link walker (compass gait) plant, HybridPlant of robots.two_link (docs/equations.md §1, 1a)."""
 
     factory = PlantFactory("two_link")

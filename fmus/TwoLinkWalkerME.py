@@ -1,4 +1,4 @@
-"""FMU TwoLinkWalkerME: Two-link walker (compass gait) plant, FMI 3.0 Model Exchange with event indicators (EQUATIONS.md 1, 1a)."""
+"""FMU TwoLinkWalkerME: Two-link walker (compass gait) plant, FMI 3.0 Model Exchange with event indicators (docs/equations.md §1, 1a)."""
 from fobiped_fmu.fmi.boot import ensure_fresh_package
 
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
@@ -8,6 +8,6 @@ from fobiped_fmu.fmi3.model import PlantModelExchange
 
 
 class TwoLinkWalkerME(PlantModelExchange, Fmi3SlaveBase, ModelExchange):
-    """Two-link walker (compass gait) plant, HybridPlant of robots.two_link, FMI 3.0 Model Exchange (EQUATIONS.md 1, 1a)."""
+    """Two-link walker (compass gait) plant, HybridPlant of robots.two_link, FMI 3.0 Model Exchange (docs/equations.md §1, 1a)."""
 
     robot = "two_link"

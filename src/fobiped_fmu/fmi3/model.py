@@ -1,4 +1,4 @@
-"""PlantModelExchange: a HybridPlant as an FMI 3.0 Model Exchange FMU (pythonfmu3), EQUATIONS.md §1.
+"""PlantModelExchange: a HybridPlant as an FMI 3.0 Model Exchange FMU (pythonfmu3), docs/equations.md §1.
 
 The importer integrates; the FMU evaluates the plant core (fobiped_fmu.plant.HybridPlant, the
 same object the co-simulation FMU steps):
