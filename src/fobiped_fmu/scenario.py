@@ -97,11 +97,15 @@ def _err(where: str, msg: str) -> ScenarioError:
     return ScenarioError(f"{where}: {msg}")
 
 
-def _check_keys(where: str, table: dict, valid) -> None:
+def check_keys(where: str, table: dict, valid, error: type = ScenarioError) -> None:
+    """Raise ``error`` naming every key of ``table`` not in ``valid`` (and listing the valid ones)."""
     unknown = [k for k in table if k not in valid]
     if unknown:
-        raise _err(where, f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))}; "
-                          f"valid keys: {', '.join(valid)}")
+        raise error(f"{where}: unknown key{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))}; "
+                    f"valid keys: {', '.join(valid)}")
+
+
+_check_keys = check_keys
 
 
 def _table(where: str, value) -> dict:

@@ -69,6 +69,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import FobipedError, ScenarioError
+from .scenario import check_keys
 from .resources import studies_dir  # $FOBIPED_STUDIES, else the shipped studies (re-exported)
 
 STUDY_KEYS = ("name", "description", "scenario", "reference", "set", "grid", "cases", "random", "metrics",
@@ -137,10 +138,7 @@ def _serr(where: str, msg: str) -> StudyError:
 
 
 def _check_keys(where: str, table: dict, valid) -> None:
-    bad = [k for k in table if k not in valid]
-    if bad:
-        raise _serr(where, f"unknown key{'s' if len(bad) > 1 else ''} {', '.join(map(repr, bad))}; "
-                           f"valid keys: {', '.join(valid)}")
+    check_keys(where, table, valid, StudyError)
 
 
 def _check_override_name(where: str, key: str) -> None:
