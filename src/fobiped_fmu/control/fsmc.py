@@ -292,10 +292,9 @@ class Fsmc:
         P = self.params
         seg_e = int(inputs.get("segment_e", -1))
         if seg_e >= 0 and seg_e != ic and P.estimate_policy:   # d_hat from before the impact: policy now
-            policy = self.params.memory_policy
+            policy = P.memory_policy
             d_hat = np.zeros(m) if policy == "reset" else (d_hat[self._perm] if policy == "relabel" else d_hat)
         hs = h if self._h_prev is None else self._h_prev
-        P = self.params
         K = self._K
         model = self.model
 
