@@ -80,3 +80,16 @@ def default_fmu_dir() -> Path:
 
 __all__ = ["scenarios_dir", "studies_dir", "fmu_scripts_dir", "default_fmu_dir", "user_cache_dir",
            "data_dir", "in_checkout"]
+
+
+def named_file(text: str, folder: Path, available, what: str, error: type) -> Path:
+    """The TOML file ``text`` names: a path, else ``<folder>/<text>.toml``; ``error`` names the
+    folder and what ``available()`` lists there when neither exists (scenarios and studies alike)."""
+    path = Path(text)
+    if path.exists():
+        return path
+    cand = folder / (text if text.endswith(".toml") else f"{text}.toml")
+    if not cand.exists():
+        raise error(f"no {what} {text!r}: not a file and not in {folder} "
+                    f"(available: {', '.join(available()) or 'none'})")
+    return cand

@@ -554,12 +554,8 @@ def load_scenario(spec: "str | os.PathLike | dict | Scenario", overrides: dict |
         if not path.suffix == ".toml" and ":" in text and not path.exists():
             text, variant = text.split(":", 1)
             path = Path(text)
-        if not path.exists():
-            cand = scenarios_dir() / (text if text.endswith(".toml") else f"{text}.toml")
-            if not cand.exists():
-                raise ScenarioError(f"no scenario {text!r}: not a file and not in {scenarios_dir()} "
-                                    f"(available: {', '.join(list_scenarios()) or 'none'})")
-            path = cand
+        from .resources import named_file
+        path = named_file(text, scenarios_dir(), list_scenarios, "scenario", ScenarioError)
         if path.is_dir():
             raise ScenarioError(f"{path}: is a folder, not a scenario file (.toml)")
         try:

@@ -70,7 +70,7 @@ from typing import Any
 
 from .errors import FobipedError, ScenarioError
 from .scenario import check_keys
-from .resources import studies_dir  # $FOBIPED_STUDIES, else the shipped studies (re-exported)
+from .resources import named_file, studies_dir  # $FOBIPED_STUDIES, else the shipped studies (re-exported)
 
 STUDY_KEYS = ("name", "description", "scenario", "reference", "set", "grid", "cases", "random", "metrics",
               "plot")
@@ -267,13 +267,7 @@ def load_study(spec) -> Study:
     if isinstance(spec, dict):
         return _study_from_dict(spec)
     text = os.fspath(spec)
-    path = Path(text)
-    if not path.exists():
-        cand = studies_dir() / (text if text.endswith(".toml") else f"{text}.toml")
-        if not cand.exists():
-            raise StudyError(f"no study {text!r}: not a file and not in {studies_dir()} "
-                             f"(available: {', '.join(list_studies()) or 'none'})")
-        path = cand
+    path = named_file(text, studies_dir(), list_studies, "study", StudyError)
     try:
         with path.open("rb") as fh:
             data = tomllib.load(fh)
