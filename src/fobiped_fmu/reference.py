@@ -31,54 +31,77 @@ import time as _time
 import numpy as np
 
 from .errors import ScenarioError
+from .loop import INSTANCES, CoreLoop, block_parameters, loop_links
 from .scenario import Scenario, load_scenario
-
-INSTANCES = ("plant", "gait", "fopid", "fsmc", "estimator", "delay")
 
 
 def build_blocks(scenario: Scenario, algorithm: str | None = None) -> dict:
     """The cores of a closed-loop scenario: {"plant", "gait", "fopid", "fsmc", "estimator" (or None),
-    "delay" (or None: cosim.latency = 0)}; ``algorithm`` sets the FSMC's default horizon."""
+    "delay" (or None: cosim.latency = 0)}, with the parameters of ``loop.block_parameters`` (the ones
+    the FMU system gets); ``algorithm`` sets the FSMC's default horizon. The controllers' nominal
+    model has the scenario's robot parameters (kappa = 0 by construction); the FMUs' is the default
+    robot, which systems.check_scenario enforces."""
     sc = scenario
     if sc.experiment != "closed_loop":
         raise ScenarioError(f"scenario {sc.name!r} is a {sc.experiment!r} experiment, not a closed loop")
-    from .control import Fopid, FopidParams, Fsmc, FsmcParams
-    from .estimators import AdaptiveEstimator, AdaptiveEstimatorParams, FractionalEstimator, FractionalEstimatorParams
+    from .control import Fopid, Fsmc
+    from .estimators import AdaptiveEstimator, FractionalEstimator
     from .gait import gait_classes
     from .plant import HybridPlant
-    from .robots import get_robot
+    from .robots import DESCRIPTIONS, get_robot
 
+    params = block_parameters(sc, algorithm)
     rp = sc.robot_params()
-    plant_model = get_robot(sc.robot, **rp)
-    nominal = get_robot(sc.robot, **rp)          # the controllers' model (kappa = 0 by construction)
-    opts = sc.plant_options()
-    opts.setdefault("t0", sc.start)
-    plant = HybridPlant(plant_model, **opts)
+    robot_fields = {f for f in DESCRIPTIONS[sc.robot][1].__dataclass_fields__}
+    nominal = get_robot(sc.robot, **rp)
+    plant_kw = {k: v for k, v in params["plant"].items() if k not in robot_fields}
+    plant = HybridPlant(get_robot(sc.robot, **rp), **plant_kw)
 
     gait_cls, gait_par = gait_classes(sc.robot)
-    gp = dict(sc.gait)
-    names = {f for f in gait_par.__dataclass_fields__}
-    if "slope" in names:
-        gp.setdefault("slope", nominal.slope)
-    if "robot_params" in names:
+    gp = dict(params["gait"])
+    if "robot_params" in gait_par.__dataclass_fields__:
         gp.setdefault("robot_params", rp)
     gait = gait_cls(gait_par(**gp), model=nominal)
 
-    m, perm = nominal.m, tuple(nominal.channel_perm)
-    fopid = Fopid(FopidParams(**sc.fopid, channels=m, channel_perm=perm))
-    fsmc = Fsmc(FsmcParams(**sc.fsmc_parameters(algorithm), robot=sc.robot, robot_params=rp), model=nominal)
+    chan = {"channels": nominal.m, "channel_perm": tuple(nominal.channel_perm)}
+    robot = {"robot": sc.robot, "robot_params": rp}
+    fopid = Fopid(**params["fopid"], **chan)
+    fsmc = Fsmc(**params["fsmc"], **robot, model=nominal)
     est = None
     if sc.estimator == "fractional":
-        est = FractionalEstimator(FractionalEstimatorParams(**sc.estimator_defaults(), channels=m, channel_perm=perm))
+        est = FractionalEstimator(**params["estimator"], **chan)
     elif sc.estimator == "adaptive":
-        est = AdaptiveEstimator(AdaptiveEstimatorParams(**sc.estimator_defaults(), robot=sc.robot, robot_params=rp),
-                                model=nominal)
-    latency = int(sc.cosim.get("latency", 0))
+        est = AdaptiveEstimator(**params["estimator"], **robot, model=nominal)
     delay = None
-    if latency:
+    if "delay" in params:
         from .delay import Delay
-        delay = Delay(samples=latency, channels=m)
+        delay = Delay(**params["delay"], channels=nominal.m)
     return {"plant": plant, "gait": gait, "fopid": fopid, "fsmc": fsmc, "estimator": est, "delay": delay}
+
+
+def core_loop(scenario: Scenario, blocks: dict | None = None, algorithm: str = "gauss-seidel") -> CoreLoop:
+    """The in-process loop of a closed-loop scenario over the connection table of fobiped_fmu.loop
+    (``blocks``: from build_blocks, built when None); ``plant.d_ext`` is Scenario.d_ext."""
+    sc = scenario
+    if blocks is None:
+        blocks = build_blocks(sc, algorithm)
+    n = blocks["plant"].model.n
+    links = loop_links(sc.robot, sc.estimator, int(sc.cosim.get("latency", 0) or 0))
+    return CoreLoop(blocks, links, {"plant.d_ext": _Disturbance(sc, n)}, algorithm)
+
+
+class _Disturbance:
+    """plant.d_ext(t) = Scenario.d_ext(t, n), computed once per time (the recorder reads it too)."""
+
+    __slots__ = ("sc", "n", "t", "value")
+
+    def __init__(self, sc: Scenario, n: int):
+        self.sc, self.n, self.t, self.value = sc, n, None, None
+
+    def __call__(self, t: float) -> np.ndarray:
+        if t != self.t:
+            self.t, self.value = t, self.sc.d_ext(t, n=self.n)
+        return self.value
 
 
 class _Recorder:
@@ -124,28 +147,6 @@ class _Recorder:
             self.columns[k] = self.columns[k][:rows]
 
 
-def _inputs(sc, blocks, ctrl, gait_inputs, y, g, f, c):
-    """The input dicts of gait, fopid, fsmc, estimator and delay from the plant outputs y and the
-    sampled outputs g (gait), f (fopid), c (fsmc) they are to read (the wiring of systems.py)."""
-    ic = y["impact_count"]
-    avail = {"impact_count": ic, "last_impact_time": y["last_impact_time"], "q": y["q"], "qdot": y["qdot"]}
-    est = blocks["estimator"]
-    ins = {"gait": {name: avail[name] for name in gait_inputs},
-           "fopid": {"q": y["q"][ctrl], "q_d": g["q_d"], "qdot_d": g["qdot_d"], "impact_count": ic,
-                     "segment_d": g["segment"], "t_d": g["t_sample"]},
-           "fsmc": {"q": y["q"], "p": y["p"], "qdot_r": f["qdot_r"], "segment_r": f["segment"],
-                    "d_hat": est.outputs["d_hat"] if est is not None else np.zeros(len(ctrl)),
-                    "segment_e": est.outputs["segment"] if est is not None else -1,
-                    "impact_count": ic}}
-    if est is not None:
-        if sc.estimator == "adaptive":
-            ins["estimator"] = {"q": y["q"], "p": y["p"], "tau": c["tau"], "s": c["s"], "impact_count": ic}
-        else:
-            ins["estimator"] = {"s": c["s"], "impact_count": ic}
-    ins["delay"] = {"u": c["tau"]}
-    return ins
-
-
 def run_reference(scenario, progress: bool = False, overrides: dict | None = None, summarize: bool = True,
                   algorithm: str = "gauss-seidel"):
     """Run a closed-loop scenario (Scenario, name, path or dict) monolithically; returns a Result.
@@ -156,30 +157,22 @@ def run_reference(scenario, progress: bool = False, overrides: dict | None = Non
     the sampled blocks in Gauss-Seidel order, as a master that propagates initial values sees them).
     It reproduces the FMU Jacobi run of the same scenario (tests/test_latency.py).
     ``[cosim] latency = L`` puts a Delay of L samples between fsmc.tau and plant.tau in both.
+    Both run :class:`fobiped_fmu.loop.CoreLoop` over the connection table the FMU system is built from.
     """
-    from .core import evaluate
     from .cosim.result import Result
     if algorithm not in ("gauss-seidel", "jacobi"):
         raise ScenarioError(f"reference loop: algorithm = {algorithm!r} is not 'gauss-seidel' or 'jacobi'")
     sc = scenario if isinstance(scenario, Scenario) and not overrides else load_scenario(scenario, overrides)
     blocks = build_blocks(sc, algorithm)
-    plant, gait, fopid, fsmc, est, delay = (blocks[k] for k in INSTANCES)
-    model = plant.model
-    n = model.n
-    ctrl = np.asarray(model.controlled, dtype=int)
-    gait_inputs = [p.name for p in gait.input_ports()]
+    plant = blocks["plant"]
+    n = plant.model.n
+    loop = core_loop(sc, blocks, algorithm)
     N = sc.n_steps
     every = int(sc.cosim.get("record_every", 1))
     rows = N // every + (1 if N % every else 0) + 1
     rec = _Recorder(blocks, n, rows)
     t0, h = sc.start, sc.step
-    jacobi = algorithm == "jacobi"
-    if jacobi:   # consistent initial outputs: step-0 evaluations in Gauss-Seidel order, nothing committed
-        y = plant.outputs
-        g = evaluate(gait, t0, h, _inputs(sc, blocks, ctrl, gait_inputs, y, gait.outputs, fopid.outputs,
-                                          fsmc.outputs)["gait"])
-        f = evaluate(fopid, t0, h, _inputs(sc, blocks, ctrl, gait_inputs, y, g, fopid.outputs, fsmc.outputs)["fopid"])
-        c = evaluate(fsmc, t0, h, _inputs(sc, blocks, ctrl, gait_inputs, y, g, f, fsmc.outputs)["fsmc"])
+    loop.start(t0, h)
     bar = None
     if progress:
         try:
@@ -193,34 +186,14 @@ def run_reference(scenario, progress: bool = False, overrides: dict | None = Non
     wall0 = _time.perf_counter()
     for k in range(N + 1):
         t = t0 + k * h
-        y = plant.outputs
-        if jacobi:   # every block reads what the others output at the previous communication point
-            ins = _inputs(sc, blocks, ctrl, gait_inputs, y, g, f, c)
-            g = gait.step(t, h, ins["gait"])
-            f = fopid.step(t, h, ins["fopid"])
-            c_new = fsmc.step(t, h, ins["fsmc"])
-        else:        # Gauss-Seidel: each sampled block reads the ones before it at the same sample
-            g = gait.step(t, h, _inputs(sc, blocks, ctrl, gait_inputs, y, gait.outputs, fopid.outputs,
-                                        fsmc.outputs)["gait"])
-            f = fopid.step(t, h, _inputs(sc, blocks, ctrl, gait_inputs, y, g, fopid.outputs, fsmc.outputs)["fopid"])
-            ins = _inputs(sc, blocks, ctrl, gait_inputs, y, g, f, fsmc.outputs)
-            c_new = c = fsmc.step(t, h, ins["fsmc"])
-            ins = _inputs(sc, blocks, ctrl, gait_inputs, y, g, f, c)
-        d_ext = sc.d_ext(t, n)
+        view = loop.step_sampled(t, h)
+        d_ext = loop.external["plant.d_ext"](t)
         if k % every == 0 or k == N or fallen_stop:
             rec.record(row, t, d_ext)
             row += 1
         if k == N or fallen_stop:
             break
-        tau = delay.outputs["y"] if delay is not None else ins["delay"]["u"]   # what the plant applies
-        if est is not None:
-            if "tau" in ins["estimator"]:    # the adaptive estimator reads the applied torque
-                ins["estimator"]["tau"] = tau
-            est.step(t, h, ins["estimator"])
-        if delay is not None:
-            delay.step(t, h, ins["delay"])
-        plant.step(t, h, {"tau": tau, "d_ext": d_ext})
-        c = c_new
+        loop.step_integrating(t, h, view)
         steps += 1
         if bar is not None:
             bar.update(1)
@@ -231,7 +204,7 @@ def run_reference(scenario, progress: bool = False, overrides: dict | None = Non
         bar.close()
     rec.truncate(row)
     res = Result(time=rec.time, columns=rec.columns, summary={}, scenario=sc, wall_time_s=wall,
-                 algorithm="reference" if not jacobi else "reference-jacobi", steps=steps)
+                 algorithm="reference" if algorithm == "gauss-seidel" else "reference-jacobi", steps=steps)
     if summarize:
         from .metrics import summarize as _summarize
         res.summary = _summarize(res, sc)
@@ -297,4 +270,4 @@ def run_fopid_sweep(scenario="fopid_alpha_sweep", alphas=None, overrides: dict |
     return {"rows": rows, "time": time_grid, "traces": traces}
 
 
-__all__ = ["run_reference", "run_fopid_sweep", "build_blocks"]
+__all__ = ["run_reference", "run_fopid_sweep", "build_blocks", "core_loop", "INSTANCES"]
