@@ -186,25 +186,16 @@ def _states_json(blocks):
 
 
 def _continue(blocks, sc, k0, k1):
-    """Run the reference order from step k0 to k1 on existing blocks; return every output row."""
-    import fobiped_fmu.reference as ref
+    """Run the loop's connection table in process (the reference loop's CoreLoop) from step k0 to k1
+    on existing blocks; return every output row."""
+    from fobiped_fmu.reference import core_loop
+    loop = core_loop(sc, blocks)
+    b = blocks
     rows = []
-    plant, gait, fopid, fsmc, est = (blocks[k] for k in ref.INSTANCES[:5])
-    h = sc.step
     for k in range(k0, k1):
-        t = sc.start + k * h
-        y = plant.outputs
-        ic = y["impact_count"]
-        g = gait.step(t, h, {"impact_count": ic, "last_impact_time": y["last_impact_time"]})
-        f = fopid.step(t, h, {"q": y["q"], "q_d": g["q_d"], "qdot_d": g["qdot_d"], "impact_count": ic})
-        c = fsmc.step(t, h, {"q": y["q"], "p": y["p"], "qdot_r": f["qdot_r"], "d_hat": est.outputs["d_hat"],
-                             "impact_count": ic})
-        if est.__class__.__name__ == "AdaptiveEstimator":
-            est.step(t, h, {"q": y["q"], "p": y["p"], "tau": c["tau"], "s": c["s"], "impact_count": ic})
-        else:
-            est.step(t, h, {"s": c["s"], "impact_count": ic})
-        plant.step(t, h, {"tau": c["tau"], "d_ext": sc.d_ext(t, 2)})
-        rows.append(np.concatenate([g["q_d"], f["qdot_r"], c["tau"], c["s"], est.outputs["d_hat"], plant.outputs["q"]]))
+        loop.step(sc.start + k * sc.step, sc.step)
+        rows.append(np.concatenate([b["gait"].outputs["q_d"], b["fopid"].outputs["qdot_r"], b["fsmc"].outputs["tau"],
+                                    b["fsmc"].outputs["s"], b["estimator"].outputs["d_hat"], b["plant"].outputs["q"]]))
     return np.array(rows)
 
 

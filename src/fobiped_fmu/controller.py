@@ -42,9 +42,9 @@ class ControllerStack:
     """Gait, FOPID, FSMC and estimator of one closed-loop scenario as a single core."""
 
     def __init__(self, scenario):
+        from .loop import GAIT_INPUTS, CoreLoop, loop_links
         from .reference import build_blocks
         from .scenario import Scenario, load_scenario
-        from .systems import GAIT_INPUTS
 
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         if sc.experiment != "closed_loop":
@@ -55,13 +55,14 @@ class ControllerStack:
                                 "and is not part of the exported controller (use --set cosim.latency=0)")
         self.scenario = sc
         blocks = build_blocks(sc, "gauss-seidel")  # the FSMC's horizon of a Gauss-Seidel host
-        self._all = blocks
         self.gait, self.fopid, self.fsmc, self.estimator = (blocks[k] for k in ("gait", "fopid", "fsmc", "estimator"))
         model = blocks["plant"].model
         self.n, self.m = model.n, model.m
-        self._ctrl = np.asarray(model.controlled, dtype=int)
-        self._gait_inputs = tuple(p.name for p in self.gait.input_ports())
-        wants = set(GAIT_INPUTS[sc.robot]) | set(self._gait_inputs)
+        # the controller part of the loop's connection table; the plant's outputs are the inputs
+        ctrl = {k: blocks[k] for k in ("gait", "fopid", "fsmc", "estimator")}
+        self._loop = CoreLoop(ctrl, loop_links(sc.robot, sc.estimator), algorithm="gauss-seidel")
+        self._plant = self._loop.sources["plant"]
+        wants = set(GAIT_INPUTS[sc.robot]) | {p.name for p in self.gait.input_ports()}
         n, m = self.n, self.m
         ports = [Port("q", n, "Real", "rad", "plant generalised coordinates q(t_k)"),
                  Port("p", n, "Real", "kg.m2/s", "plant generalised momenta p(t_k)")]
@@ -100,18 +101,12 @@ class ControllerStack:
         return [b for b in (self.gait, self.fopid, self.fsmc, self.estimator) if b is not None]
 
     def step(self, t: float, h: float, inputs: dict) -> dict:
-        from .reference import _inputs  # the wiring of systems.py, as the reference loop uses it
-
-        y = {"q": inputs["q"], "p": inputs["p"], "qdot": inputs.get("qdot"),
-             "impact_count": inputs["impact_count"], "last_impact_time": inputs.get("last_impact_time")}
-        args = (self.scenario, self._all, self._ctrl, self._gait_inputs, y)
-        g = self.gait.step(t, h, _inputs(*args, self.gait.outputs, self.fopid.outputs, self.fsmc.outputs)["gait"])
-        f = self.fopid.step(t, h, _inputs(*args, g, self.fopid.outputs, self.fsmc.outputs)["fopid"])
-        ins = _inputs(*args, g, f, self.fsmc.outputs)
-        d_hat = np.array(ins["fsmc"]["d_hat"], dtype=float)  # the value used now (the estimator steps below)
-        c = self.fsmc.step(t, h, ins["fsmc"])
-        if self.estimator is not None:
-            self.estimator.step(t, h, _inputs(*args, g, f, c)["estimator"])
+        self._plant.outputs = inputs
+        est = self.estimator
+        d_hat = np.array(est.outputs["d_hat"], dtype=float) if est is not None else np.zeros(self.m)
+        view = self._loop.step_sampled(t, h)    # gait -> fopid -> fsmc at t_k
+        self._loop.step_integrating(t, h, view)  # the estimator: d_hat for t_(k+1)
+        g, f, c = self.gait.outputs, self.fopid.outputs, self.fsmc.outputs
         self.outputs = {"tau": np.array(c["tau"], dtype=float), "q_d": np.array(g["q_d"], dtype=float),
                         "qdot_r": np.array(f["qdot_r"], dtype=float), "s": np.array(c["s"], dtype=float),
                         "d_hat": d_hat, "V_s": float(c.get("V_s", 0.0))}

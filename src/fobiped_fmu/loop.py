@@ -87,12 +87,14 @@ def robot_layout(robot: str) -> RobotLayout:
 class Link:
     """One connection of the loop: output port ``src`` ("instance.port") feeds input port ``dst``.
 
+    size: elements of the destination port (0: a scalar).
     index: the 0-based elements of the source vector that make the destination vector, in order
     (``plant.q[c_i] -> fopid.q[i]``); None: the whole port, element by element.
     """
 
     src: str
     dst: str
+    size: int = 0
     index: tuple[int, ...] | None = None
 
     @property
@@ -111,13 +113,11 @@ class Link:
     def dst_port(self) -> str:
         return self.dst.split(".", 1)[1]
 
-    def elements(self, size: int) -> list[tuple[str, str]]:
-        """FMI scalar connections ("plant.q[3]", "fopid.q[2]"); size: the destination's size, 0 for a scalar."""
-        if size == 0:
+    def elements(self) -> list[tuple[str, str]]:
+        """The FMI scalar connections of the link: [("plant.q[3]", "fopid.q[2]"), ...]."""
+        if self.size == 0:
             return [(self.src, self.dst)]
-        idx = self.index if self.index is not None else tuple(range(size))
-        if len(idx) != size:
-            raise ValueError(f"link {self.src} -> {self.dst}: {len(idx)} source elements for {size} destination elements")
+        idx = self.index if self.index is not None else tuple(range(self.size))
         return [(f"{self.src}[{i + 1}]", f"{self.dst}[{j + 1}]") for j, i in enumerate(idx)]
 
 
@@ -135,23 +135,25 @@ def loop_links(robot: str, estimator: str, latency: int = 0) -> tuple[Link, ...]
     if estimator != "none" and estimator not in ESTIMATOR_PLANT_INPUTS:
         raise ValueError(f"estimator = {estimator!r} is not 'none' or one of {tuple(ESTIMATOR_PLANT_INPUTS)}")
     lay = robot_layout(robot)
-    L = [Link(f"plant.{s}", f"gait.{s}") for s in GAIT_INPUTS[robot]]
-    L += [Link("plant.q", "fopid.q", lay.controlled), Link("gait.q_d", "fopid.q_d"),
-          Link("gait.qdot_d", "fopid.qdot_d"), Link("plant.impact_count", "fopid.impact_count"),
+    n, m = lay.n, lay.m
+    vec = {"q": n, "qdot": n, "p": n}
+    L = [Link(f"plant.{s}", f"gait.{s}", vec.get(s, 0)) for s in GAIT_INPUTS[robot]]
+    L += [Link("plant.q", "fopid.q", m, lay.controlled), Link("gait.q_d", "fopid.q_d", m),
+          Link("gait.qdot_d", "fopid.qdot_d", m), Link("plant.impact_count", "fopid.impact_count"),
           Link("gait.segment", "fopid.segment_d"), Link("gait.t_sample", "fopid.t_d")]
-    L += [Link("plant.q", "fsmc.q"), Link("plant.p", "fsmc.p"), Link("fopid.qdot_r", "fsmc.qdot_r"),
+    L += [Link("plant.q", "fsmc.q", n), Link("plant.p", "fsmc.p", n), Link("fopid.qdot_r", "fsmc.qdot_r", m),
           Link("plant.impact_count", "fsmc.impact_count"), Link("fopid.segment", "fsmc.segment_r")]
     applied = "delay.y" if latency else "fsmc.tau"        # the torque the plant applies
     if estimator != "none":
-        L.append(Link("fsmc.s", "estimator.s"))
-        L += [Link(f"plant.{s}", f"estimator.{s}") for s in ESTIMATOR_PLANT_INPUTS[estimator]]
+        L.append(Link("fsmc.s", "estimator.s", m))
+        L += [Link(f"plant.{s}", f"estimator.{s}", n) for s in ESTIMATOR_PLANT_INPUTS[estimator]]
         if ESTIMATOR_TORQUE_INPUT[estimator]:
-            L.append(Link(applied, "estimator.tau"))
+            L.append(Link(applied, "estimator.tau", m))
         L += [Link("plant.impact_count", "estimator.impact_count"),
-              Link("estimator.d_hat", "fsmc.d_hat"), Link("estimator.segment", "fsmc.segment_e")]
+              Link("estimator.d_hat", "fsmc.d_hat", m), Link("estimator.segment", "fsmc.segment_e")]
     if latency:
-        L.append(Link("fsmc.tau", "delay.u"))
-    L.append(Link(applied, "plant.tau"))
+        L.append(Link("fsmc.tau", "delay.u", m))
+    L.append(Link(applied, "plant.tau", m))
     return tuple(L)
 
 
@@ -242,6 +244,9 @@ class CoreLoop:
                 if ln.dst_port not in ports:
                     raise ValueError(f"link {ln.src} -> {ln.dst}: {inst} has no input {ln.dst_port!r} "
                                      f"(inputs: {sorted(ports)})")
+                if ports[ln.dst_port].size != ln.size:
+                    raise ValueError(f"link {ln.src} -> {ln.dst}: size {ln.size}, the input has "
+                                     f"{ports[ln.dst_port].size}")
                 idx = None
                 if ln.index is not None:
                     idx = np.asarray(ln.index, dtype=int)

@@ -12,30 +12,18 @@ scenario's estimator is "none": ``fsmc.d_hat`` then stays at its start value 0 a
 ``fsmc.use_estimate`` is set false, so tau = tau_eq exactly as in the reference loop).
 
 The FMU of each instance comes from the FMU table (``fobiped_fmu.fmi.table.fmu_for(block, robot)``);
-what differs between robots is data: the plant outputs the gait reads (:data:`GAIT_INPUTS`) and
-the controlled coordinates / dimensions (from the robot description). Connections:
-
-    plant.q[c_i]               -> fopid.q[i]          (c_i: the i-th controlled coordinate)
-    plant.impact_count         -> gait, fopid, fsmc, estimator   (every block with memory)
-    plant.last_impact_time     -> gait
-    plant.q, plant.qdot        -> gait                (RABBIT: phase-based gait)
-    plant.q, plant.p           -> fsmc, adaptive estimator
-    gait.q_d, gait.qdot_d      -> fopid
-    gait.segment, t_sample     -> fopid.segment_d, fopid.t_d   (stamps, docs/equations.md §8)
-    fopid.qdot_r, segment      -> fsmc.qdot_r, fsmc.segment_r
-    fsmc.tau                   -> plant (or delay.u -> delay.y -> plant with cosim.latency)
-    fsmc.tau (or delay.y)      -> adaptive estimator (the torque the plant applies)
-    fsmc.s                     -> estimator
-    estimator.d_hat, segment   -> fsmc.d_hat, fsmc.segment_e
+the connections are the loop's connection table (:func:`fobiped_fmu.loop.loop_links`, the same
+table the reference loop runs in process), expanded element by element (``plant.q[3] ->
+fopid.q[2]``); what differs between robots is data there (the plant outputs the gait reads, the
+controlled coordinates, the dimensions).
 
 Disturbances: one :class:`~fobiped_fmu.cosim.ExternalInput` per plant coordinate on
 ``plant.d_ext[j]``; a coordinate without a disturbance gets the constant 0.0, the others a callable
 that sums :meth:`fobiped_fmu.scenario.Disturbance.value` in file order from 0.0 - the same function
 and the same floating-point operations as :meth:`Scenario.d_ext`, which the reference loop uses.
 
-Parameters are the scenario's sections, with the same completions as the reference loop
-(``reference.build_blocks``): the plant's ``t0`` is the scenario start, the two-link gait's slope
-defaults to the robot's, the fractional estimator's sigma/mu/Ks3/Ks4/method default to the FSMC's.
+Parameters are ``loop.block_parameters`` (the scenario's sections with the completions the
+reference loop uses too), with the plant's FMU names.
 Robot parameter overrides ([plant] a, m, ...) change the plant FMU; the controller FMUs build their
 nominal model from the robot defaults (their FMUs expose no robot parameters), so an override that
 differs from the default is refused with a ScenarioError (the co-simulation would silently differ
@@ -44,50 +32,21 @@ from the reference loop, whose controllers use the overridden nominal model).
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, fields
+from dataclasses import fields
 from pathlib import Path
 
 from .cosim.system import Component, Connection, ExternalInput, System
 from .errors import ScenarioError
 from .fmi.params import encode_parameters
 from .fmi.table import fmu_for
+from .loop import GAIT_INPUTS, INSTANCES, RobotLayout, block_parameters, loop_links, robot_layout
 from .scenario import Scenario, load_scenario
-
-INSTANCES = ("plant", "gait", "fopid", "fsmc", "estimator", "delay")
-
-#: plant outputs each robot's gait reads (same names on both sides)
-GAIT_INPUTS = {
-    "two_link": ("impact_count", "last_impact_time"),
-    "rabbit": ("impact_count", "last_impact_time", "q", "qdot"),
-}
 
 #: FMU table block of each estimator kind
 ESTIMATOR_BLOCKS = {"fractional": "fractional_estimator", "adaptive": "adaptive_estimator"}
 
-#: plant signals each estimator kind reads besides s and impact_count (vector name -> plant output)
-ESTIMATOR_PLANT_INPUTS = {"fractional": (), "adaptive": ("q", "p")}
-
 #: [plant] keys renamed in the plant FMU (fields that are also outputs carry a 0 suffix)
 PLANT_RENAME = {"stance_leg": "stance_leg0"}
-
-
-@dataclass(frozen=True)
-class RobotLayout:
-    """Dimensions of a robot as the wiring needs them (from the robot description, no model built)."""
-
-    name: str
-    n: int                      # plant coordinates
-    m: int                      # controlled channels
-    controlled: tuple[int, ...]  # 0-based plant coordinates of the channels
-
-
-def robot_layout(robot: str) -> RobotLayout:
-    from .robots import DESCRIPTIONS
-
-    desc = DESCRIPTIONS[robot][0]
-    ctrl = tuple(int(c) for c in desc.controlled)
-    return RobotLayout(robot, len(desc.coords), len(ctrl), ctrl)
 
 
 def fmu_names(scenario: Scenario) -> dict[str, str]:
@@ -104,10 +63,6 @@ def fmu_names(scenario: Scenario) -> dict[str, str]:
     if sc.cosim.get("latency", 0):
         names["delay"] = fmu_for("delay", sc.robot)
     return names
-
-
-def _vec(src: str, dst: str, size: int) -> list[Connection]:
-    return [Connection(f"{src}[{i}]", f"{dst}[{i}]") for i in range(1, size + 1)]
 
 
 def _non_default_robot_params(sc: Scenario) -> dict:
@@ -150,24 +105,11 @@ def disturbance_inputs(sc: Scenario, n: int) -> list[ExternalInput]:
 
 
 def scenario_parameters(sc: Scenario, algorithm: str | None = None) -> dict[str, dict]:
-    """Instance -> FMU parameters ({name: value}; lists expand to name[1..n]) from the scenario;
-    ``algorithm`` (default: the scenario's) sets the FSMC's default prediction horizon."""
-    from .robots import get_robot
-
-    plant = {PLANT_RENAME.get(k, k): (list(v) if isinstance(v, (list, tuple)) else v)
-             for k, v in sc.plant.items()}
-    plant["t0"] = sc.start
-    gait = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in sc.gait.items()}
-    if sc.robot == "two_link":
-        gait.setdefault("slope", float(get_robot(sc.robot, **sc.robot_params()).slope))
-    fsmc = sc.fsmc_parameters(algorithm)
-    params = {"plant": plant, "gait": gait, "fopid": dict(sc.fopid), "fsmc": fsmc}
-    if sc.cosim.get("latency", 0):
-        params["delay"] = {"samples": int(sc.cosim["latency"])}
-    if sc.estimator == "none":
-        fsmc["use_estimate"] = False
-    else:
-        params["estimator"] = dict(sc.estimator_defaults())
+    """Instance -> FMU parameters ({name: value}; lists expand to name[1..n]): the shared
+    ``loop.block_parameters`` with the plant's FMU names (PLANT_RENAME); ``algorithm`` (default:
+    the scenario's) sets the FSMC's default prediction horizon."""
+    params = block_parameters(sc, algorithm)
+    params["plant"] = {PLANT_RENAME.get(k, k): v for k, v in params["plant"].items()}
     return params
 
 
@@ -196,8 +138,7 @@ def system_from_scenario(scenario, fmu_dir: str | Path, algorithm: str | None = 
     """
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     check_scenario(sc, algorithm)
-    lay = robot_layout(sc.robot)
-    n, m = lay.n, lay.m
+    n = robot_layout(sc.robot).n
     fmu_dir = Path(fmu_dir)
     names = fmu_names(sc)
     params = scenario_parameters(sc, algorithm)
@@ -206,37 +147,8 @@ def system_from_scenario(scenario, fmu_dir: str | Path, algorithm: str | None = 
     if sc.plant_form == "me":  # hook: the FMI 3.0 Model Exchange plant, integrated by cosim.me
         components[0] = me_plant_component(sc, fmu_dir, params["plant"])
 
-    con: list[Connection] = []
-    # gait: plant signals
-    for sig in GAIT_INPUTS[sc.robot]:
-        if sig in ("q", "qdot"):
-            con += _vec(f"plant.{sig}", f"gait.{sig}", n)
-        else:
-            con.append(Connection(f"plant.{sig}", f"gait.{sig}"))
-    # fopid: controlled coordinates, desired trajectory
-    con += [Connection(f"plant.q[{c + 1}]", f"fopid.q[{i + 1}]") for i, c in enumerate(lay.controlled)]
-    con += _vec("gait.q_d", "fopid.q_d", m) + _vec("gait.qdot_d", "fopid.qdot_d", m)
-    con.append(Connection("plant.impact_count", "fopid.impact_count"))
-    con += [Connection("gait.segment", "fopid.segment_d"), Connection("gait.t_sample", "fopid.t_d")]
-    # fsmc
-    con += _vec("plant.q", "fsmc.q", n) + _vec("plant.p", "fsmc.p", n) + _vec("fopid.qdot_r", "fsmc.qdot_r", m)
-    con.append(Connection("plant.impact_count", "fsmc.impact_count"))
-    con.append(Connection("fopid.segment", "fsmc.segment_r"))
-    # estimator
-    if "estimator" in names:
-        con += _vec("fsmc.s", "estimator.s", m)
-        for sig in ESTIMATOR_PLANT_INPUTS[sc.estimator]:
-            con += _vec(f"plant.{sig}", f"estimator.{sig}", n)
-        if sc.estimator == "adaptive":   # the torque the plant applies (after the actuator delay)
-            con += _vec("delay.y" if "delay" in names else "fsmc.tau", "estimator.tau", m)
-        con.append(Connection("plant.impact_count", "estimator.impact_count"))
-        con += _vec("estimator.d_hat", "fsmc.d_hat", m)
-        con.append(Connection("estimator.segment", "fsmc.segment_e"))
-    # plant (through the actuator latency, cosim.latency samples, when there is one)
-    if "delay" in names:
-        con += _vec("fsmc.tau", "delay.u", m) + _vec("delay.y", "plant.tau", m)
-    else:
-        con += _vec("fsmc.tau", "plant.tau", m)
+    links = loop_links(sc.robot, sc.estimator, int(sc.cosim.get("latency", 0) or 0))
+    con = [Connection(a, b) for ln in links for a, b in ln.elements()]
     if sc.plant_form == "me":
         from .cosim.me import MeSystem
         return MeSystem(components, con, disturbance_inputs(sc, n), me=("plant",))
