@@ -97,21 +97,10 @@ class Link:
     size: int = 0
     index: tuple[int, ...] | None = None
 
-    @property
-    def src_instance(self) -> str:
-        return self.src.split(".", 1)[0]
-
-    @property
-    def dst_instance(self) -> str:
-        return self.dst.split(".", 1)[0]
-
-    @property
-    def src_port(self) -> str:
-        return self.src.split(".", 1)[1]
-
-    @property
-    def dst_port(self) -> str:
-        return self.dst.split(".", 1)[1]
+    src_instance = property(lambda self: self.src.split(".", 1)[0], doc="instance of the source")
+    src_port = property(lambda self: self.src.split(".", 1)[1], doc="output port of the source")
+    dst_instance = property(lambda self: self.dst.split(".", 1)[0], doc="instance of the destination")
+    dst_port = property(lambda self: self.dst.split(".", 1)[1], doc="input port of the destination")
 
     def elements(self) -> list[tuple[str, str]]:
         """The FMI scalar connections of the link: [("plant.q[3]", "fopid.q[2]"), ...]."""
