@@ -53,7 +53,7 @@ class Delay:
 
     def step(self, t: float, h: float, inputs: dict) -> dict:
         check_step(t, h)
-        from .control import fast_vector
+        from .blocks import fast_vector
         self._buf.append(fast_vector("u", inputs["u"], self.m).copy())
         del self._buf[0]
         self.outputs = {"y": self._buf[0]}

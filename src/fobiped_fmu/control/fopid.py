@@ -51,21 +51,11 @@ from typing import Any
 
 import numpy as np
 
-from ..core import Port, check_step, check_vector, gain_matrix, params_from, to_jsonable
+from ..blocks import (DEFAULT_MEMORY_POLICY, ImpactBoundary, check_channels, check_memory_policy, check_method,
+                      check_perm, diag_or_matrix, fast_vector, freeze, mul_gain)
+from ..core import Port, check_step, gain_matrix, params_from, to_jsonable
 from ..errors import InputError, ParameterError, StateError
-from . import (DEFAULT_MEMORY_POLICY, BackwardDifference, TrapezoidIntegral, check_channels,
-               check_memory_policy, check_perm, fast_vector, is_integer_order)
-
-METHODS = ("soe", "full")
-
-
-def _freeze(value: Any) -> Any:
-    """Lists (of lists) -> tuples so that the frozen parameter object holds no mutable data."""
-    if isinstance(value, np.ndarray):
-        value = value.tolist()
-    if isinstance(value, (list, tuple)):
-        return tuple(_freeze(v) for v in value)
-    return value
+from ..fractional import CaputoDerivative, RiemannLiouvilleIntegral
 
 
 def check_order(name: str, value: Any) -> float:
@@ -112,22 +102,14 @@ class FopidParams:
         if not (math.isfinite(tf) and 0.0 <= tf <= 10.0):
             raise ParameterError(f"Tf = {self.Tf!r} is outside [0, 10] s")
         for name in ("Kp", "Kd", "Ki", "channel_perm"):
-            object.__setattr__(self, name, _freeze(getattr(self, name)))
+            object.__setattr__(self, name, freeze(getattr(self, name)))
         check_order("alpha", self.alpha)
-        if self.method not in METHODS:
-            raise ParameterError(f"method = {self.method!r} is not one of {METHODS}")
+        check_method("method", self.method)
         check_memory_policy("memory_policy", self.memory_policy)
         m = check_channels("channels", self.channels)
         check_perm("channel_perm", self.channel_perm, m)
         for name in ("Kp", "Kd", "Ki"):
             gain_matrix(name, getattr(self, name), m)
-
-
-def _diag_or_matrix(mat: np.ndarray):
-    """A diagonal gain is applied as an element-wise product (faster and bit-identical)."""
-    if np.count_nonzero(mat - np.diag(np.diag(mat))) == 0:
-        return np.diag(mat).copy(), True
-    return mat, False
 
 
 class Fopid:
@@ -138,15 +120,11 @@ class Fopid:
         self.params = params
         m = self.m = int(params.channels)
         self._perm = list(params.channel_perm)
-        self._gains = {name: _diag_or_matrix(gain_matrix(name, getattr(params, name), m))
+        self._gains = {name: diag_or_matrix(gain_matrix(name, getattr(params, name), m))
                        for name in ("Kp", "Kd", "Ki")}
-        if is_integer_order(params.alpha):
-            self._D = BackwardDifference(m)
-            self._I = TrapezoidIntegral(m)
-        else:
-            from ..fractional import CaputoDerivative, RiemannLiouvilleIntegral
-            self._D = CaputoDerivative(params.alpha, channels=m, method=params.method)
-            self._I = RiemannLiouvilleIntegral(params.alpha, channels=m, method=params.method)
+        self._D = CaputoDerivative(params.alpha, channels=m, method=params.method)   # alpha = 1: backward difference
+        self._I = RiemannLiouvilleIntegral(params.alpha, channels=m, method=params.method)   # alpha = 1: trapezoid
+        self._impacts = ImpactBoundary(params.memory_policy, self._perm, (self._D, self._I))
         self._Tf = float(params.Tf)
         self.feedthrough = {"qdot_r": ("q", "q_d", "qdot_d", "segment_d", "t_d"),
                             "e_x": ("q", "q_d", "qdot_d", "segment_d", "t_d"), "segment": ("impact_count", "segment_d")}
@@ -172,28 +150,20 @@ class Fopid:
     def reset(self) -> None:
         self._D.reset()
         self._I.reset()
-        self._impact_count = None
+        self._impacts.reset()
         self._h_prev = None
         self._y = None               # derivative filter state (None at a segment start)
         self.outputs = {"qdot_r": np.zeros(self.m), "e_x": np.zeros(self.m), "segment": 0}
 
     def _apply_policy(self) -> None:
         policy = self.params.memory_policy
-        if policy == "relabel":
-            self._D.permute_channels(self._perm)
-            self._I.permute_channels(self._perm)
-        elif policy == "reset":
-            self._D.reset()
-            self._I.reset()
+        if policy == "reset":
             self._h_prev = None
             self._y = None
         if policy == "relabel" and self._y is not None:
             self._y = self._y[self._perm]
 
-    @staticmethod
-    def _mul(gain, x):
-        g, diagonal = gain
-        return g * x if diagonal else g @ x
+    _mul = staticmethod(mul_gain)
 
     def step(self, t: float, h: float, inputs: dict) -> dict:
         check_step(t, h)
@@ -204,8 +174,7 @@ class Fopid:
             qdot_d = fast_vector("qdot_d", inputs["qdot_d"], m)
         except KeyError as exc:
             raise InputError(f"missing input {exc.args[0]!r} (inputs: q, q_d, qdot_d, impact_count)") from None
-        ic = inputs.get("impact_count", self._impact_count if self._impact_count is not None else 0)
-        ic = int(ic)
+        ic = self._impacts.read(inputs)
         seg_d = int(inputs.get("segment_d", -1))
         if seg_d >= 0:
             if seg_d != ic:          # q_d is older than the impact: hold, commit nothing
@@ -215,9 +184,8 @@ class Fopid:
             age = t - float(inputs.get("t_d", t))
             if age != 0.0:
                 q_d = q_d + age * qdot_d
-        if self._impact_count is not None and ic != self._impact_count:
+        if self._impacts.cross(ic):
             self._apply_policy()
-        self._impact_count = ic
         hs = h if self._h_prev is None else self._h_prev
         e = q - q_d
         De = self._D.step(e, hs)
@@ -234,7 +202,7 @@ class Fopid:
 
     def get_state(self) -> dict:
         return to_jsonable({"block": "fopid", "D": self._D.get_state(), "I": self._I.get_state(),
-                            "impact_count": self._impact_count, "h_prev": self._h_prev, "y": self._y,
+                            "impact_count": self._impacts.count, "h_prev": self._h_prev, "y": self._y,
                             "outputs": self.outputs})
 
     def set_state(self, state: dict) -> None:
@@ -245,7 +213,7 @@ class Fopid:
             raise StateError(f"fopid state has {qr.shape} outputs, expected ({self.m},)")
         self._D.set_state(state["D"])
         self._I.set_state(state["I"])
-        self._impact_count = state["impact_count"]
+        self._impacts.count = state["impact_count"]
         self._h_prev = state["h_prev"]
         y = state.get("y")
         self._y = None if y is None else np.array(y, dtype=float)

@@ -79,23 +79,11 @@ from typing import Any
 
 import numpy as np
 
-from ..core import (Port, check_step, check_vector, gain_matrix, params_from, require_open_unit, require_positive,
-                    to_jsonable)
+from ..blocks import (DEFAULT_MEMORY_POLICY, ImpactBoundary, check_memory_policy, check_method, diag_or_matrix,
+                      fast_vector, freeze, mul_gain, robot_params_tuple, sig, sig_layer, sign_layer)
+from ..core import Port, check_step, gain_matrix, params_from, require_open_unit, require_positive, to_jsonable
 from ..errors import InputError, ParameterError, StateError
-from . import (DEFAULT_MEMORY_POLICY, TrapezoidIntegral, check_memory_policy, fast_vector, sig, sig_layer,
-               sign_layer)
-from .fopid import METHODS, _diag_or_matrix, _freeze
-
-
-def _robot_params_tuple(value: Any) -> tuple:
-    if value is None:
-        return ()
-    if isinstance(value, dict):
-        return tuple(sorted((str(k), float(v)) for k, v in value.items()))
-    try:
-        return tuple(sorted((str(k), float(v)) for k, v in value))
-    except (TypeError, ValueError):
-        raise ParameterError(f"robot_params = {value!r} is not a mapping name -> number") from None
+from ..fractional import CaputoDerivative, RiemannLiouvilleIntegral
 
 
 @dataclass(frozen=True)
@@ -148,8 +136,8 @@ class FsmcParams:
                 or not 0 <= int(self.horizon) <= 50:
             raise ParameterError(f"horizon = {self.horizon!r} must be an integer in [0, 50] (samples)")
         for name in ("Ks1", "Ks2", "Ks3", "Ks4"):
-            object.__setattr__(self, name, _freeze(getattr(self, name)))
-        object.__setattr__(self, "robot_params", _robot_params_tuple(self.robot_params))
+            object.__setattr__(self, name, freeze(getattr(self, name)))
+        object.__setattr__(self, "robot_params", robot_params_tuple(self.robot_params))
         require_open_unit("sigma", self.sigma)
         require_positive("beta", self.beta)
         require_open_unit("zeta", self.zeta)
@@ -158,8 +146,7 @@ class FsmcParams:
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ParameterError(f"{name} = {getattr(self, name)!r} is not a boolean")
         check_memory_policy("memory_policy", self.memory_policy)
-        if self.method not in METHODS:
-            raise ParameterError(f"method = {self.method!r} is not one of {METHODS}")
+        check_method("method", self.method)
         if not isinstance(self.robot, str):
             raise ParameterError(f"robot = {self.robot!r} is not a robot name")
 
@@ -186,13 +173,13 @@ class Fsmc:
         self._all_controlled = sorted(self._controlled.tolist()) == list(range(self.n))
         self._inv_controlled = np.argsort(self._controlled)   # q̇_r* = q̇_r placed at the coordinates
         self._unctrl = np.array([i for i in range(self.n) if i not in set(self._controlled.tolist())], dtype=int)
-        self._K = {name: _diag_or_matrix(gain_matrix(name, getattr(params, name), m))
+        self._K = {name: diag_or_matrix(gain_matrix(name, getattr(params, name), m))
                    for name in ("Ks1", "Ks2", "Ks3", "Ks4")}
-        from ..fractional import CaputoDerivative, RiemannLiouvilleIntegral
         a = 1.0 - params.sigma
         self._I = RiemannLiouvilleIntegral(a, channels=m, method=params.method)   # D^-(1-σ)[e_v - e_v0]
         self._D = CaputoDerivative(a, channels=m, method=params.method)           # D^(1-σ)[f]
-        self._J = TrapezoidIntegral(m)                                             # ∫ f dt
+        self._J = RiemannLiouvilleIntegral(1.0, channels=m)                         # ∫ f dt (trapezoid)
+        self._impacts = ImpactBoundary(params.memory_policy, self._perm, (self._I, self._D, self._J))
         self._sigma = float(params.sigma)
         self._gamma1s = math.gamma(1.0 + self._sigma)
         self._Phi = float(params.Phi)
@@ -232,7 +219,7 @@ class Fsmc:
         self._t_seg = None           # t0 of the segment (s)
         self._pr_prev = None
         self._qdu_prev = None        # previous measured velocity of the uncontrolled coordinates
-        self._impact_count = None
+        self._impacts.reset()
         self._h_prev = None
         self._issued = []            # the last `horizon` torques issued, oldest first (prediction)
         m = self.m
@@ -243,13 +230,9 @@ class Fsmc:
         self._pr_prev = None           # p_r is never differenced across the impact
         self._qdu_prev = None
         if policy == "relabel":
-            for op in (self._I, self._D, self._J):
-                op.permute_channels(self._perm)
             self._ev0 = self._ev0[self._perm]
             self._f0 = self._f0[self._perm]
         elif policy == "reset":
-            for op in (self._I, self._D, self._J):
-                op.reset()
             self._ev0 = None
             self._f0 = None
             self._t_seg = None
@@ -262,10 +245,7 @@ class Fsmc:
                  "implicit_u": implicit}
         self.terms = {k: Ainv @ v for k, v in terms.items()}
 
-    @staticmethod
-    def _mul(gain, x):
-        g, diagonal = gain
-        return g * x if diagonal else g @ x
+    _mul = staticmethod(mul_gain)
 
     def step(self, t: float, h: float, inputs: dict) -> dict:
         check_step(t, h)
@@ -277,7 +257,7 @@ class Fsmc:
         except KeyError as exc:
             raise InputError(f"missing input {exc.args[0]!r} (inputs: q, p, qdot_r, d_hat, impact_count)") from None
         d_hat = fast_vector("d_hat", inputs["d_hat"], m) if "d_hat" in inputs else np.zeros(m)
-        ic = int(inputs.get("impact_count", self._impact_count if self._impact_count is not None else 0))
+        ic = self._impacts.read(inputs)
         seg_r = int(inputs.get("segment_r", -1))
         if seg_r >= 0 and seg_r != ic:   # qdot_r is from the other side of an impact: hold
             if self._h_prev is not None:
@@ -286,9 +266,8 @@ class Fsmc:
             return self.outputs
         if self._horizon and self._issued:
             q, p = self._predict(q, p, h)
-        if self._impact_count is not None and ic != self._impact_count:
+        if self._impacts.cross(ic):
             self._apply_policy()
-        self._impact_count = ic
         P = self.params
         seg_e = int(inputs.get("segment_e", -1))
         if seg_e >= 0 and seg_e != ic and P.estimate_policy:   # d_hat from before the impact: policy now
@@ -392,7 +371,7 @@ class Fsmc:
                             "f0": None if self._f0 is None else self._f0, "t_seg": self._t_seg,
                             "pr_prev": None if self._pr_prev is None else self._pr_prev,
                             "qdu_prev": None if self._qdu_prev is None else self._qdu_prev,
-                            "impact_count": self._impact_count, "h_prev": self._h_prev,
+                            "impact_count": self._impacts.count, "h_prev": self._h_prev,
                             "issued": self._issued, "outputs": self.outputs})
 
     def set_state(self, state: dict) -> None:
@@ -409,7 +388,7 @@ class Fsmc:
         self._t_seg = state["t_seg"]
         self._pr_prev = None if state["pr_prev"] is None else np.array(state["pr_prev"], dtype=float)
         self._qdu_prev = None if state.get("qdu_prev") is None else np.array(state["qdu_prev"], dtype=float)
-        self._impact_count = state["impact_count"]
+        self._impacts.count = state["impact_count"]
         self._h_prev = state["h_prev"]
         self._issued = [np.array(x, dtype=float) for x in state.get("issued", [])]
         o = state["outputs"]

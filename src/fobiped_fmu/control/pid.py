@@ -8,7 +8,7 @@ For the controlled coordinates q_c (same ports as :class:`~fobiped_fmu.control.f
 
 ė_x is the backward difference (e_x(t_k) - e_x(t_{k-1})) / h (0 on the first sample of a segment,
 the Caputo convention of the FOPID) and ∫ e_x the trapezoid rule from the first sample: the α = 1
-members of the FOPID's operator family (``control.BackwardDifference``, ``control.TrapezoidIntegral``).
+members of the FOPID's operator family (the fractional operators at α = 1).
 ė_x is *not* taken from qdot_d (q̇ is not an input of the block): the derivative of the measured
 error, as the FOPID's D^α. The core is the FOPID at α = 1 (one piece of code), with no ``alpha`` /
 ``method`` parameters; everything else (sampled block, feedthrough, impacts and memory policy
@@ -22,7 +22,7 @@ from typing import Any
 
 from ..core import params_from
 from ..errors import StateError
-from . import DEFAULT_MEMORY_POLICY
+from ..blocks import DEFAULT_MEMORY_POLICY
 from .fopid import Fopid, FopidParams
 
 

@@ -44,10 +44,9 @@ from typing import Any
 
 import numpy as np
 
-from ..control import DEFAULT_MEMORY_POLICY, check_memory_policy, fast_vector
-from ..control.fopid import _diag_or_matrix, _freeze
-from ..control.fsmc import _robot_params_tuple
-from ..core import Port, check_step, check_vector, gain_matrix, params_from, to_jsonable
+from ..blocks import (DEFAULT_MEMORY_POLICY, ImpactBoundary, check_memory_policy, diag_or_matrix, fast_vector, freeze,
+                      robot_params_tuple)
+from ..core import Port, check_step, gain_matrix, params_from, to_jsonable
 from ..errors import InputError, ParameterError, StateError
 
 
@@ -77,8 +76,8 @@ class AdaptiveEstimatorParams:
         if self.target not in TARGETS:
             raise ParameterError(f"target = {self.target!r} is not one of {TARGETS}")
         for name in ("Ke1", "Ke2"):
-            object.__setattr__(self, name, _freeze(getattr(self, name)))
-        object.__setattr__(self, "robot_params", _robot_params_tuple(self.robot_params))
+            object.__setattr__(self, name, freeze(getattr(self, name)))
+        object.__setattr__(self, "robot_params", robot_params_tuple(self.robot_params))
         check_memory_policy("memory_policy", self.memory_policy)
         if not isinstance(self.robot, str):
             raise ParameterError(f"robot = {self.robot!r} is not a robot name")
@@ -98,8 +97,9 @@ class AdaptiveEstimator:
         self._S, self._Ba, self._perm = nominal.S, nominal.Ba, nominal.perm
         self._B = np.asarray(model.B, dtype=float)
         self._project = (params.target == "sliding" and sorted(model.controlled) != list(range(self.n)))
-        self._K1 = _diag_or_matrix(gain_matrix("Ke1", params.Ke1, m))
-        self._K2 = _diag_or_matrix(gain_matrix("Ke2", params.Ke2, m))
+        self._K1 = diag_or_matrix(gain_matrix("Ke1", params.Ke1, m))
+        self._K2 = diag_or_matrix(gain_matrix("Ke2", params.Ke2, m))
+        self._impacts = ImpactBoundary(params.memory_policy, self._perm)   # the memory is d_hat: _apply_policy
         self.feedthrough = {"d_hat": ()}
         self.reset()
 
@@ -117,7 +117,7 @@ class AdaptiveEstimator:
 
     def reset(self) -> None:
         self._prev = None            # (p, grad_qH, B tau) of the previous sample, or None
-        self._impact_count = None
+        self._impacts.reset()
         self._h_prev = None
         self.outputs = {"d_hat": np.zeros(self.m), "segment": 0}
 
@@ -139,10 +139,9 @@ class AdaptiveEstimator:
             s = fast_vector("s", inputs["s"], m)
         except KeyError as exc:
             raise InputError(f"missing input {exc.args[0]!r} (inputs: q, p, tau, s, impact_count)") from None
-        ic = int(inputs.get("impact_count", self._impact_count if self._impact_count is not None else 0))
-        if self._impact_count is not None and ic != self._impact_count:
+        ic = self._impacts.read(inputs)
+        if self._impacts.cross(ic):
             self._apply_policy()
-        self._impact_count = ic
         g = self.model.grad_qH(q, p)
         Bt = self._B @ tau
         d_hat = self.outputs["d_hat"]
@@ -162,7 +161,7 @@ class AdaptiveEstimator:
 
     def get_state(self) -> dict:
         prev = None if self._prev is None else [v.tolist() for v in self._prev]
-        return to_jsonable({"block": "adaptive_estimator", "prev": prev, "impact_count": self._impact_count,
+        return to_jsonable({"block": "adaptive_estimator", "prev": prev, "impact_count": self._impacts.count,
                             "h_prev": self._h_prev, "outputs": self.outputs})
 
     def set_state(self, state: dict) -> None:
@@ -172,6 +171,6 @@ class AdaptiveEstimator:
         if d.shape != (self.m,):
             raise StateError(f"estimator state has {d.shape} outputs, expected ({self.m},)")
         self._prev = None if state["prev"] is None else tuple(np.array(v, dtype=float) for v in state["prev"])
-        self._impact_count = state["impact_count"]
+        self._impacts.count = state["impact_count"]
         self._h_prev = state["h_prev"]
         self.outputs = {"d_hat": d, "segment": int(state["outputs"].get("segment", 0))}

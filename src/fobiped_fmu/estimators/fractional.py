@@ -23,12 +23,11 @@ from typing import Any
 
 import numpy as np
 
-from ..control import (DEFAULT_MEMORY_POLICY, TrapezoidIntegral, check_channels, check_memory_policy, check_perm,
-                       fast_vector, sig)
-from ..control.fopid import METHODS, _diag_or_matrix, _freeze
-from ..core import (Port, check_step, check_vector, gain_matrix, params_from, require_open_unit, require_positive,
-                    to_jsonable)
-from ..errors import InputError, ParameterError, StateError
+from ..blocks import (DEFAULT_MEMORY_POLICY, ImpactBoundary, check_channels, check_memory_policy, check_method,
+                      check_perm, diag_or_matrix, fast_vector, freeze, sig)
+from ..core import Port, check_step, gain_matrix, params_from, require_open_unit, require_positive, to_jsonable
+from ..errors import InputError, StateError
+from ..fractional import CaputoDerivative, RiemannLiouvilleIntegral
 
 
 @dataclass(frozen=True)
@@ -57,15 +56,14 @@ class FractionalEstimatorParams:
 
     def __post_init__(self):
         for name in ("Ks3", "Ks4", "channel_perm"):
-            object.__setattr__(self, name, _freeze(getattr(self, name)))
+            object.__setattr__(self, name, freeze(getattr(self, name)))
         require_positive("rho", self.rho)
         require_open_unit("sigma", self.sigma)
         require_open_unit("mu", self.mu)
         m = check_channels("channels", self.channels)
         check_perm("channel_perm", self.channel_perm, m)
         check_memory_policy("memory_policy", self.memory_policy)
-        if self.method not in METHODS:
-            raise ParameterError(f"method = {self.method!r} is not one of {METHODS}")
+        check_method("method", self.method)
         for name in ("Ks3", "Ks4"):
             gain_matrix(name, getattr(self, name), m)
 
@@ -80,11 +78,11 @@ class FractionalEstimator:
         self.params = params
         m = self.m = int(params.channels)
         self._perm = list(params.channel_perm)
-        self._K3 = _diag_or_matrix(gain_matrix("Ks3", params.Ks3, m))
-        self._K4 = _diag_or_matrix(gain_matrix("Ks4", params.Ks4, m))
-        from ..fractional import CaputoDerivative
+        self._K3 = diag_or_matrix(gain_matrix("Ks3", params.Ks3, m))
+        self._K4 = diag_or_matrix(gain_matrix("Ks4", params.Ks4, m))
         self._D = CaputoDerivative(1.0 - params.sigma, channels=m, method=params.method)
-        self._J = TrapezoidIntegral(m)
+        self._J = RiemannLiouvilleIntegral(1.0, channels=m)   # the trapezoid integral
+        self._impacts = ImpactBoundary(params.memory_policy, self._perm, (self._D, self._J))
         self.feedthrough = {"d_hat": ()}
         self.reset()
 
@@ -99,18 +97,12 @@ class FractionalEstimator:
     def reset(self) -> None:
         self._D.reset()
         self._J.reset()
-        self._impact_count = None
+        self._impacts.reset()
         self._h_prev = None
         self.outputs = {"d_hat": np.zeros(self.m), "segment": 0}
 
     def _apply_policy(self) -> None:
-        policy = self.params.memory_policy
-        if policy == "relabel":
-            self._D.permute_channels(self._perm)
-            self._J.permute_channels(self._perm)
-        elif policy == "reset":
-            self._D.reset()
-            self._J.reset()
+        if self.params.memory_policy == "reset":
             self._h_prev = None
 
     def step(self, t: float, h: float, inputs: dict) -> dict:
@@ -119,10 +111,9 @@ class FractionalEstimator:
             s = fast_vector("s", inputs["s"], self.m)
         except KeyError:
             raise InputError("missing input 's' (inputs: s, impact_count)") from None
-        ic = int(inputs.get("impact_count", self._impact_count if self._impact_count is not None else 0))
-        if self._impact_count is not None and ic != self._impact_count:
+        ic = self._impacts.read(inputs)
+        if self._impacts.cross(ic):
             self._apply_policy()
-        self._impact_count = ic
         hs = h if self._h_prev is None else self._h_prev
         g3, d3 = self._K3
         g4, d4 = self._K4
@@ -135,7 +126,7 @@ class FractionalEstimator:
 
     def get_state(self) -> dict:
         return to_jsonable({"block": "fractional_estimator", "D": self._D.get_state(), "J": self._J.get_state(),
-                            "impact_count": self._impact_count, "h_prev": self._h_prev,
+                            "impact_count": self._impacts.count, "h_prev": self._h_prev,
                             "outputs": self.outputs})
 
     def set_state(self, state: dict) -> None:
@@ -146,6 +137,6 @@ class FractionalEstimator:
             raise StateError(f"estimator state has {d.shape} outputs, expected ({self.m},)")
         self._D.set_state(state["D"])
         self._J.set_state(state["J"])
-        self._impact_count = state["impact_count"]
+        self._impacts.count = state["impact_count"]
         self._h_prev = state["h_prev"]
         self.outputs = {"d_hat": d, "segment": int(state["outputs"].get("segment", 0))}

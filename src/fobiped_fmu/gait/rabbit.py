@@ -363,8 +363,8 @@ class RabbitGaitParams:
     robot_params: Any = ()
 
     def __post_init__(self):
-        from ..control.fsmc import _robot_params_tuple
-        object.__setattr__(self, "robot_params", _robot_params_tuple(self.robot_params))
+        from ..blocks import robot_params_tuple
+        object.__setattr__(self, "robot_params", robot_params_tuple(self.robot_params))
 
 
 class RabbitGait:

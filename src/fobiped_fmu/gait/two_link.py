@@ -80,8 +80,8 @@ class TwoLinkGaitParams:
     robot_params: Any = ()
 
     def __post_init__(self):
-        from ..control.fsmc import _robot_params_tuple
-        object.__setattr__(self, "robot_params", _robot_params_tuple(self.robot_params))
+        from ..blocks import robot_params_tuple
+        object.__setattr__(self, "robot_params", robot_params_tuple(self.robot_params))
         for name in ("q_start", "q_end", "qdot_end"):
             object.__setattr__(self, name, _pair(name, getattr(self, name)))
         if self.qdot_start is not None:
