@@ -230,7 +230,7 @@ class Scenario:
     def apply_overrides(self, overrides: dict | None) -> "Scenario":
         """A new Scenario with dotted-key overrides, e.g. {"plant.kappa": -0.1, "fopid.alpha": 0.6,
         "estimator": "adaptive", "time.stop": 5.0}; re-validated."""
-        return _from_dict(_overridden(self.raw, overrides or {}), self.source)
+        return _from_dict(overridden(self.raw, overrides or {}), self.source)
 
     def variant(self, name: str) -> "Scenario":
         for v in self.variants:
@@ -266,7 +266,8 @@ class Scenario:
         return out
 
 
-def _overridden(raw: dict, overrides: dict) -> dict:
+def overridden(raw: dict, overrides: dict) -> dict:
+    """A deep copy of the raw scenario dict with the overrides ("section.key" or a top-level key) applied."""
     out = copy.deepcopy(raw)
     for key, value in overrides.items():
         parts = str(key).split(".")
@@ -526,7 +527,7 @@ def _validated(d: dict, source: str | None = None) -> Scenario:
             raise _err(f"{where}.name", f"a non-empty string is required, got {vname!r}")
         ov = _table(f"{where}.overrides", vv.get("overrides", {}))
         try:
-            _from_dict(_overridden({k: v for k, v in raw.items() if k != "variants"}, ov))
+            _from_dict(overridden({k: v for k, v in raw.items() if k != "variants"}, ov))
         except ScenarioError as exc:
             raise _err(f"variants[{i}] ({vname})", str(exc)) from None
         variants.append(Variant(name=vname, overrides=dict(ov), description=str(vv.get("description", ""))))

@@ -300,7 +300,7 @@ def expand(study: Study) -> list[RunSpec]:
 
     Random values are drawn from numpy's PCG64 with the study's seed (the same on every machine)."""
     import numpy as np
-    from .scenario import _overridden, load_scenario
+    from .scenario import overridden, load_scenario
 
     case_axes = list(study.cases.items())
     case_combos = list(itertools.product(*[list(levels.items()) for _, levels in case_axes])) or [()]
@@ -356,7 +356,7 @@ def expand(study: Study) -> list[RunSpec]:
                 except ScenarioError as exc:
                     r.error = f"ScenarioError: {' '.join(str(exc).split())}"
                     try:
-                        r.key = _hash(_overridden(base.raw, ov), study.reference)
+                        r.key = _hash(overridden(base.raw, ov), study.reference)
                     except ScenarioError:
                         r.key = _hash({"base": base.raw, "overrides": ov}, study.reference)
                 runs.append(r)

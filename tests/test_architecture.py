@@ -1,0 +1,262 @@
+"""The package's import structure (issue 16): no private name crosses a module boundary, no import cycle.
+
+Read from the source with ``ast`` (nothing is imported), over every module of ``src/fobiped_fmu``:
+
+* private names: ``from X import _name`` and ``X._name`` (X a package module bound by an import)
+  where ``_name`` starts with ``_`` and is not a dunder, and X is another module of the package,
+  fail; so does a module of the package importing its own package's private names from a
+  different module. A *module* whose name starts with ``_`` (``fractional/_engines.py``,
+  ``robots/_generated/``, ``_data/``) is private to its parent package: the modules of that
+  package (and of its subpackages) may import it and its public names; no other module may.
+* cycles: among the module-level imports (statements run at import time: the module body, class
+  bodies, ``if``/``try`` blocks; not ``if TYPE_CHECKING:``), there is no cycle. Imports inside
+  functions are not counted: they run after every module has loaded, and a few break what would
+  be a cycle at load time (e.g. ``scenario`` -> ``systems`` inside a function). Importing
+  ``a.b.c`` also runs the packages ``a.b`` (counted) and ``a`` (the package root
+  ``fobiped_fmu``, whose ``__init__`` imports lazily, is not counted); a module's own parent
+  packages are already loading when it runs and are not counted unless it names them
+  (``from . import x`` counts as an import of the parent package).
+
+KNOWN_PRIVATE_IMPORTS lists the violations in files other developers are editing at the same time
+(temporary: the integrator removes them at the merge); it must shrink, never grow.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1] / "src" / "fobiped_fmu"
+PKG = "fobiped_fmu"
+
+# TEMPORARY (issue 16, merge of the concurrent branches): (importing module, imported module, name).
+# Each is in a file another developer is editing now; remove the entry when the import is fixed.
+KNOWN_PRIVATE_IMPORTS: set[tuple[str, str, str]] = {
+    # helper "fmi" (cosim/, fmi/, fmi3/)
+    ("fobiped_fmu.cosim.master", "fobiped_fmu.cosim.system", "_suggest"),
+    ("fobiped_fmu.fmi.base", "fobiped_fmu.fmi.params", "_CAST"),
+    ("fobiped_fmu.fmi.base", "fobiped_fmu.fmi.params", "_balance_fatal"),
+    ("fobiped_fmu.fmi.base", "fobiped_fmu.fmi.params", "_real_to"),
+    ("fobiped_fmu.fmi3.build", "fobiped_fmu.fmi.build", "_build_with"),
+    ("fobiped_fmu.fmi3.build", "fobiped_fmu.fmi.build", "_hash_sources"),
+    ("fobiped_fmu.fmi3.build", "fobiped_fmu.fmi.build", "_known_names"),
+    ("fobiped_fmu.fmi3.build", "fobiped_fmu.fmi.build", "_stale"),
+    ("fobiped_fmu.fmi3.model", "fobiped_fmu.fmi.params", "_CAST"),
+    ("fobiped_fmu.fmi3.model", "fobiped_fmu.fmi.params", "_balance_fatal"),
+    # the integrator (reference.py, controller.py)
+    ("fobiped_fmu.controller", "fobiped_fmu.reference", "_inputs"),
+}
+
+
+def _modules() -> dict[str, Path]:
+    mods = {}
+    for path in sorted(ROOT.rglob("*.py")):
+        rel = path.relative_to(ROOT).with_suffix("")
+        parts = [PKG, *rel.parts]
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        mods[".".join(parts)] = path
+    return mods
+
+
+MODULES = _modules()
+
+
+def _is_package(mod: str) -> bool:
+    return MODULES[mod].name == "__init__.py"
+
+
+def _resolve(mod: str, level: int, name: str | None) -> str:
+    """The absolute module name of ``from <level dots><name> import ...`` written in ``mod``."""
+    if level == 0:
+        return name or ""
+    base = mod.split(".") if _is_package(mod) else mod.split(".")[:-1]
+    base = base[: len(base) - (level - 1)]
+    return ".".join(base + ([name] if name else []))
+
+
+def _private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def _owner_of_private_module(target: str) -> str | None:
+    """The package a private module belongs to (the parent of its first private part), else None."""
+    parts = target.split(".")
+    for i, p in enumerate(parts):
+        if _private(p):
+            return ".".join(parts[:i])
+    return None
+
+
+def _runs_at_import(tree: ast.Module):
+    """(node, at_import_time) for every import node; function bodies are not at import time."""
+    out = []
+
+    def visit(node, top):
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
+                visit(child, False)
+            elif isinstance(child, ast.If) and _is_type_checking(child.test):
+                visit(child, False)
+            else:
+                if isinstance(child, (ast.Import, ast.ImportFrom)):
+                    out.append((child, top))
+                visit(child, top)
+
+    visit(tree, True)
+    return out
+
+
+def _is_type_checking(test) -> bool:
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or \
+           (isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+
+
+def _analyse():
+    """(private-name uses, import edges at load time) of every package module."""
+    private, edges = [], {m: set() for m in MODULES}
+    for mod, path in MODULES.items():
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        aliases = {}   # local name -> package module it is bound to (import X / import X as Y / from P import mod)
+        for node, top in _runs_at_import(tree):
+            if isinstance(node, ast.Import):
+                for a in node.names:
+                    if a.name.split(".")[0] != PKG:
+                        continue
+                    targets = [a.name]
+                    aliases[a.asname or a.name] = a.name
+                    _record(mod, targets, top, edges, private)
+                continue
+            base = _resolve(mod, node.level, node.module)
+            if base.split(".")[0] != PKG or node.module == "__future__":
+                continue
+            targets = [base]
+            for a in node.names:
+                sub = f"{base}.{a.name}"
+                if sub in MODULES:              # from package import submodule
+                    targets.append(sub)
+                    aliases[a.asname or a.name] = sub
+                    if _private(a.name):
+                        _check_private_module(mod, sub, private)
+                elif _private(a.name) and base != mod:
+                    private.append((mod, base, a.name))
+            _record(mod, targets, top, edges, private)
+        for node in ast.walk(tree):            # X._name on a package module bound by an import
+            if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and _private(node.attr):
+                target = aliases.get(node.value.id)
+                if target is not None and target != mod and f"{target}.{node.attr}" not in MODULES:
+                    private.append((mod, target, node.attr))
+    return private, edges
+
+
+def _check_private_module(mod: str, target: str, private: list) -> None:
+    owner = _owner_of_private_module(target)
+    if owner is not None and not (mod == owner or mod.startswith(owner + ".")):
+        private.append((mod, target, target.rsplit(".", 1)[1]))
+
+
+def _record(mod: str, targets: list[str], top: bool, edges: dict, private: list) -> None:
+    for target in targets:
+        if target not in MODULES:
+            continue
+        _check_private_module(mod, target, private)
+        if not top:
+            continue
+        # the target and the packages above it that are not the importer's own (already loading)
+        parts = target.split(".")
+        own = {".".join(mod.split(".")[:i]) for i in range(1, len(mod.split(".")) + 1)}
+        for i in range(2, len(parts) + 1):
+            dep = ".".join(parts[:i])
+            if dep == mod or dep not in MODULES:
+                continue
+            if dep == target or dep not in own:
+                edges[mod].add(dep)
+
+
+def _cycles(edges: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components with more than one module (Tarjan), as sorted lists."""
+    index, low, stack, on, out = {}, {}, [], set(), []
+    counter = [0]
+
+    def strong(v):
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in sorted(edges[v]):
+            if w not in index:
+                strong(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1 or v in edges[v]:
+                out.append(sorted(comp))
+
+    for v in sorted(edges):
+        if v not in index:
+            strong(v)
+    return out
+
+
+PRIVATE, EDGES = _analyse()
+
+
+def test_the_walk_sees_the_package():
+    # the package's known layers are all found, and imports are seen (a walk that found nothing passes nothing)
+    for mod in ("fobiped_fmu.core", "fobiped_fmu.blocks", "fobiped_fmu.control.fopid", "fobiped_fmu.cosim.master",
+                "fobiped_fmu.fractional._engines", "fobiped_fmu.robots._generated.rabbit"):
+        assert mod in MODULES
+    assert "fobiped_fmu.blocks" in EDGES["fobiped_fmu.control.fopid"]
+    assert "fobiped_fmu.core" in EDGES["fobiped_fmu.blocks"]
+    assert sum(len(v) for v in EDGES.values()) > 100
+
+
+def test_detector_finds_private_imports_and_cycles(tmp_path):
+    # the rules on a hand-made case: a private name, a private module from outside its package, a cycle
+    src = {"fobiped_fmu.a": "from .b import _hidden\nfrom .p import _inner\n",
+           "fobiped_fmu.b": "from . import a\n_hidden = 1\n"}
+    saved = dict(MODULES)
+    try:
+        MODULES.clear()
+        for name, text in src.items():
+            p = tmp_path / (name.split(".")[-1] + ".py")
+            p.write_text(text)
+            MODULES[name] = p
+        MODULES["fobiped_fmu"] = tmp_path / "__init__.py"
+        (tmp_path / "__init__.py").write_text("")
+        (tmp_path / "p").mkdir()
+        (tmp_path / "p" / "__init__.py").write_text("")
+        (tmp_path / "p" / "_inner.py").write_text("")
+        MODULES["fobiped_fmu.p"] = tmp_path / "p" / "__init__.py"
+        MODULES["fobiped_fmu.p._inner"] = tmp_path / "p" / "_inner.py"
+        private, edges = _analyse()
+    finally:
+        MODULES.clear()
+        MODULES.update(saved)
+    assert ("fobiped_fmu.a", "fobiped_fmu.b", "_hidden") in private
+    assert ("fobiped_fmu.a", "fobiped_fmu.p._inner", "_inner") in private
+    assert _cycles(edges) == [["fobiped_fmu.a", "fobiped_fmu.b"]]
+
+
+def test_no_private_name_crosses_a_module_boundary():
+    found = set(PRIVATE)
+    new = sorted(found - KNOWN_PRIVATE_IMPORTS)
+    assert not new, "private names imported across modules (module, from, name):\n" + "\n".join(map(str, new))
+    fixed = sorted(KNOWN_PRIVATE_IMPORTS - found)
+    assert not fixed, "fixed: remove from KNOWN_PRIVATE_IMPORTS:\n" + "\n".join(map(str, fixed))
+
+
+def test_no_import_cycle():
+    cycles = _cycles(EDGES)
+    assert not cycles, "import cycles among the package's modules (module-level imports):\n" + \
+        "\n".join(" <-> ".join(c) for c in cycles)
