@@ -93,3 +93,31 @@ def test_unknown_name_and_env_override(tmp_path, monkeypatch):
     (tmp_path / "bad.toml").write_text("name = 'bad'\n[time\n")
     with pytest.raises(ScenarioError, match="invalid TOML"):
         load_scenario("bad")
+
+
+def test_every_problem_is_reported_at_once_with_file_and_key(tmp_path):
+    # three bad keys in three sections (a time value, a block parameter, an unknown key) and a second
+    # bad parameter in the same block: one ScenarioError names all four, each line with file and key
+    bad = tmp_path / "three_bad.toml"
+    bad.write_text('name = "three_bad"\nrobot = "two_link"\nestimator = "fractional"\n'
+                   '[time]\nstop = 1.0\nstep = -0.001\n'
+                   '[fopid]\nalpha = 1.5\nmethod = "fast"\n'
+                   '[fsmc]\nsigmaa = 0.85\n')
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(bad)
+    problems = info.value.problems
+    assert len(problems) == 4, problems
+    assert all(p.startswith("three_bad.toml: ") for p in problems)
+    msg = str(info.value)
+    assert msg.startswith("three_bad.toml: 4 problems:")
+    for needle in ("time.step: -0.001 must be > 0", "fopid: alpha = 1.5 is outside (0, 1]",
+                   "fopid: method = 'fast' is not one of", "fsmc: unknown key 'sigmaa'"):
+        assert sum(needle in p for p in problems) == 1, (needle, problems)
+        assert needle in msg
+
+
+def test_one_problem_is_one_line():
+    with pytest.raises(ScenarioError) as info:
+        load_scenario("two_link_fractional", {"fsmc.sigma": 1.5})
+    assert info.value.problems == [str(info.value)] and "\n" not in str(info.value)
+    assert str(info.value).startswith("two_link_fractional.toml: fsmc: sigma = 1.5")

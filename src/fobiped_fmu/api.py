@@ -136,7 +136,7 @@ def _run(sc: Scenario, algorithm, reference: bool, guard: OutputDir | None, prog
         extra: dict = {}
     else:
         from .cosim import Master
-        from .scenario import ALGORITHMS
+        from .cosim import ALGORITHMS
         from .systems import check_scenario, fmu_names, system_from_scenario
 
         alg = algorithm or sc.cosim.get("algorithm", "gauss-seidel")

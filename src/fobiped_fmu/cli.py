@@ -290,7 +290,7 @@ def cmd_demo(args) -> int:
 
 # ------------------------------------------------------------------------------------ parser
 def build_parser() -> argparse.ArgumentParser:
-    from .scenario import ALGORITHMS
+    from .cosim import ALGORITHMS
 
     ap = argparse.ArgumentParser(prog="fobiped", description="Fractional-order robust control of walking "
                                  "robots as FMI co-simulation (scenarios -> FMUs -> fmpy master -> results).")

@@ -41,13 +41,16 @@ the same files. Format (every section optional except where noted; units SI, ang
                 method = "soe", settle_band = 0.02 (fraction of |e0|)
 
 Names passed to :func:`load_scenario` are resolved against the shipped ``scenarios/`` folder
-(or ``$FOBIPED_SCENARIOS``; fobiped_fmu.resources). Validation raises ScenarioError naming the key: unknown keys (with the
-valid ones), wrong types, values out of range; the blocks' own parameter checks (ParameterError)
-are run too, re-raised as ScenarioError with the section name.
+(or ``$FOBIPED_SCENARIOS``; fobiped_fmu.resources). Validation reports every problem at once: one
+ScenarioError whose message has a line per problem, each naming the file and the key (also as the
+list ``exc.problems``): unknown keys (with the valid ones), wrong types, values out of range; the
+blocks' own parameter checks (ParameterError) are run too, reported with the section name (each bad
+key of a section separately).
 """
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import dataclasses
 import math
@@ -55,16 +58,15 @@ import os
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
+from .cosim import ALGORITHMS   # the master's algorithms, defined once (cosim)
 from .errors import ParameterError, ScenarioError
 
 ROBOTS = ("two_link", "rabbit")
 ESTIMATORS = ("none", "fractional", "adaptive")
 EXPERIMENTS = ("closed_loop", "fopid_sweep")
-ALGORITHMS = ("jacobi", "gauss-seidel", "event-sync")
 DISTURBANCE_KINDS = ("cos", "sin", "const")
 TOP_KEYS = ("name", "description", "experiment", "robot", "estimator", "time", "cosim", "plant", "gait",
             "fopid", "fsmc", "estimator_params", "disturbance", "metrics", "variants", "sweep", "plant_form")
@@ -104,8 +106,6 @@ def check_keys(where: str, table: dict, valid, error: type = ScenarioError) -> N
         raise error(f"{where}: unknown key{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))}; "
                     f"valid keys: {', '.join(valid)}")
 
-
-_check_keys = check_keys
 
 
 def _table(where: str, value) -> dict:
@@ -289,16 +289,99 @@ def overridden(raw: dict, overrides: dict) -> dict:
 
 
 # ----------------------------------------------------------------------------------------- validation
-def _validate_block(where: str, table: dict, cls, derived: tuple, build=None) -> dict:
-    valid = tuple(k for k in _param_fields(cls) if k not in derived)
-    _check_keys(where, table, valid)
-    if build is not None:
+class _Problems:
+    """The problems of one validation, collected so that one ScenarioError reports them all: a
+    check that fails is recorded (its message names the key) and the validation goes on, with a
+    default in place of the bad value (the way ``cosim.System.validate`` reports a system)."""
+
+    def __init__(self):
+        self.items: list[str] = []
+
+    def add(self, where: str, msg: str) -> None:
+        self.items.append(f"{where}: {msg}")
+
+    def extend(self, exc: ScenarioError) -> None:
+        self.items.extend(getattr(exc, "problems", None) or [str(exc)])
+
+    def value(self, check, *args, default=None, **kwargs):
+        """check(*args, **kwargs), or ``default`` with its problem recorded."""
         try:
-            build(table)
-        except ValueError as exc:            # ParameterError included
-            raise _err(where, str(exc)) from None
-        except TypeError as exc:
-            raise _err(where, f"wrong type: {exc}") from None
+            return check(*args, **kwargs)
+        except ScenarioError as exc:
+            self.extend(exc)
+            return default
+
+    @contextlib.contextmanager
+    def group(self):
+        """Checks that depend on each other: the group stops at its first problem, the rest goes on."""
+        try:
+            yield
+        except ScenarioError as exc:
+            self.extend(exc)
+
+
+def _scenario_error(problems: list[str], prefix: str = "") -> ScenarioError:
+    """One ScenarioError for every problem (``.problems``: one line each, naming the file and key)."""
+    lines = [p if not prefix or p.startswith(prefix + ": ") else f"{prefix}: {p}" for p in problems]
+    if len(lines) == 1:
+        exc = ScenarioError(lines[0])
+    else:
+        head = f"{prefix}: " if prefix else ""
+        exc = ScenarioError(f"{head}{len(lines)} problems:\n  " + "\n  ".join(lines))
+    exc.problems = lines
+    return exc
+
+
+def _build_problems(where: str, table: dict, build) -> list[str]:
+    """The problems ``build(table)`` (a block's parameter class) raises; when it fails, each key is
+    also tried alone, so that every bad key is named, not only the first the class checks."""
+    def message(exc):
+        return f"{where}: wrong type: {exc}" if isinstance(exc, TypeError) else f"{where}: {exc}"
+
+    try:
+        build(table)
+        return []
+    except (ValueError, TypeError) as exc:   # ParameterError included
+        first = message(exc)
+    alone = []
+    for k, v in table.items():
+        try:
+            build({k: v})
+        except (ValueError, TypeError) as exc:
+            alone.append(message(exc))
+    return alone or [first]
+
+
+def _check_gain(where: str, k: str, v, m: int) -> None:
+    """The one rule for gains in a scenario: a positive number (times the identity). The cores
+    also take vectors and matrices, but the FMUs carry one value per gain, and the reference loop
+    and the co-simulation must run the same scenario."""
+    from .core import gain_matrix
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise _err(f"{where}.{k}", f"{v!r}: a gain is one positive number (times the identity) "
+                   "on every path (reference loop and FMUs)")
+    try:
+        gain_matrix(k, v, m)
+    except (ValueError, TypeError) as exc:
+        raise _err(where, str(exc)) from None
+
+
+def _validate_block(P: _Problems, where: str, table: dict, cls, derived: tuple, build=None,
+                    gains: tuple = (), m: int = 0) -> dict:
+    """A block section: unknown keys, the gains (one positive number each), then the block's own
+    parameter checks (``build``) on the keys that passed."""
+    valid = tuple(k for k in _param_fields(cls) if k not in derived)
+    P.value(check_keys, where, table, valid)
+    known = {k: v for k, v in table.items() if k in valid}
+    for k in gains:
+        if k in known:
+            try:
+                _check_gain(where, k, known[k], m)
+            except ScenarioError as exc:
+                P.extend(exc)
+                del known[k]
+    if build is not None:
+        P.items.extend(_build_problems(where, known, build))
     return dict(table)
 
 
@@ -306,23 +389,6 @@ def _validate_block(where: str, table: dict, cls, derived: tuple, build=None) ->
 MAX_SUBSTEPS = 1000
 #: largest number of communication steps of one run
 MAX_STEPS = 10 ** 7
-
-
-def _check_gains(where: str, table: dict, names, m: int) -> None:
-    """The one rule for gains in a scenario: a positive number (times the identity). The cores
-    also take vectors and matrices, but the FMUs carry one value per gain, and the reference loop
-    and the co-simulation must run the same scenario."""
-    from .core import gain_matrix
-    for k in names:
-        if k in table:
-            v = table[k]
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise _err(f"{where}.{k}", f"{v!r}: a gain is one positive number (times the identity) "
-                           "on every path (reference loop and FMUs)")
-            try:
-                gain_matrix(k, table[k], m)
-            except (ValueError, TypeError) as exc:
-                raise _err(where, str(exc)) from None
 
 
 def _scaled_and_phased(disturbances: list, d: dict) -> list:
@@ -345,33 +411,17 @@ def _scaled_and_phased(disturbances: list, d: dict) -> list:
 
 
 def _from_dict(d: dict, source: str | None = None) -> Scenario:
-    """_validated with the file's name in front of any error (errors name the file and the key)."""
+    """_validated with the file's name in front of every problem (problems name the file and the key)."""
     try:
         return _validated(d, source)
     except ScenarioError as exc:
         name = Path(source).name if source else ""
-        if name and not str(exc).startswith(name + ":"):
-            raise ScenarioError(f"{name}: {exc}") from None
+        if name:
+            raise _scenario_error(getattr(exc, "problems", None) or [str(exc)], name) from None
         raise
 
 
-def _validated(d: dict, source: str | None = None) -> Scenario:
-    if not isinstance(d, dict):
-        raise ScenarioError(f"a scenario must be a table/dict, got {type(d).__name__}")
-    _check_keys("scenario", d, TOP_KEYS)
-    raw = copy.deepcopy(d)
-    name = d.get("name")
-    if not isinstance(name, str) or not name:
-        raise _err("name", f"a non-empty string is required, got {name!r}")
-    desc = d.get("description", "")
-    if not isinstance(desc, str):
-        raise _err("description", f"expected a string, got {desc!r}")
-    experiment = _choice("experiment", d.get("experiment", "closed_loop"), EXPERIMENTS)
-    robot = _choice("robot", d.get("robot", "two_link"), ROBOTS)
-    estimator = _choice("estimator", d.get("estimator", "none"), ESTIMATORS)
-    plant_form = _choice("plant_form", d.get("plant_form", "cs"), PLANT_FORMS)
-    tt = _table("time", d.get("time"))
-    _check_keys("time", tt, ("start", "stop", "step"))
+def _time_grid(tt: dict) -> tuple[float, float, float]:
     start = _number("time.start", tt.get("start", 0.0))
     stop = _number("time.stop", tt.get("stop", 10.0))
     step = _number("time.step", tt.get("step", 1e-3), lo=0.0, lo_open=True)
@@ -383,120 +433,193 @@ def _validated(d: dict, source: str | None = None) -> Scenario:
     if nsteps > MAX_STEPS:
         raise _err("time.step", f"{step!r} makes {round(nsteps)} steps over [{start!r}, {stop!r}] "
                    f"(at most {MAX_STEPS})")
-    cosim = dict(_table("cosim", d.get("cosim")))
-    _check_keys("cosim", cosim, ("algorithm", "record_every", "latency"))
+    return start, stop, step
+
+
+def _disturbance(where: str, dd, n: int, start: float) -> Disturbance:
+    dd = _table(where, dd)
+    check_keys(where, dd, DISTURBANCE_KEYS)
+    if "joint" not in dd:
+        raise _err(where, "'joint' is required (1-based plant coordinate)")
+    joint = _number(f"{where}.joint", dd["joint"], lo=1, hi=n, integer=True)
+    kind = _choice(f"{where}.kind", dd.get("kind", "const"), DISTURBANCE_KINDS)
+    t_s = _number(f"{where}.t_start", dd.get("t_start", start))
+    t_e = dd.get("t_end", math.inf)
+    t_e = math.inf if t_e == math.inf else _number(f"{where}.t_end", t_e)
+    if not t_e > t_s:
+        raise _err(f"{where}.t_end", f"{t_e!r} must be > t_start = {t_s!r}")
+    return Disturbance(joint=joint, kind=kind, amplitude=_number(f"{where}.amplitude", dd.get("amplitude", 0.0)),
+                       omega=_number(f"{where}.omega", dd.get("omega", 0.0)), t_start=t_s, t_end=t_e)
+
+
+def _validated(d: dict, source: str | None = None) -> Scenario:
+    if not isinstance(d, dict):
+        raise ScenarioError(f"a scenario must be a table/dict, got {type(d).__name__}")
+    P = _Problems()
+    P.value(check_keys, "scenario", d, TOP_KEYS)
+    raw = copy.deepcopy(d)
+    name = d.get("name")
+    if not isinstance(name, str) or not name:
+        P.add("name", f"a non-empty string is required, got {name!r}")
+    desc = d.get("description", "")
+    if not isinstance(desc, str):
+        P.add("description", f"expected a string, got {desc!r}")
+    experiment = P.value(_choice, "experiment", d.get("experiment", "closed_loop"), EXPERIMENTS, default=None)
+    robot = P.value(_choice, "robot", d.get("robot", "two_link"), ROBOTS, default=None)
+    estimator = P.value(_choice, "estimator", d.get("estimator", "none"), ESTIMATORS, default="none")
+    plant_form = P.value(_choice, "plant_form", d.get("plant_form", "cs"), PLANT_FORMS, default="cs")
+    tt = P.value(_table, "time", d.get("time"), default={})
+    P.value(check_keys, "time", tt, ("start", "stop", "step"))
+    grid = P.value(_time_grid, tt)
+    start, stop, step = grid or (0.0, 10.0, 1e-3)
+    cosim = dict(P.value(_table, "cosim", d.get("cosim"), default={}))
+    P.value(check_keys, "cosim", cosim, ("algorithm", "record_every", "latency"))
     cosim.setdefault("algorithm", "gauss-seidel")
     cosim.setdefault("record_every", 1)
     cosim.setdefault("latency", 0)
-    cosim["latency"] = _number("cosim.latency", cosim["latency"], lo=0, hi=50, integer=True)
-    _choice("cosim.algorithm", cosim["algorithm"], ALGORITHMS)
-    _number("cosim.record_every", cosim["record_every"], lo=1, integer=True)
-    metrics = dict(_table("metrics", d.get("metrics")))
-    _check_keys("metrics", metrics, ("window", "exclude_after_impact"))
-    win = metrics.setdefault("window", [min(0.5, start + 0.5 * (stop - start)), stop])
-    if not (isinstance(win, (list, tuple)) and len(win) == 2):
-        raise _err("metrics.window", f"expected [t_from, t_to], got {win!r}")
-    w0, w1 = (_number(f"metrics.window[{i}]", w) for i, w in enumerate(win))
-    if not w1 > w0:
-        raise _err("metrics.window", f"{win!r}: the end must be after the start")
-    metrics["window"] = [w0, w1]
-    metrics["exclude_after_impact"] = _number("metrics.exclude_after_impact",
-                                              metrics.get("exclude_after_impact", 0.05), lo=0.0)
+    cosim["latency"] = P.value(_number, "cosim.latency", cosim["latency"], lo=0, hi=50, integer=True, default=0)
+    P.value(_choice, "cosim.algorithm", cosim["algorithm"], ALGORITHMS)
+    P.value(_number, "cosim.record_every", cosim["record_every"], lo=1, integer=True)
+    metrics = dict(P.value(_table, "metrics", d.get("metrics"), default={}))
+    P.value(check_keys, "metrics", metrics, ("window", "exclude_after_impact"))
+    with P.group():
+        win = metrics.setdefault("window", [min(0.5, start + 0.5 * (stop - start)), stop])
+        if not (isinstance(win, (list, tuple)) and len(win) == 2):
+            raise _err("metrics.window", f"expected [t_from, t_to], got {win!r}")
+        w0, w1 = (_number(f"metrics.window[{i}]", w) for i, w in enumerate(win))
+        if not w1 > w0:
+            raise _err("metrics.window", f"{win!r}: the end must be after the start")
+        metrics["window"] = [w0, w1]
+    metrics["exclude_after_impact"] = P.value(_number, "metrics.exclude_after_impact",
+                                              metrics.get("exclude_after_impact", 0.05), lo=0.0, default=0.05)
 
-    plant = dict(_table("plant", d.get("plant")))
-    gait = dict(_table("gait", d.get("gait")))
-    fopid = dict(_table("fopid", d.get("fopid")))
-    fsmc = dict(_table("fsmc", d.get("fsmc")))
-    est = dict(_table("estimator_params", d.get("estimator_params")))
-    sweep = dict(_table("sweep", d.get("sweep")))
+    sections = {}
+    for sec in ("plant", "gait", "fopid", "fsmc", "estimator_params", "sweep"):
+        sections[sec] = dict(P.value(_table, sec, d.get(sec), default={}))
+    plant, gait, fopid, fsmc, est, sweep = sections.values()
     disturbances: list[Disturbance] = []
 
-    if experiment == "closed_loop":
-        from .robots import DESCRIPTIONS
-        from .plant import HybridPlant
-        from .control import FopidParams, FsmcParams
-        from .estimators import AdaptiveEstimatorParams, FractionalEstimatorParams
-        from .gait import gait_classes
-        desc_, robot_par_cls = DESCRIPTIONS[robot]
-        n = len(desc_.coords)
-        robot_keys = _param_fields(robot_par_cls)
-        _check_keys("plant", plant, PLANT_OWN_KEYS + robot_keys)
-        rp = {k: v for k, v in plant.items() if k in robot_keys}
-        try:
-            from .robots import get_robot
-            model = get_robot(robot, **rp)
-        except ParameterError as exc:
-            raise _err("plant", str(exc)) from None
-        except TypeError as exc:
-            raise _err("plant", f"wrong type: {exc}") from None
-        if "kappa" in plant:
-            _number("plant.kappa", plant["kappa"])
-        for key in ("q0", "qdot0"):
-            if key in plant:
+    if experiment == "closed_loop" and robot is not None:
+        disturbances = _closed_loop(P, d, robot, estimator, start, step if grid else None, plant, gait, fopid,
+                                    fsmc, est)
+        if sweep:
+            P.add("sweep", "only for experiment = 'fopid_sweep'")
+    elif experiment == "fopid_sweep":
+        _fopid_sweep(P, sweep, {"plant": plant, "gait": gait, "fopid": fopid, "fsmc": fsmc, "estimator_params": est})
+
+    variants = []
+    vlist = d.get("variants", [])
+    if not isinstance(vlist, list):
+        P.add("variants", f"expected an array of tables [[variants]], got {vlist!r}")
+        vlist = []
+    for i, vv in enumerate(vlist):
+        where = f"variants[{i}]"
+        with P.group():
+            vv = _table(where, vv)
+            check_keys(where, vv, VARIANT_KEYS)
+            vname = vv.get("name")
+            if not isinstance(vname, str) or not vname:
+                raise _err(f"{where}.name", f"a non-empty string is required, got {vname!r}")
+            ov = _table(f"{where}.overrides", vv.get("overrides", {}))
+            if not P.items:   # a variant of a valid scenario (else its problems are the scenario's)
+                try:
+                    _from_dict(overridden({k: v for k, v in raw.items() if k != "variants"}, ov))
+                except ScenarioError as exc:
+                    raise _scenario_error(getattr(exc, "problems", None) or [str(exc)],
+                                          f"variants[{i}] ({vname})") from None
+            variants.append(Variant(name=vname, overrides=dict(ov), description=str(vv.get("description", ""))))
+
+    if P.items:
+        raise _scenario_error(P.items)
+    return Scenario(name=name, description=desc, experiment=experiment, robot=robot, estimator=estimator,
+                    start=start, stop=stop, step=step, cosim=cosim, plant=plant, gait=gait, fopid=fopid,
+                    fsmc=fsmc, estimator_params=est, disturbances=tuple(disturbances), metrics=metrics,
+                    variants=tuple(variants), sweep=sweep, raw=raw, source=source, plant_form=plant_form)
+
+
+def _closed_loop(P: _Problems, d: dict, robot: str, estimator: str, start: float, step: float | None,
+                 plant: dict, gait: dict, fopid: dict, fsmc: dict, est: dict) -> list[Disturbance]:
+    """The closed loop's sections (plant, blocks, disturbances); returns the disturbances.
+    ``step`` is None when [time] is invalid (then the checks against it are skipped)."""
+    from .control import FopidParams, FsmcParams
+    from .estimators import AdaptiveEstimatorParams, FractionalEstimatorParams
+    from .gait import gait_classes
+    from .plant import HybridPlant
+    from .robots import DESCRIPTIONS, get_robot
+    desc_, robot_par_cls = DESCRIPTIONS[robot]
+    n = len(desc_.coords)
+    robot_keys = _param_fields(robot_par_cls)
+    before = len(P.items)
+    P.value(check_keys, "plant", plant, PLANT_OWN_KEYS + robot_keys)
+    rp = {k: v for k, v in plant.items() if k in robot_keys}
+    model = None
+    try:
+        model = get_robot(robot, **rp)
+    except ParameterError as exc:
+        P.add("plant", str(exc))
+    except TypeError as exc:
+        P.add("plant", f"wrong type: {exc}")
+    if "kappa" in plant:
+        P.value(_number, "plant.kappa", plant["kappa"])
+    for key in ("q0", "qdot0"):
+        if key in plant:
+            with P.group():
                 v = plant[key]
                 if not (isinstance(v, (list, tuple)) and len(v) == n):
                     raise _err(f"plant.{key}", f"expected a list of {n} numbers, got {v!r}")
                 for i, x in enumerate(v):
                     _number(f"plant.{key}[{i}]", x)
-        if "substep" in plant:
+    if "substep" in plant:
+        with P.group():
             sub = _number("plant.substep", plant["substep"])
-            if not step / MAX_SUBSTEPS <= sub <= step * (1 + 1e-12):
+            if step is not None and not step / MAX_SUBSTEPS <= sub <= step * (1 + 1e-12):
                 raise _err("plant.substep", f"{sub!r} s is outside [time.step / {MAX_SUBSTEPS} = "
                            f"{step / MAX_SUBSTEPS:g}, time.step = {step:g}] s (the RK4 substep of one "
                            "communication step)")
+    if model is not None and len(P.items) == before:   # the plant's own checks, on a plant section without problems
         try:
-            opts = {k: v for k, v in plant.items() if k in PLANT_OWN_KEYS}
-            HybridPlant(model, **opts)
+            HybridPlant(model, **{k: v for k, v in plant.items() if k in PLANT_OWN_KEYS})
         except ParameterError as exc:
-            raise _err("plant", str(exc)) from None
+            P.add("plant", str(exc))
         except (TypeError, ValueError) as exc:
-            raise _err("plant", f"{exc}") from None
-        m = model.m
-        gait_cls, gait_par = gait_classes(robot)
-        _validate_block("gait", gait, gait_par, DERIVED_KEYS["gait"], lambda t: gait_par(**t))
-        _validate_block("fopid", fopid, FopidParams, DERIVED_KEYS["fopid"],
-                        lambda t: FopidParams(**t, channels=m, channel_perm=tuple(model.channel_perm)))
-        _check_gains("fopid", fopid, ("Kp", "Kd", "Ki"), m)
-        _validate_block("fsmc", fsmc, FsmcParams, DERIVED_KEYS["fsmc"], lambda t: FsmcParams(**t))
-        _check_gains("fsmc", fsmc, ("Ks1", "Ks2", "Ks3", "Ks4"), m)
-        if "use_estimate" in fsmc and not isinstance(fsmc["use_estimate"], bool):
-            raise _err("fsmc.use_estimate", f"expected true/false, got {fsmc['use_estimate']!r}")
-        if estimator == "fractional":
-            _validate_block("estimator_params", est, FractionalEstimatorParams, DERIVED_KEYS["estimator_params"],
-                            lambda t: FractionalEstimatorParams(**t, channels=m, channel_perm=tuple(model.channel_perm)))
-        elif estimator == "adaptive":
-            _validate_block("estimator_params", est, AdaptiveEstimatorParams, DERIVED_KEYS["estimator_params"],
-                            lambda t: AdaptiveEstimatorParams(**t))
-            _check_gains("estimator_params", est, ("Ke1", "Ke2"), m)
-        elif est:
-            raise _err("estimator_params", f"given but estimator = 'none' (keys {', '.join(est)})")
-        if estimator == "none" and fsmc.get("use_estimate", False):
-            pass   # d_hat is then the FSMC's unconnected input (0): tau = tau_eq
-        dist_list = d.get("disturbance", [])
-        if not isinstance(dist_list, list):
-            raise _err("disturbance", f"expected an array of tables [[disturbance]], got {dist_list!r}")
-        for i, dd in enumerate(dist_list):
-            where = f"disturbance[{i}]"
-            dd = _table(where, dd)
-            _check_keys(where, dd, DISTURBANCE_KEYS)
-            if "joint" not in dd:
-                raise _err(where, "'joint' is required (1-based plant coordinate)")
-            joint = _number(f"{where}.joint", dd["joint"], lo=1, hi=n, integer=True)
-            kind = _choice(f"{where}.kind", dd.get("kind", "const"), DISTURBANCE_KINDS)
-            t_s = _number(f"{where}.t_start", dd.get("t_start", start))
-            t_e = dd.get("t_end", math.inf)
-            t_e = math.inf if t_e == math.inf else _number(f"{where}.t_end", t_e)
-            if not t_e > t_s:
-                raise _err(f"{where}.t_end", f"{t_e!r} must be > t_start = {t_s!r}")
-            disturbances.append(Disturbance(joint=joint, kind=kind,
-                                            amplitude=_number(f"{where}.amplitude", dd.get("amplitude", 0.0)),
-                                            omega=_number(f"{where}.omega", dd.get("omega", 0.0)),
-                                            t_start=t_s, t_end=t_e))
-        disturbances = _scaled_and_phased(disturbances, d)
-        if sweep:
-            raise _err("sweep", "only for experiment = 'fopid_sweep'")
-    else:
-        _check_keys("sweep", sweep, SWEEP_KEYS)
+            P.add("plant", f"{exc}")
+    if model is None:
+        model = get_robot(robot)          # the blocks are checked against the robot's dimensions
+    m, perm = model.m, tuple(model.channel_perm)
+    gait_cls, gait_par = gait_classes(robot)
+    _validate_block(P, "gait", gait, gait_par, DERIVED_KEYS["gait"], lambda t: gait_par(**t))
+    _validate_block(P, "fopid", fopid, FopidParams, DERIVED_KEYS["fopid"],
+                    lambda t: FopidParams(**t, channels=m, channel_perm=perm), ("Kp", "Kd", "Ki"), m)
+    _validate_block(P, "fsmc", fsmc, FsmcParams, DERIVED_KEYS["fsmc"], lambda t: FsmcParams(**t),
+                    ("Ks1", "Ks2", "Ks3", "Ks4"), m)
+    if "use_estimate" in fsmc and not isinstance(fsmc["use_estimate"], bool):
+        P.add("fsmc.use_estimate", f"expected true/false, got {fsmc['use_estimate']!r}")
+    if estimator == "fractional":
+        _validate_block(P, "estimator_params", est, FractionalEstimatorParams, DERIVED_KEYS["estimator_params"],
+                        lambda t: FractionalEstimatorParams(**t, channels=m, channel_perm=perm))
+    elif estimator == "adaptive":
+        _validate_block(P, "estimator_params", est, AdaptiveEstimatorParams, DERIVED_KEYS["estimator_params"],
+                        lambda t: AdaptiveEstimatorParams(**t), ("Ke1", "Ke2"), m)
+    elif est:
+        P.add("estimator_params", f"given but estimator = 'none' (keys {', '.join(est)})")
+    # estimator = "none" with use_estimate: d_hat is the FSMC's unconnected input (0), tau = tau_eq
+    disturbances = []
+    dist_list = d.get("disturbance", [])
+    if not isinstance(dist_list, list):
+        P.add("disturbance", f"expected an array of tables [[disturbance]], got {dist_list!r}")
+        dist_list = []
+    for i, dd in enumerate(dist_list):
+        dist = P.value(_disturbance, f"disturbance[{i}]", dd, n, start)
+        if dist is not None:
+            disturbances.append(dist)
+    return P.value(_scaled_and_phased, disturbances, d, default=disturbances)
+
+
+def _fopid_sweep(P: _Problems, sweep: dict, unused: dict) -> None:
+    """[sweep] of experiment = "fopid_sweep" (completed in place with its defaults)."""
+    from .fractional import METHODS
+    P.value(check_keys, "sweep", sweep, SWEEP_KEYS)
+    with P.group():
         alphas = sweep.setdefault("alpha", [0.25, 0.6, 0.9, 1.0])
         if not isinstance(alphas, list) or not alphas:
             raise _err("sweep.alpha", f"expected a non-empty list, got {alphas!r}")
@@ -504,38 +627,14 @@ def _validated(d: dict, source: str | None = None) -> Scenario:
             a = _number(f"sweep.alpha[{i}]", a)
             if not 0.0 < a <= 1.0:
                 raise _err(f"sweep.alpha[{i}]", f"{a!r} is outside (0, 1]")
-        for k, dflt in (("Kp", 5.0), ("Kd", 1.5), ("Ki", 2.5)):
-            sweep[k] = _number(f"sweep.{k}", sweep.get(k, dflt), lo=0.0, lo_open=True)
-        sweep["e0"] = _number("sweep.e0", sweep.get("e0", 1.0))
-        sweep["settle_band"] = _number("sweep.settle_band", sweep.get("settle_band", 0.02), lo=0.0, lo_open=True)
-        sweep["method"] = _choice("sweep.method", sweep.get("method", "soe"), ("soe", "full"))
-        for sec, tab in (("plant", plant), ("gait", gait), ("fopid", fopid), ("fsmc", fsmc),
-                         ("estimator_params", est)):
-            if tab:
-                raise _err(sec, "not used by experiment = 'fopid_sweep'")
-
-    variants = []
-    vlist = d.get("variants", [])
-    if not isinstance(vlist, list):
-        raise _err("variants", f"expected an array of tables [[variants]], got {vlist!r}")
-    for i, vv in enumerate(vlist):
-        where = f"variants[{i}]"
-        vv = _table(where, vv)
-        _check_keys(where, vv, VARIANT_KEYS)
-        vname = vv.get("name")
-        if not isinstance(vname, str) or not vname:
-            raise _err(f"{where}.name", f"a non-empty string is required, got {vname!r}")
-        ov = _table(f"{where}.overrides", vv.get("overrides", {}))
-        try:
-            _from_dict(overridden({k: v for k, v in raw.items() if k != "variants"}, ov))
-        except ScenarioError as exc:
-            raise _err(f"variants[{i}] ({vname})", str(exc)) from None
-        variants.append(Variant(name=vname, overrides=dict(ov), description=str(vv.get("description", ""))))
-
-    return Scenario(name=name, description=desc, experiment=experiment, robot=robot, estimator=estimator,
-                    start=start, stop=stop, step=step, cosim=cosim, plant=plant, gait=gait, fopid=fopid,
-                    fsmc=fsmc, estimator_params=est, disturbances=tuple(disturbances), metrics=metrics,
-                    variants=tuple(variants), sweep=sweep, raw=raw, source=source, plant_form=plant_form)
+    for k, dflt in (("Kp", 5.0), ("Kd", 1.5), ("Ki", 2.5)):
+        sweep[k] = P.value(_number, f"sweep.{k}", sweep.get(k, dflt), lo=0.0, lo_open=True)
+    sweep["e0"] = P.value(_number, "sweep.e0", sweep.get("e0", 1.0))
+    sweep["settle_band"] = P.value(_number, "sweep.settle_band", sweep.get("settle_band", 0.02), lo=0.0, lo_open=True)
+    sweep["method"] = P.value(_choice, "sweep.method", sweep.get("method", "soe"), METHODS)
+    for sec, tab in unused.items():
+        if tab:
+            P.add(sec, "not used by experiment = 'fopid_sweep'")
 
 
 def load_scenario(spec: "str | os.PathLike | dict | Scenario", overrides: dict | None = None) -> Scenario:
