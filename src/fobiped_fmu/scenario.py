@@ -436,6 +436,15 @@ def _time_grid(tt: dict) -> tuple[float, float, float]:
     return start, stop, step
 
 
+def _array_of_tables(P: _Problems, d: dict, key: str) -> list:
+    """d[key] as a list ([[key]] in TOML; [] when absent or, with its problem recorded, not a list)."""
+    value = d.get(key, [])
+    if not isinstance(value, list):
+        P.add(key, f"expected an array of tables [[{key}]], got {value!r}")
+        return []
+    return value
+
+
 def _disturbance(where: str, dd, n: int, start: float) -> Disturbance:
     dd = _table(where, dd)
     check_keys(where, dd, DISTURBANCE_KEYS)
@@ -508,11 +517,7 @@ def _validated(d: dict, source: str | None = None) -> Scenario:
         _fopid_sweep(P, sweep, {"plant": plant, "gait": gait, "fopid": fopid, "fsmc": fsmc, "estimator_params": est})
 
     variants = []
-    vlist = d.get("variants", [])
-    if not isinstance(vlist, list):
-        P.add("variants", f"expected an array of tables [[variants]], got {vlist!r}")
-        vlist = []
-    for i, vv in enumerate(vlist):
+    for i, vv in enumerate(_array_of_tables(P, d, "variants")):
         where = f"variants[{i}]"
         with P.group():
             vv = _table(where, vv)
@@ -604,11 +609,7 @@ def _closed_loop(P: _Problems, d: dict, robot: str, estimator: str, start: float
         P.add("estimator_params", f"given but estimator = 'none' (keys {', '.join(est)})")
     # estimator = "none" with use_estimate: d_hat is the FSMC's unconnected input (0), tau = tau_eq
     disturbances = []
-    dist_list = d.get("disturbance", [])
-    if not isinstance(dist_list, list):
-        P.add("disturbance", f"expected an array of tables [[disturbance]], got {dist_list!r}")
-        dist_list = []
-    for i, dd in enumerate(dist_list):
+    for i, dd in enumerate(_array_of_tables(P, d, "disturbance")):
         dist = P.value(_disturbance, f"disturbance[{i}]", dd, n, start)
         if dist is not None:
             disturbances.append(dist)
