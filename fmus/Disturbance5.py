@@ -3,7 +3,7 @@ from fobiped_fmu.fmi.boot import ensure_fresh_package
 
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
 from fobiped_fmu.fmi import base
-from fobiped_fmu.signals import fmu_factory
+from fobiped_fmu.fmi.disturbance import fmu_factory
 
 base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_fmu.fmi.base
 

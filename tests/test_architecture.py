@@ -115,12 +115,17 @@ def _is_type_checking(test) -> bool:
 
 
 def _analyse():
-    """(private-name uses, import edges at load time) of every package module."""
+    """(private-name uses, import edges at load time) of every package module; also fills ANY_IMPORTS."""
     private, edges = [], {m: set() for m in MODULES}
     for mod, path in MODULES.items():
         tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
         aliases = {}   # local name -> package module it is bound to (import X / import X as Y / from P import mod)
+        anywhere = ANY_IMPORTS.setdefault(mod, set())
         for node, top in _runs_at_import(tree):
+            if isinstance(node, ast.Import):
+                anywhere.update(a.name for a in node.names)
+            elif node.level or node.module:
+                anywhere.add(_resolve(mod, node.level, node.module))
             if isinstance(node, ast.Import):
                 for a in node.names:
                     if a.name.split(".")[0] != PKG:
@@ -208,7 +213,15 @@ def _cycles(edges: dict[str, set[str]]) -> list[list[str]]:
     return out
 
 
+ANY_IMPORTS: dict[str, set[str]] = {}   # module -> every module it imports, anywhere (functions included)
 PRIVATE, EDGES = _analyse()
+
+#: the numpy cores (docs/architecture.md): they never import the FMI layer, the master or what sits above
+CORES = ("core", "blocks", "errors", "fractional", "robots", "plant", "gait", "control", "estimators", "signals",
+         "delay")
+ABOVE_THE_CORES = ("pythonfmu", "pythonfmu3", "fmpy", f"{PKG}.fmi", f"{PKG}.fmi3", f"{PKG}.cosim", f"{PKG}.scenario",
+                   f"{PKG}.systems", f"{PKG}.reference", f"{PKG}.controller", f"{PKG}.ssp", f"{PKG}.engines",
+                   f"{PKG}.api", f"{PKG}.cli", f"{PKG}.sweep")
 
 
 def test_the_walk_sees_the_package():
@@ -260,3 +273,17 @@ def test_no_import_cycle():
     cycles = _cycles(EDGES)
     assert not cycles, "import cycles among the package's modules (module-level imports):\n" + \
         "\n".join(" <-> ".join(c) for c in cycles)
+
+
+def test_the_numpy_cores_import_nothing_above_them():
+    # anywhere in the module (imports inside functions too): signals.py, for one, holds no FMI code
+    # and takes its Disturbance from nobody above it
+    bad = []
+    for mod, targets in ANY_IMPORTS.items():
+        if (mod.split(".") + [""])[1] not in CORES:
+            continue
+        for target in targets:
+            if any(target == a or target.startswith(a + ".") for a in ABOVE_THE_CORES):
+                bad.append(f"{mod} imports {target}")
+    assert not bad, "\n".join(sorted(bad))
+    assert "fobiped_fmu.core" in ANY_IMPORTS["fobiped_fmu.signals"]   # the walk sees signals' imports

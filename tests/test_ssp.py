@@ -17,7 +17,8 @@ from fobiped_fmu.control.fopid import Fopid
 from fobiped_fmu.control.pid import Pid
 from fobiped_fmu.errors import ParameterError, ScenarioError, SystemError_
 from fobiped_fmu.scenario import load_scenario
-from fobiped_fmu.signals import DisturbanceSource, disturbance_parameters
+from fobiped_fmu.fmi.disturbance import disturbance_parameters
+from fobiped_fmu.signals import DisturbanceSource
 from fobiped_fmu.ssp import NS, closed_system, export_ssp, read_ssd, swap_component, system_from_ssp, validate_ssp
 
 SCHEMAS = Path(__file__).parent / "fixtures" / "ssp"

@@ -63,11 +63,11 @@ import numpy as np
 
 from .cosim import ALGORITHMS   # the master's algorithms, defined once (cosim)
 from .errors import ParameterError, ScenarioError
+from .signals import DISTURBANCE_KINDS, Disturbance, disturbance_vector
 
 ROBOTS = ("two_link", "rabbit")
 ESTIMATORS = ("none", "fractional", "adaptive")
 EXPERIMENTS = ("closed_loop", "fopid_sweep")
-DISTURBANCE_KINDS = ("cos", "sin", "const")
 TOP_KEYS = ("name", "description", "experiment", "robot", "estimator", "time", "cosim", "plant", "gait",
             "fopid", "fsmc", "estimator_params", "disturbance", "metrics", "variants", "sweep", "plant_form")
 PLANT_FORMS = ("cs", "me")  # plant FMU: FMI 2.0 co-simulation | FMI 3.0 Model Exchange (cosim.me)
@@ -142,27 +142,6 @@ def _param_fields(cls) -> tuple[str, ...]:
 
 
 @dataclass(frozen=True)
-class Disturbance:
-    """d_ext[joint] += amplitude * (cos | sin | 1)(omega t) for t_start <= t < t_end (joint 1-based)."""
-
-    joint: int
-    kind: str = "const"
-    amplitude: float = 0.0
-    omega: float = 0.0
-    t_start: float = 0.0
-    t_end: float = math.inf
-
-    def value(self, t: float) -> float:
-        if not (self.t_start <= t < self.t_end):
-            return 0.0
-        if self.kind == "cos":
-            return self.amplitude * math.cos(self.omega * t)
-        if self.kind == "sin":
-            return self.amplitude * math.sin(self.omega * t)
-        return self.amplitude
-
-
-@dataclass(frozen=True)
 class Variant:
     name: str
     overrides: dict
@@ -214,11 +193,8 @@ class Scenario:
         return {k: v for k, v in self.plant.items() if k in PLANT_OWN_KEYS}
 
     def d_ext(self, t: float, n: int) -> np.ndarray:
-        """External disturbance vector (n,) at time t."""
-        d = np.zeros(n)
-        for dist in self.disturbances:
-            d[dist.joint - 1] += dist.value(t)
-        return d
+        """External disturbance vector (n,) at time t (``signals.disturbance_vector``)."""
+        return disturbance_vector(self.disturbances, t, n)
 
     def disturbance_windows(self) -> list[tuple[float, float]]:
         return list(dict.fromkeys((d.t_start, d.t_end) for d in self.disturbances if d.amplitude != 0.0))

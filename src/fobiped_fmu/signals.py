@@ -7,9 +7,10 @@ inputs on its boundary, so the same signal comes from a small FMU instead: ``Dis
 
     d[j](t) = sum over the terms k of joint j of  Disturbance(j, kind, amplitude, omega, t_start, t_end).value(t)
 
-evaluated with :meth:`fobiped_fmu.scenario.Disturbance.value` in term order from 0.0 - the very code
-and floating-point operations of ``Scenario.d_ext`` (the reference loop) and of
-``systems.JointDisturbance`` (the master's external inputs), hence bit-identical values.
+evaluated by :func:`joint_disturbance` (:meth:`Disturbance.value` in term order from 0.0), the one
+function ``Scenario.d_ext`` (the reference loop), ``systems.JointDisturbance`` (the master's
+external inputs) and :class:`DisturbanceSource` call, hence bit-identical values. ``Disturbance``
+(one term) is defined here and is the scenario's ``scenario.Disturbance``.
 
 Parameters (FMI names; matrices are ``name[j,k]``, joint j = 1..n, term k = 1..terms):
 
@@ -20,8 +21,9 @@ Parameters (FMI names; matrices are ``name[j,k]``, joint j = 1..n, term k = 1..t
 
 A term is active on [t_start, t_end); unused terms keep amplitude 0 and an empty window
 (t_start = t_end = 0). ``terms`` (default :data:`MAX_TERMS` = 4 per joint) is fixed by the FMU.
-An infinite t_end (the scenario's default) is written as the largest double (1.8e308 s), because
-FMI/SSP hosts parse "inf" inconsistently.
+The FMU side (the FMU scripts' factory, the FMI parameter values of a scenario's disturbances,
+t_end = inf written as the largest double) is ``fobiped_fmu.fmi.disturbance``; this module knows
+nothing of FMI.
 
 Discrete time: a source with no input (no direct feedthrough). Its output at each communication
 point t_k is d(t_k): before the first step ``outputs`` holds d(t0); ``step(t_k, h)`` returns
@@ -48,13 +50,51 @@ from typing import Any
 import numpy as np
 
 from .core import Port, check_step, params_from, to_jsonable
-from .errors import ParameterError, ScenarioError, StateError
+from .errors import ParameterError, StateError
 
 MAX_TERMS = 4
 KIND_CODES = {"const": 0, "cos": 1, "sin": 2}
 KIND_NAMES = {v: k for k, v in KIND_CODES.items()}
-T_END_INF = float(np.finfo(float).max)  # stands for t_end = inf in FMI/SSP files
+DISTURBANCE_KINDS = tuple(KIND_CODES)
 _MATRICES = ("amplitude", "omega", "kind", "t_start", "t_end")
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """d_ext[joint] += amplitude * (cos | sin | 1)(omega t) for t_start <= t < t_end (joint 1-based)."""
+
+    joint: int
+    kind: str = "const"
+    amplitude: float = 0.0
+    omega: float = 0.0
+    t_start: float = 0.0
+    t_end: float = math.inf
+
+    def value(self, t: float) -> float:
+        if not (self.t_start <= t < self.t_end):
+            return 0.0
+        if self.kind == "cos":
+            return self.amplitude * math.cos(self.omega * t)
+        if self.kind == "sin":
+            return self.amplitude * math.sin(self.omega * t)
+        return self.amplitude
+
+
+def joint_disturbance(terms, t: float) -> float:
+    """The disturbance on one joint at t: the sum of its terms' ``Disturbance.value(t)``, in their
+    order, from 0.0 (the one sum of the reference loop, the master's inputs and the source FMU)."""
+    v = 0.0
+    for d in terms:
+        v += d.value(t)
+    return v
+
+
+def disturbance_vector(disturbances, t: float, n: int) -> np.ndarray:
+    """d_ext(t), shape (n,): :func:`joint_disturbance` of each joint's terms (1-based ``joint``)."""
+    out = np.zeros(n)
+    for j in range(n):
+        out[j] = joint_disturbance([d for d in disturbances if d.joint == j + 1], t)
+    return out
 
 
 @dataclass(frozen=True)
@@ -116,12 +156,10 @@ class DisturbanceSource:
     """The scenario's disturbances as a source block: no input; output d (joints) in N.m."""
 
     def __init__(self, params: DisturbanceParams | None = None, **overrides):
-        from .scenario import Disturbance
-
         params = params_from(DisturbanceParams, params, overrides)
         self.params = p = params
         self.n = p.joints
-        # one scenario.Disturbance per term: the same value() as the scenario and the master use
+        # one Disturbance per term: the same value() as the scenario and the master use
         self._terms = [[Disturbance(joint=j + 1, kind=KIND_NAMES[p.kind[j][k]], amplitude=p.amplitude[j][k],
                                     omega=p.omega[j][k], t_start=p.t_start[j][k], t_end=p.t_end[j][k])
                         for k in range(p.terms)] for j in range(p.joints)]
@@ -135,13 +173,10 @@ class DisturbanceSource:
         return [Port("d", self.n, "Real", "N.m", "external disturbance d_ext(t_k) for the plant (piecewise sinusoid)")]
 
     def value(self, t: float) -> np.ndarray:
-        """d(t) (joints,): per joint, the sum of its terms' Disturbance.value(t) from 0.0."""
+        """d(t) (joints,): per joint, :func:`joint_disturbance` of its terms."""
         out = np.zeros(self.n)
         for j, terms in enumerate(self._terms):
-            v = 0.0
-            for d in terms:
-                v += d.value(t)
-            out[j] = v
+            out[j] = joint_disturbance(terms, t)
         return out
 
     def grid_time(self, t: float, h: float) -> float:
@@ -174,55 +209,5 @@ class DisturbanceSource:
         self.outputs = {"d": d}
 
 
-def disturbance_parameters(disturbances, joints: int, terms: int = MAX_TERMS, t0: float = 0.0,
-                           grid_step: float = 0.0) -> dict[str, Any]:
-    """FMI parameter values ({"amplitude[1,1]": 25.0, ..., "t0": t0, "grid_step": h}) of a source that reproduces
-    the scenario's ``disturbances`` (scenario.Disturbance, file order kept per joint).
-
-    ScenarioError when a joint has more than ``terms`` terms or a joint is out of range.
-    Infinite t_end is written as :data:`T_END_INF`. Unused terms are left at their defaults.
-    """
-    per_joint: dict[int, list] = {j: [] for j in range(1, joints + 1)}
-    for d in disturbances:
-        if d.joint not in per_joint:
-            raise ScenarioError(f"disturbance on joint {d.joint}: the plant has joints 1..{joints}")
-        per_joint[d.joint].append(d)
-    out: dict[str, Any] = {}
-    for j, ds in per_joint.items():
-        if len(ds) > terms:
-            raise ScenarioError(f"joint {j} has {len(ds)} disturbance terms; the source FMU holds at most {terms}")
-        for k, d in enumerate(ds, start=1):
-            if d.kind not in KIND_CODES:
-                raise ScenarioError(f"disturbance kind {d.kind!r} is not one of {tuple(KIND_CODES)}")
-            out[f"amplitude[{j},{k}]"] = float(d.amplitude)
-            out[f"omega[{j},{k}]"] = float(d.omega)
-            out[f"kind[{j},{k}]"] = KIND_CODES[d.kind]
-            out[f"t_start[{j},{k}]"] = float(d.t_start)
-            out[f"t_end[{j},{k}]"] = T_END_INF if d.t_end == math.inf else float(d.t_end)
-    out["t0"] = float(t0)
-    out["grid_step"] = float(grid_step)
-    return out
-
-
-def fmu_factory(joints: int, terms: int = MAX_TERMS):
-    """The FMU scripts' factory (imports the FMI layer, hence pythonfmu, only when called): the
-    source with fixed ``joints``/``terms``, and ``kind[j,k]`` exposed as Integer parameters."""
-    import dataclasses
-
-    from .fmi.factories import CoreFactory
-
-    class DisturbanceFactory(CoreFactory):
-        def parameters(self, core):
-            return [dataclasses.replace(s, kind="Integer") if s.name == "kind" else s
-                    for s in super().parameters(core)]
-
-        def build(self, overrides):
-            if "kind" in overrides:  # FMI Integer matrix -> ints
-                overrides = {**overrides, "kind": tuple(tuple(int(v) for v in row) for row in overrides["kind"])}
-            return super().build(overrides)
-
-    return DisturbanceFactory(DisturbanceSource, joints=joints, terms=terms)
-
-
-__all__ = ["DisturbanceSource", "DisturbanceParams", "disturbance_parameters", "fmu_factory",
-           "MAX_TERMS", "KIND_CODES", "T_END_INF"]
+__all__ = ["Disturbance", "DisturbanceSource", "DisturbanceParams", "joint_disturbance", "disturbance_vector",
+           "MAX_TERMS", "KIND_CODES", "DISTURBANCE_KINDS"]

@@ -83,7 +83,7 @@ def closed_system(scenario, fmu_dir: str | Path | None = None, algorithm: str = 
     steps the blocks in parallel."""
     from .api import ensure_fmus, resolve_scenario
     from .fmi.table import fmu_for
-    from .signals import disturbance_parameters
+    from .fmi.disturbance import disturbance_parameters
     from .systems import JointDisturbance, check_scenario, fmu_names, robot_layout, system_from_scenario
 
     sc = resolve_scenario(scenario)

@@ -53,6 +53,7 @@ from .errors import ScenarioError
 from .fmi.params import encode_parameters
 from .fmi.table import fmu_for
 from .scenario import Scenario, load_scenario
+from .signals import joint_disturbance
 
 INSTANCES = ("plant", "gait", "fopid", "fsmc", "estimator", "delay")
 
@@ -121,8 +122,8 @@ def _non_default_robot_params(sc: Scenario) -> dict:
 class JointDisturbance:
     """d_ext[joint](t): the sum of the scenario's disturbances on one plant coordinate.
 
-    Evaluated with Disturbance.value in file order from 0.0: the same operations as
-    Scenario.d_ext (the reference loop), hence bit-identical values.
+    Evaluated by signals.joint_disturbance, the sum Scenario.d_ext (the reference loop) and the
+    disturbance source use too, hence bit-identical values.
     """
 
     __slots__ = ("joint", "disturbances")
@@ -132,10 +133,7 @@ class JointDisturbance:
         self.disturbances = tuple(disturbances)
 
     def __call__(self, t: float) -> float:
-        v = 0.0
-        for d in self.disturbances:
-            v += d.value(t)
-        return v
+        return joint_disturbance(self.disturbances, t)
 
     def __repr__(self) -> str:
         return f"JointDisturbance(joint={self.joint}, {len(self.disturbances)} term(s))"
