@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Optimise the RABBIT virtual-constraint gait and write src/fobiped_fmu/gait/data/rabbit_gait.json.
 
-Formulation (docs/rabbit_gait.md; the equations are in fobiped_fmu/gait/rabbit.py):
+Formulation (docs/rabbit_gait.md; the equations are in fobiped_fmu/gait/rabbit.py, the tools in gait/hzd.py):
 
 * decision variables: the Bezier coefficients alpha_2..alpha_5 (4 x 4 = 16 shape parameters) of the
   actuated joints (q31, q32, q41, q42) as functions of s = (theta - theta+)/(theta- - theta+).
@@ -36,7 +36,8 @@ from scipy.optimize import minimize
 
 from fobiped_fmu.core import to_jsonable
 from fobiped_fmu.robots import description_hash
-from fobiped_fmu.gait.rabbit import DEGREE, HybridZeroDynamics, VirtualConstraints, phase_coefficients
+from fobiped_fmu.gait.hzd import HybridZeroDynamics
+from fobiped_fmu.gait.rabbit import DEGREE, VirtualConstraints, phase_coefficients
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_OUT = ROOT / "src" / "fobiped_fmu" / "gait" / "data" / "rabbit_gait.json"

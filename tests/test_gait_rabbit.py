@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from fobiped_fmu.errors import InputError, ParameterError
-from fobiped_fmu.gait.rabbit import (HybridZeroDynamics, RabbitGait, VirtualConstraints, bezier,
-                                     load_rabbit_gait)
+from fobiped_fmu.gait.hzd import HybridZeroDynamics
+from fobiped_fmu.gait.rabbit import RabbitGait, VirtualConstraints, bezier, load_rabbit_gait
 from fobiped_fmu.robots import description_hash, rabbit
 
 

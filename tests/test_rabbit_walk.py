@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from fobiped_fmu.gait.rabbit import load_rabbit_gait, poincare_eigenvalue, simulate_ideal_walk
+from fobiped_fmu.gait.hzd import poincare_eigenvalue, simulate_ideal_walk
+from fobiped_fmu.gait.rabbit import load_rabbit_gait
 
 
 @pytest.fixture(scope="module")
