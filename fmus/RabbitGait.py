@@ -1,4 +1,4 @@
-"""FMU RabbitGait: RABBIT gait planner: virtual constraints on the phase variable (DESIGN.md, RABBIT gait)."""
+"""FMU RabbitGait: RABBIT gait planner: virtual constraints on the phase variable (docs/rabbit_gait.md)."""
 from fobiped_fmu.fmi.boot import ensure_fresh_package
 
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
@@ -10,6 +10,6 @@ base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_
 
 
 class RabbitGait(base.CoreSlave):
-    """RABBIT gait planner: virtual constraints on the phase variable (DESIGN.md, RABBIT gait)."""
+    """RABBIT gait planner: virtual constraints on the phase variable (docs/rabbit_gait.md)."""
 
     factory = CoreFactory(Core)

@@ -9,7 +9,6 @@ difference is zero; the bound is 1e-9 rad over 1.5 s (one impact at t = 1.0 s).
 
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 import ctypes
 import json
 import math
-import os
 import subprocess
 import sys
 import textwrap
@@ -292,8 +291,8 @@ def _run_pair(hosts_and_cores, grid, seed0=0):
             assert got == ref, (type(core).__name__, k, t, {n: (got[n], ref[n]) for n in ref if got[n] != ref[n]})
 
 
-def test_all_twelve_in_one_process_equal_their_cores(fmu_dir, unzipped):
-    """Two instances of every FMU (24 in one process), interleaved, uneven steps, each one equal
+def test_every_fmu_twice_in_one_process_equals_its_core(fmu_dir, unzipped):
+    """Two instances of every FMU of fmi.table (34 in one process), interleaved, uneven steps, each one equal
     to its own core on its own inputs; the second instance gets a non-default parameter set."""
     pairs = []
     for name in FMU_NAMES:

@@ -40,12 +40,14 @@ def test_generated_module_matches_description(name):
     assert Path(gen.__file__).read_text() == generate(desc)
 
 
-def test_build_in_fresh_process_is_fast_and_sympy_free():
-    code = ("import time, sys; t = time.perf_counter(); from fobiped_fmu.robots import two_link, rabbit; "
-            "two_link(); rabbit(); print(time.perf_counter() - t, 'sympy' in sys.modules)")
+def test_build_in_fresh_process_is_sympy_free():
+    # the generated modules are plain Python: building both robots never imports sympy (the
+    # derivation is offline, scripts/derive_robots.py). No wall-time assertion here: on a shared
+    # machine a timing says nothing about the code (the build time is a benchmark figure).
+    code = ("import sys; from fobiped_fmu.robots import two_link, rabbit; "
+            "w, r = two_link(), rabbit(); print(w.n, r.n, 'sympy' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
-    assert float(out[0]) < 1.0
-    assert out[1] == "False"
+    assert out == ["2", "5", "False"]
 
 
 # ---- two-link closed forms (§1a, with a != b so the a/b labels matter) -------------------------

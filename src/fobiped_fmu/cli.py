@@ -326,7 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="write the report to FILE (default: stdout)")
     p.add_argument("--algorithm", choices=ALGORITHMS, default=None,
                    help="master algorithm for every case (default: each scenario's)")
-    p.add_argument("--quick", action="store_true", help=f"short runs (stop at the report's QUICK_STOP)")
+    p.add_argument("--quick", action="store_true", help="short runs (stop at the report's QUICK_STOP)")
     p.add_argument("--reference", action="store_true", help="use the reference loop instead of the FMUs")
     p.add_argument("--fmu-dir", help=FMU_DIR_HELP)
     p.set_defaults(func=cmd_report)

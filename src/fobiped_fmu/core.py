@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
@@ -136,10 +136,6 @@ def to_jsonable(obj: Any) -> Any:
     if isinstance(obj, (list, tuple)):
         return [to_jsonable(v) for v in obj]
     return obj
-
-
-def ports_by_name(ports: Iterable[Port]) -> dict[str, Port]:
-    return {p.name: p for p in ports}
 
 
 def evaluate(core, t: float, h: float, inputs: dict) -> dict:

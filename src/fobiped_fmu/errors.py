@@ -20,10 +20,6 @@ class StateError(FobipedError, ValueError):
     """A saved state given to ``set_state`` does not fit the block."""
 
 
-class FallError(FobipedError, RuntimeError):
-    """The robot has fallen; the plant refuses to advance."""
-
-
 class ScenarioError(FobipedError, ValueError):
     """A scenario file or dict is malformed: unknown key, wrong type, value out of range."""
 

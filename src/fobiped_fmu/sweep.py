@@ -68,7 +68,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .errors import FobipedError, ScenarioError
+from .errors import ScenarioError
 from .scenario import check_keys
 from .resources import named_file, studies_dir  # $FOBIPED_STUDIES, else the shipped studies (re-exported)
 
@@ -814,7 +814,7 @@ def _execute(st, send, client, scheduler, workers, out, keep_runs, fmu_dir, base
             except KilledWorker as exc:
                 lw = getattr(exc, "last_worker", None)
                 where = getattr(lw, "address", None) or str(lw or "")
-                row.update(status="killed", error=f"KilledWorker: the worker process died during this run"
+                row.update(status="killed", error="KilledWorker: the worker process died during this run"
                                                   + (f" ({where})" if where else ""), worker=where)
             except Exception as exc:  # noqa: BLE001 - a scheduling/communication failure of this run
                 row.update(status="error", error=f"{type(exc).__name__}: {' '.join(str(exc).split())}"[:500])

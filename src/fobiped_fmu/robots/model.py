@@ -101,9 +101,6 @@ class RobotModel:
         self._gen.mass(self._q(q), self._P, out)
         return out
 
-    def Minv(self, q) -> np.ndarray:
-        return np.linalg.inv(self.M(q))
-
     def sliding_projection(self, q) -> np.ndarray:
         """P(q) (m, n): how a generalised force d enters the sliding dynamics of the inner loop
         (docs/equations.md §4a). P = S - S M[:, u] (M^-1)[u, :], u the coordinates that are not
