@@ -202,8 +202,8 @@ def cmd_list(args) -> int:
             sc = load_scenario(name)
             desc = _first_line(sc.description) or "(no description)"
             extra = f" [variants: {', '.join(v.name for v in sc.variants)}]" if sc.variants else ""
-        except FobipedError as exc:
-            desc, extra = f"INVALID: {exc}", ""
+        except FobipedError as exc:   # every problem of the file, on the one line of its name
+            desc, extra = "INVALID: " + "; ".join(getattr(exc, "problems", None) or [str(exc)]), ""
         print(f"{name:{width}s}  {desc}{extra}")
     return 0
 
