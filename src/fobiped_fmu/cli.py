@@ -202,8 +202,8 @@ def cmd_list(args) -> int:
             sc = load_scenario(name)
             desc = _first_line(sc.description) or "(no description)"
             extra = f" [variants: {', '.join(v.name for v in sc.variants)}]" if sc.variants else ""
-        except FobipedError as exc:
-            desc, extra = f"INVALID: {exc}", ""
+        except FobipedError as exc:   # every problem of the file, on the one line of its name
+            desc, extra = "INVALID: " + "; ".join(getattr(exc, "problems", None) or [str(exc)]), ""
         print(f"{name:{width}s}  {desc}{extra}")
     return 0
 
@@ -290,7 +290,7 @@ def cmd_demo(args) -> int:
 
 # ------------------------------------------------------------------------------------ parser
 def build_parser() -> argparse.ArgumentParser:
-    from .scenario import ALGORITHMS
+    from .cosim import ALGORITHMS
 
     ap = argparse.ArgumentParser(prog="fobiped", description="Fractional-order robust control of walking "
                                  "robots as FMI co-simulation (scenarios -> FMUs -> fmpy master -> results).")
@@ -326,7 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="write the report to FILE (default: stdout)")
     p.add_argument("--algorithm", choices=ALGORITHMS, default=None,
                    help="master algorithm for every case (default: each scenario's)")
-    p.add_argument("--quick", action="store_true", help=f"short runs (stop at the report's QUICK_STOP)")
+    p.add_argument("--quick", action="store_true", help="short runs (stop at the report's QUICK_STOP)")
     p.add_argument("--reference", action="store_true", help="use the reference loop instead of the FMUs")
     p.add_argument("--fmu-dir", help=FMU_DIR_HELP)
     p.set_defaults(func=cmd_report)

@@ -68,7 +68,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .errors import FobipedError, ScenarioError
+from .errors import ScenarioError
 from .scenario import check_keys
 from .resources import named_file, studies_dir  # $FOBIPED_STUDIES, else the shipped studies (re-exported)
 
@@ -300,7 +300,7 @@ def expand(study: Study) -> list[RunSpec]:
 
     Random values are drawn from numpy's PCG64 with the study's seed (the same on every machine)."""
     import numpy as np
-    from .scenario import _overridden, load_scenario
+    from .scenario import overridden, load_scenario
 
     case_axes = list(study.cases.items())
     case_combos = list(itertools.product(*[list(levels.items()) for _, levels in case_axes])) or [()]
@@ -356,7 +356,7 @@ def expand(study: Study) -> list[RunSpec]:
                 except ScenarioError as exc:
                     r.error = f"ScenarioError: {' '.join(str(exc).split())}"
                     try:
-                        r.key = _hash(_overridden(base.raw, ov), study.reference)
+                        r.key = _hash(overridden(base.raw, ov), study.reference)
                     except ScenarioError:
                         r.key = _hash({"base": base.raw, "overrides": ov}, study.reference)
                 runs.append(r)
@@ -814,7 +814,7 @@ def _execute(st, send, client, scheduler, workers, out, keep_runs, fmu_dir, base
             except KilledWorker as exc:
                 lw = getattr(exc, "last_worker", None)
                 where = getattr(lw, "address", None) or str(lw or "")
-                row.update(status="killed", error=f"KilledWorker: the worker process died during this run"
+                row.update(status="killed", error="KilledWorker: the worker process died during this run"
                                                   + (f" ({where})" if where else ""), worker=where)
             except Exception as exc:  # noqa: BLE001 - a scheduling/communication failure of this run
                 row.update(status="error", error=f"{type(exc).__name__}: {' '.join(str(exc).split())}"[:500])
