@@ -43,8 +43,6 @@ KNOWN_PRIVATE_IMPORTS: set[tuple[str, str, str]] = {
     ("fobiped_fmu.fmi3.build", "fobiped_fmu.fmi.build", "_stale"),
     ("fobiped_fmu.fmi3.model", "fobiped_fmu.fmi.params", "_CAST"),
     ("fobiped_fmu.fmi3.model", "fobiped_fmu.fmi.params", "_balance_fatal"),
-    # the integrator (reference.py, controller.py)
-    ("fobiped_fmu.controller", "fobiped_fmu.reference", "_inputs"),
 }
 
 
