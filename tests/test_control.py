@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from fobiped_fmu.control import Fopid, FopidParams, Fsmc, FsmcParams, sig
+from fobiped_fmu.control import Fopid, Fsmc, sig
 from fobiped_fmu.errors import InputError, ParameterError
 
 H = 1e-3

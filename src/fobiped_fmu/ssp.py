@@ -52,7 +52,7 @@ from pathlib import Path
 from typing import Any, Iterable
 from xml.etree import ElementTree as ET
 
-from .cosim.system import Component, Connection, ExternalInput, System, read_fmu_info, split_name
+from .cosim.system import Component, Connection, System, read_fmu_info, split_name
 from .errors import ScenarioError, SystemError_
 
 NS = {

@@ -116,7 +116,7 @@ def check_scenario(sc: Scenario, algorithm: str | None = None) -> None:
     if sc.experiment != "closed_loop":
         raise ScenarioError(f"scenario {sc.name!r} is a {sc.experiment!r} experiment, not a closed loop")
     if algorithm is not None:
-        from .scenario import ALGORITHMS
+        from .cosim import ALGORITHMS
         if algorithm not in ALGORITHMS:
             raise ScenarioError(f"algorithm = {algorithm!r} is not one of {ALGORITHMS}")
     bad = _non_default_robot_params(sc)
