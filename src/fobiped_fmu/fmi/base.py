@@ -235,6 +235,17 @@ class CoreSlave(Fmi2Slave):
         self._out_plan = [(p.name, v_of[p.element_names()[0]], v_of[p.element_names()[-1]] + 1, p.size,
                            _PY_TYPE[p.kind], p) for p in self._outputs]
         self._param_vrs = [(s, [v_of[n] for n in s.element_names()], s.flat_default()) for s in self._params]
+        # the inputs are registered first (value references 0 .. n_in-1): one slice of _v holds
+        # them all, checked for non-finite values with one sum and converted with one np.array
+        self._n_in = sum(max(p.size, 1) for p in self._inputs)
+        if sorted(v_of[n] for p in self._inputs for n in p.element_names()) != list(range(self._n_in)):
+            raise StateError(f"{type(self).__name__}: inputs are not value references 0..{self._n_in - 1}")
+        self._in_vectors = [(name, a, b) for name, a, b, size, real, _k in self._in_plan if size and real]
+        self._in_others = [(name, a, b, size) for name, a, b, size, real, _k in self._in_plan
+                           if not (size and real)]
+        self._out_vectors = [(name, a, b, (size,), np.dtype({float: np.float64, bool: np.bool_, int: np.int64}[pt]), p)
+                             for name, a, b, size, pt, p in self._out_plan if size]
+        self._out_scalars = [(name, a, pt, p) for name, a, b, size, pt, p in self._out_plan if not size]
         self._fallen_vr = v_of.get("fallen")
         self._key_vrs = [v_of[n] for p in self._inputs for n in p.element_names()] + \
             [i for _, vrs, _ in self._param_vrs for i in vrs]
@@ -386,41 +397,37 @@ class CoreSlave(Fmi2Slave):
     def _write_outputs(self, out: dict):
         """Core outputs -> the flat value list (each port a precomputed slice)."""
         v = self._v
-        for name, a, b, size, pytype, port in self._out_plan:
-            try:
+        try:
+            for name, a, b, shape, dtype, port in self._out_vectors:
                 val = out[name]
-            except KeyError:
-                raise StateError(f"core returned no value for output {name!r}") from None
-            if size:
-                if (type(val) is np.ndarray and val.shape == (size,)
-                        and (val.dtype is _F64 if pytype is float else
-                             (val.dtype is _BOOL if pytype is bool else val.dtype.kind in "iu"))):
+                if type(val) is np.ndarray and val.shape == shape and val.dtype is dtype:
                     v[a:b] = val.tolist()  # Python floats/ints/bools of the port's kind
                 else:
-                    v[a:b] = self._port_values(port, val)  # checks the size
-            elif type(val) is pytype:
-                v[a] = val
-            else:
-                v[a] = self._port_values(port, val)[0]
+                    v[a:b] = self._port_values(port, val)  # casts, checks the size
+            for name, a, pytype, port in self._out_scalars:
+                val = out[name]
+                v[a] = val if type(val) is pytype else self._port_values(port, val)[0]
+        except KeyError as exc:
+            raise StateError(f"core returned no value for output {exc.args[0]!r}") from None
 
     def _read_inputs(self) -> dict:
-        """The flat value list -> the core's input dict (vectors as fresh numpy arrays)."""
+        """The flat value list -> the core's input dict.
+
+        Real vector ports are views of one fresh float array of every input scalar (made anew
+        each step, so a core that keeps an input array keeps its own copy of that step's values);
+        other vectors fresh numpy arrays, scalars the stored Python values.
+        """
         v = self._v
+        head = v[:self._n_in]
+        if not math.isfinite(sum(head)):  # nan/inf in any input (or an overflow: checked below)
+            self._check_finite(0, head)
         inputs = {}
-        for name, a, b, size, real, kind in self._in_plan:
-            if size:
-                vals = v[a:b]
-                if real:
-                    if not math.isfinite(sum(vals)):  # nan/inf (or an overflow: checked below)
-                        self._check_finite(a, vals)
-                    inputs[name] = np.array(vals, dtype=float)
-                else:
-                    inputs[name] = np.array(vals)
-            else:
-                x = v[a]
-                if real and not math.isfinite(x):
-                    self._check_finite(a, [x])
-                inputs[name] = x
+        if self._in_vectors:
+            arr = np.array(head, dtype=float)
+            for name, a, b in self._in_vectors:
+                inputs[name] = arr[a:b]
+        for name, a, b, size in self._in_others:
+            inputs[name] = np.array(v[a:b]) if size else v[a]
         return inputs
 
     def _check_finite(self, first_vr: int, vals: list):
