@@ -35,6 +35,11 @@ Hot loop: one fmi2SetReal/Integer/Boolean call per component and type, one doSte
 per type, made on the FMU's ctypes functions with value-reference arrays and numpy buffers built
 once; Integer/Boolean inputs are sent only when their store has changed since they were last sent
 (FMU inputs keep their values; after an FMU state is set, everything is sent again). Values live in one numpy store per type; connections are index arrays into it.
+
+Layout (one module per idea): :mod:`.adapter` (the slave-adapter protocol, the transfer plan of
+one FMU and the one error choke point, FmuStepError), :mod:`.algorithms` (Jacobi, Gauss-Seidel,
+event-sync: the step order written once), :mod:`.recorder` (preallocated columns, also used by
+in-process loops); this module sets the system up, initialises it and runs it.
 """
 
 from __future__ import annotations
@@ -51,39 +56,17 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from .. import interrupts
-from ..errors import FobipedError, ParameterError, SystemError_
+from ..errors import ParameterError, SystemError_
+from .adapter import NP_TYPES as _NP_TYPES
+from .adapter import TYPES, Block, FmuStepError, open_slave
+from .algorithms import ALGORITHMS as _ALGORITHM_CLASSES
+from .recorder import Recorder
 from .result import Result
-from .system import System, VarInfo, _suggest, split_name
+from .system import System, _suggest, split_name
 
-ALGORITHMS = ("jacobi", "gauss-seidel", "event-sync")
-_C_TYPES = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int}
-_NP_TYPES = {"Real": np.float64, "Integer": np.int32, "Boolean": np.int32}
-_STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
+ALGORITHMS = tuple(_ALGORITHM_CLASSES)  # ("jacobi", "gauss-seidel", "event-sync")
 
-
-class FmuStepError(FobipedError, RuntimeError):
-    """An FMU answered a call (doStep, set/get, state handling) with fmi2Discard/Error/Fatal."""
-
-
-class _Block:
-    """One instantiated FMU with its precomputed transfer plan."""
-
-    def __init__(self, name: str, slave: Any, feedthrough: bool):
-        self.name = name
-        self.slave = slave
-        self.handle = slave.component
-        self.feedthrough = feedthrough
-        dll = slave.dll
-        self.do_step = dll.fmi2DoStep
-        self.setters = {"Real": dll.fmi2SetReal, "Integer": dll.fmi2SetInteger, "Boolean": dll.fmi2SetBoolean}
-        self.getters = {"Real": dll.fmi2GetReal, "Integer": dll.fmi2GetInteger, "Boolean": dll.fmi2GetBoolean}
-        # one entry per type, one FMI call each:
-        # (setter, vrs, n, gather (store.take or None), index, buf, ptr, type, store if discrete else None)
-        self.inputs: list[tuple] = []
-        # Integer/Boolean inputs: their type's whole store as last sent (bytes); a discrete input
-        # group is sent again only when that store has changed since (cleared when states are set)
-        self.sent: dict[str, bytes] = {}
-        self.outputs: list[tuple] = []  # (getter, vrs, n, ptr into the store, type)
+__all__ = ["Master", "FmuStepError", "ALGORITHMS"]
 
 
 class Master:
@@ -128,7 +111,8 @@ class Master:
         self.k = 0  # current communication point index
         self.event_times: list[float] = []
         self.log: deque = deque(maxlen=log_capacity)  # (instance, status, category, message)
-        self._blocks: dict[str, _Block] = {}
+        self._blocks: dict[str, Block] = {}
+        self._algo = _ALGORITHM_CLASSES[algorithm]()
         self._tmpdir = tempfile.mkdtemp(prefix="fobiped_cosim_")
         self._closed = False
         self._finished = False
@@ -166,7 +150,6 @@ class Master:
 
     def _build(self, event_outputs, event_time_variable):
         from fmpy import extract
-        from fmpy.fmi2 import FMU2Slave
 
         system = self.system
         self._callbacks = self._make_callbacks()
@@ -200,44 +183,23 @@ class Master:
             key = os.fspath(comp.fmu)
             if key not in unzipped:
                 unzipped[key] = extract(key, unzipdir=os.path.join(self._tmpdir, f"fmu{len(unzipped)}"))
-            md = info.model_description
-            # hook: a system may drive a component itself (cosim.me.MeSystem: an FMI 3.0 ME plant)
-            make_slave = getattr(system, "make_slave", None)
-            slave = make_slave(comp.name, md, unzipped[key], self.log) if make_slave is not None else None
-            if slave is None:
-                slave = FMU2Slave(guid=md.guid, unzipDirectory=unzipped[key],
-                                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName=comp.name)
-            slave.instantiate(callbacks=self._callbacks, loggingOn=True)
-            block = _Block(comp.name, slave, info.has_feedthrough)
+            slave = open_slave(system, comp.name, info.model_description, unzipped[key], self.log,
+                               self._callbacks)
+            block = Block(comp.name, slave, info.has_feedthrough, self.log)
             self._blocks[comp.name] = block
-            self._init_call(block, "setupExperiment", startTime=self.t0)
+            block.lifecycle("setupExperiment", self.t0, startTime=self.t0)
             params, _ = system.expanded_parameters(comp, info)
-            self._set_values(block, info.variables, params, "parameter")
-            # inputs: batched per type, gathered from the store
-            for typ in ("Real", "Integer", "Boolean"):
+            block.set_values(info.variables, params, "parameter")
+            # inputs: batched per type, gathered from the store; outputs straight into it
+            for typ in TYPES:
                 ins = [v for v in info.inputs if v.type == typ and f"{comp.name}.{v.name}" in source_of]
                 if ins:
-                    store = self._store[typ]
                     idx = np.array([slots[source_of[f"{comp.name}.{v.name}"]][1] for v in ins], dtype=np.intp)
-                    vrs = (ctypes.c_uint * len(ins))(*[v.vr for v in ins])
-                    if np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx))):
-                        # contiguous sources (e.g. plant.q[1..n] -> fsmc.q[1..n]): no gather
-                        take, buf = None, None
-                        ptr = ctypes.cast(store.ctypes.data + int(idx[0]) * store.itemsize,
-                                          ctypes.POINTER(_C_TYPES[typ]))
-                    else:
-                        buf = np.zeros(len(ins), dtype=_NP_TYPES[typ])
-                        take = store.take
-                        ptr = buf.ctypes.data_as(ctypes.POINTER(_C_TYPES[typ]))
-                    block.inputs.append((block.setters[typ], vrs, len(ins), take, idx, buf, ptr, typ,
-                                         None if typ == "Real" else store))
+                    block.add_inputs(typ, [v.vr for v in ins], self._store[typ], idx)
                 outs = [v for v in info.outputs if v.type == typ]
                 if outs:
-                    first = slots[f"{comp.name}.{outs[0].name}"][1]
-                    store = self._store[typ]
-                    ptr = ctypes.cast(store.ctypes.data + first * store.itemsize, ctypes.POINTER(_C_TYPES[typ]))
-                    vrs = (ctypes.c_uint * len(outs))(*[v.vr for v in outs])
-                    block.outputs.append((block.getters[typ], vrs, len(outs), ptr, typ))
+                    block.add_outputs(typ, [v.vr for v in outs], self._store[typ],
+                                      slots[f"{comp.name}.{outs[0].name}"][1])
         # ---- event watch list
         self._events: list[tuple[str, int, int, str]] = []  # (store type, slot, time slot, instance)
         if self.algorithm == "event-sync":
@@ -268,87 +230,26 @@ class Master:
         # ---- initialise, propagating initial values (every algorithm): the integrating blocks'
         # outputs (their initial state), then each sampled block in Gauss-Seidel order gets its
         # inputs and answers with outputs computed from them (initial="calculated"), then exit
-        for name in self.order:
-            self._init_call(self._blocks[name], "enterInitializationMode")
-        for name in self.order:
-            self._get_outputs(self._blocks[name], self.t0)
+        blocks = [self._blocks[name] for name in self.order]
+        for b in blocks:
+            b.lifecycle("enterInitializationMode", self.t0)
+        for b in blocks:
+            b.get_outputs(self.t0)
         self._refresh_external(self.t0, constants=True)
-        for name in self.order:
-            b = self._blocks[name]
-            self._set_inputs(b, self.t0)
+        for b in blocks:
+            b.set_inputs(self.t0)
             if b.feedthrough:
-                self._get_outputs(b, self.t0)
-        for name in self.order:
-            self._init_call(self._blocks[name], "exitInitializationMode")
-        for name in self.order:
-            self._get_outputs(self._blocks[name], self.t0)
-        self._sampled = [self._blocks[n] for n in self.order if self._blocks[n].feedthrough]
-        self._integrating = [self._blocks[n] for n in self.order if not self._blocks[n].feedthrough]
-        self._gs_plan = [(b, True) for b in self._sampled] + [(b, False) for b in self._integrating]
+                b.get_outputs(self.t0)
+        for b in blocks:
+            b.lifecycle("exitInitializationMode", self.t0)
+        for b in blocks:
+            b.get_outputs(self.t0)
+        self._sampled = [b for b in blocks if b.feedthrough]
+        self._integrating = [b for b in blocks if not b.feedthrough]
+        self._algo.bind(self, self._sampled, self._integrating)
         self._forget_sent()
 
-    def _set_values(self, block: _Block, variables: dict[str, VarInfo], values: dict[str, Any], what: str):
-        slave = block.slave
-        for name, value in values.items():
-            var = variables[name]
-            try:
-                if var.type == "Real":
-                    slave.setReal([var.vr], [float(value)])
-                elif var.type == "Integer":
-                    slave.setInteger([var.vr], [int(value)])
-                elif var.type == "Boolean":
-                    slave.setBoolean([var.vr], [bool(value)])
-                else:
-                    slave.setString([var.vr], [str(value)])
-            except Exception as exc:
-                raise FmuStepError(f"{block.name}: setting {what} {name} = {value!r} failed: {exc}"
-                                   f"{self._messages(block.name)}") from None
-
     # ------------------------------------------------------------------ helpers
-    def _init_call(self, block: _Block, method: str, **kwargs):
-        """Call an fmpy FMU2Slave method; fmpy raises on Discard/Error/Fatal: name the block."""
-        try:
-            getattr(block.slave, method)(**kwargs)
-        except Exception as exc:
-            raise FmuStepError(f"{block.name}: {method} failed at t = {self.t0!r}: {exc}"
-                               f"{self._messages(block.name)}") from None
-
-    def _messages(self, instance: str) -> str:
-        msgs = [m for (inst, st, cat, m) in self.log if inst == instance and st >= 1]
-        return ("; FMU log: " + " | ".join(msgs[-5:])) if msgs else ""
-
-    def _check(self, block: _Block, status, call: str, t: float):
-        if status is not None and status > 1:
-            label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
-            raise FmuStepError(f"{block.name}: {call} returned fmi2{label.capitalize()} at t = {t!r}"
-                               f"{self._messages(block.name)}")
-
-    def _set_inputs(self, b: _Block, t: float):
-        sent = b.sent
-        for setter, vrs, n, take, idx, buf, ptr, typ, store in b.inputs:
-            if store is not None:  # discrete: only when changed (see _Block.sent)
-                now = store.tobytes()
-                if sent.get(typ) == now:
-                    continue
-            if take is not None:
-                take(idx, out=buf)
-            st = setter(b.handle, vrs, n, ptr)
-            if st > 1:
-                self._check(b, st, f"fmi2Set{typ}", t)
-            if store is not None:
-                sent[typ] = now
-
-    def _forget_sent(self):
-        """After FMU states are set (their inputs too): send every discrete input again."""
-        for b in self._blocks.values():
-            b.sent.clear()
-
-    def _get_outputs(self, b: _Block, t: float):
-        for getter, vrs, n, ptr, typ in b.outputs:
-            st = getter(b.handle, vrs, n, ptr)
-            if st > 1:
-                self._check(b, st, f"fmi2Get{typ}", t)
-
     def _refresh_external(self, t: float, constants: bool = False):
         if constants:
             for store, i, value in self._ext_const:
@@ -358,6 +259,11 @@ class Master:
                 store[i] = f(t)
             except Exception as exc:
                 raise SystemError_(f"external input {target}: f({t!r}) failed: {exc}") from exc
+
+    def _forget_sent(self):
+        """After FMU states are set (their inputs too): send every discrete input again."""
+        for b in self._blocks.values():
+            b.forget_sent()
 
     def time_at(self, k: int) -> float:
         """t_k = t0 + k*h."""
@@ -373,46 +279,17 @@ class Master:
         v = self._store[typ][i]
         return float(v) if typ == "Real" else (bool(v) if typ == "Boolean" else int(v))
 
-    # ------------------------------------------------------------------ stepping
-    def _step(self, t: float, h: float, record_row) -> None:
-        """One (sub-)step from t of size h in the master's algorithm; record_row(t) or None."""
-        self._refresh_external(t)
-        check = self._check
-        if self.algorithm == "jacobi":
-            blocks = self._sampled + self._integrating
-            for b in blocks:
-                self._set_inputs(b, t)
-            for b in blocks:
-                st = b.do_step(b.handle, t, h, 1)
-                if st > 1:
-                    check(b, st, "fmi2DoStep", t)
-            for b in self._sampled:
-                self._get_outputs(b, t)
-        else:
-            # Gauss-Seidel: sampled blocks in order, each read right after its step (its outputs
-            # feed the next one); integrating blocks read after all have stepped (below)
-            for b, read_now in self._gs_plan:
-                self._set_inputs(b, t)
-                st = b.do_step(b.handle, t, h, 1)
-                if st > 1:
-                    check(b, st, "fmi2DoStep", t)
-                if read_now:
-                    self._get_outputs(b, t)
-        if record_row is not None:
-            record_row()
-        for b in self._integrating:
-            self._get_outputs(b, t)
-
+    # ------------------------------------------------------------------ state
     def snapshot(self) -> dict:
         """Save every FMU's state, the value store and the step index (for restore())."""
         states = {}
-        for name, b in self._blocks.items():
-            try:
-                states[name] = b.slave.getFMUstate()
-            except Exception as exc:
-                self._free(states)
-                raise FmuStepError(f"{name}: fmi2GetFMUstate failed at t = {self.time_at(self.k)!r}: {exc}"
-                                   f"{self._messages(name)}") from None
+        t = self.time_at(self.k)
+        try:
+            for name, b in self._blocks.items():
+                states[name] = b.get_state(t)
+        except BaseException:
+            self._free(states)
+            raise
         return {"states": states, "store": {t: s.copy() for t, s in self._store.items()}, "k": self.k}
 
     def restore(self, snap: dict) -> None:
@@ -422,10 +299,7 @@ class Master:
 
     def _restore(self, snap: dict) -> None:
         for name, st in snap["states"].items():
-            try:
-                self._blocks[name].slave.setFMUstate(st)
-            except Exception as exc:
-                raise FmuStepError(f"{name}: fmi2SetFMUstate failed: {exc}{self._messages(name)}") from None
+            self._blocks[name].set_state(st)
         for t, s in snap["store"].items():
             np.copyto(self._store[t], s)
         self.k = snap["k"]
@@ -437,105 +311,43 @@ class Master:
 
     def _free(self, states: dict):
         for name, st in states.items():
-            self._blocks[name].slave.freeFMUstate(st)
+            self._blocks[name].free_state(st)
 
     def _drop_checkpoint(self) -> None:
         if self._checkpoint is not None:
             cp, self._checkpoint = self._checkpoint, None
             self.free_snapshot(cp)
 
-    def _event_step(self, k: int, record_row) -> None:
-        """Macro step k in event-sync mode (see the module docstring)."""
-        cp = self._checkpoint
-        if cp is None or not (0 <= k - cp["k"] < self.checkpoint_every):
-            self._drop_checkpoint()
-            cp = self._checkpoint = self.snapshot()  # at t_k (self.k == k)
-        t_a = self.time_at(k)
-        t_b = self.time_at(k + 1)
-        h_a = self.h
-        tol = self.event_tolerance
-        store = self._store
-        real = store["Real"]
-        splits = 0
-        sub = None  # snapshot at the start of a later sub-step (t* of the previous split)
-        try:
-            while True:
-                before = [store[typ][islot] for typ, islot, _tslot, _inst in self._events]
-                self._step(t_a, h_a, record_row if sub is None else None)
-                t_star = math.inf
-                for (typ, islot, tslot, _inst), c0 in zip(self._events, before):
-                    if store[typ][islot] != c0:
-                        t_star = min(t_star, float(real[tslot]))
-                if not (math.isfinite(t_star) and t_a + tol < t_star < t_b - tol) or splits >= self.max_event_splits:
-                    if math.isfinite(t_star) and not (self.event_times and abs(self.event_times[-1] - t_star) <= tol):
-                        self.event_times.append(t_star)
-                    break
-                if sub is None:  # back to t_k: the checkpoint, then its steps up to k again
-                    self._restore(cp)
-                    for j in range(cp["k"], k):
-                        self._step(self.time_at(j), self.h, None)
-                    self.k = k
-                else:
-                    self._restore(sub)
-                    self.free_snapshot(sub)
-                    sub = None
-                self._step(t_a, t_star - t_a, record_row if splits == 0 else None)
-                self.event_times.append(t_star)
-                splits += 1
-                t_a = t_star
-                h_a = t_b - t_star
-                sub = self.snapshot()
-        finally:
-            if sub is not None:
-                self.free_snapshot(sub)
-        if splits:
-            self._drop_checkpoint()  # the next step saves afresh: a replay never crosses a split
-
+    # ------------------------------------------------------------------ stepping
     def advance(self, n_steps: int = 1, record_row=None) -> None:
         """Take n macro steps from the current communication point."""
         if self._finished:
             raise ParameterError("this master has finished its run (its FMUs cannot save state)")
         for _ in range(n_steps):
-            self._macro(self.k, record_row)
+            self._algo.macro(self.k, record_row)
             self.k += 1
-
-    def _macro(self, k: int, record_row) -> None:
-        if self.algorithm == "event-sync":
-            self._event_step(k, record_row)
-        else:
-            self._step(self.t0 + k * self.h, self.h, record_row)
 
     def _last_row(self, t: float, record_row) -> None:
         """The row at the last point t_N: sampled blocks evaluated at t_N, integrating not stepped.
 
-        As in the reference loop. The sampled blocks' states are saved and restored around it, so
-        the master can go on stepping; FMUs that cannot save state end the master instead.
+        As in the reference loop: the algorithm's own step order without the integrating blocks
+        (algorithms.Algorithm.last_plan). The sampled blocks' states are saved and restored
+        around it, so the master can go on stepping; FMUs that cannot save state end the master.
         """
         can_save = all(self.system.info(b.name).model_description.coSimulation.canGetAndSetFMUstate
                        for b in self._sampled)
         snap = None
         if can_save:
-            snap = {b.name: b.slave.getFMUstate() for b in self._sampled}
+            snap = {b.name: b.get_state(t) for b in self._sampled}
             saved = {typ: s.copy() for typ, s in self._store.items()}
         self._refresh_external(t)
-        if self.algorithm == "jacobi":
-            for b in self._sampled:
-                self._set_inputs(b, t)
-        for b in self._sampled:
-            if self.algorithm != "jacobi":
-                self._set_inputs(b, t)
-            self._check(b, b.do_step(b.handle, t, self.h, 1), "fmi2DoStep", t)
-            if self.algorithm != "jacobi":
-                self._get_outputs(b, t)
-        for b in self._sampled:
-            self._get_outputs(b, t)
-        record_row()
+        self._algo.last_plan.run(t, self.h, record_row)
         if snap is None:
             self._finished = True
             return
         for b in self._sampled:
-            b.slave.setFMUstate(snap[b.name])
-            b.slave.freeFMUstate(snap[b.name])
+            b.set_state(snap[b.name])
+            b.free_state(snap[b.name])
         for typ, s in saved.items():
             np.copyto(self._store[typ], s)
         self._forget_sent()
@@ -544,7 +356,7 @@ class Master:
     def default_record(self) -> list[str]:
         """Every output of every component, then every external input (by target name)."""
         names = [f"{c.name}.{v.name}" for c in self.system.components
-                 for v in self.system.info(c.name).outputs if v.type in _C_TYPES]
+                 for v in self.system.info(c.name).outputs if v.type in _NP_TYPES]
         return names + [e.target for e in self.system.inputs]
 
     def run(self, stop_time: float, record: Iterable[str] | None = None, record_every: int = 1,
@@ -583,22 +395,21 @@ class Master:
         ks = list(range(k_start, n_total + 1, record_every))
         if ks[-1] != n_total:
             ks.append(n_total)
-        rows = len(ks)
-        plan = {}
-        for t in ("Real", "Integer", "Boolean"):
-            cols = [(j, n) for j, n in enumerate(names) if self._slots[self._source_of.get(n, n)][0] == t]
-            if cols:
-                idx = np.array([self._slots[self._source_of.get(n, n)][1] for _, n in cols], dtype=np.intp)
-                plan[t] = (cols, idx, np.zeros((rows, len(cols)), dtype=_NP_TYPES[t]))
-        row = [0]
+        rec = Recorder(len(ks))
         store = self._store
-
-        takes = [(store[t].take, idx, arr) for t, (_, idx, arr) in plan.items()]
+        unique = list(dict.fromkeys(names))
+        takes = []
+        for typ in TYPES:
+            cols = [n for n in unique if self._slots[self._source_of.get(n, n)][0] == typ]
+            if cols:
+                idx = np.array([self._slots[self._source_of.get(n, n)][1] for n in cols], dtype=np.intp)
+                takes.append((store[typ].take, idx, rec.add(cols, typ)))
+        row = [0]
 
         def record_row():  # may run twice for one row (event-sync rollback): writes row[0]
             r = row[0]
-            for take, idx, arr in takes:
-                take(idx, out=arr[r])
+            for take, idx, block in takes:
+                take(idx, out=block[r])
 
         bar = None
         if progress:
@@ -607,7 +418,7 @@ class Master:
             bar = tqdm(total=n_total - k_start, unit="step", desc=f"cosim {self.algorithm}")
         tick = max(1, (n_total - k_start) // 100)
         wall0 = _time.perf_counter()
-        macro = self._macro
+        macro = self._algo.macro
         stopped = None
         for k in interrupts.steps(range(k_start, n_total), self.time_at, bar):  # Ctrl-C between steps
             if (k - k_start) % record_every == 0:
@@ -630,16 +441,9 @@ class Master:
         if bar is not None:
             bar.update(bar.total - bar.n)
             bar.close()
-        columns: dict[str, np.ndarray] = {}
-        by_index = {}
-        for t, (cols, _, arr) in plan.items():
-            for c, (j, n) in enumerate(cols):
-                col = arr[:, c]
-                col = col[:len(ks)]
-                by_index[j] = (n, col.astype(bool) if t == "Boolean" else (col.astype(np.int64) if t == "Integer" else col.copy()))
-        for j in range(len(names)):
-            n, col = by_index[j]
-            columns[n] = col
+        rec.truncate(len(ks))
+        recorded = rec.columns
+        columns = {n: recorded[n] for n in names}
         times = np.array([self.time_at(k) for k in ks])
         summary = {"event_times": list(self.event_times)} if self.algorithm == "event-sync" else {}
         if stopped:
@@ -659,14 +463,7 @@ class Master:
         except Exception:
             pass
         for b in self._blocks.values():
-            try:
-                b.slave.terminate()
-            except Exception:
-                pass
-            try:
-                b.slave.freeInstance()
-            except Exception:
-                pass
+            b.close()
         self._blocks.clear()
         shutil.rmtree(self._tmpdir, ignore_errors=True)
 

@@ -1,0 +1,153 @@
+"""The master's algorithms as objects sharing one step order (semantics: fobiped_fmu.cosim.master).
+
+An algorithm turns the components (sampled ones in ``System.step_order()``, then integrating
+ones) into a :class:`StepPlan`: the FMI calls of one (sub-)step from t of size h, in order, split
+at the point where the row of t is recorded. The same plan function, given no integrating
+blocks, is the last row's evaluation at the stop time (sampled blocks evaluated at t_N, nothing
+integrated), so the step order is written once per algorithm:
+
+* :class:`GaussSeidel`: sampled blocks in order: set inputs, doStep, get outputs (they feed the
+  next one); then integrating blocks: set inputs (all at t_k), doStep; record; get the integrating
+  outputs (at t_{k+1}).
+* :class:`Jacobi`: every block sets its inputs (all at t_k), then every block steps; get the
+  sampled outputs; record; get the integrating outputs.
+* :class:`EventSync`: the Gauss-Seidel plan, with rollback and split at an event
+  (:meth:`EventSync.macro`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+from .adapter import Block
+
+
+@dataclass
+class StepPlan:
+    """One (sub-)step as two lists of FMI-call functions ``f(t, h)``: before and after the row."""
+
+    before: list[Callable]
+    after: list[Callable]
+
+    def run(self, t: float, h: float, record_row=None) -> None:
+        for op in self.before:
+            op(t, h)
+        if record_row is not None:
+            record_row()
+        for op in self.after:
+            op(t, h)
+
+
+class Algorithm:
+    """Base: ``plan(sampled, integrating)`` orders the calls; ``macro`` runs macro step k."""
+
+    name = ""
+
+    def plan(self, sampled: Sequence[Block], integrating: Sequence[Block]) -> StepPlan:
+        raise NotImplementedError
+
+    def bind(self, master, sampled: Sequence[Block], integrating: Sequence[Block]) -> None:
+        self.master = master
+        self.step_plan = self.plan(sampled, integrating)
+        self.last_plan = self.plan(sampled, [])  # the row at the stop time (see the module docstring)
+
+    def step(self, t: float, h: float, record_row) -> None:
+        """One (sub-)step from t of size h; record_row() at the point of the row of t (or None)."""
+        self.master._refresh_external(t)
+        self.step_plan.run(t, h, record_row)
+
+    def macro(self, k: int, record_row) -> None:
+        m = self.master
+        self.step(m.t0 + k * m.h, m.h, record_row)
+
+
+def _ops(blocks: Sequence[Block], what: str) -> list[Callable]:
+    out: list[Callable] = []
+    for b in blocks:
+        if what == "set":
+            out += b.set_ops
+        elif what == "step":
+            out.append(b.step_op())
+        else:
+            out += b.get_ops
+    return out
+
+
+class GaussSeidel(Algorithm):
+    name = "gauss-seidel"
+
+    def plan(self, sampled, integrating):
+        before: list[Callable] = []
+        for b in sampled:
+            before += _ops([b], "set") + _ops([b], "step") + _ops([b], "get")
+        for b in integrating:
+            before += _ops([b], "set") + _ops([b], "step")
+        return StepPlan(before, _ops(integrating, "get"))
+
+
+class Jacobi(Algorithm):
+    name = "jacobi"
+
+    def plan(self, sampled, integrating):
+        blocks = list(sampled) + list(integrating)
+        return StepPlan(_ops(blocks, "set") + _ops(blocks, "step") + _ops(sampled, "get"),
+                        _ops(integrating, "get"))
+
+
+class EventSync(GaussSeidel):
+    """Gauss-Seidel with rollback to the event instant (see fobiped_fmu.cosim.master)."""
+
+    name = "event-sync"
+
+    def macro(self, k: int, record_row) -> None:
+        m = self.master
+        cp = m._checkpoint
+        if cp is None or not (0 <= k - cp["k"] < m.checkpoint_every):
+            m._drop_checkpoint()
+            cp = m._checkpoint = m.snapshot()  # at t_k (m.k == k)
+        t_a = m.time_at(k)
+        t_b = m.time_at(k + 1)
+        h_a = m.h
+        tol = m.event_tolerance
+        store = m._store
+        real = store["Real"]
+        events = m._events
+        splits = 0
+        sub = None  # snapshot at the start of a later sub-step (t* of the previous split)
+        try:
+            while True:
+                before = [store[typ][islot] for typ, islot, _tslot, _inst in events]
+                self.step(t_a, h_a, record_row if sub is None else None)
+                t_star = math.inf
+                for (typ, islot, tslot, _inst), c0 in zip(events, before):
+                    if store[typ][islot] != c0:
+                        t_star = min(t_star, float(real[tslot]))
+                if not (math.isfinite(t_star) and t_a + tol < t_star < t_b - tol) or splits >= m.max_event_splits:
+                    if math.isfinite(t_star) and not (m.event_times and abs(m.event_times[-1] - t_star) <= tol):
+                        m.event_times.append(t_star)
+                    break
+                if sub is None:  # back to t_k: the checkpoint, then its steps up to k again
+                    m._restore(cp)
+                    for j in range(cp["k"], k):
+                        self.step(m.time_at(j), m.h, None)
+                    m.k = k
+                else:
+                    m._restore(sub)
+                    m.free_snapshot(sub)
+                    sub = None
+                self.step(t_a, t_star - t_a, record_row if splits == 0 else None)
+                m.event_times.append(t_star)
+                splits += 1
+                t_a = t_star
+                h_a = t_b - t_star
+                sub = m.snapshot()
+        finally:
+            if sub is not None:
+                m.free_snapshot(sub)
+        if splits:
+            m._drop_checkpoint()  # the next step saves afresh: a replay never crosses a split
+
+
+ALGORITHMS = {a.name: a for a in (Jacobi, GaussSeidel, EventSync)}
