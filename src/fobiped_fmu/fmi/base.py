@@ -60,10 +60,9 @@ from pythonfmu.variables import Boolean, Integer, Real, String
 from ..core import Port, to_jsonable
 from ..errors import InputError, ParameterError, StateError
 from . import compat
-from .params import _CAST, ParamSpec, _balance_fatal, field_docs, guarded, param_spec  # noqa: F401  (also re-exported)
-from .params import DEFAULT_EXPERIMENT, _real_to
+from .params import _CAST, DEFAULT_EXPERIMENT, ParamSpec, _real_to
 from .params import same_values as _same
-from .compat import binary_call, pin_script_globals  # noqa: F401  (FMU scripts call base.pin_script_globals)
+from .compat import balance_fatal, binary_call, pin_script_globals  # noqa: F401  (FMU scripts call base.pin_script_globals)
 
 _KIND_CLASS = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 STATE_FORMAT = 1  # version of the serialised FMU state
@@ -93,7 +92,7 @@ def _fast_getter(kind: str):
             v = self._v   # get_real of Integer/Boolean scalars (hosts that read every variable as Real)
             return [float(v[i]) for i in vrs]
         except BaseException:
-            _balance_fatal(self)
+            balance_fatal(self)
             raise
 
     method.__name__ = f"get_{kind.lower()}"
@@ -121,7 +120,7 @@ def _fast_setter(kind: str):
                 var = self.vars[vr]
                 var.setter(_real_to(var, x, vr) if kind == "Real" and self._casts[vr] is not float else x)
         except BaseException:
-            _balance_fatal(self)
+            balance_fatal(self)
             raise
 
     method.__name__ = f"set_{kind.lower()}"

@@ -3,7 +3,6 @@
     ParamSpec            one core parameter (a dataclass field) as one or more FMI scalars
     param_spec(field, value, unit, description, tunable) -> ParamSpec | None
     field_docs(cls)      {field: (description, unit)} from a parameter dataclass's docstring
-    _balance_fatal, guarded  re-exported from fobiped_fmu.fmi.compat (the pythonfmu workarounds)
     same_values(a, b)    equal as JSON (parameter overrides holding numpy arrays or tuples)
     ENUMERATIONS, encode_parameters(params)   string fields exposed as Integer codes
 
@@ -23,7 +22,7 @@ import numpy as np
 
 from ..control import MEMORY_POLICIES
 from ..core import to_jsonable
-from .compat import balance_fatal, guarded  # noqa: F401  (re-exported)
+from .compat import balance_fatal, guarded  # the pythonfmu(3) binaries' workarounds (one home)
 from ..errors import ParameterError
 from ..estimators.adaptive import TARGETS as ADAPTIVE_TARGETS
 from ..fractional.operators import METHODS
@@ -187,10 +186,6 @@ def param_spec(field: dataclasses.Field, value: Any, unit: str = "", description
     return None
 
 
-# the binary's double release after an exception: fobiped_fmu.fmi.compat (all pythonfmu workarounds)
-_balance_fatal = balance_fatal
-
-
 #: pythonfmu(3) variable classes a Real accessor also serves (hosts that read everything as Real)
 _INTEGER_CLASSES = ("Integer", "Int32", "Int64")
 _NUMERIC_CLASSES = ("Real", "Float64", "Boolean") + _INTEGER_CLASSES
@@ -239,7 +234,7 @@ def real_accessors(base: type, get_name: str, set_name: str, error_status):
         except BaseException as exc:
             self.log(f"{type(self).__name__} ({self.instance_name}) {set_name}: {type(exc).__name__}: {exc}",
                      error_status)
-            _balance_fatal(self)
+            balance_fatal(self)
             raise
         return None
 

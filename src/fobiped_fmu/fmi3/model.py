@@ -57,8 +57,8 @@ from pythonfmu3.default_experiment import DefaultExperiment
 from ..core import to_jsonable
 from ..errors import InputError, ParameterError, StateError
 from ..fmi import compat
-from ..fmi.compat import binary_call
-from ..fmi.params import _CAST, DEFAULT_EXPERIMENT, _balance_fatal, guarded, real_accessors, same_values
+from ..fmi.compat import binary_call, guarded
+from ..fmi.params import _CAST, DEFAULT_EXPERIMENT, real_accessors, same_values
 from ..fmi.factories import PlantFactory
 
 #: |impact_indicator| (m) below which an event is taken to be on the guard (see module docstring)
