@@ -16,9 +16,6 @@ Read from the source with ``ast`` (nothing is imported), over every module of ``
   ``fobiped_fmu``, whose ``__init__`` imports lazily, is not counted); a module's own parent
   packages are already loading when it runs and are not counted unless it names them
   (``from . import x`` counts as an import of the parent package).
-
-KNOWN_PRIVATE_IMPORTS lists the violations in files other developers are editing at the same time
-(temporary: the integrator removes them at the merge); it must shrink, never grow.
 """
 
 from __future__ import annotations
@@ -28,22 +25,6 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1] / "src" / "fobiped_fmu"
 PKG = "fobiped_fmu"
-
-# TEMPORARY (issue 16, merge of the concurrent branches): (importing module, imported module, name).
-# Each is in a file another developer is editing now; remove the entry when the import is fixed.
-KNOWN_PRIVATE_IMPORTS: set[tuple[str, str, str]] = {
-    # helper "fmi" (cosim/, fmi/, fmi3/)
-    ("fobiped_fmu.cosim.master", "fobiped_fmu.cosim.system", "_suggest"),
-    ("fobiped_fmu.fmi.base", "fobiped_fmu.fmi.params", "_CAST"),
-    ("fobiped_fmu.fmi.base", "fobiped_fmu.fmi.params", "_balance_fatal"),
-    ("fobiped_fmu.fmi.base", "fobiped_fmu.fmi.params", "_real_to"),
-    ("fobiped_fmu.fmi3.build", "fobiped_fmu.fmi.build", "_build_with"),
-    ("fobiped_fmu.fmi3.build", "fobiped_fmu.fmi.build", "_hash_sources"),
-    ("fobiped_fmu.fmi3.build", "fobiped_fmu.fmi.build", "_known_names"),
-    ("fobiped_fmu.fmi3.build", "fobiped_fmu.fmi.build", "_stale"),
-    ("fobiped_fmu.fmi3.model", "fobiped_fmu.fmi.params", "_CAST"),
-    ("fobiped_fmu.fmi3.model", "fobiped_fmu.fmi.params", "_balance_fatal"),
-}
 
 
 def _modules() -> dict[str, Path]:
@@ -258,11 +239,8 @@ def test_detector_finds_private_imports_and_cycles(tmp_path):
 
 
 def test_no_private_name_crosses_a_module_boundary():
-    found = set(PRIVATE)
-    new = sorted(found - KNOWN_PRIVATE_IMPORTS)
-    assert not new, "private names imported across modules (module, from, name):\n" + "\n".join(map(str, new))
-    fixed = sorted(KNOWN_PRIVATE_IMPORTS - found)
-    assert not fixed, "fixed: remove from KNOWN_PRIVATE_IMPORTS:\n" + "\n".join(map(str, fixed))
+    found = sorted(set(PRIVATE))
+    assert not found, "private names imported across modules (module, from, name):\n" + "\n".join(map(str, found))
 
 
 def test_no_import_cycle():

@@ -330,14 +330,8 @@ def main(argv=None) -> int:
     return 0
 
 
-def first_true(result_col: np.ndarray, time: np.ndarray) -> float:
-    """Time of the first row where a flag column is nonzero (nan if never)."""
-    idx = np.flatnonzero(np.nan_to_num(result_col) != 0)
-    return float(time[idx[0]]) if idx.size else math.nan
-
-
 __all__ = ["run_libcosim", "run_ecos", "run_fobiped", "run_engine", "run_isolated", "RUNNERS", "EngineResult", "EngineError", "preload_tbb",
-           "import_ecospy", "tbb_library", "ENGINES", "first_true"]
+           "import_ecospy", "tbb_library", "ENGINES"]
 
 
 if __name__ == "__main__":
@@ -347,7 +341,6 @@ if __name__ == "__main__":
     # to tear down normally with pythonfmu's library loaded (suspected: a race between the
     # library's helper thread and the interpreter's finalisation, not proven); with the teardown
     # skipped, 4 of 4 runs passed. The result file is saved and closed before.
-    import os
     import sys
 
     rc = main()

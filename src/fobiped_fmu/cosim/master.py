@@ -62,7 +62,7 @@ from .adapter import TYPES, Block, FmuStepError, open_slave
 from .algorithms import ALGORITHMS as _ALGORITHM_CLASSES
 from .recorder import Recorder
 from .result import Result
-from .system import System, _suggest, split_name
+from .system import System, suggest, split_name
 
 ALGORITHMS = tuple(_ALGORITHM_CLASSES)  # ("jacobi", "gauss-seidel", "event-sync")
 
@@ -212,9 +212,9 @@ class Master:
                 tname = f"{inst}.{event_time_variable}"
                 if slots.get(full, ("", 0))[0] not in ("Integer", "Boolean"):
                     problems.append(f"event output {full!r} is not an Integer/Boolean output"
-                                    f"{_suggest(full, slots)}")
+                                    f"{suggest(full, slots)}")
                 elif slots.get(tname, ("", 0))[0] != "Real":
-                    problems.append(f"event time {tname!r} is not a Real output{_suggest(tname, slots)}")
+                    problems.append(f"event time {tname!r} is not a Real output{suggest(tname, slots)}")
                 else:
                     store = "Integer" if slots[full][0] == "Integer" else "Boolean"
                     self._events.append((store, slots[full][1], slots[tname][1], inst))
@@ -274,7 +274,7 @@ class Master:
         full = self._source_of.get(name, name)
         if full not in self._slots:
             raise SystemError_(f"cannot read {name!r}: not an output or a connected/external input"
-                               f"{_suggest(name, self._slots)}")
+                               f"{suggest(name, self._slots)}")
         typ, i = self._slots[full]
         v = self._store[typ][i]
         return float(v) if typ == "Real" else (bool(v) if typ == "Boolean" else int(v))
@@ -381,7 +381,7 @@ class Master:
         names = self.default_record() if record is None else list(record)
         unknown = [n for n in names if self._source_of.get(n, n) not in self._slots]
         if unknown:
-            raise SystemError_("cannot record " + ", ".join(f"{n!r}{_suggest(n, self._slots)}" for n in unknown))
+            raise SystemError_("cannot record " + ", ".join(f"{n!r}{suggest(n, self._slots)}" for n in unknown))
         if stop_on is None:
             stop_on = [f"{c.name}.{v.name}" for c in self.system.components
                        for v in self.system.info(c.name).outputs if v.name == "fallen" and v.type == "Boolean"]
@@ -389,7 +389,7 @@ class Master:
         for name in stop_on:
             typ, slot = self._slots.get(name, ("", 0))
             if typ not in ("Integer", "Boolean"):
-                raise SystemError_(f"stop_on {name!r} is not an Integer/Boolean output{_suggest(name, self._slots)}")
+                raise SystemError_(f"stop_on {name!r} is not an Integer/Boolean output{suggest(name, self._slots)}")
             stops.append((self._store[typ], slot, name))
         k_start = self.k
         ks = list(range(k_start, n_total + 1, record_every))

@@ -150,7 +150,7 @@ def read_fmu_info(path: str | Path) -> FmuInfo:
     return FmuInfo(str(path), md, variables, deps)
 
 
-def _suggest(name: str, candidates: Iterable[str]) -> str:
+def suggest(name: str, candidates: Iterable[str]) -> str:
     close = difflib.get_close_matches(name, list(candidates), n=3, cutoff=0.6)
     return f" (did you mean {', '.join(repr(c) for c in close)}?)" if close else ""
 
@@ -236,7 +236,7 @@ class System:
         for c in self.components:
             if c.name == name:
                 return c
-        raise SystemError_(f"unknown component {name!r}{_suggest(name, [c.name for c in self.components])}")
+        raise SystemError_(f"unknown component {name!r}{suggest(name, [c.name for c in self.components])}")
 
     def info(self, name: str) -> FmuInfo:
         """The parsed model description of component ``name`` (read once per FMU path)."""
@@ -261,7 +261,7 @@ class System:
                     n = sum(1 for k in info.variables if k.startswith(f"{name}["))
                     problems.append(f"parameter {comp.name}.{name}: {len(value)} values given, the FMU has {n} elements")
                 else:
-                    problems.append(f"unknown parameter {comp.name}.{name}{_suggest(name, info.variables)}")
+                    problems.append(f"unknown parameter {comp.name}.{name}{suggest(name, info.variables)}")
                 continue
             out[name] = value
         return out, problems
@@ -296,7 +296,7 @@ class System:
             for pname, value in params.items():
                 var = info.variables.get(pname)
                 if var is None:
-                    problems.append(f"unknown parameter {comp.name}.{pname}{_suggest(pname, info.variables)}")
+                    problems.append(f"unknown parameter {comp.name}.{pname}{suggest(pname, info.variables)}")
                 elif var.causality != "parameter" or var.variability == "constant":
                     problems.append(f"{comp.name}.{pname} is not a settable parameter "
                                     f"(causality {var.causality}, variability {var.variability})")
@@ -311,13 +311,13 @@ class System:
                 return None
             if inst not in seen:
                 problems.append(f"{role}: unknown component {inst!r} in {full!r}"
-                                f"{_suggest(inst, seen)}")
+                                f"{suggest(inst, seen)}")
                 return None
             if inst not in infos:
                 return None  # the FMU itself is already reported
             var = infos[inst].variables.get(vname)
             if var is None:
-                problems.append(f"{role}: unknown variable {full!r}{_suggest(vname, infos[inst].variables)}")
+                problems.append(f"{role}: unknown variable {full!r}{suggest(vname, infos[inst].variables)}")
                 return None
             if var.causality != want:
                 problems.append(f"{role}: {full!r} has causality {var.causality!r}, expected {want!r}")

@@ -2,7 +2,7 @@
 
     CoreSlave                    base of every FMU script in fmus/ (fobiped_fmu.fmi.base)
     CoreFactory, PlantFactory    how a script names its core and dimensions (fmi.factories)
-    FMUS, FMU_NAMES, fmu_for     the twelve FMUs (fmi.table)
+    FMUS, FMU_NAMES, fmu_for     the co-simulation FMUs (fmi.table)
     build_fmus(dest, names)      build + validate (fmi.build; also `python build_fmus.py`)
 
 Only this package imports pythonfmu (the builder also uses fmpy.validation).

@@ -45,8 +45,6 @@ returning False). Hence:
 
 from __future__ import annotations
 
-import ctypes
-import json
 import math
 import pickle
 from typing import Any, ClassVar
@@ -60,7 +58,7 @@ from pythonfmu.variables import Boolean, Integer, Real, String
 from ..core import Port, to_jsonable
 from ..errors import InputError, ParameterError, StateError
 from . import compat
-from .params import _CAST, DEFAULT_EXPERIMENT, ParamSpec, _real_to
+from .params import CAST, DEFAULT_EXPERIMENT, ParamSpec, real_to
 from .params import same_values as _same
 from .compat import balance_fatal, binary_call, pin_script_globals  # noqa: F401  (FMU scripts call base.pin_script_globals)
 
@@ -104,8 +102,8 @@ def _fast_setter(kind: str):
     """set_real/...: inputs of that type are stored directly (cast as before); parameters go
     through their setters; unknown references, other types and outputs are rejected, except that
     set_real also sets Integer/Boolean scalars from integral / any Reals (hosts that address every
-    variable as Real; fmi.params._real_to)."""
-    cast = _CAST[kind]
+    variable as Real; fmi.params.real_to)."""
+    cast = CAST[kind]
 
     def method(self, vrs, values):
         try:
@@ -118,7 +116,7 @@ def _fast_setter(kind: str):
             self._check_access(f"set{kind}", kind, vrs, setting=True)
             for vr, x in zip(vrs, values):
                 var = self.vars[vr]
-                var.setter(_real_to(var, x, vr) if kind == "Real" and self._casts[vr] is not float else x)
+                var.setter(real_to(var, x, vr) if kind == "Real" and self._casts[vr] is not float else x)
         except BaseException:
             balance_fatal(self)
             raise
@@ -252,12 +250,12 @@ class CoreSlave(Fmi2Slave):
     def _register(self, kind: str, name: str, start: Any, causality, variability, initial,
                   unit: str = "", description: str = "", setter=None, is_input: bool = False):
         vr = len(self._v)
-        self._v.append(_CAST[kind](start))
-        self._casts.append(_CAST[kind])
+        self._v.append(CAST[kind](start))
+        self._casts.append(CAST[kind])
         v = self._v
         getter = (lambda i=vr: v[i])
         if setter is None:
-            setter = (lambda x, i=vr, c=_CAST[kind]: v.__setitem__(i, c(x)))
+            setter = (lambda x, i=vr, c=CAST[kind]: v.__setitem__(i, c(x)))
         var = _KIND_CLASS[kind](name, causality=causality, variability=variability, initial=initial,
                                 description=description or None, getter=getter, setter=setter)
         self.register_variable(var, nested=False)
@@ -323,7 +321,7 @@ class CoreSlave(Fmi2Slave):
             raise AccessError(msg)
 
     def _param_setter(self, spec: ParamSpec, name: str, vr: int):
-        cast = _CAST[spec.kind]
+        cast = CAST[spec.kind]
         values = self._v
 
         def setter(value):
@@ -385,7 +383,7 @@ class CoreSlave(Fmi2Slave):
     # -- values <-> core --------------------------------------------------------------------------
     @staticmethod
     def _port_values(port: Port, value: Any) -> list:
-        cast = _CAST[port.kind]
+        cast = CAST[port.kind]
         if port.size == 0:
             return [cast(np.asarray(value).reshape(()).item()) if np.ndim(value) else cast(value)]
         arr = np.asarray(value).ravel()

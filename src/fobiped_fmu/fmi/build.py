@@ -68,7 +68,7 @@ def _bundled_files() -> list[Path]:
                   if p.is_file() and "__pycache__" not in p.parts and p.suffix not in (".pyc", ".pyo"))
 
 
-def _hash_sources(versions: str, name: str, scripts_dir: Path | None) -> str:
+def hash_sources(versions: str, name: str, scripts_dir: Path | None) -> str:
     """SHA-256 over ``versions`` (the builder's), the FMU script and every bundled package file."""
     script = Path(scripts_dir or SCRIPTS_DIR) / f"{name}.py"
     h = hashlib.sha256()
@@ -84,7 +84,7 @@ def source_hash(name: str, scripts_dir: Path | None = None) -> str:
     """SHA-256 over the FMU script, every bundled package file and the pythonfmu version."""
     import pythonfmu
 
-    return _hash_sources(f"pythonfmu {pythonfmu.__version__}\n", name, scripts_dir)
+    return hash_sources(f"pythonfmu {pythonfmu.__version__}\n", name, scripts_dir)
 
 
 def _stamp_of(fmu: Path) -> dict | None:
@@ -95,7 +95,7 @@ def _stamp_of(fmu: Path) -> dict | None:
         return None
 
 
-def _known_names(names: Iterable[str] | None, known: tuple[str, ...], what: str = "FMU") -> list[str]:
+def known_names(names: Iterable[str] | None, known: tuple[str, ...], what: str = "FMU") -> list[str]:
     """``names`` as a list (all of ``known`` when empty); BuildError naming any unknown one."""
     names = list(names) if names else list(known)
     unknown = [n for n in names if n not in known]
@@ -105,16 +105,16 @@ def _known_names(names: Iterable[str] | None, known: tuple[str, ...], what: str 
 
 
 def _names(names: Iterable[str] | None) -> list[str]:
-    return _known_names(names, FMU_NAMES)
+    return known_names(names, FMU_NAMES)
 
 
 def stale_fmus(dest: Path | str | None = None, names: Iterable[str] | None = None,
                scripts_dir: Path | None = None) -> list[str]:
     """Names whose .fmu in ``dest`` is missing or was built from different sources."""
-    return _stale(_names(names), dest, scripts_dir, source_hash)
+    return is_stale(_names(names), dest, scripts_dir, source_hash)
 
 
-def _stale(names: list[str], dest: Path | str | None, scripts_dir: Path | None, source_hash) -> list[str]:
+def is_stale(names: list[str], dest: Path | str | None, scripts_dir: Path | None, source_hash) -> list[str]:
     """The ``names`` whose .fmu in ``dest`` has no stamp or one that differs from ``source_hash``."""
     dest = Path(dest or default_fmu_dir())
     out = []
@@ -205,10 +205,10 @@ def _build_fmu_here(name: str, dest: Path | str, scripts_dir: Path | str) -> Pat
     require_builder_binaries("pythonfmu")
     from pythonfmu.builder import FmuBuilder
 
-    return _build_with(FmuBuilder, name, dest, scripts_dir, source_hash, FMU_OPTIONS)
+    return build_with(FmuBuilder, name, dest, scripts_dir, source_hash, FMU_OPTIONS)
 
 
-def _build_with(builder, name: str, dest: Path | str, scripts_dir: Path | str, source_hash,
+def build_with(builder, name: str, dest: Path | str, scripts_dir: Path | str, source_hash,
                 options: dict) -> Path:
     """``builder.build_FMU`` (pythonfmu's or pythonfmu3's) on ``scripts_dir/<name>.py`` with the
     package and the build stamp as project files.

@@ -27,7 +27,7 @@ from ..errors import ParameterError
 from ..estimators.adaptive import TARGETS as ADAPTIVE_TARGETS
 from ..fractional.operators import METHODS
 
-_CAST = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
+CAST = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
 
 #: the DefaultExperiment every FMU declares (FMI 2.0 CS and FMI 3.0 ME): start 0, 1 ms steps, stop
 #: 1 s. fmpy's simulate_fmu (and ``fmpy simulate``) takes the CS output interval from stepSize but
@@ -94,8 +94,8 @@ class ParamSpec:
         if self.enum:
             return [self.enum.index(self.default)]
         if self.shape == ():
-            return [_CAST[self.kind](self.default)]
-        return [_CAST[self.kind](v) for v in np.asarray(self.default).ravel().tolist()]
+            return [CAST[self.kind](self.default)]
+        return [CAST[self.kind](v) for v in np.asarray(self.default).ravel().tolist()]
 
     def assemble(self, flat: list) -> Any:
         """Rebuild a field value from FMI scalars, in the container type of the default."""
@@ -191,7 +191,7 @@ _INTEGER_CLASSES = ("Integer", "Int32", "Int64")
 _NUMERIC_CLASSES = ("Real", "Float64", "Boolean") + _INTEGER_CLASSES
 
 
-def _real_to(var, x: float, vr: int):
+def real_to(var, x: float, vr: int):
     """``x`` (from a Real accessor) as the value of ``var``: an integral value for an Integer
     variable (ParameterError otherwise), x != 0 for a Boolean, the float for a Real."""
     cls = type(var).__name__
@@ -230,7 +230,7 @@ def real_accessors(base: type, get_name: str, set_name: str, error_status):
             return strict_set(self, vrs, values)
         try:
             for vr, x in zip(vrs, values):
-                vars_[vr].setter(_real_to(vars_[vr], x, vr))
+                vars_[vr].setter(real_to(vars_[vr], x, vr))
         except BaseException as exc:
             self.log(f"{type(self).__name__} ({self.instance_name}) {set_name}: {type(exc).__name__}: {exc}",
                      error_status)

@@ -20,7 +20,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Iterable
 
-from ..fmi.build import (BuildReport, _build_with, _hash_sources, _known_names, _stale, binary_problems,
+from ..fmi.build import (BuildReport, build_with, hash_sources, known_names, is_stale, binary_problems,
                          build_and_validate, build_in_clean_process, require_builder_binaries)
 from . import ME_FMU_NAMES
 
@@ -35,18 +35,18 @@ N_EVENT_INDICATORS = 2
 
 
 def _names(names: Iterable[str] | None) -> list[str]:
-    return _known_names(names, ME_FMU_NAMES, "Model Exchange FMU")
+    return known_names(names, ME_FMU_NAMES, "Model Exchange FMU")
 
 
 def source_hash(name: str, scripts_dir: Path | None = None) -> str:
     import pythonfmu3
 
-    return _hash_sources(f"pythonfmu3 {pythonfmu3.__version__}\n", name, scripts_dir)
+    return hash_sources(f"pythonfmu3 {pythonfmu3.__version__}\n", name, scripts_dir)
 
 
 def stale_me_fmus(dest: Path | str | None = None, names: Iterable[str] | None = None,
                   scripts_dir: Path | None = None) -> list[str]:
-    return _stale(_names(names), dest, scripts_dir, source_hash)
+    return is_stale(_names(names), dest, scripts_dir, source_hash)
 
 
 def validate_me(path: Path | str) -> list[str]:
@@ -84,7 +84,7 @@ def _build_me_fmu_here(name: str, dest: Path | str, scripts_dir: Path | str) -> 
     require_builder_binaries("pythonfmu3")
     from pythonfmu3.builder import FmuBuilder
 
-    return _build_with(FmuBuilder, name, dest, scripts_dir, source_hash, ME_OPTIONS)
+    return build_with(FmuBuilder, name, dest, scripts_dir, source_hash, ME_OPTIONS)
 
 
 def build_me_fmus(dest: Path | str | None = None, names: Iterable[str] | None = None, *,

@@ -58,7 +58,7 @@ from ..core import to_jsonable
 from ..errors import InputError, ParameterError, StateError
 from ..fmi import compat
 from ..fmi.compat import binary_call, guarded
-from ..fmi.params import _CAST, DEFAULT_EXPERIMENT, real_accessors, same_values
+from ..fmi.params import CAST, DEFAULT_EXPERIMENT, real_accessors, same_values
 from ..fmi.factories import PlantFactory
 
 #: |impact_indicator| (m) below which an event is taken to be on the guard (see module docstring)
@@ -219,7 +219,7 @@ class PlantModelExchange(Fmi3SlaveBase, ModelExchange):
         return setter
 
     def _param_setter(self, spec, name: str):
-        cast = _CAST[spec.kind]
+        cast = CAST[spec.kind]
 
         def setter(value):
             value = cast(value)
