@@ -105,46 +105,29 @@ class _Disturbance:
 
 
 class _Recorder:
-    """Preallocated columns for every output port of the blocks and plant.d_ext."""
+    """Every output port of the blocks and plant.d_ext, in preallocated columns (cosim.recorder)."""
 
     def __init__(self, blocks: dict, n: int, rows: int):
-        self.slots = []      # (instance, port name, size, arrays)
-        self.columns: dict[str, np.ndarray] = {}
-        dtypes = {"Real": float, "Integer": np.int64, "Boolean": bool}
+        from .cosim.recorder import Recorder
+        self.rec = Recorder(rows)
+        self.slots = []      # (core, port name, scalar?, block)
         for inst in INSTANCES:
             core = blocks.get(inst)
             if core is None:
                 continue
             for port in core.output_ports():
-                arrs = []
-                for name in port.element_names():
-                    col = np.zeros(rows, dtype=dtypes[port.kind])
-                    self.columns[f"{inst}.{name}"] = col
-                    arrs.append(col)
-                self.slots.append((core, port.name, port.size, arrs))
-        self.d_ext = []
-        for j in range(1, n + 1):
-            col = np.zeros(rows)
-            self.columns[f"plant.d_ext[{j}]"] = col
-            self.d_ext.append(col)
-        self.time = np.zeros(rows)
+                block = self.rec.add([f"{inst}.{e}" for e in port.element_names()], port.kind)
+                self.slots.append((core, port.name, port.size == 0, block))
+        self.d_ext = self.rec.add([f"plant.d_ext[{j}]" for j in range(1, n + 1)])
 
     def record(self, row: int, t: float, d_ext: np.ndarray) -> None:
-        self.time[row] = t
-        for core, name, size, arrs in self.slots:
-            v = core.outputs[name]
-            if size == 0:
-                arrs[0][row] = v
+        self.rec.time[row] = t
+        for core, name, scalar, block in self.slots:
+            if scalar:
+                block[row, 0] = core.outputs[name]
             else:
-                for i, col in enumerate(arrs):
-                    col[row] = v[i]
-        for j, col in enumerate(self.d_ext):
-            col[row] = d_ext[j]
-
-    def truncate(self, rows: int) -> None:
-        self.time = self.time[:rows]
-        for k in self.columns:
-            self.columns[k] = self.columns[k][:rows]
+                block[row] = core.outputs[name]
+        self.d_ext[row] = d_ext
 
 
 def run_reference(scenario, progress: bool = False, overrides: dict | None = None, summarize: bool = True,
@@ -202,8 +185,8 @@ def run_reference(scenario, progress: bool = False, overrides: dict | None = Non
     wall = _time.perf_counter() - wall0
     if bar is not None:
         bar.close()
-    rec.truncate(row)
-    res = Result(time=rec.time, columns=rec.columns, summary={}, scenario=sc, wall_time_s=wall,
+    rec.rec.truncate(row)
+    res = Result(time=rec.rec.time, columns=rec.rec.columns, summary={}, scenario=sc, wall_time_s=wall,
                  algorithm="reference" if algorithm == "gauss-seidel" else "reference-jacobi", steps=steps)
     if summarize:
         from .metrics import summarize as _summarize
