@@ -61,14 +61,23 @@ def params_from(cls: type, params: Any, overrides: dict) -> Any:
     return params
 
 
+_F64 = np.dtype(np.float64)
+_ndarray = np.ndarray
+_isfinite = math.isfinite
+
+
 def check_vector(name: str, value: Any, size: int) -> np.ndarray:
     """Return ``value`` as a float array of shape (size,), or raise InputError naming it."""
+    # fast path: already a float64 vector of the right shape, finite iff its dot product is
+    # (a value beyond ~1e154 overflows the product and takes the full check below)
+    if type(value) is _ndarray and value.dtype is _F64 and value.shape == (size,) and _isfinite(value.dot(value)):
+        return value
     arr = np.asarray(value, dtype=float)
     if arr.ndim == 0 and size == 1:
         arr = arr.reshape(1)
     if arr.shape != (size,):
         raise InputError(f"{name}: expected {size} values, got shape {arr.shape} ({value!r})")
-    if not np.all(np.isfinite(arr)):
+    if not _isfinite(arr.dot(arr)) and not np.all(np.isfinite(arr)):
         bad = [f"{name}[{i + 1}] = {v}" for i, v in enumerate(arr) if not math.isfinite(v)]
         raise InputError(f"non-finite input: {', '.join(bad)}")
     return arr
@@ -76,6 +85,8 @@ def check_vector(name: str, value: Any, size: int) -> np.ndarray:
 
 def check_step(t: float, h: float) -> None:
     """Validate a communication step's time and size, raising InputError naming the bad one."""
+    if type(t) is float and type(h) is float and _isfinite(t) and _isfinite(h) and h > 0.0:
+        return
     if not (isinstance(t, (int, float, np.floating)) and math.isfinite(t)):
         raise InputError(f"t = {t!r} is not a finite number")
     if not (isinstance(h, (int, float, np.floating)) and math.isfinite(h) and h > 0):

@@ -125,6 +125,7 @@ class HybridPlant:
                                   stance_leg=int(base.stance_leg), t0=float(base.t0),
                                   foot0=(float(foot0[0]), float(foot0[1])))
         self.kappa = k
+        self._zeros_n = np.zeros(n)   # d_ext when not given (read only)
         self.feedthrough = {}
         self.fall_reason = ""
         self.reset()
@@ -182,13 +183,13 @@ class HybridPlant:
         if "tau" not in inputs:
             raise InputError("inputs: 'tau' is missing")
         tau = check_vector("tau", inputs["tau"], m)
-        d_ext = check_vector("d_ext", inputs.get("d_ext", np.zeros(n)), n)
+        d_ext = check_vector("d_ext", inputs["d_ext"], n) if "d_ext" in inputs else self._zeros_n
         if self._fallen:
             return self.outputs
-        f = self.model.B @ tau + d_ext
+        f = (self.model.B @ tau + d_ext).tolist()
         N = max(1, math.ceil(h / self.params.substep - 1e-9))
-        x = self._x
-        g_old = self.model.contact_fast(x[:n].tolist())[0]
+        x = self._x.tolist()          # the substeps work on plain lists of floats (x = (q, p))
+        g_old = self.model.contact_fast(x[:n])[0]
         for j in range(N):
             ta = t + h * j / N
             tb = t + h * (j + 1) / N
@@ -196,7 +197,7 @@ class HybridPlant:
             if self._fallen:
                 break
         if not self._fallen:
-            self._x = x
+            self._x = np.array(x)
         self._update_outputs()
         return self.outputs
 
@@ -285,38 +286,46 @@ class HybridPlant:
         return self._x.copy()
 
     # ---- integration ---------------------------------------------------------------------------
-    def _rk4(self, x: np.ndarray, dt: float, f: np.ndarray) -> np.ndarray:
-        k1 = self.dynamics(x, f)
-        k2 = self.dynamics(x + (0.5 * dt) * k1, f)
-        k3 = self.dynamics(x + (0.5 * dt) * k2, f)
-        k4 = self.dynamics(x + dt * k3, f)
-        return x + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+    def _rk4(self, x: list, dt: float, f: list) -> list:
+        """One classical RK4 step on plain lists (x = (q, p), f = B tau + d_ext): the same
+        element-wise operations as x + (dt/6)(k1 + 2(k2 + k3) + k4) on arrays, bit for bit."""
+        rhs, P, gs = self.model._gen.rhs, self.model._P, 1.0 - self.kappa
+        hd = 0.5 * dt
+        k1 = rhs(x, f, P, gs)
+        k2 = rhs([a + hd * b for a, b in zip(x, k1)], f, P, gs)
+        k3 = rhs([a + hd * b for a, b in zip(x, k2)], f, P, gs)
+        k4 = rhs([a + dt * b for a, b in zip(x, k3)], f, P, gs)
+        d6 = dt / 6.0
+        return [a + d6 * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
 
-    def _advance(self, x, g_old, ta, tb, f):
-        """One substep [ta, tb] from x (guard g_old there), with event location; returns (x, g)."""
+    def _advance(self, x: list, g_old, ta, tb, f):
+        """One substep [ta, tb] from x (a list; guard g_old there), with event location; returns (x, g)."""
         dt = tb - ta
         x_new = self._rk4(x, dt, f)
-        if not np.all(np.isfinite(x_new)):
-            self._fall(x, "non-finite state")
+        if not all(map(math.isfinite, x_new)):
+            self._fall(np.array(x), "non-finite state")
             return x, g_old
-        g_new = self.guard(x_new)
+        n = self.model.n
+        contact = self.model.contact_fast
+        g_new = contact(x_new[:n])[0]
         tol = GUARD_TOL
         if g_old > tol and g_new <= tol:
             def g_of(s):
-                return self.guard(self._rk4(x, s, f))
+                return contact(self._rk4(x, s, f)[:n])[0]
 
             # a substep that ends on the guard (within GUARD_TOL) has its event at its end: a
             # master stepping exactly to a reported impact instant must see the impact applied
             s = dt if g_new >= 0.0 else brentq(g_of, 0.0, dt, xtol=1e-13, maxiter=200)
-            x_ev = self._rk4(x, s, f)
+            x_ev = np.array(self._rk4(x, s, f))
             if self.is_impact(x_ev):
                 t_ev = ta + s
                 x_plus = self._apply_impact(x_ev, t_ev)
                 if self._check_fall(x_plus):
-                    return x_plus, 0.0
+                    return x_plus.tolist(), 0.0
+                x_plus = x_plus.tolist()
                 if s < dt:
-                    return self._advance(x_plus, self.guard(x_plus), t_ev, tb, f)
-                return x_plus, self.guard(x_plus)
+                    return self._advance(x_plus, contact(x_plus[:n])[0], t_ev, tb, f)
+                return x_plus, contact(x_plus[:n])[0]
         self._check_fall(x_new)
         return x_new, g_new
 
@@ -338,26 +347,29 @@ class HybridPlant:
         self.fall_reason = reason
         self._x = x.copy()
 
-    def _check_fall(self, x: np.ndarray) -> bool:
-        """Set fallen (keeping x) if x is non-finite, the hip is too low or a body point is under ground."""
+    def _check_fall(self, x) -> bool:
+        """Set fallen (keeping x) if x is non-finite, the hip is too low or a body point is under ground.
+        x: an array or a list of floats (the substeps' form)."""
         if self._fallen:
             return True
         model = self.model
-        if not np.all(np.isfinite(x)):
+        xl = x.tolist() if isinstance(x, np.ndarray) else x
+        if not all(map(math.isfinite, xl)):
             self._fall(self._x, "non-finite state")
             return True
-        q = x[: model.n]
-        pts = model.named_points(q)
-        hip_h = float(model.height(pts[model._hip_index]))
+        pts = model._gen.points_flat(xl[: model.n], model._P)   # (x0, y0, x1, y1, ...)
+        tn = model._tan
+        i = 2 * model._hip_index
+        hip_h = pts[i + 1] + pts[i] * tn
         if hip_h < self.params.fall_height:
             fh = self.params.fall_height
-            self._fall(x, f"hip height {hip_h:.9g} m below fall_height = {fh:.9g} m (by {fh - hip_h:.3g} m)")
+            self._fall(np.array(xl), f"hip height {hip_h:.9g} m below fall_height = {fh:.9g} m (by {fh - hip_h:.3g} m)")
             return True
-        heights = model.height(pts[model._body_points])
-        if heights.size and float(heights.min()) < 0.0:
-            k = int(np.argmin(heights))
+        heights = [pts[2 * k + 1] + pts[2 * k] * tn for k in model._body_points]
+        if heights and min(heights) < 0.0:
+            k = heights.index(min(heights))
             name = model.point_names[model._body_points[k]]
-            self._fall(x, f"{name} below the ground ({float(heights[k]):.4g} m)")
+            self._fall(np.array(xl), f"{name} below the ground ({heights[k]:.4g} m)")
             return True
         return False
 
@@ -366,17 +378,22 @@ class HybridPlant:
         n = model.n
         x = self._x
         q, p = x[:n].copy(), x[n:].copy()
-        qdot = model.solve(q, p)
-        hip = model.hip(q)
-        ql, qdl = q.tolist(), qdot.tolist()
+        gen, P = model._gen, model._P
+        xl = x.tolist()
+        ql, pl = xl[:n], xl[n:]
+        qdl = gen.mass_solve(ql, pl, P)
+        qdot = np.array(qdl)
+        pts = gen.points_flat(ql, P)
+        i = 2 * model._hip_index
         d_model = self.kappa * model.grad_qH_qdot(ql, qdl) if self.kappa != 0.0 else np.zeros(n)
-        H = 0.5 * float(p @ qdot) + float(model._gen.potential(ql, model._P))
+        H = 0.5 * float(p @ qdot) + float(gen.potential(ql, P))
+        fx, fy = self._foot.tolist()
         self.outputs = {
             "q": q, "qdot": qdot, "p": p, "H": H, "guard": model.contact_fast(ql)[0],
             "impact_count": int(self._count), "last_impact_time": float(self._last_impact),
-            "stance_leg": int(self._stance), "hip_x": float(self._foot[0] + hip[0]),
-            "hip_y": float(self._foot[1] + hip[1]), "foot_x": float(self._foot[0]),
-            "foot_y": float(self._foot[1]), "fallen": bool(self._fallen), "d_model": d_model,
+            "stance_leg": int(self._stance), "hip_x": fx + pts[i],
+            "hip_y": fy + pts[i + 1], "foot_x": fx,
+            "foot_y": fy, "fallen": bool(self._fallen), "d_model": d_model,
             "impulse_n": float(self._impulse[1]), "impulse_t": float(self._impulse[0]),
             "friction_violation": bool(self._friction_violation),
         }

@@ -48,11 +48,8 @@ def sign_layer(x: np.ndarray, width: float) -> np.ndarray:
 
 
 def fast_vector(name: str, value, size: int) -> np.ndarray:
-    """``core.check_vector`` with a fast path: one shape test and one finiteness test of the sum;
-    anything unusual goes through ``check_vector`` for its error message."""
-    arr = np.asarray(value, dtype=float)
-    if arr.shape == (size,) and math.isfinite(float(arr.sum())):
-        return arr
+    """``core.check_vector``, which has the fast path (a float64 vector of the right shape: one
+    shape test and one finiteness test of its dot product)."""
     return check_vector(name, value, size)
 
 

@@ -156,6 +156,122 @@ def _emit(name, args, prologue, assigns, ret=None, header=""):
     return "\n".join(lines) + "\n"
 
 
+def _ldl_solve(n, entry, rhs, out):
+    """Straight-line LDL^T solve of M x = rhs, M symmetric positive definite (n, n), no pivoting.
+
+    entry(i, j) (i >= j): the name of M[i, j], None for a structural zero; rhs, out: n names.
+    Returns the lines; they assign every name of ``out``. Factor: t_ij = M_ij - sum_k<j t_ik l_jk
+    (t_ik = l_ik d_k), d_j = t_jj, l_ij = t_ij / d_j; then L y = rhs, x = L^-T (y / d).
+    """
+    lines, t, l = [], {}, {}
+
+    def expr(head, terms):
+        body = " - ".join(terms)
+        if head is None:
+            return f"-({body})" if body else None
+        return f"{head} - {body}" if body else head
+
+    for j in range(n):
+        for i in range(j, n):
+            terms = [f"{t[i, k]}*{l[j, k]}" for k in range(j) if (i, k) in t and (j, k) in l]
+            e = expr(entry(i, j), terms)
+            if e is not None:
+                t[i, j] = f"_t{i}_{j}"
+                lines.append(f"{t[i, j]} = {e}")
+        if (j, j) not in t:
+            raise ValueError(f"M[{j}, {j}] is structurally zero: M is not positive definite")
+        lines.append(f"_r{j} = 1.0/{t[j, j]}")
+        for i in range(j + 1, n):
+            if (i, j) in t:
+                l[i, j] = f"_l{i}_{j}"
+                lines.append(f"{l[i, j]} = {t[i, j]}*_r{j}")
+    for i in range(n):
+        terms = [f"{l[i, k]}*_y{k}" for k in range(i) if (i, k) in l]
+        lines.append(f"_y{i} = {expr(rhs[i], terms)}")
+    for i in range(n - 1, -1, -1):
+        terms = [f"{l[k, i]}*{out[k]}" for k in range(i + 1, n) if (k, i) in l]
+        lines.append(f"{out[i]} = {expr(f'_y{i}*_r{i}', terms)}")
+    return lines
+
+
+def _emit_split(name, args, prologue, first, second, middle, ret, header, late):
+    """One function body with cse over ``first`` (assigned before ``middle``) and ``second`` (used in
+    ``ret`` after it): replacements that depend on a symbol of ``late`` (assigned by ``middle``) are
+    emitted after ``middle``. first: [(target, expr)]; second: [expr]; ret(list of printed second)."""
+    printer = _Printer()
+    exprs = [e for _, e in first] + list(second)
+    repl, red = sp.cse(exprs, symbols=sp.numbered_symbols("x"), optimizations="basic")
+    late = set(late)
+    before, after = [], []
+    for sym, e in repl:
+        if e.free_symbols & late:
+            late.add(sym)
+            after.append(f"    {sym} = {printer.doprint(e)}")
+        else:
+            before.append(f"    {sym} = {printer.doprint(e)}")
+    lines = [f"def {name}({args}):", f'    """{header}"""'] + ["    " + s for s in prologue] + before
+    for (target, _), e in zip(first, red[: len(first)]):
+        if e.free_symbols & late:
+            raise ValueError(f"{name}: {target} depends on a late symbol")
+        lines.append(f"    {target} = {printer.doprint(e)}")
+    lines += ["    " + s for s in middle] + after
+    lines.append(f"    return {ret([printer.doprint(e) for e in red[len(first):]])}")
+    return "\n".join(lines) + "\n"
+
+
+def _hot_functions(desc: RobotDescription, d: dict, u0: list, u1: list) -> list[str]:
+    """The run-time hot path: plain floats in, tuples/lists out (no numpy call, no array writes).
+
+    mass_solve(q, v, P) = M(q)^-1 v; rhs(x, f, P, gs) = (M^-1 p, f - gs grad_qH) fused (one set of
+    sines and cosines, generated LDL^T solve); points_flat(q, P) = POINTS as (x0, y0, x1, y1, ...);
+    mdot_qd(q, qd, P) = (sum_k dM/dq_k qd_k) qd.
+    """
+    n = desc.n
+    qs, qds = d["qs"], d["qds"]
+    M = d["M"]
+    upper = [(i, j) for i in range(n) for j in range(i, n) if M[i, j] != 0]
+    ent = {(j, i): f"_m{i}_{j}" for i, j in upper}   # lower-triangle key (i >= j) -> name
+
+    def entry(i, j):
+        return ent.get((i, j))
+
+    first = [(f"_m{i}_{j}", M[i, j]) for i, j in upper]
+    vn = [f"_v{i}" for i in range(n)]
+    un = ", ".join(vn) + ("," if n == 1 else "")
+    pu = u0[1:]   # the parameter unpacking (after the coordinates)
+    qn = ", ".join(str(q) for q in qs)
+    out = []
+    solve = _ldl_solve(n, entry, vn, [f"_x{i}" for i in range(n)])
+    out.append(_emit_split("mass_solve", "q, v, P", [u0[0], f"{un} = v"] + pu, first, [], solve,
+                           lambda _: "(" + ", ".join(f"_x{i}" for i in range(n)) + ("," if n == 1 else "") + ")",
+                           "M(q)^-1 v as a tuple: generated LDL^T of the symmetric positive-definite M(q), "
+                           "no pivoting.", []))
+    pnames = [f"_p{i}" for i in range(n)]
+    fnames = [f"_f{i}" for i in range(n)]
+    solve = _ldl_solve(n, entry, pnames, [str(v) for v in qds])
+
+    def rhs_ret(g):
+        return "[" + ", ".join([str(v) for v in qds] + [f"{f} - gs*({e})" for f, e in zip(fnames, g)]) + "]"
+
+    out.append(_emit_split("rhs", "x, f, P, gs", [f"{qn}, {', '.join(pnames)} = x",
+                                                  f"{', '.join(fnames)}{',' if n == 1 else ''} = f"] + pu,
+                           first, list(d["gradH"]), solve, rhs_ret,
+                           "dx/dt for x = (q, p) as a list: (M^-1 p, f - gs grad_qH(q, M^-1 p)).", qds))
+    flat = [e for pt in d["points"] for e in pt]
+    out.append(_emit_split("points_flat", "q, P", u0, [], flat, [],
+                           lambda r: "(" + ", ".join(("0.0" if e == "0" else e) for e in r) + ")",
+                           "Positions of POINTS flattened (x0, y0, x1, y1, ...), stance foot at the origin.", []))
+    qd = sp.Matrix(qds)
+    Mdot = sp.zeros(n, n)
+    for k in range(n):
+        Mdot += d["dM"][k] * qds[k]
+    mq = [sp.expand(e) for e in Mdot * qd]
+    out.append(_emit_split("mdot_qd", "q, qd, P", u1, [], mq, [],
+                           lambda r: "(" + ", ".join(("0.0" if e == "0" else e) for e in r) + ("," if n == 1 else "") + ")",
+                           "Mdot qd = (sum_k dM/dq_k qd_k) qd as a tuple.", []))
+    return out
+
+
 def generate(desc: RobotDescription) -> str:
     """Source of the plain-Python module for a description (math.sin/cos on floats only)."""
     d = derive(desc)
@@ -168,7 +284,8 @@ def generate(desc: RobotDescription) -> str:
     out.append(f'"""Generated by scripts/derive_robots.py from the "{desc.name}" description. Do not edit.\n\n'
                "Plain Python on floats (math only, no sympy, no numpy): q, qd are sequences of floats, P the\n"
                "parameter tuple in the order PARAMS, out a preallocated zeroed numpy array that is filled\n"
-               "(only its non-zero entries are written).\n"
+               "(only its non-zero entries are written). The run-time hot path (mass_solve, rhs, points_flat,\n"
+               "mdot_qd) returns tuples or lists of floats instead of writing arrays.\n"
                '"""\n')
     out.append("from math import cos, sin\n")
     out.append(f'DESCRIPTION_HASH = "{h}"\nNAME = "{desc.name}"\nN = {n}\nPARAMS = {tuple(desc.params)!r}\n'
@@ -220,4 +337,5 @@ def generate(desc: RobotDescription) -> str:
     u1 = unpack(True)
     out.append(_emit("grad_qH", "q, qd, P, out", u1, [(f"out[{k}]", e) for k, e in enumerate(d["gradH"]) if e != 0],
                      header="dH/dq at fixed p = -1/2 qd^T dM[k] qd + G_k, with qd = M^-1 p."))
+    out += _hot_functions(desc, d, u0, u1)
     return "\n\n".join(out)

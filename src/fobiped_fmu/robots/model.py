@@ -85,6 +85,7 @@ class RobotModel:
         self.slope = float(getattr(params, description.slope))
         self._tan = math.tan(self.slope)
         self._t_dir = np.array([math.cos(self.slope), -math.sin(self.slope)])
+        self._tdx, self._tdy = self._t_dir.tolist()
         self._n_dir = np.array([math.sin(self.slope), math.cos(self.slope)])
         self.mu = float(getattr(params, "mu"))
 
@@ -117,8 +118,8 @@ class RobotModel:
         return self.S - self.S @ Mq[:, u] @ Minv_u
 
     def solve(self, q, p) -> np.ndarray:
-        """M(q)^-1 p."""
-        return np.linalg.solve(self.M(q), check_vector("p", p, self.n))
+        """M(q)^-1 p (the generated LDL^T solve of robots/_generated)."""
+        return np.array(self._gen.mass_solve(self._q(q), check_vector("p", p, self.n).tolist(), self._P))
 
     def dM(self, q) -> np.ndarray:
         out = np.zeros((self.n, self.n, self.n))
@@ -146,9 +147,7 @@ class RobotModel:
 
     def grad_qH(self, q, p) -> np.ndarray:
         ql = self._q(q)
-        Mq = np.zeros((self.n, self.n))
-        self._gen.mass(ql, self._P, Mq)
-        qd = np.linalg.solve(Mq, check_vector("p", p, self.n)).tolist()
+        qd = self._gen.mass_solve(ql, check_vector("p", p, self.n).tolist(), self._P)
         return self.grad_qH_qdot(ql, qd)
 
     def grad_qH_qdot(self, q, qdot) -> np.ndarray:
@@ -170,25 +169,14 @@ class RobotModel:
         pdot = f - grad_scale * grad_q H (the plant's model error kappa * grad_q H enters as
         grad_scale = 1 - kappa).
         """
-        n = self.n
-        q = x[:n]
-        Mq = np.zeros((n, n))
-        self._gen.mass(q, self._P, Mq)
-        qd = np.linalg.solve(Mq, x[n:]).tolist()
-        gH = np.zeros(n)
-        self._gen.grad_qH(q, qd, self._P, gH)
-        out = np.empty(2 * n)
-        out[:n] = qd
-        out[n:] = f
-        out[n:] -= gH if grad_scale == 1.0 else grad_scale * gH
-        return out
+        return np.array(self._gen.rhs(x, f.tolist() if isinstance(f, np.ndarray) else f, self._P, grad_scale))
 
     def contact_fast(self, q: list) -> tuple[float, float]:
         """Unchecked (guard h, swing foot ahead along the ground) at q given as a list."""
-        sw = np.zeros(2)
+        sw = [0.0, 0.0]
         self._gen.swing_foot(q, self._P, sw)
-        x, y = sw.tolist()
-        return y + x * self._tan, x * self._t_dir[0] + y * self._t_dir[1]
+        x, y = sw
+        return y + x * self._tan, x * self._tdx + y * self._tdy
 
     # ---- geometry ------------------------------------------------------------------------------
     def named_points(self, q) -> np.ndarray:
