@@ -289,7 +289,7 @@ class HybridPlant:
     def _rk4(self, x: list, dt: float, f: list) -> list:
         """One classical RK4 step on plain lists (x = (q, p), f = B tau + d_ext): the same
         element-wise operations as x + (dt/6)(k1 + 2(k2 + k3) + k4) on arrays, bit for bit."""
-        rhs, P, gs = self.model._gen.rhs, self.model._P, 1.0 - self.kappa
+        rhs, P, gs = self.model._gen.rhs, self.model._K, 1.0 - self.kappa
         hd = 0.5 * dt
         k1 = rhs(x, f, P, gs)
         k2 = rhs([a + hd * b for a, b in zip(x, k1)], f, P, gs)
@@ -357,7 +357,7 @@ class HybridPlant:
         if not all(map(math.isfinite, xl)):
             self._fall(self._x, "non-finite state")
             return True
-        pts = model._gen.points_flat(xl[: model.n], model._P)   # (x0, y0, x1, y1, ...)
+        pts = model._gen.points_flat(xl[: model.n], model._K)   # (x0, y0, x1, y1, ...)
         tn = model._tan
         i = 2 * model._hip_index
         hip_h = pts[i + 1] + pts[i] * tn
@@ -378,12 +378,12 @@ class HybridPlant:
         n = model.n
         x = self._x
         q, p = x[:n].copy(), x[n:].copy()
-        gen, P = model._gen, model._P
+        gen, P, K = model._gen, model._P, model._K
         xl = x.tolist()
         ql, pl = xl[:n], xl[n:]
-        qdl = gen.mass_solve(ql, pl, P)
+        qdl = gen.mass_solve(ql, pl, K)
         qdot = np.array(qdl)
-        pts = gen.points_flat(ql, P)
+        pts = gen.points_flat(ql, K)
         i = 2 * model._hip_index
         d_model = self.kappa * model.grad_qH_qdot(ql, qdl) if self.kappa != 0.0 else np.zeros(n)
         H = 0.5 * float(p @ qdot) + float(gen.potential(ql, P))

@@ -175,7 +175,9 @@ def _ldl_solve(n, entry, rhs, out):
         for i in range(j, n):
             terms = [f"{t[i, k]}*{l[j, k]}" for k in range(j) if (i, k) in t and (j, k) in l]
             e = expr(entry(i, j), terms)
-            if e is not None:
+            if e is not None and not terms:
+                t[i, j] = e          # t_ij = M_ij: no copy
+            elif e is not None:
                 t[i, j] = f"_t{i}_{j}"
                 lines.append(f"{t[i, j]} = {e}")
         if (j, j) not in t:
@@ -219,15 +221,62 @@ def _emit_split(name, args, prologue, first, second, middle, ret, header, late):
     return "\n".join(lines) + "\n"
 
 
-def _hot_functions(desc: RobotDescription, d: dict, u0: list, u1: list) -> list[str]:
+class _Hoist:
+    """Parameter-only subexpressions of the hot functions, computed once per model by
+    ``constants(P)`` instead of at every call: every maximal parameter-only term of a sum or
+    factor of a product (more than a bare parameter or number) becomes a symbol _k0, _k1, ..."""
+
+    def __init__(self, params):
+        self.params = set(params)
+        self.table = {}   # expr -> symbol, in order of first use
+
+    def _const(self, e) -> bool:
+        return e.free_symbols <= self.params
+
+    def _sym(self, e):
+        if e.is_Atom:
+            return e
+        if e not in self.table:
+            self.table[e] = sp.Symbol(f"_k{len(self.table)}", real=True)
+        return self.table[e]
+
+    def __call__(self, e):
+        if self._const(e):
+            return self._sym(e)
+        if e.is_Add:   # sum_i c_i T_i: the terms with the same non-constant part T share one constant
+            groups, const = {}, []
+            for a in e.args:
+                if self._const(a):
+                    const.append(a)
+                    continue
+                c, v = a.as_independent(*(a.free_symbols - self.params), as_Add=False)
+                groups.setdefault(self(v), []).append(c)
+            terms = [self._sym(sp.Add(*cs)) * v for v, cs in groups.items()]
+            if const:
+                terms.append(self._sym(sp.Add(*const)))
+            return sp.Add(*terms)
+        if e.is_Mul:
+            const = [a for a in e.args if self._const(a)]
+            var = [self(a) for a in e.args if not self._const(a)]
+            if len(const) > 1 or (const and not const[0].is_Atom):
+                const = [self._sym(e.func(*const))]
+            return e.func(*const, *var)
+        if e.args:
+            return e.func(*[self(a) for a in e.args])
+        return e
+
+
+def _hot_functions(desc: RobotDescription, d: dict) -> list[str]:
     """The run-time hot path: plain floats in, tuples/lists out (no numpy call, no array writes).
 
-    mass_solve(q, v, P) = M(q)^-1 v; rhs(x, f, P, gs) = (M^-1 p, f - gs grad_qH) fused (one set of
-    sines and cosines, generated LDL^T solve); points_flat(q, P) = POINTS as (x0, y0, x1, y1, ...);
-    mdot_qd(q, qd, P) = (sum_k dM/dq_k qd_k) qd.
+    K = constants(P): the parameters followed by the parameter-only subexpressions (_Hoist);
+    mass_solve(q, v, K) = M(q)^-1 v; rhs(x, f, K, gs) = (M^-1 p, f - gs grad_qH) fused (one set of
+    sines and cosines, generated LDL^T solve); points_flat(q, K) = POINTS as (x0, y0, x1, y1, ...);
+    mdot_qd(q, qd, K) = (sum_k dM/dq_k qd_k) qd.
     """
     n = desc.n
     qs, qds = d["qs"], d["qds"]
+    hoist = _Hoist(d["psyms"].values())
     M = d["M"]
     upper = [(i, j) for i in range(n) for j in range(i, n) if M[i, j] != 0]
     ent = {(j, i): f"_m{i}_{j}" for i, j in upper}   # lower-triangle key (i >= j) -> name
@@ -235,15 +284,30 @@ def _hot_functions(desc: RobotDescription, d: dict, u0: list, u1: list) -> list[
     def entry(i, j):
         return ent.get((i, j))
 
-    first = [(f"_m{i}_{j}", M[i, j]) for i, j in upper]
+    first = [(f"_m{i}_{j}", hoist(M[i, j])) for i, j in upper]
+    grad = [hoist(e) for e in d["gradH"]]
+    flat = [hoist(e) for pt in d["points"] for e in pt]
+    qd = sp.Matrix(qds)
+    Mdot = sp.zeros(n, n)
+    for k in range(n):
+        Mdot += d["dM"][k] * qds[k]
+    mq = [hoist(sp.expand(e)) for e in Mdot * qd]
+
+    pn = ", ".join(desc.params)
+    consts = list(hoist.table)
+    names = [str(hoist.table[e]) for e in consts]
+    kn = ", ".join(list(desc.params) + names) + ("," if len(desc.params) + len(names) == 1 else "")
+    uq = f"{', '.join(str(q) for q in qs)}{',' if n == 1 else ''} = q"
+    uk = f"{kn} = K"
+    tup = lambda r: "(" + ", ".join(("0.0" if e == "0" else e) for e in r) + ("," if len(r) == 1 else "") + ")"
+    out = [_emit_split("constants", "P", [f"{pn}{',' if len(desc.params) == 1 else ''} = P"], [], consts, [],
+                       lambda r: "(" + ", ".join(list(desc.params) + [f"float({e})" for e in r]) + ")",
+                       "K: the parameters P followed by the parameter-only subexpressions of the hot functions.",
+                       [])]
     vn = [f"_v{i}" for i in range(n)]
-    un = ", ".join(vn) + ("," if n == 1 else "")
-    pu = u0[1:]   # the parameter unpacking (after the coordinates)
-    qn = ", ".join(str(q) for q in qs)
-    out = []
     solve = _ldl_solve(n, entry, vn, [f"_x{i}" for i in range(n)])
-    out.append(_emit_split("mass_solve", "q, v, P", [u0[0], f"{un} = v"] + pu, first, [], solve,
-                           lambda _: "(" + ", ".join(f"_x{i}" for i in range(n)) + ("," if n == 1 else "") + ")",
+    out.append(_emit_split("mass_solve", "q, v, K", [uq, f"{', '.join(vn)}{',' if n == 1 else ''} = v", uk],
+                           first, [], solve, lambda _: tup([f"_x{i}" for i in range(n)]),
                            "M(q)^-1 v as a tuple: generated LDL^T of the symmetric positive-definite M(q), "
                            "no pivoting.", []))
     pnames = [f"_p{i}" for i in range(n)]
@@ -253,21 +317,14 @@ def _hot_functions(desc: RobotDescription, d: dict, u0: list, u1: list) -> list[
     def rhs_ret(g):
         return "[" + ", ".join([str(v) for v in qds] + [f"{f} - gs*({e})" for f, e in zip(fnames, g)]) + "]"
 
-    out.append(_emit_split("rhs", "x, f, P, gs", [f"{qn}, {', '.join(pnames)} = x",
-                                                  f"{', '.join(fnames)}{',' if n == 1 else ''} = f"] + pu,
-                           first, list(d["gradH"]), solve, rhs_ret,
+    out.append(_emit_split("rhs", "x, f, K, gs", [f"{', '.join(str(q) for q in qs)}, {', '.join(pnames)} = x",
+                                                  f"{', '.join(fnames)}{',' if n == 1 else ''} = f", uk],
+                           first, grad, solve, rhs_ret,
                            "dx/dt for x = (q, p) as a list: (M^-1 p, f - gs grad_qH(q, M^-1 p)).", qds))
-    flat = [e for pt in d["points"] for e in pt]
-    out.append(_emit_split("points_flat", "q, P", u0, [], flat, [],
-                           lambda r: "(" + ", ".join(("0.0" if e == "0" else e) for e in r) + ")",
+    out.append(_emit_split("points_flat", "q, K", [uq, uk], [], flat, [], tup,
                            "Positions of POINTS flattened (x0, y0, x1, y1, ...), stance foot at the origin.", []))
-    qd = sp.Matrix(qds)
-    Mdot = sp.zeros(n, n)
-    for k in range(n):
-        Mdot += d["dM"][k] * qds[k]
-    mq = [sp.expand(e) for e in Mdot * qd]
-    out.append(_emit_split("mdot_qd", "q, qd, P", u1, [], mq, [],
-                           lambda r: "(" + ", ".join(("0.0" if e == "0" else e) for e in r) + ("," if n == 1 else "") + ")",
+    out.append(_emit_split("mdot_qd", "q, qd, K",
+                           [uq, f"{', '.join(str(v) for v in qds)}{',' if n == 1 else ''} = qd", uk], [], mq, [], tup,
                            "Mdot qd = (sum_k dM/dq_k qd_k) qd as a tuple.", []))
     return out
 
@@ -337,5 +394,5 @@ def generate(desc: RobotDescription) -> str:
     u1 = unpack(True)
     out.append(_emit("grad_qH", "q, qd, P, out", u1, [(f"out[{k}]", e) for k, e in enumerate(d["gradH"]) if e != 0],
                      header="dH/dq at fixed p = -1/2 qd^T dM[k] qd + G_k, with qd = M^-1 p."))
-    out += _hot_functions(desc, d, u0, u1)
+    out += _hot_functions(desc, d)
     return "\n\n".join(out)

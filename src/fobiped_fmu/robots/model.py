@@ -64,6 +64,7 @@ class RobotModel:
         self._gen = generated
         self.n = n = description.n
         self._P = tuple(float(getattr(params, k)) for k in description.params)
+        self._K = generated.constants(self._P)   # P + its parameter-only subexpressions (hot functions)
         act = [j for j in description.joints if j.actuated]
         self.m = len(act)
         self.B = np.array([j.angle for j in act], dtype=float).T.reshape(n, self.m)
@@ -119,7 +120,7 @@ class RobotModel:
 
     def solve(self, q, p) -> np.ndarray:
         """M(q)^-1 p (the generated LDL^T solve of robots/_generated)."""
-        return np.array(self._gen.mass_solve(self._q(q), check_vector("p", p, self.n).tolist(), self._P))
+        return np.array(self._gen.mass_solve(self._q(q), check_vector("p", p, self.n).tolist(), self._K))
 
     def dM(self, q) -> np.ndarray:
         out = np.zeros((self.n, self.n, self.n))
@@ -147,7 +148,7 @@ class RobotModel:
 
     def grad_qH(self, q, p) -> np.ndarray:
         ql = self._q(q)
-        qd = self._gen.mass_solve(ql, check_vector("p", p, self.n).tolist(), self._P)
+        qd = self._gen.mass_solve(ql, check_vector("p", p, self.n).tolist(), self._K)
         return self.grad_qH_qdot(ql, qd)
 
     def grad_qH_qdot(self, q, qdot) -> np.ndarray:
@@ -169,7 +170,7 @@ class RobotModel:
         pdot = f - grad_scale * grad_q H (the plant's model error kappa * grad_q H enters as
         grad_scale = 1 - kappa).
         """
-        return np.array(self._gen.rhs(x, f.tolist() if isinstance(f, np.ndarray) else f, self._P, grad_scale))
+        return np.array(self._gen.rhs(x, f.tolist() if isinstance(f, np.ndarray) else f, self._K, grad_scale))
 
     def contact_fast(self, q: list) -> tuple[float, float]:
         """Unchecked (guard h, swing foot ahead along the ground) at q given as a list."""

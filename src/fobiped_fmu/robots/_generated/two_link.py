@@ -141,24 +141,32 @@ def grad_qH(q, qd, P, out):
     out[1] = x3*(g*sin(q1) + x4)
 
 
-def mass_solve(q, v, P):
-    """M(q)^-1 v as a tuple: generated LDL^T of the symmetric positive-definite M(q), no pivoting."""
-    q0, q1 = q
-    _v0, _v1 = v
+def constants(P):
+    """K: the parameters P followed by the parameter-only subexpressions of the hot functions."""
     a, b, m, m_H, g, slope = P
     x0 = a**2
     x1 = b**2
     x2 = m*x1
-    x3 = 2*m
-    x4 = a*b
-    _m0_0 = m_H*x0 + m_H*x1 + 2*m_H*x4 + x0*x3 + x2 + x3*x4
-    _m0_1 = -b*m*(a + b)*cos(q0 - q1)
-    _m1_1 = x2
-    _t0_0 = _m0_0
-    _t1_0 = _m0_1
-    _r0 = 1.0/_t0_0
-    _l1_0 = _t1_0*_r0
-    _t1_1 = _m1_1 - _t1_0*_l1_0
+    x3 = a*m
+    x4 = 2*b
+    x5 = a + b
+    x6 = m*x5
+    x7 = b*x6
+    x8 = -x7
+    return (a, b, m, m_H, g, slope, float(a*m_H*x4 + 2*m*x0 + m_H*x0 + m_H*x1 + x2 + x3*x4), float(x8), float(x2), float(-g*(m_H*x5 + x3 + x6)), float(b*g*m), float(x7), float(-x5), float(x5), float(x8), float(x7))
+
+
+def mass_solve(q, v, K):
+    """M(q)^-1 v as a tuple: generated LDL^T of the symmetric positive-definite M(q), no pivoting."""
+    q0, q1 = q
+    _v0, _v1 = v
+    a, b, m, m_H, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9 = K
+    _m0_0 = _k0
+    _m0_1 = _k1*cos(q0 - q1)
+    _m1_1 = _k2
+    _r0 = 1.0/_m0_0
+    _l1_0 = _m0_1*_r0
+    _t1_1 = _m1_1 - _m0_1*_l1_0
     _r1 = 1.0/_t1_1
     _y0 = _v0
     _y1 = _v1 - _l1_0*_y0
@@ -167,55 +175,40 @@ def mass_solve(q, v, P):
     return (_x0, _x1)
 
 
-def rhs(x, f, P, gs):
+def rhs(x, f, K, gs):
     """dx/dt for x = (q, p) as a list: (M^-1 p, f - gs grad_qH(q, M^-1 p))."""
     q0, q1, _p0, _p1 = x
     _f0, _f1 = f
-    a, b, m, m_H, g, slope = P
-    x0 = a**2
-    x1 = b**2
-    x2 = m*x1
-    x3 = 2*m
-    x4 = a*b
-    x5 = q0 - q1
-    x6 = a + b
-    x7 = b*m
-    x8 = x6*x7
-    x9 = g*sin(q0)
-    x10 = m*x9
-    _m0_0 = m_H*x0 + m_H*x1 + 2*m_H*x4 + x0*x3 + x2 + x3*x4
-    _m0_1 = -x8*cos(x5)
-    _m1_1 = x2
-    _t0_0 = _m0_0
-    _t1_0 = _m0_1
-    _r0 = 1.0/_t0_0
-    _l1_0 = _t1_0*_r0
-    _t1_1 = _m1_1 - _t1_0*_l1_0
+    a, b, m, m_H, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9 = K
+    x0 = q0 - q1
+    _m0_0 = _k0
+    _m0_1 = _k1*cos(x0)
+    _m1_1 = _k2
+    _r0 = 1.0/_m0_0
+    _l1_0 = _m0_1*_r0
+    _t1_1 = _m1_1 - _m0_1*_l1_0
     _r1 = 1.0/_t1_1
     _y0 = _p0
     _y1 = _p1 - _l1_0*_y0
     qd1 = _y1*_r1
     qd0 = _y0*_r0 - _l1_0*qd1
-    x11 = qd0*qd1*sin(x5)
-    return [qd0, qd1, _f0 - gs*(-a*x10 - m_H*x6*x9 - x10*x6 - x11*x8), _f1 - gs*(x7*(g*sin(q1) + x11*x6))]
+    x1 = qd0*qd1*sin(x0)
+    return [qd0, qd1, _f0 - gs*(_k1*x1 + _k3*sin(q0)), _f1 - gs*(_k4*sin(q1) + _k5*x1)]
 
 
-def points_flat(q, P):
+def points_flat(q, K):
     """Positions of POINTS flattened (x0, y0, x1, y1, ...), stance foot at the origin."""
     q0, q1 = q
-    a, b, m, m_H, g, slope = P
-    x0 = sin(q0)
-    x1 = a + b
-    x2 = cos(q0)
-    return (0.0, 0.0, -x0*x1, x1*x2, x1*(-x0 + sin(q1)), x1*(x2 - cos(q1)))
+    a, b, m, m_H, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9 = K
+    x0 = _k6*sin(q0)
+    x1 = _k7*cos(q0)
+    return (0.0, 0.0, x0, x1, _k7*sin(q1) + x0, _k6*cos(q1) + x1)
 
 
-def mdot_qd(q, qd, P):
+def mdot_qd(q, qd, K):
     """Mdot qd = (sum_k dM/dq_k qd_k) qd as a tuple."""
     q0, q1 = q
     qd0, qd1 = qd
-    a, b, m, m_H, g, slope = P
-    x0 = b*qd1
-    x1 = b*qd0
-    x2 = m*(a*qd0 - a*qd1 - x0 + x1)*sin(q0 - q1)
-    return (x0*x2, x1*x2)
+    a, b, m, m_H, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9 = K
+    x0 = (_k8*qd1 + _k9*qd0)*sin(q0 - q1)
+    return (qd1*x0, qd0*x0)
