@@ -86,6 +86,8 @@ from . import (DEFAULT_MEMORY_POLICY, TrapezoidIntegral, check_memory_policy, fa
                sign_layer)
 from .fopid import METHODS, _diag_or_matrix, _freeze
 
+from operator import mul as _mul   # sum(map(_mul, row, v)): a row times a vector on lists of floats
+
 
 def _robot_params_tuple(value: Any) -> tuple:
     if value is None:
@@ -186,8 +188,19 @@ class Fsmc:
         self._all_controlled = sorted(self._controlled.tolist()) == list(range(self.n))
         self._inv_controlled = np.argsort(self._controlled)   # q̇_r* = q̇_r placed at the coordinates
         self._unctrl = np.array([i for i in range(self.n) if i not in set(self._controlled.tolist())], dtype=int)
+        self._identity_order = self._inv_controlled.tolist() == list(range(m))
+        self._E_u = [[1.0 if i == j else 0.0 for i in range(self.n)] for j in self._unctrl.tolist()]
+        self._SB = self._S @ self._B
+        rows = self._S.tolist()   # a selection (one 1 per row, zeros elsewhere): S v = v[picked]
+        picks = [r.index(1.0) for r in rows if sorted(r) == [0.0] * (len(r) - 1) + [1.0]]
+        self._S_pick = picks if len(picks) == len(rows) else None
+        self._B_cols = self._B.T.tolist()
+        self._u_list = self._unctrl.tolist()
+        self._ctrl_list = self._controlled.tolist()
+        self._Ba_inv_rows = self._Ba_inv.tolist()
         self._K = {name: _diag_or_matrix(gain_matrix(name, getattr(params, name), m))
                    for name in ("Ks1", "Ks2", "Ks3", "Ks4")}
+        self._Kl = {k: (g.tolist(), True) if d else (g, False) for k, (g, d) in self._K.items()}   # diagonals as lists
         from ..fractional import CaputoDerivative, RiemannLiouvilleIntegral
         a = 1.0 - params.sigma
         self._I = RiemannLiouvilleIntegral(a, channels=m, method=params.method)   # D^-(1-σ)[e_v - e_v0]
@@ -267,6 +280,55 @@ class Fsmc:
         g, diagonal = gain
         return g * x if diagonal else g @ x
 
+    @staticmethod
+    def _mul_list(gain, x: list) -> list:
+        """``_mul`` on a list of floats, returning a list."""
+        g, diagonal = gain
+        if diagonal:
+            return [a * b for a, b in zip(g, x)]
+        return (g @ np.array(x)).tolist()
+
+    def _rank_one_solve(self, a: list, b: list, rhs: list, c: float) -> np.ndarray:
+        """tau = (B_a - a bᵀ)⁻¹ (rhs - a c) for one uncontrolled coordinate (a = S M[:,u], b = (M⁻¹B)[u],
+        c = (M⁻¹(∇_qH + Ṁq̇))[u]), by Sherman-Morrison on the constant B_a⁻¹; np.linalg.solve when
+        B_a - a bᵀ is (close to) singular."""
+        Bi = self._Ba_inv_rows
+        y = [r - ai * c for r, ai in zip(rhs, a)]
+        z = [sum(map(_mul, row, y)) for row in Bi]
+        v = [sum(map(_mul, row, a)) for row in Bi]
+        den = 1.0 - sum(map(_mul, b, v))
+        if abs(den) > 1e-9:
+            k = sum(map(_mul, b, z)) / den
+            return np.array([zi + vi * k for zi, vi in zip(z, v)])
+        A = self._SB - np.outer(a, b)
+        return np.linalg.solve(A, np.array(y))
+
+    def _apply_S(self, v: list) -> list:
+        """S v for a list (a selection S picks entries: the same numbers as the product)."""
+        if self._S_pick is not None:
+            return [v[i] for i in self._S_pick]
+        return (self._S @ np.array(v)).tolist()
+
+    def _switching(self, e_v: list) -> list:
+        """f = K_s1 sig(e_v)^ζ + K_s2 sign(e_v), with the boundary layer Φ (control.sig_layer and
+        control.sign_layer, element by element), as a list."""
+        K, zeta, phi = self._K, self.params.zeta, self._Phi
+        if not (K["Ks1"][1] and K["Ks2"][1]):
+            ev = np.array(e_v)
+            return (self._mul(K["Ks1"], sig_layer(ev, zeta, phi)) + self._mul(K["Ks2"], sign_layer(ev, phi))).tolist()
+        out = []
+        wz = phi ** (zeta - 1.0) if phi > 0.0 else 0.0
+        for k1, k2, x in zip(self._Kl["Ks1"][0], self._Kl["Ks2"][0], e_v):
+            ax = abs(x)
+            if phi <= 0.0:
+                a = math.copysign(ax ** zeta, x) if x else 0.0
+                b = 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
+            else:
+                a = math.copysign(ax ** zeta, x) if ax >= phi else x * wz
+                b = min(max(x / phi, -1.0), 1.0)
+            out.append(k1 * a + k2 * b)
+        return out
+
     def step(self, t: float, h: float, inputs: dict) -> dict:
         check_step(t, h)
         n, m = self.n, self.m
@@ -297,69 +359,88 @@ class Fsmc:
         hs = h if self._h_prev is None else self._h_prev
         K = self._K
         model = self.model
-
-        Mq = model.M(q)
-        u = self._unctrl
+        # the m- and n-vectors are plain lists of floats here (numpy's per-call cost dominates at
+        # this size); the element-wise operations are those of the array form
+        ql, pl = q.tolist(), p.tolist()
+        gen, KM = model._gen, model._K
+        qd, grad = model.qdot_grad_fast(ql, pl)   # nominal q̇ = M⁻¹p and ∇_qH at (q, p)
+        Mrows = gen.mass_rows(ql, KM)
+        u = self._u_list
         if self._all_controlled:
-            qdot_star = qdot_r[self._inv_controlled]
-            p_r = Mq @ qdot_star
+            qdot_star = qdot_r.tolist() if self._identity_order else qdot_r[self._inv_controlled].tolist()
+            p_r = [sum(map(_mul, row, qdot_star)) for row in Mrows]
             p_r_held = p_r
         else:
-            qdot_star = np.linalg.solve(Mq, p)
-            qdot_u = qdot_star[u].copy()
-            qdot_star[self._controlled] = qdot_r
-            p_r = Mq @ qdot_star
+            qdot_star = list(qd)
+            qdot_u = [qdot_star[i] for i in u]
+            for i, v in zip(self._ctrl_list, qdot_r.tolist()):
+                qdot_star[i] = v
+            p_r = [sum(map(_mul, row, qdot_star)) for row in Mrows]
             if self._qdu_prev is not None:
-                qh = qdot_star.copy()
-                qh[u] = self._qdu_prev
-                p_r_held = Mq @ qh
+                for i, v in zip(u, self._qdu_prev):
+                    qdot_star[i] = v
+                p_r_held = [sum(map(_mul, row, qdot_star)) for row in Mrows]
             else:
                 p_r_held = p_r
             self._qdu_prev = qdot_u
-        grad = model.grad_qH(q, p)
-        if self._S_is_identity:
-            e_v = p - p_r
-            S_grad = grad
-        else:
-            e_v = self._S @ (p - p_r)
-            S_grad = self._S @ grad
+        dp = [a - b for a, b in zip(pl, p_r)]
+        e_v, S_grad = (dp, grad) if self._S_is_identity else (self._apply_S(dp), self._apply_S(grad))
         if self._ev0 is None:
-            self._ev0 = e_v.copy()
-        f = self._mul(K["Ks1"], sig_layer(e_v, P.zeta, self._Phi)) + self._mul(K["Ks2"], sign_layer(e_v, self._Phi))
+            self._ev0 = np.array(e_v)
+        f = self._switching(e_v)
+        f_a = np.array(f)
         if self._f0 is None:
-            self._f0 = f.copy()
+            self._f0 = f_a
             self._t_seg = float(t)
-        s = self._I.step(e_v - self._ev0, hs) + self._J.step(f, hs)
+        I_e = self._I.step(np.array([a - b for a, b in zip(e_v, self._ev0.tolist())]), hs)
+        s = [a + b for a, b in zip(I_e.tolist(), self._J.step(f_a, hs).tolist())]
         ta = t - self._t_seg
-        Df = self._D.step(f, hs) + self._f0 * (((ta + h) ** self._sigma - ta ** self._sigma) / (h * self._gamma1s))
+        c0 = ((ta + h) ** self._sigma - ta ** self._sigma) / (h * self._gamma1s)
+        Df = [a + b * c0 for a, b in zip(self._D.step(f_a, hs).tolist(), self._f0.tolist())]
         differenced = self._pr_prev is not None
         if not differenced:
-            Spdot_r = np.zeros(m)
+            Spdot_r = [0.0] * m
         else:
-            dpr = (p_r_held - self._pr_prev) / hs
-            Spdot_r = dpr if self._S_is_identity else self._S @ dpr
+            dpr = [(a - b) / hs for a, b in zip(p_r_held, self._pr_prev)]
+            Spdot_r = dpr if self._S_is_identity else self._apply_S(dpr)
         self._pr_prev = p_r
-        rhs = S_grad - Df + Spdot_r - self._mul(K["Ks3"], s) - self._mul(K["Ks4"], sig(s, P.mu))
+        mu = P.mu
+        sig_s = [math.copysign(abs(v) ** mu, v) if v else 0.0 for v in s]   # sig(s)^μ (control.sig)
+        Ks3, Ks4 = self._mul_list(self._Kl["Ks3"], s), self._mul_list(self._Kl["Ks4"], sig_s)
+        rhs = [a - b + c - d - e for a, b, c, d, e in zip(S_grad, Df, Spdot_r, Ks3, Ks4)]
         if P.use_estimate:
-            rhs = rhs - d_hat
+            rhs = [a - b for a, b in zip(rhs, d_hat.tolist())]
+        s = np.array(s)
         if self._all_controlled or not differenced:
+            rhs = np.array(rhs)
             tau = self._Ba_inv @ rhs
             if self.record_terms:
-                self._record_terms(self._Ba_inv, S_grad, -Df, Spdot_r, s, sig(s, P.mu), d_hat, np.zeros(m))
+                self._record_terms(self._Ba_inv, np.array(S_grad), -np.array(Df), np.array(Spdot_r), s,
+                                   np.array(sig_s), d_hat, np.zeros(m))
         else:
             # implicit uncontrolled acceleration: S M[:,u] q̈_u, q̈_u = (M⁻¹(B tau - grad H))_u
             # q̈ = M⁻¹(ṗ - Ṁ q̇) (ṗ = Bτ - ∇_qH nominal): the velocity term Ṁ q̇ = Σ_k ∂M/∂q_k q̇_k q̇
-            SMu = self._S @ Mq[:, u]
-            qd = np.linalg.solve(Mq, p)
-            Mdot_qd = np.einsum("kij,k,j->i", model.dM(q), qd, qd)
-            Minv_u = np.linalg.solve(Mq, np.column_stack([self._B, grad + Mdot_qd]))[u]
-            A = self._S @ self._B - SMu @ Minv_u[:, :m]
-            tau = np.linalg.solve(A, rhs - SMu @ Minv_u[:, m])
-            if self.record_terms:
-                self._record_terms(np.linalg.inv(A), S_grad, -Df, Spdot_r, s, sig(s, P.mu), d_hat,
-                                   -SMu @ Minv_u[:, m])
+            Mdot_qd = gen.mdot_qd(ql, qd, KM)
+            gm = [a + b for a, b in zip(grad, Mdot_qd)]
+            # (M⁻¹ X)[u] = (M⁻¹ E_u)ᵀ X (M symmetric): one generated solve per uncontrolled coordinate
+            W = [gen.mass_solve(ql, e, KM) for e in self._E_u]
+            if len(u) == 1 and not self.record_terms:
+                w = W[0]
+                SMu = [Mrows[i][u[0]] for i in self._S_pick] if self._S_pick is not None \
+                    else (self._S @ np.array(Mrows)[:, u[0]]).tolist()
+                tau = self._rank_one_solve(SMu, [sum(map(_mul, w, col)) for col in self._B_cols], rhs,
+                                           sum(map(_mul, w, gm)))
+            else:
+                SMu = self._S @ np.array(Mrows)[:, u]
+                Minv_u = np.array(W) @ np.column_stack([self._B, gm])
+                rhs = np.array(rhs)
+                A = self._SB - SMu @ Minv_u[:, :m]
+                tau = np.linalg.solve(A, rhs - SMu @ Minv_u[:, m])
+                if self.record_terms:
+                    self._record_terms(np.linalg.inv(A), np.array(S_grad), -np.array(Df), np.array(Spdot_r), s,
+                                       np.array(sig_s), d_hat, -SMu @ Minv_u[:, m])
         self._h_prev = float(h)
-        self.outputs = {"tau": tau, "s": s, "e_v": e_v, "V_s": float(np.dot(s, s)) ** P.beta}
+        self.outputs = {"tau": tau, "s": s, "e_v": np.array(e_v), "V_s": float(np.dot(s, s)) ** P.beta}
         self._issue(tau)
         return self.outputs
 
@@ -407,8 +488,8 @@ class Fsmc:
         self._ev0 = None if state["ev0"] is None else np.array(state["ev0"], dtype=float)
         self._f0 = None if state["f0"] is None else np.array(state["f0"], dtype=float)
         self._t_seg = state["t_seg"]
-        self._pr_prev = None if state["pr_prev"] is None else np.array(state["pr_prev"], dtype=float)
-        self._qdu_prev = None if state.get("qdu_prev") is None else np.array(state["qdu_prev"], dtype=float)
+        self._pr_prev = None if state["pr_prev"] is None else [float(v) for v in state["pr_prev"]]
+        self._qdu_prev = None if state.get("qdu_prev") is None else [float(v) for v in state["qdu_prev"]]
         self._impact_count = state["impact_count"]
         self._h_prev = state["h_prev"]
         self._issued = [np.array(x, dtype=float) for x in state.get("issued", [])]

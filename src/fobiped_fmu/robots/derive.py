@@ -271,7 +271,8 @@ def _hot_functions(desc: RobotDescription, d: dict) -> list[str]:
 
     K = constants(P): the parameters followed by the parameter-only subexpressions (_Hoist);
     mass_solve(q, v, K) = M(q)^-1 v; rhs(x, f, K, gs) = (M^-1 p, f - gs grad_qH) fused (one set of
-    sines and cosines, generated LDL^T solve); points_flat(q, K) = POINTS as (x0, y0, x1, y1, ...);
+    sines and cosines, generated LDL^T solve); mass_rows(q, K) = M(q) as row tuples;
+    points_flat(q, K) = POINTS as (x0, y0, x1, y1, ...);
     mdot_qd(q, qd, K) = (sum_k dM/dq_k qd_k) qd.
     """
     n = desc.n
@@ -292,6 +293,8 @@ def _hot_functions(desc: RobotDescription, d: dict) -> list[str]:
     for k in range(n):
         Mdot += d["dM"][k] * qds[k]
     mq = [hoist(sp.expand(e)) for e in Mdot * qd]
+    rows = [M[i, j] if i <= j else M[j, i] for i in range(n) for j in range(n)]
+    rows = [hoist(e) for e in rows]
 
     pn = ", ".join(desc.params)
     consts = list(hoist.table)
@@ -321,6 +324,14 @@ def _hot_functions(desc: RobotDescription, d: dict) -> list[str]:
                                                   f"{', '.join(fnames)}{',' if n == 1 else ''} = f", uk],
                            first, grad, solve, rhs_ret,
                            "dx/dt for x = (q, p) as a list: (M^-1 p, f - gs grad_qH(q, M^-1 p)).", qds))
+
+    def rows_ret(r):
+        r = [("0.0" if e == "0" else e) for e in r]
+        return "(" + ", ".join("(" + ", ".join(r[i * n:(i + 1) * n]) + ("," if n == 1 else "") + ")"
+                               for i in range(n)) + ("," if n == 1 else "") + ")"
+
+    out.append(_emit_split("mass_rows", "q, K", [uq, uk], [], rows, [], rows_ret,
+                           "M(q) as a tuple of its rows (tuples).", []))
     out.append(_emit_split("points_flat", "q, K", [uq, uk], [], flat, [], tup,
                            "Positions of POINTS flattened (x0, y0, x1, y1, ...), stance foot at the origin.", []))
     out.append(_emit_split("mdot_qd", "q, qd, K",

@@ -65,6 +65,7 @@ class RobotModel:
         self.n = n = description.n
         self._P = tuple(float(getattr(params, k)) for k in description.params)
         self._K = generated.constants(self._P)   # P + its parameter-only subexpressions (hot functions)
+        self._zero_f = [0.0] * description.n
         act = [j for j in description.joints if j.actuated]
         self.m = len(act)
         self.B = np.array([j.angle for j in act], dtype=float).T.reshape(n, self.m)
@@ -171,6 +172,13 @@ class RobotModel:
         grad_scale = 1 - kappa).
         """
         return np.array(self._gen.rhs(x, f.tolist() if isinstance(f, np.ndarray) else f, self._K, grad_scale))
+
+    def qdot_grad_fast(self, q: list, p: list) -> tuple[list, list]:
+        """Unchecked (qdot, grad_q H) at (q, p) given as lists, from one call of the generated rhs
+        (pdot = 0 - grad_q H with no force)."""
+        n = self.n
+        x = self._gen.rhs(q + p, self._zero_f, self._K, 1.0)
+        return x[:n], [-v for v in x[n:]]
 
     def contact_fast(self, q: list) -> tuple[float, float]:
         """Unchecked (guard h, swing foot ahead along the ground) at q given as a list."""

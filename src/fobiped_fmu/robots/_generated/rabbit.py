@@ -774,6 +774,39 @@ def rhs(x, f, K, gs):
     return [qd0, qd1, qd2, qd3, qd4, _f0 - gs*(_k41*x25 + _k42*x26 + _k43*x22 - x32*(qd0*x31 + qd2*x28 + qd4*x30) - x42*(qd4*x38 + x41) - x46*(qd0*x45 + qd4*x45 + x43) - x50*(qd3*x31 + qd4*x49 + x47) - x52*(qd0*x49 + qd2*x38 + qd3*x30 + qd4*(_k27*x29 + _k35*x44 + _k37*x48 + x51) + x47)), _f1 - gs*(_k46*x56 + _k47*x54 - x32*(x62 + x65) - x42*(qd1*x59 + qd3*x57 + qd4*x58) - x46*(qd2*x59 + x69 + x70) - x50*(x66 + x68 + x69) - x52*(qd2*x58 + qd3*x61 + qd4*(_k25*x44 + _k26*x35 + x71) + x68 + x70)), _f2 - gs*(_k50*x22 - 1/2*x40*(qd0 + qd2 + qd4) - x42*(qd0*x73 + qd4*x74 + x41) - x46*(qd0*x37 + qd4*x37 + x43) - x50*(qd0*x75 + qd2*x73 + qd4*x76 + x77) - x52*(qd0*x76 + qd2*x74 + qd4*(x51 + x75) + x77)), _f3 - gs*(_k51*x55 - x32*(qd1*x79 + qd4*x80 + x65) - x42*x57*(qd1 + qd3 + qd4) - x46*(qd1*x81 + qd3*x79 + qd4*x82 + x83) - x50*(qd1*x61 + x62 + x66) - x52*(qd1*x82 + qd3*x80 + qd4*(x71 + x81) + x83)), _f4 - gs*(_k42*x26 + _k42*(_k52*x54 + x25) + _k43*x22 + _k46*(x25 + x56) + _k54*(_k53*sin(q4) + x25))]
 
 
+def mass_rows(q, K):
+    """M(q) as a tuple of its rows (tuples)."""
+    q0, q1, q2, q3, q4 = q
+    L_torso, L_femur, L_tibia, m_torso, m_femur, m_tibia, I_torso, I_femur, I_tibia, c_torso, c_femur, c_tibia, I_rotor, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9, _k10, _k11, _k12, _k13, _k14, _k15, _k16, _k17, _k18, _k19, _k20, _k21, _k22, _k23, _k24, _k25, _k26, _k27, _k28, _k29, _k30, _k31, _k32, _k33, _k34, _k35, _k36, _k37, _k38, _k39, _k40, _k41, _k42, _k43, _k44, _k45, _k46, _k47, _k48, _k49, _k50, _k51, _k52, _k53, _k54, _k55 = K
+    x0 = cos(q2)
+    x1 = _k0*x0
+    x2 = q0 - q1
+    x3 = cos(x2)
+    x4 = q2 + x2
+    x5 = cos(x4)
+    x6 = cos(-q0 + q1 + q3)
+    x7 = cos(q3 - x4)
+    x8 = -_k2*x3 - _k3*x5 - _k4*x6 - _k5*x7
+    x9 = _k6*x0 + _k7
+    x10 = _k8*(L_femur*x6 + L_tibia*x7)
+    x11 = cos(q0)
+    x12 = _k10*x5
+    x13 = cos(q0 + q2)
+    x14 = _k14*x13 + x12
+    x15 = _k13*x7
+    x16 = _k11*x6 + x15
+    x17 = _k9*x3 + x16
+    x18 = _k12*x11 + _k15 + x1 + x14 + x17
+    x19 = cos(q3)
+    x20 = _k16*x19
+    x21 = _k20*(_k18*x5 + _k19*x7)
+    x22 = _k21 + _k4*x19
+    x23 = _k22 + x12 + x17 + x20
+    x24 = x14 + x15 + x9
+    x25 = x16 + x22
+    return ((_k1 + x1, x8, x9, x10, x18), (x8, _k17 + x20, x21, x22, x23), (x9, x21, _k23, x15, x24), (x10, x22, x15, _k24, x25), (x18, x23, x24, x25, _k25*x3 + _k26*x5 + _k27*x6 + _k28*x11 + _k29*x7 + _k30*x13 + _k31 + x1 + x20))
+
+
 def points_flat(q, K):
     """Positions of POINTS flattened (x0, y0, x1, y1, ...), stance foot at the origin."""
     q0, q1, q2, q3, q4 = q

@@ -196,6 +196,14 @@ def rhs(x, f, K, gs):
     return [qd0, qd1, _f0 - gs*(_k1*x1 + _k3*sin(q0)), _f1 - gs*(_k4*sin(q1) + _k5*x1)]
 
 
+def mass_rows(q, K):
+    """M(q) as a tuple of its rows (tuples)."""
+    q0, q1 = q
+    a, b, m, m_H, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9 = K
+    x0 = _k1*cos(q0 - q1)
+    return ((_k0, x0), (x0, _k2))
+
+
 def points_flat(q, K):
     """Positions of POINTS flattened (x0, y0, x1, y1, ...), stance foot at the origin."""
     q0, q1 = q
