@@ -126,6 +126,11 @@ class HybridPlant:
                                   foot0=(float(foot0[0]), float(foot0[1])))
         self.kappa = k
         self._zeros_n = np.zeros(n)   # d_ext when not given (read only)
+        self._memo_x, self._memo_t = None, None   # state_terms of the last state (see _terms)
+        base = 2 * n + 1   # index of the first point in the state terms
+        self._i_hip = base + 2 * model._hip_index
+        self._i_swing = base + 2 * model.point_names.index(model.description.swing_foot)
+        self._i_body = [base + 2 * k for k in model._body_points]
         self.feedthrough = {}
         self.fall_reason = ""
         self.reset()
@@ -189,7 +194,7 @@ class HybridPlant:
         f = (self.model.B @ tau + d_ext).tolist()
         N = max(1, math.ceil(h / self.params.substep - 1e-9))
         x = self._x.tolist()          # the substeps work on plain lists of floats (x = (q, p))
-        g_old = self.model.contact_fast(x[:n])[0]
+        g_old = self._guard_of(self._terms(x))
         for j in range(N):
             ta = t + h * j / N
             tb = t + h * (j + 1) / N
@@ -286,12 +291,29 @@ class HybridPlant:
         return self._x.copy()
 
     # ---- integration ---------------------------------------------------------------------------
+    def _terms(self, x: list) -> tuple:
+        """The generated state_terms at x (qdot, grad_qH, V, points), remembered for the last x: a
+        substep ends where the next one starts, and the outputs are taken there."""
+        if x == self._memo_x:
+            return self._memo_t
+        t = self.model._gen.state_terms(x, self.model._K)
+        self._memo_x, self._memo_t = x, t
+        return t
+
+    def _guard_of(self, terms: tuple) -> float:
+        """Guard h(q) (swing-foot height above the ground line) from state terms."""
+        i = self._i_swing
+        return terms[i + 1] + terms[i] * self.model._tan
+
     def _rk4(self, x: list, dt: float, f: list) -> list:
         """One classical RK4 step on plain lists (x = (q, p), f = B tau + d_ext): the same
-        element-wise operations as x + (dt/6)(k1 + 2(k2 + k3) + k4) on arrays, bit for bit."""
+        element-wise operations as x + (dt/6)(k1 + 2(k2 + k3) + k4) on arrays, bit for bit.
+        k1 = (qdot, f - gs grad_qH) from the state terms at x, the other stages from the generated rhs."""
         rhs, P, gs = self.model._gen.rhs, self.model._K, 1.0 - self.kappa
+        n = self.model.n
         hd = 0.5 * dt
-        k1 = rhs(x, f, P, gs)
+        t = self._terms(x)
+        k1 = list(t[:n]) + [a - gs * b for a, b in zip(f, t[n:2 * n])]
         k2 = rhs([a + hd * b for a, b in zip(x, k1)], f, P, gs)
         k3 = rhs([a + hd * b for a, b in zip(x, k2)], f, P, gs)
         k4 = rhs([a + dt * b for a, b in zip(x, k3)], f, P, gs)
@@ -305,13 +327,12 @@ class HybridPlant:
         if not all(map(math.isfinite, x_new)):
             self._fall(np.array(x), "non-finite state")
             return x, g_old
-        n = self.model.n
-        contact = self.model.contact_fast
-        g_new = contact(x_new[:n])[0]
+        guard, terms = self._guard_of, self._terms
+        g_new = guard(terms(x_new))
         tol = GUARD_TOL
         if g_old > tol and g_new <= tol:
             def g_of(s):
-                return contact(self._rk4(x, s, f)[:n])[0]
+                return guard(terms(self._rk4(x, s, f)))
 
             # a substep that ends on the guard (within GUARD_TOL) has its event at its end: a
             # master stepping exactly to a reported impact instant must see the impact applied
@@ -324,8 +345,8 @@ class HybridPlant:
                     return x_plus.tolist(), 0.0
                 x_plus = x_plus.tolist()
                 if s < dt:
-                    return self._advance(x_plus, contact(x_plus[:n])[0], t_ev, tb, f)
-                return x_plus, contact(x_plus[:n])[0]
+                    return self._advance(x_plus, guard(terms(x_plus)), t_ev, tb, f)
+                return x_plus, guard(terms(x_plus))
         self._check_fall(x_new)
         return x_new, g_new
 
@@ -357,15 +378,15 @@ class HybridPlant:
         if not all(map(math.isfinite, xl)):
             self._fall(self._x, "non-finite state")
             return True
-        pts = model._gen.points_flat(xl[: model.n], model._K)   # (x0, y0, x1, y1, ...)
+        pts = self._terms(xl)   # points from index 2n + 1 on: (x0, y0, x1, y1, ...)
         tn = model._tan
-        i = 2 * model._hip_index
+        i = self._i_hip
         hip_h = pts[i + 1] + pts[i] * tn
         if hip_h < self.params.fall_height:
             fh = self.params.fall_height
             self._fall(np.array(xl), f"hip height {hip_h:.9g} m below fall_height = {fh:.9g} m (by {fh - hip_h:.3g} m)")
             return True
-        heights = [pts[2 * k + 1] + pts[2 * k] * tn for k in model._body_points]
+        heights = [pts[k + 1] + pts[k] * tn for k in self._i_body]
         if heights and min(heights) < 0.0:
             k = heights.index(min(heights))
             name = model.point_names[model._body_points[k]]
@@ -378,18 +399,14 @@ class HybridPlant:
         n = model.n
         x = self._x
         q, p = x[:n].copy(), x[n:].copy()
-        gen, P, K = model._gen, model._P, model._K
-        xl = x.tolist()
-        ql, pl = xl[:n], xl[n:]
-        qdl = gen.mass_solve(ql, pl, K)
-        qdot = np.array(qdl)
-        pts = gen.points_flat(ql, K)
-        i = 2 * model._hip_index
-        d_model = self.kappa * model.grad_qH_qdot(ql, qdl) if self.kappa != 0.0 else np.zeros(n)
-        H = 0.5 * float(p @ qdot) + float(gen.potential(ql, P))
+        pts = self._terms(x.tolist())   # (qdot, grad_qH, V, points)
+        qdot = np.array(pts[:n])
+        i = self._i_hip
+        d_model = self.kappa * np.array(pts[n:2 * n]) if self.kappa != 0.0 else np.zeros(n)
+        H = 0.5 * float(p @ qdot) + pts[2 * n]
         fx, fy = self._foot.tolist()
         self.outputs = {
-            "q": q, "qdot": qdot, "p": p, "H": H, "guard": model.contact_fast(ql)[0],
+            "q": q, "qdot": qdot, "p": p, "H": H, "guard": self._guard_of(pts),
             "impact_count": int(self._count), "last_impact_time": float(self._last_impact),
             "stance_leg": int(self._stance), "hip_x": fx + pts[i],
             "hip_y": fy + pts[i + 1], "foot_x": fx,

@@ -271,7 +271,8 @@ def _hot_functions(desc: RobotDescription, d: dict) -> list[str]:
 
     K = constants(P): the parameters followed by the parameter-only subexpressions (_Hoist);
     mass_solve(q, v, K) = M(q)^-1 v; rhs(x, f, K, gs) = (M^-1 p, f - gs grad_qH) fused (one set of
-    sines and cosines, generated LDL^T solve); mass_rows(q, K) = M(q) as row tuples;
+    sines and cosines, generated LDL^T solve); state_terms(x, K) = (qdot, grad_qH, V, points) at x;
+    mass_rows(q, K) = M(q) as row tuples;
     points_flat(q, K) = POINTS as (x0, y0, x1, y1, ...);
     mdot_qd(q, qd, K) = (sum_k dM/dq_k qd_k) qd.
     """
@@ -295,6 +296,7 @@ def _hot_functions(desc: RobotDescription, d: dict) -> list[str]:
     mq = [hoist(sp.expand(e)) for e in Mdot * qd]
     rows = [M[i, j] if i <= j else M[j, i] for i in range(n) for j in range(n)]
     rows = [hoist(e) for e in rows]
+    energy = hoist(d["V"])
 
     pn = ", ".join(desc.params)
     consts = list(hoist.table)
@@ -320,6 +322,10 @@ def _hot_functions(desc: RobotDescription, d: dict) -> list[str]:
     def rhs_ret(g):
         return "[" + ", ".join([str(v) for v in qds] + [f"{f} - gs*({e})" for f, e in zip(fnames, g)]) + "]"
 
+    out.append(_emit_split("state_terms", "x, K", [f"{', '.join(str(q) for q in qs)}, {', '.join(pnames)} = x", uk],
+                           first, grad + [energy] + flat, solve,
+                           lambda r: "(" + ", ".join([str(v) for v in qds] + [("0.0" if e == "0" else e) for e in r]) + ")",
+                           "(qdot = M^-1 p, grad_qH, V, points_flat) at x = (q, p) as one flat tuple.", qds))
     out.append(_emit_split("rhs", "x, f, K, gs", [f"{', '.join(str(q) for q in qs)}, {', '.join(pnames)} = x",
                                                   f"{', '.join(fnames)}{',' if n == 1 else ''} = f", uk],
                            first, grad, solve, rhs_ret,

@@ -548,18 +548,20 @@ def constants(P):
     x32 = 2*x25
     x33 = 2*x27
     x34 = -c_femur
-    x35 = -c_tibia
-    x36 = L_tibia + x35
-    x37 = g*m_tibia
-    x38 = -L_tibia*x4
-    return (L_torso, L_femur, L_tibia, m_torso, m_femur, m_tibia, I_torso, I_femur, I_tibia, c_torso, c_femur, c_tibia, I_rotor, g, slope, float(2*x5), float(x13 + x20), float(x22), float(x23), float(x24), float(x16), float(x5), float(x19 + x7), float(-x15), float(-x22), float(-x23), float(-x24), float(-x25), float(-x16), float(-x27), float(x20 + x28), float(x29), float(x13), float(x21), float(x15), float(-L_tibia), float(x7), float(x28), float(x19 + x8), float(x8), float(-x30), float(-x31), float(-x29), float(-x32), float(x18), float(-x33), float(2*I_femur + 2*I_tibia + I_torso + c_torso**2*m_torso + 2*x11 + x20 + 2*x6 + 2*x9), float(x25), float(x27), float(-x21), float(x30), float(x31), float(x32), float(x17), float(x33), float(L_femur + x34), float(g*(m_femur + m_tibia + m_torso)), float(g*m_femur), float(x36*x37), float(-L_femur), float(x35), float(x37), float(-g*x3), float(2*x38), float(x38), float(g*(L_tibia*m_tibia + L_tibia*x2 + m_tibia*x36 + x26)), float(-g*x15), float(x34), float(-c_torso), float(g*m_torso), float(-L_torso))
+    x35 = L_femur + x34
+    x36 = -c_tibia
+    x37 = L_tibia + x36
+    x38 = g*m_tibia
+    x39 = x37*x38
+    x40 = -L_tibia*x4
+    return (L_torso, L_femur, L_tibia, m_torso, m_femur, m_tibia, I_torso, I_femur, I_tibia, c_torso, c_femur, c_tibia, I_rotor, g, slope, float(2*x5), float(x13 + x20), float(x22), float(x23), float(x24), float(x16), float(x5), float(x19 + x7), float(-x15), float(-x22), float(-x23), float(-x24), float(-x25), float(-x16), float(-x27), float(x20 + x28), float(x29), float(x13), float(x21), float(x15), float(-L_tibia), float(x7), float(x28), float(x19 + x8), float(x8), float(-x30), float(-x31), float(-x29), float(-x32), float(x18), float(-x33), float(2*I_femur + 2*I_tibia + I_torso + c_torso**2*m_torso + 2*x11 + x20 + 2*x6 + 2*x9), float(x25), float(x27), float(-x21), float(x30), float(x31), float(x32), float(x17), float(x33), float(x35), float(g*(m_femur + m_tibia + m_torso)), float(g*m_femur), float(x39), float(-L_femur), float(x36), float(x38), float(-g*x3), float(2*x40), float(x40), float(g*(L_tibia*m_tibia + L_tibia*x2 + m_tibia*x37 + x26)), float(-g*x15), float(x34), float(-c_torso), float(g*m_torso), float(-L_torso), float(-x35), float(-x39))
 
 
 def mass_solve(q, v, K):
     """M(q)^-1 v as a tuple: generated LDL^T of the symmetric positive-definite M(q), no pivoting."""
     q0, q1, q2, q3, q4 = q
     _v0, _v1, _v2, _v3, _v4 = v
-    L_torso, L_femur, L_tibia, m_torso, m_femur, m_tibia, I_torso, I_femur, I_tibia, c_torso, c_femur, c_tibia, I_rotor, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9, _k10, _k11, _k12, _k13, _k14, _k15, _k16, _k17, _k18, _k19, _k20, _k21, _k22, _k23, _k24, _k25, _k26, _k27, _k28, _k29, _k30, _k31, _k32, _k33, _k34, _k35, _k36, _k37, _k38, _k39, _k40, _k41, _k42, _k43, _k44, _k45, _k46, _k47, _k48, _k49, _k50, _k51, _k52, _k53, _k54, _k55 = K
+    L_torso, L_femur, L_tibia, m_torso, m_femur, m_tibia, I_torso, I_femur, I_tibia, c_torso, c_femur, c_tibia, I_rotor, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9, _k10, _k11, _k12, _k13, _k14, _k15, _k16, _k17, _k18, _k19, _k20, _k21, _k22, _k23, _k24, _k25, _k26, _k27, _k28, _k29, _k30, _k31, _k32, _k33, _k34, _k35, _k36, _k37, _k38, _k39, _k40, _k41, _k42, _k43, _k44, _k45, _k46, _k47, _k48, _k49, _k50, _k51, _k52, _k53, _k54, _k55, _k56, _k57 = K
     x0 = cos(q2)
     x1 = _k0*x0
     x2 = q0 - q1
@@ -632,11 +634,166 @@ def mass_solve(q, v, K):
     return (_x0, _x1, _x2, _x3, _x4)
 
 
+def state_terms(x, K):
+    """(qdot = M^-1 p, grad_qH, V, points_flat) at x = (q, p) as one flat tuple."""
+    q0, q1, q2, q3, q4, _p0, _p1, _p2, _p3, _p4 = x
+    L_torso, L_femur, L_tibia, m_torso, m_femur, m_tibia, I_torso, I_femur, I_tibia, c_torso, c_femur, c_tibia, I_rotor, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9, _k10, _k11, _k12, _k13, _k14, _k15, _k16, _k17, _k18, _k19, _k20, _k21, _k22, _k23, _k24, _k25, _k26, _k27, _k28, _k29, _k30, _k31, _k32, _k33, _k34, _k35, _k36, _k37, _k38, _k39, _k40, _k41, _k42, _k43, _k44, _k45, _k46, _k47, _k48, _k49, _k50, _k51, _k52, _k53, _k54, _k55, _k56, _k57 = K
+    x0 = cos(q2)
+    x1 = _k0*x0
+    x2 = q0 - q1
+    x3 = cos(x2)
+    x4 = q2 + x2
+    x5 = cos(x4)
+    x6 = -q0 + q1 + q3
+    x7 = cos(x6)
+    x8 = -q3 + x4
+    x9 = cos(x8)
+    x10 = _k6*x0 + _k7
+    x11 = cos(q0)
+    x12 = _k10*x5
+    x13 = q0 + q2
+    x14 = cos(x13)
+    x15 = _k14*x14 + x12
+    x16 = _k13*x9
+    x17 = _k11*x7 + x16
+    x18 = _k9*x3 + x17
+    x19 = cos(q3)
+    x20 = _k16*x19
+    x21 = _k21 + _k4*x19
+    x22 = q4 + x13
+    x23 = sin(x22)
+    x24 = q0 + q4
+    x25 = sin(x24)
+    x26 = L_tibia*x23
+    x27 = L_femur*x25 + x26
+    x28 = _k40*x25 + x26
+    x29 = sin(x8)
+    x30 = _k5*x29
+    x31 = sin(x6)
+    x32 = _k11*x31 + x30
+    x33 = _k8*(L_femur*x31 + _k20*x29)
+    x35 = sin(x13)
+    x36 = _k33*x35
+    x37 = sin(x4)
+    x38 = _k3*x37
+    x39 = x30 + x38
+    x40 = x36 + x39
+    x41 = _k20*(_k34*x37 + _k8*x29)
+    x46 = sin(x2)
+    x47 = _k2*x46 + x32 + x38
+    x50 = sin(q0)
+    x51 = _k32*x50 + x36 + x47
+    x53 = _k36*x37 + _k38*x29 + _k39*x35
+    x55 = q1 + q4
+    x56 = sin(x55)
+    x57 = _k44*x56
+    x58 = q3 + x55
+    x59 = sin(x58)
+    x60 = _k45*x59 + x57
+    x61 = _k13*x29
+    x62 = _k10*x37 + x61
+    x63 = _k20*(_k18*x37 + _k19*x29)
+    x64 = _k4*x31
+    x65 = x61 + x64
+    x68 = _k8*(L_tibia*x29 + _k44*x31)
+    x71 = _k9*x46 + x62 + x64
+    x75 = _k16*x31 + _k29*x29
+    x76 = sin(q2)
+    x77 = _k49*x76
+    x78 = x40 + x77
+    x79 = _k48*x76
+    x80 = x40 + x79
+    x82 = sin(q3)
+    x83 = _k11*x82
+    x84 = x65 + x83
+    x85 = _k27*x82
+    x86 = x65 + x85
+    x88 = sin(q4)
+    x89 = cos(x22)
+    x90 = cos(x24)
+    x91 = _k20*x89
+    x92 = cos(q4)
+    x93 = _k44*x90 + x91
+    x94 = cos(x55)
+    x95 = cos(x58)
+    x96 = L_femur*x94 + x93
+    x97 = x27 + x57
+    _m0_0 = _k1 + x1
+    _m0_1 = -_k2*x3 - _k3*x5 - _k4*x7 - _k5*x9
+    _m0_2 = x10
+    _m0_3 = _k8*(L_femur*x7 + L_tibia*x9)
+    _m0_4 = _k12*x11 + _k15 + x1 + x15 + x18
+    _m1_1 = _k17 + x20
+    _m1_2 = _k20*(_k18*x5 + _k19*x9)
+    _m1_3 = x21
+    _m1_4 = _k22 + x12 + x18 + x20
+    _m2_2 = _k23
+    _m2_3 = x16
+    _m2_4 = x10 + x15 + x16
+    _m3_3 = _k24
+    _m3_4 = x17 + x21
+    _m4_4 = _k25*x3 + _k26*x5 + _k27*x7 + _k28*x11 + _k29*x9 + _k30*x14 + _k31 + x1 + x20
+    _r0 = 1.0/_m0_0
+    _l1_0 = _m0_1*_r0
+    _l2_0 = _m0_2*_r0
+    _l3_0 = _m0_3*_r0
+    _l4_0 = _m0_4*_r0
+    _t1_1 = _m1_1 - _m0_1*_l1_0
+    _t2_1 = _m1_2 - _m0_2*_l1_0
+    _t3_1 = _m1_3 - _m0_3*_l1_0
+    _t4_1 = _m1_4 - _m0_4*_l1_0
+    _r1 = 1.0/_t1_1
+    _l2_1 = _t2_1*_r1
+    _l3_1 = _t3_1*_r1
+    _l4_1 = _t4_1*_r1
+    _t2_2 = _m2_2 - _m0_2*_l2_0 - _t2_1*_l2_1
+    _t3_2 = _m2_3 - _m0_3*_l2_0 - _t3_1*_l2_1
+    _t4_2 = _m2_4 - _m0_4*_l2_0 - _t4_1*_l2_1
+    _r2 = 1.0/_t2_2
+    _l3_2 = _t3_2*_r2
+    _l4_2 = _t4_2*_r2
+    _t3_3 = _m3_3 - _m0_3*_l3_0 - _t3_1*_l3_1 - _t3_2*_l3_2
+    _t4_3 = _m3_4 - _m0_4*_l3_0 - _t4_1*_l3_1 - _t4_2*_l3_2
+    _r3 = 1.0/_t3_3
+    _l4_3 = _t4_3*_r3
+    _t4_4 = _m4_4 - _m0_4*_l4_0 - _t4_1*_l4_1 - _t4_2*_l4_2 - _t4_3*_l4_3
+    _r4 = 1.0/_t4_4
+    _y0 = _p0
+    _y1 = _p1 - _l1_0*_y0
+    _y2 = _p2 - _l2_0*_y0 - _l2_1*_y1
+    _y3 = _p3 - _l3_0*_y0 - _l3_1*_y1 - _l3_2*_y2
+    _y4 = _p4 - _l4_0*_y0 - _l4_1*_y1 - _l4_2*_y2 - _l4_3*_y3
+    qd4 = _y4*_r4
+    qd3 = _y3*_r3 - _l4_3*qd4
+    qd2 = _y2*_r2 - _l3_2*qd3 - _l4_2*qd4
+    qd1 = _y1*_r1 - _l2_1*qd2 - _l3_1*qd3 - _l4_1*qd4
+    qd0 = _y0*_r0 - _l1_0*qd1 - _l2_0*qd2 - _l3_0*qd3 - _l4_0*qd4
+    x34 = (1/2)*qd3
+    x42 = qd3*x30
+    x43 = qd1*x41 + x42
+    x44 = (1/2)*qd2
+    x45 = qd2*x41
+    x48 = (1/2)*qd1
+    x49 = qd1*x47
+    x52 = (1/2)*qd0
+    x54 = (1/2)*qd4
+    x66 = qd4*x65
+    x67 = qd2*x61
+    x69 = qd0*x68 + x67
+    x70 = qd3*x68
+    x72 = qd1*x71
+    x73 = qd4*x71
+    x74 = qd0*x71
+    x81 = qd1*x39 + x42
+    x87 = qd0*x65 + x67
+    return (qd0, qd1, qd2, qd3, qd4, _k41*x27 + _k42*x28 + _k43*x23 - x34*(qd0*x33 + qd2*x30 + qd4*x32) - x44*(qd4*x40 + x43) - x48*(qd0*x47 + qd4*x47 + x45) - x52*(qd3*x33 + qd4*x51 + x49) - x54*(qd0*x51 + qd2*x40 + qd3*x32 + qd4*(_k27*x31 + _k35*x46 + _k37*x50 + x53) + x49), _k46*x60 + _k47*x56 - x34*(x66 + x69) - x44*(qd1*x63 + qd3*x61 + qd4*x62) - x48*(qd2*x63 + x73 + x74) - x52*(x70 + x72 + x73) - x54*(qd2*x62 + qd3*x65 + qd4*(_k25*x46 + _k26*x37 + x75) + x72 + x74), _k50*x23 - 1/2*x42*(qd0 + qd2 + qd4) - x44*(qd0*x77 + qd4*x78 + x43) - x48*(qd0*x39 + qd4*x39 + x45) - x52*(qd0*x79 + qd2*x77 + qd4*x80 + x81) - x54*(qd0*x80 + qd2*x78 + qd4*(x53 + x79) + x81), _k51*x59 - x34*(qd1*x83 + qd4*x84 + x69) - x44*x61*(qd1 + qd3 + qd4) - x48*(qd1*x85 + qd3*x83 + qd4*x86 + x87) - x52*(qd1*x65 + x66 + x70) - x54*(qd1*x86 + qd3*x84 + qd4*(x75 + x85) + x87), _k42*x28 + _k42*(_k52*x56 + x27) + _k43*x23 + _k46*(x27 + x60) + _k54*(_k53*x88 + x27), _k42*(_k56*x90 + x91) + _k42*(c_femur*x94 + x93) + _k46*(c_tibia*x95 + x96) + _k54*(c_torso*x92 + x93) + _k57*x89, 0.0, 0.0, x26, x91, x27, x93, _k55*x88 + x27, L_torso*x92 + x93, x97, x96, _k20*x59 + x97, L_tibia*x95 + x96)
+
+
 def rhs(x, f, K, gs):
     """dx/dt for x = (q, p) as a list: (M^-1 p, f - gs grad_qH(q, M^-1 p))."""
     q0, q1, q2, q3, q4, _p0, _p1, _p2, _p3, _p4 = x
     _f0, _f1, _f2, _f3, _f4 = f
-    L_torso, L_femur, L_tibia, m_torso, m_femur, m_tibia, I_torso, I_femur, I_tibia, c_torso, c_femur, c_tibia, I_rotor, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9, _k10, _k11, _k12, _k13, _k14, _k15, _k16, _k17, _k18, _k19, _k20, _k21, _k22, _k23, _k24, _k25, _k26, _k27, _k28, _k29, _k30, _k31, _k32, _k33, _k34, _k35, _k36, _k37, _k38, _k39, _k40, _k41, _k42, _k43, _k44, _k45, _k46, _k47, _k48, _k49, _k50, _k51, _k52, _k53, _k54, _k55 = K
+    L_torso, L_femur, L_tibia, m_torso, m_femur, m_tibia, I_torso, I_femur, I_tibia, c_torso, c_femur, c_tibia, I_rotor, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9, _k10, _k11, _k12, _k13, _k14, _k15, _k16, _k17, _k18, _k19, _k20, _k21, _k22, _k23, _k24, _k25, _k26, _k27, _k28, _k29, _k30, _k31, _k32, _k33, _k34, _k35, _k36, _k37, _k38, _k39, _k40, _k41, _k42, _k43, _k44, _k45, _k46, _k47, _k48, _k49, _k50, _k51, _k52, _k53, _k54, _k55, _k56, _k57 = K
     x0 = cos(q2)
     x1 = _k0*x0
     x2 = q0 - q1
@@ -777,7 +934,7 @@ def rhs(x, f, K, gs):
 def mass_rows(q, K):
     """M(q) as a tuple of its rows (tuples)."""
     q0, q1, q2, q3, q4 = q
-    L_torso, L_femur, L_tibia, m_torso, m_femur, m_tibia, I_torso, I_femur, I_tibia, c_torso, c_femur, c_tibia, I_rotor, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9, _k10, _k11, _k12, _k13, _k14, _k15, _k16, _k17, _k18, _k19, _k20, _k21, _k22, _k23, _k24, _k25, _k26, _k27, _k28, _k29, _k30, _k31, _k32, _k33, _k34, _k35, _k36, _k37, _k38, _k39, _k40, _k41, _k42, _k43, _k44, _k45, _k46, _k47, _k48, _k49, _k50, _k51, _k52, _k53, _k54, _k55 = K
+    L_torso, L_femur, L_tibia, m_torso, m_femur, m_tibia, I_torso, I_femur, I_tibia, c_torso, c_femur, c_tibia, I_rotor, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9, _k10, _k11, _k12, _k13, _k14, _k15, _k16, _k17, _k18, _k19, _k20, _k21, _k22, _k23, _k24, _k25, _k26, _k27, _k28, _k29, _k30, _k31, _k32, _k33, _k34, _k35, _k36, _k37, _k38, _k39, _k40, _k41, _k42, _k43, _k44, _k45, _k46, _k47, _k48, _k49, _k50, _k51, _k52, _k53, _k54, _k55, _k56, _k57 = K
     x0 = cos(q2)
     x1 = _k0*x0
     x2 = q0 - q1
@@ -810,7 +967,7 @@ def mass_rows(q, K):
 def points_flat(q, K):
     """Positions of POINTS flattened (x0, y0, x1, y1, ...), stance foot at the origin."""
     q0, q1, q2, q3, q4 = q
-    L_torso, L_femur, L_tibia, m_torso, m_femur, m_tibia, I_torso, I_femur, I_tibia, c_torso, c_femur, c_tibia, I_rotor, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9, _k10, _k11, _k12, _k13, _k14, _k15, _k16, _k17, _k18, _k19, _k20, _k21, _k22, _k23, _k24, _k25, _k26, _k27, _k28, _k29, _k30, _k31, _k32, _k33, _k34, _k35, _k36, _k37, _k38, _k39, _k40, _k41, _k42, _k43, _k44, _k45, _k46, _k47, _k48, _k49, _k50, _k51, _k52, _k53, _k54, _k55 = K
+    L_torso, L_femur, L_tibia, m_torso, m_femur, m_tibia, I_torso, I_femur, I_tibia, c_torso, c_femur, c_tibia, I_rotor, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9, _k10, _k11, _k12, _k13, _k14, _k15, _k16, _k17, _k18, _k19, _k20, _k21, _k22, _k23, _k24, _k25, _k26, _k27, _k28, _k29, _k30, _k31, _k32, _k33, _k34, _k35, _k36, _k37, _k38, _k39, _k40, _k41, _k42, _k43, _k44, _k45, _k46, _k47, _k48, _k49, _k50, _k51, _k52, _k53, _k54, _k55, _k56, _k57 = K
     x0 = q0 + q4
     x1 = q2 + x0
     x2 = L_tibia*sin(x1)
@@ -828,7 +985,7 @@ def mdot_qd(q, qd, K):
     """Mdot qd = (sum_k dM/dq_k qd_k) qd as a tuple."""
     q0, q1, q2, q3, q4 = q
     qd0, qd1, qd2, qd3, qd4 = qd
-    L_torso, L_femur, L_tibia, m_torso, m_femur, m_tibia, I_torso, I_femur, I_tibia, c_torso, c_femur, c_tibia, I_rotor, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9, _k10, _k11, _k12, _k13, _k14, _k15, _k16, _k17, _k18, _k19, _k20, _k21, _k22, _k23, _k24, _k25, _k26, _k27, _k28, _k29, _k30, _k31, _k32, _k33, _k34, _k35, _k36, _k37, _k38, _k39, _k40, _k41, _k42, _k43, _k44, _k45, _k46, _k47, _k48, _k49, _k50, _k51, _k52, _k53, _k54, _k55 = K
+    L_torso, L_femur, L_tibia, m_torso, m_femur, m_tibia, I_torso, I_femur, I_tibia, c_torso, c_femur, c_tibia, I_rotor, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9, _k10, _k11, _k12, _k13, _k14, _k15, _k16, _k17, _k18, _k19, _k20, _k21, _k22, _k23, _k24, _k25, _k26, _k27, _k28, _k29, _k30, _k31, _k32, _k33, _k34, _k35, _k36, _k37, _k38, _k39, _k40, _k41, _k42, _k43, _k44, _k45, _k46, _k47, _k48, _k49, _k50, _k51, _k52, _k53, _k54, _k55, _k56, _k57 = K
     x0 = sin(-q0 + q1 + q3)
     x1 = _k11*x0
     x2 = qd0*x1

@@ -153,14 +153,16 @@ def constants(P):
     x6 = m*x5
     x7 = b*x6
     x8 = -x7
-    return (a, b, m, m_H, g, slope, float(a*m_H*x4 + 2*m*x0 + m_H*x0 + m_H*x1 + x2 + x3*x4), float(x8), float(x2), float(-g*(m_H*x5 + x3 + x6)), float(b*g*m), float(x7), float(-x5), float(x5), float(x8), float(x7))
+    x9 = m_H*x5 + x3
+    x10 = g*m
+    return (a, b, m, m_H, g, slope, float(a*m_H*x4 + 2*m*x0 + m_H*x0 + m_H*x1 + x2 + x3*x4), float(x8), float(x2), float(-g*(x6 + x9)), float(b*x10), float(x7), float(-x5), float(x5), float(x8), float(x7), float(-b), float(x10), float(g*x9))
 
 
 def mass_solve(q, v, K):
     """M(q)^-1 v as a tuple: generated LDL^T of the symmetric positive-definite M(q), no pivoting."""
     q0, q1 = q
     _v0, _v1 = v
-    a, b, m, m_H, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9 = K
+    a, b, m, m_H, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9, _k10, _k11, _k12 = K
     _m0_0 = _k0
     _m0_1 = _k1*cos(q0 - q1)
     _m1_1 = _k2
@@ -175,11 +177,37 @@ def mass_solve(q, v, K):
     return (_x0, _x1)
 
 
+def state_terms(x, K):
+    """(qdot = M^-1 p, grad_qH, V, points_flat) at x = (q, p) as one flat tuple."""
+    q0, q1, _p0, _p1 = x
+    a, b, m, m_H, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9, _k10, _k11, _k12 = K
+    x0 = q0 - q1
+    x1 = sin(q0)
+    x3 = sin(q1)
+    x4 = cos(q0)
+    x5 = cos(q1)
+    x6 = _k7*x4
+    x7 = _k6*x1
+    _m0_0 = _k0
+    _m0_1 = _k1*cos(x0)
+    _m1_1 = _k2
+    _r0 = 1.0/_m0_0
+    _l1_0 = _m0_1*_r0
+    _t1_1 = _m1_1 - _m0_1*_l1_0
+    _r1 = 1.0/_t1_1
+    _y0 = _p0
+    _y1 = _p1 - _l1_0*_y0
+    qd1 = _y1*_r1
+    qd0 = _y0*_r0 - _l1_0*qd1
+    x2 = qd0*qd1*sin(x0)
+    return (qd0, qd1, _k1*x2 + _k3*x1, _k4*x3 + _k5*x2, _k11*(_k10*x5 + x6) + _k12*x4, 0.0, 0.0, x7, x6, _k7*x3 + x7, _k6*x5 + x6)
+
+
 def rhs(x, f, K, gs):
     """dx/dt for x = (q, p) as a list: (M^-1 p, f - gs grad_qH(q, M^-1 p))."""
     q0, q1, _p0, _p1 = x
     _f0, _f1 = f
-    a, b, m, m_H, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9 = K
+    a, b, m, m_H, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9, _k10, _k11, _k12 = K
     x0 = q0 - q1
     _m0_0 = _k0
     _m0_1 = _k1*cos(x0)
@@ -199,7 +227,7 @@ def rhs(x, f, K, gs):
 def mass_rows(q, K):
     """M(q) as a tuple of its rows (tuples)."""
     q0, q1 = q
-    a, b, m, m_H, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9 = K
+    a, b, m, m_H, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9, _k10, _k11, _k12 = K
     x0 = _k1*cos(q0 - q1)
     return ((_k0, x0), (x0, _k2))
 
@@ -207,7 +235,7 @@ def mass_rows(q, K):
 def points_flat(q, K):
     """Positions of POINTS flattened (x0, y0, x1, y1, ...), stance foot at the origin."""
     q0, q1 = q
-    a, b, m, m_H, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9 = K
+    a, b, m, m_H, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9, _k10, _k11, _k12 = K
     x0 = _k6*sin(q0)
     x1 = _k7*cos(q0)
     return (0.0, 0.0, x0, x1, _k7*sin(q1) + x0, _k6*cos(q1) + x1)
@@ -217,6 +245,6 @@ def mdot_qd(q, qd, K):
     """Mdot qd = (sum_k dM/dq_k qd_k) qd as a tuple."""
     q0, q1 = q
     qd0, qd1 = qd
-    a, b, m, m_H, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9 = K
+    a, b, m, m_H, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9, _k10, _k11, _k12 = K
     x0 = (_k8*qd1 + _k9*qd0)*sin(q0 - q1)
     return (qd1*x0, qd0*x0)
