@@ -47,6 +47,7 @@ import json
 import math
 from dataclasses import dataclass
 from importlib.resources import files
+from operator import mul as _mul
 from typing import Any
 
 import numpy as np
@@ -367,6 +368,18 @@ class RabbitGaitParams:
         object.__setattr__(self, "robot_params", _robot_params_tuple(self.robot_params))
 
 
+def _bernstein(s: float, binom: list) -> list:
+    """The Bernstein basis C(deg, k) s^k (1 - s)^(deg - k), k = 0..deg, of ``bezier`` at one float s
+    (binom: the binomial coefficients C(deg, k) as floats)."""
+    deg = len(binom) - 1
+    t = 1.0 - s
+    sp, tp = [1.0], [1.0]
+    for _ in range(deg):
+        sp.append(sp[-1] * s)
+        tp.append(tp[-1] * t)
+    return [binom[k] * sp[k] * tp[deg - k] for k in range(deg + 1)]
+
+
 class RabbitGait:
     """Sampled block: q_d = h_d(theta(q)), qdot_d = h_d'(theta) theta_dot (see module docstring)."""
 
@@ -390,6 +403,13 @@ class RabbitGait:
         self.vc = VirtualConstraints(self.gait.alpha, self.gait.theta_plus, self.gait.theta_minus, model)
         self.n = model.n
         self.m = len(self.vc.controlled)
+        # run-time form of vc.h / vc.dh (plain floats): Bezier coefficients per channel
+        alpha = np.asarray(self.vc.alpha, dtype=float)
+        deg = alpha.shape[0] - 1
+        self._h_cols = alpha.T.tolist()
+        self._dh_cols = (deg * np.diff(alpha, axis=0)).T.tolist()
+        self._c = [float(v) for v in self.vc.c]
+        self._binom = (_binomials(deg).tolist(), _binomials(deg - 1).tolist())
         self.reset()
 
     def input_ports(self) -> list[Port]:
@@ -413,20 +433,24 @@ class RabbitGait:
         self.outputs.update(segment=0, t_sample=0.0)
 
     def _evaluate(self, q: np.ndarray, qdot: np.ndarray) -> dict:
+        """h_d(theta) and h_d'(theta) theta_dot of ``vc`` (its Bezier polynomials evaluated on plain
+        floats: the same basis, summed per channel)."""
         vc = self.vc
-        theta = float(vc.c @ q + vc.c0)
-        theta_dot = float(vc.c @ qdot)
+        theta = sum(map(_mul, self._c, np.asarray(q, dtype=float).tolist())) + vc.c0
+        theta_dot = sum(map(_mul, self._c, np.asarray(qdot, dtype=float).tolist()))
         s = (theta - vc.theta_plus) / vc.dtheta
         lo, hi = -self.params.s_margin, 1.0 + self.params.s_margin
         if lo <= s <= hi:
-            th = theta
-            qd = vc.h(th)
-            qdot_d = vc.dh(th) * theta_dot
+            b = _bernstein(s, self._binom[0])
+            qd = [sum(map(_mul, b, col)) for col in self._h_cols]
+            db = _bernstein(s, self._binom[1])
+            qdot_d = [sum(map(_mul, db, col)) / vc.dtheta * theta_dot for col in self._dh_cols]
         else:
             th = vc.theta_plus + min(max(s, lo), hi) * vc.dtheta
-            qd = vc.h(th)
-            qdot_d = np.zeros(self.m)
-        return {"q_d": np.asarray(qd, dtype=float), "qdot_d": np.asarray(qdot_d, dtype=float),
+            b = _bernstein((th - vc.theta_plus) / vc.dtheta, self._binom[0])
+            qd = [sum(map(_mul, b, col)) for col in self._h_cols]
+            qdot_d = [0.0] * self.m
+        return {"q_d": np.array(qd), "qdot_d": np.array(qdot_d),
                 "theta": theta, "s_phase": float(min(max(s, 0.0), 1.0))}
 
     def step(self, t: float, h: float, inputs: dict) -> dict:
