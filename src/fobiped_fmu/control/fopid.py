@@ -140,6 +140,8 @@ class Fopid:
         self._perm = list(params.channel_perm)
         self._gains = {name: _diag_or_matrix(gain_matrix(name, getattr(params, name), m))
                        for name in ("Kp", "Kd", "Ki")}
+        self._diag_lists = (tuple(self._gains[k][0].tolist() for k in ("Kp", "Kd", "Ki"))
+                            if all(self._gains[k][1] for k in ("Kp", "Kd", "Ki")) else None)
         if is_integer_order(params.alpha):
             self._D = BackwardDifference(m)
             self._I = TrapezoidIntegral(m)
@@ -223,6 +225,13 @@ class Fopid:
         De = self._D.step(e, hs)
         Ie = self._I.step(e, hs)
         g = self._gains
+        if self._diag_lists is not None and self._Tf == 0.0:   # diagonal gains on plain floats (same operations)
+            kp, kd, ki = self._diag_lists
+            qdot_r = np.array([c - (a1 * x + a2 * y + a3 * z) for c, a1, x, a2, y, a3, z
+                               in zip(qdot_d.tolist(), kp, e.tolist(), kd, De.tolist(), ki, Ie.tolist())])
+            self._h_prev = float(h)
+            self.outputs = {"qdot_r": qdot_r, "e_x": e, "segment": ic}
+            return self.outputs
         d_term = self._mul(g["Kd"], De)
         if self._Tf > 0.0:           # T_f y' + y = Kd D^a e (backward Euler), y = 0 at a segment start
             y = d_term if self._y is None else (self._Tf * self._y + hs * d_term) / (self._Tf + hs)

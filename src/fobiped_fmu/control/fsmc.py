@@ -191,13 +191,18 @@ class Fsmc:
         self._identity_order = self._inv_controlled.tolist() == list(range(m))
         self._E_u = [[1.0 if i == j else 0.0 for i in range(self.n)] for j in self._unctrl.tolist()]
         self._SB = self._S @ self._B
+        from ..robots import RobotModel
+        self._generated = isinstance(model, RobotModel)   # its generated plain-float functions
         rows = self._S.tolist()   # a selection (one 1 per row, zeros elsewhere): S v = v[picked]
         picks = [r.index(1.0) for r in rows if sorted(r) == [0.0] * (len(r) - 1) + [1.0]]
         self._S_pick = picks if len(picks) == len(rows) else None
         self._B_cols = self._B.T.tolist()
         self._u_list = self._unctrl.tolist()
         self._ctrl_list = self._controlled.tolist()
-        self._Ba_inv_rows = self._Ba_inv.tolist()
+        self._Ba_inv_rows = None if np.array_equal(self._Ba_inv, np.eye(m)) else self._Ba_inv.tolist()
+        cols = self._B_cols   # B picks coordinates (each column one 1): wᵀB = w[picked]
+        picks = [c.index(1.0) for c in cols if sorted(c) == [0.0] * (len(c) - 1) + [1.0]]
+        self._B_pick = picks if len(picks) == len(cols) else None
         self._K = {name: _diag_or_matrix(gain_matrix(name, getattr(params, name), m))
                    for name in ("Ks1", "Ks2", "Ks3", "Ks4")}
         self._Kl = {k: (g.tolist(), True) if d else (g, False) for k, (g, d) in self._K.items()}   # diagonals as lists
@@ -294,14 +299,37 @@ class Fsmc:
         B_a - a bᵀ is (close to) singular."""
         Bi = self._Ba_inv_rows
         y = [r - ai * c for r, ai in zip(rhs, a)]
-        z = [sum(map(_mul, row, y)) for row in Bi]
-        v = [sum(map(_mul, row, a)) for row in Bi]
+        if Bi is None:   # B_a = I
+            z, v = y, a
+        else:
+            z = [sum(map(_mul, row, y)) for row in Bi]
+            v = [sum(map(_mul, row, a)) for row in Bi]
         den = 1.0 - sum(map(_mul, b, v))
         if abs(den) > 1e-9:
             k = sum(map(_mul, b, z)) / den
             return np.array([zi + vi * k for zi, vi in zip(z, v)])
         A = self._SB - np.outer(a, b)
         return np.linalg.solve(A, np.array(y))
+
+    def _model_terms(self, q, p, ql: list, pl: list):
+        """(q̇ = M⁻¹p, ∇_qH, rows of M) of the nominal model as lists: the generated functions of a
+        RobotModel, or any model object with M(q) and grad_qH(q, p)."""
+        model = self.model
+        if self._generated:
+            qd, grad = model.qdot_grad_fast(ql, pl)
+            return qd, grad, model._gen.mass_rows(ql, model._K)
+        Mq = np.asarray(model.M(q), dtype=float)
+        return np.linalg.solve(Mq, p).tolist(), np.asarray(model.grad_qH(q, p), dtype=float).tolist(), Mq.tolist()
+
+    def _implicit_terms(self, q, ql: list, qd: list, Mrows):
+        """(Ṁq̇ = Σ_k ∂M/∂q_k q̇_k q̇, rows u of M⁻¹) as lists (see ``_model_terms``)."""
+        model = self.model
+        if self._generated:
+            gen, K = model._gen, model._K
+            return gen.mdot_qd(ql, qd, K), [gen.mass_solve(ql, e, K) for e in self._E_u]
+        qdv = np.array(qd)
+        Mdot_qd = np.einsum("kij,k,j->i", np.asarray(model.dM(q), dtype=float), qdv, qdv)
+        return Mdot_qd.tolist(), [np.linalg.solve(np.array(Mrows), e).tolist() for e in self._E_u]
 
     def _apply_S(self, v: list) -> list:
         """S v for a list (a selection S picks entries: the same numbers as the product)."""
@@ -362,9 +390,7 @@ class Fsmc:
         # the m- and n-vectors are plain lists of floats here (numpy's per-call cost dominates at
         # this size); the element-wise operations are those of the array form
         ql, pl = q.tolist(), p.tolist()
-        gen, KM = model._gen, model._K
-        qd, grad = model.qdot_grad_fast(ql, pl)   # nominal q̇ = M⁻¹p and ∇_qH at (q, p)
-        Mrows = gen.mass_rows(ql, KM)
+        qd, grad, Mrows = self._model_terms(q, p, ql, pl)   # nominal q̇ = M⁻¹p, ∇_qH at (q, p), M rows
         u = self._u_list
         if self._all_controlled:
             qdot_star = qdot_r.tolist() if self._identity_order else qdot_r[self._inv_controlled].tolist()
@@ -420,16 +446,16 @@ class Fsmc:
         else:
             # implicit uncontrolled acceleration: S M[:,u] q̈_u, q̈_u = (M⁻¹(B tau - grad H))_u
             # q̈ = M⁻¹(ṗ - Ṁ q̇) (ṗ = Bτ - ∇_qH nominal): the velocity term Ṁ q̇ = Σ_k ∂M/∂q_k q̇_k q̇
-            Mdot_qd = gen.mdot_qd(ql, qd, KM)
+            # (M⁻¹ X)[u] = (M⁻¹ E_u)ᵀ X (M symmetric): W = rows u of M⁻¹
+            Mdot_qd, W = self._implicit_terms(q, ql, qd, Mrows)
             gm = [a + b for a, b in zip(grad, Mdot_qd)]
-            # (M⁻¹ X)[u] = (M⁻¹ E_u)ᵀ X (M symmetric): one generated solve per uncontrolled coordinate
-            W = [gen.mass_solve(ql, e, KM) for e in self._E_u]
             if len(u) == 1 and not self.record_terms:
                 w = W[0]
                 SMu = [Mrows[i][u[0]] for i in self._S_pick] if self._S_pick is not None \
                     else (self._S @ np.array(Mrows)[:, u[0]]).tolist()
-                tau = self._rank_one_solve(SMu, [sum(map(_mul, w, col)) for col in self._B_cols], rhs,
-                                           sum(map(_mul, w, gm)))
+                wB = [w[i] for i in self._B_pick] if self._B_pick is not None else \
+                    [sum(map(_mul, w, col)) for col in self._B_cols]
+                tau = self._rank_one_solve(SMu, wB, rhs, sum(map(_mul, w, gm)))
             else:
                 SMu = self._S @ np.array(Mrows)[:, u]
                 Minv_u = np.array(W) @ np.column_stack([self._B, gm])

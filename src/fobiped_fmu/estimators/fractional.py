@@ -18,6 +18,7 @@ Impacts (§5), applied before the new sample when ``impact_count`` changes: "kee
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -82,6 +83,7 @@ class FractionalEstimator:
         self._perm = list(params.channel_perm)
         self._K3 = _diag_or_matrix(gain_matrix("Ks3", params.Ks3, m))
         self._K4 = _diag_or_matrix(gain_matrix("Ks4", params.Ks4, m))
+        self._K34 = (self._K3[0].tolist(), self._K4[0].tolist())   # used when both are diagonal
         from ..fractional import CaputoDerivative
         self._D = CaputoDerivative(1.0 - params.sigma, channels=m, method=params.method)
         self._J = TrapezoidIntegral(m)
@@ -126,8 +128,13 @@ class FractionalEstimator:
         hs = h if self._h_prev is None else self._h_prev
         g3, d3 = self._K3
         g4, d4 = self._K4
-        ss = sig(s, self.params.mu)
-        g = (g3 * s if d3 else g3 @ s) + (g4 * ss if d4 else g4 @ ss)
+        if d3 and d4:   # diagonal gains on plain floats: K3 s + K4 sig(s)^mu element by element
+            mu = self.params.mu
+            g = np.array([a * x + b * (math.copysign(abs(x) ** mu, x) if x else 0.0)
+                          for a, b, x in zip(self._K34[0], self._K34[1], s.tolist())])
+        else:
+            ss = sig(s, self.params.mu)
+            g = (g3 * s if d3 else g3 @ s) + (g4 * ss if d4 else g4 @ ss)
         d_hat = (self._J.step(g, hs) + self._D.step(s, hs)) / self.params.rho
         self._h_prev = float(h)
         self.outputs = {"d_hat": d_hat, "segment": ic}

@@ -115,8 +115,12 @@ class RobotModel:
         u = [i for i in range(self.n) if i not in set(self.controlled)]
         if not u:
             return self.S.copy()
-        Mq = self.M(q)
-        Minv_u = np.linalg.solve(Mq, np.eye(self.n))[u, :]
+        ql = self._q(q)
+        Mq = np.zeros((self.n, self.n))
+        self._gen.mass(ql, self._P, Mq)
+        # rows u of M^-1 = (M^-1 e_j)^T (M symmetric): the generated solve
+        Minv_u = np.array([self._gen.mass_solve(ql, [1.0 if i == j else 0.0 for i in range(self.n)], self._K)
+                           for j in u])
         return self.S - self.S @ Mq[:, u] @ Minv_u
 
     def solve(self, q, p) -> np.ndarray:
