@@ -100,6 +100,8 @@ class AdaptiveEstimator:
         self._project = (params.target == "sliding" and sorted(model.controlled) != list(range(self.n)))
         self._K1 = _diag_or_matrix(gain_matrix("Ke1", params.Ke1, m))
         self._K2 = _diag_or_matrix(gain_matrix("Ke2", params.Ke2, m))
+        from ..robots import RobotModel
+        self._generated = isinstance(model, RobotModel)
         self.feedthrough = {"d_hat": ()}
         self.reset()
 
@@ -143,25 +145,37 @@ class AdaptiveEstimator:
         if self._impact_count is not None and ic != self._impact_count:
             self._apply_policy()
         self._impact_count = ic
-        g = self.model.grad_qH(q, p)
-        Bt = self._B @ tau
+        model = self.model
+        pl = p.tolist()
+        if self._generated:   # ∇_qH from the generated functions, on plain floats
+            g = model.qdot_grad_fast(q.tolist(), pl)[1]
+        else:
+            g = np.asarray(model.grad_qH(q, p), dtype=float).tolist()
+        Bt = (self._B @ tau).tolist()
         d_hat = self.outputs["d_hat"]
         g1, diag1 = self._K1
         g2, diag2 = self._K2
         rate = g2 * np.sign(s) if diag2 else g2 @ np.sign(s)
         if self._prev is not None:
             p0, g0, Bt0 = self._prev
-            r = (p - p0) / self._h_prev + 0.5 * (g0 + g) - Bt0       # ≈ mean d over the last interval
-            P = self.model.sliding_projection(q) if self._project else self._S
-            innov = P @ r - d_hat
+            hp = self._h_prev
+            r = [(a - b) / hp + 0.5 * (c + d) - e      # ≈ mean d over the last interval
+                 for a, b, c, d, e in zip(pl, p0, g0, g, Bt0)]
+            if not self._project:
+                Pr = self._S @ np.array(r)
+            elif self._generated:
+                Pr = np.array(model.project_fast(q.tolist(), r))
+            else:
+                Pr = model.sliding_projection(q) @ np.array(r)
+            innov = Pr - d_hat
             rate = rate + (g1 * innov if diag1 else g1 @ innov)
-        self._prev = (p, g, Bt)
+        self._prev = (pl, g, Bt)
         self._h_prev = float(h)
         self.outputs = {"d_hat": d_hat + h * rate, "segment": ic}
         return self.outputs
 
     def get_state(self) -> dict:
-        prev = None if self._prev is None else [v.tolist() for v in self._prev]
+        prev = None if self._prev is None else [list(v) for v in self._prev]
         return to_jsonable({"block": "adaptive_estimator", "prev": prev, "impact_count": self._impact_count,
                             "h_prev": self._h_prev, "outputs": self.outputs})
 
@@ -171,7 +185,7 @@ class AdaptiveEstimator:
         d = np.array(state["outputs"]["d_hat"], dtype=float)
         if d.shape != (self.m,):
             raise StateError(f"estimator state has {d.shape} outputs, expected ({self.m},)")
-        self._prev = None if state["prev"] is None else tuple(np.array(v, dtype=float) for v in state["prev"])
+        self._prev = None if state["prev"] is None else tuple([float(x) for x in v] for v in state["prev"])
         self._impact_count = state["impact_count"]
         self._h_prev = state["h_prev"]
         self.outputs = {"d_hat": d, "segment": int(state["outputs"].get("segment", 0))}

@@ -16,6 +16,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from operator import mul as _mul
+
 import numpy as np
 
 from ..core import check_vector
@@ -66,6 +68,8 @@ class RobotModel:
         self._P = tuple(float(getattr(params, k)) for k in description.params)
         self._K = generated.constants(self._P)   # P + its parameter-only subexpressions (hot functions)
         self._zero_f = [0.0] * description.n
+        self._uncontrolled = [i for i in range(n) if i not in set(description.controlled)]
+        self._unit_u = [[1.0 if i == j else 0.0 for i in range(n)] for j in self._uncontrolled]
         act = [j for j in description.joints if j.actuated]
         self.m = len(act)
         self.B = np.array([j.angle for j in act], dtype=float).T.reshape(n, self.m)
@@ -122,6 +126,17 @@ class RobotModel:
         Minv_u = np.array([self._gen.mass_solve(ql, [1.0 if i == j else 0.0 for i in range(self.n)], self._K)
                            for j in u])
         return self.S - self.S @ Mq[:, u] @ Minv_u
+
+    def project_fast(self, q: list, r: list) -> list:
+        """Unchecked P(q) r (``sliding_projection``) for lists: S (r - M[:, u] (M^-1 r)[u]), with the
+        generated mass rows and solve."""
+        v = list(r)
+        if self._uncontrolled:
+            rows = self._gen.mass_rows(q, self._K)
+            for j, e in zip(self._uncontrolled, self._unit_u):
+                c = sum(map(_mul, self._gen.mass_solve(q, e, self._K), r))   # (M^-1 r)_j = (M^-1 e_j) . r
+                v = [vi - row[j] * c for vi, row in zip(v, rows)]
+        return (self.S @ np.array(v)).tolist()
 
     def solve(self, q, p) -> np.ndarray:
         """M(q)^-1 p (the generated LDL^T solve of robots/_generated)."""
