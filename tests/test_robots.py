@@ -111,6 +111,38 @@ def test_overrides_and_bad_parameters():
 
 # ---- identities at random states --------------------------------------------------------------
 @pytest.mark.parametrize("model", MODELS, ids=IDS)
+def test_hot_path_functions_agree_with_the_array_forms(model):
+    """The generated plain-float hot path (hoisted constants, LDL^T solve, fused rhs and state terms)
+    against the array forms built from the generated M, dM, grad_qH, V and points and
+    numpy.linalg.solve: rounding only (M is well conditioned at these states, cond < 1e3, so
+    relative differences stay below 1e-12)."""
+    gen, K, n = model._gen, model._K, model.n
+    for _ in range(4):
+        q = random_q(model, RNG)
+        p = RNG.normal(0.0, 2.0, n)
+        f = RNG.normal(0.0, 5.0, n)
+        ql, pl = q.tolist(), p.tolist()
+        M = model.M(q)
+        assert np.linalg.cond(M) < 1e3
+        qd = np.linalg.solve(M, p)
+        gH = model.grad_qH_qdot(ql, qd.tolist())
+        np.testing.assert_allclose(gen.mass_solve(ql, pl, K), qd, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(gen.mass_rows(ql, K), M, rtol=1e-13, atol=1e-13)
+        for gs in (1.0, 0.9):
+            np.testing.assert_allclose(gen.rhs(ql + pl, f.tolist(), K, gs), np.concatenate([qd, f - gs * gH]),
+                                       rtol=1e-12, atol=1e-11)
+        terms = gen.state_terms(ql + pl, K)
+        np.testing.assert_allclose(terms[:2 * n], np.concatenate([qd, gH]), rtol=1e-12, atol=1e-11)
+        assert terms[2 * n] == pytest.approx(model.V(q), rel=1e-13, abs=1e-12)
+        np.testing.assert_allclose(terms[2 * n + 1:], model.named_points(q).ravel(), atol=1e-14)
+        np.testing.assert_allclose(gen.points_flat(ql, K), model.named_points(q).ravel(), atol=1e-14)
+        np.testing.assert_allclose(gen.mdot_qd(ql, qd.tolist(), K), np.einsum("kij,k,j->i", model.dM(q), qd, qd),
+                                   rtol=1e-12, atol=1e-11)
+        np.testing.assert_allclose(model.project_fast(ql, f.tolist()), model.sliding_projection(q) @ f,
+                                   rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("model", MODELS, ids=IDS)
 def test_derivatives_against_finite_differences(model):
     """dM, G, swing-foot Jacobian vs central differences (eps 1e-6: truncation ~1e-12, rounding ~1e-9)."""
     eps = 1e-6
