@@ -68,9 +68,9 @@ _isfinite = math.isfinite
 
 def check_vector(name: str, value: Any, size: int) -> np.ndarray:
     """Return ``value`` as a float array of shape (size,), or raise InputError naming it."""
-    # fast path: already a float64 vector of the right shape, finite iff its dot product is
-    # (a value beyond ~1e154 overflows the product and takes the full check below)
-    if type(value) is _ndarray and value.dtype is _F64 and value.shape == (size,) and _isfinite(value.dot(value)):
+    # fast path: already a float64 vector of the right shape, finite iff the sum of its values is
+    # (values whose sum overflows take the full check below)
+    if type(value) is _ndarray and value.dtype is _F64 and value.shape == (size,) and _isfinite(sum(value.tolist())):
         return value
     arr = np.asarray(value, dtype=float)
     if arr.ndim == 0 and size == 1:

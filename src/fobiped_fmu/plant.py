@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from operator import mul as _mul
 
 import numpy as np
 from scipy.optimize import brentq
@@ -397,13 +398,13 @@ class HybridPlant:
     def _update_outputs(self) -> None:
         model = self.model
         n = model.n
-        x = self._x
-        q, p = x[:n].copy(), x[n:].copy()
-        pts = self._terms(x.tolist())   # (qdot, grad_qH, V, points)
-        qdot = np.array(pts[:n])
+        xl = self._x.tolist()
+        pts = self._terms(xl)   # (qdot, grad_qH, V, points)
+        q, p, qdot = np.array(xl[:n]), np.array(xl[n:]), np.array(pts[:n])
         i = self._i_hip
-        d_model = self.kappa * np.array(pts[n:2 * n]) if self.kappa != 0.0 else np.zeros(n)
-        H = 0.5 * float(p @ qdot) + pts[2 * n]
+        k = self.kappa
+        d_model = np.array([k * g for g in pts[n:2 * n]]) if k != 0.0 else np.zeros(n)
+        H = 0.5 * sum(map(_mul, xl[n:], pts[:n])) + pts[2 * n]
         fx, fy = self._foot.tolist()
         self.outputs = {
             "q": q, "qdot": qdot, "p": p, "H": H, "guard": self._guard_of(pts),

@@ -49,7 +49,7 @@ def sign_layer(x: np.ndarray, width: float) -> np.ndarray:
 
 def fast_vector(name: str, value, size: int) -> np.ndarray:
     """``core.check_vector``, which has the fast path (a float64 vector of the right shape: one
-    shape test and one finiteness test of its dot product)."""
+    shape test and one finiteness test of the sum of its values)."""
     return check_vector(name, value, size)
 
 

@@ -169,7 +169,7 @@ class _Engine:
 
     def _nonfinite(self, x: np.ndarray):
         bad = [f"x[{i}] = {v!r}" for i, v in enumerate(x.tolist()) if not math.isfinite(v)]
-        if bad:  # (else: finite values so large that x.x overflowed)
+        if bad:  # (else: finite values so large that their sum overflowed)
             raise InputError(f"non-finite sample: {', '.join(bad)}")
 
     def _check(self, x, h):
@@ -177,7 +177,7 @@ class _Engine:
         and float(h); raises InputError naming the culprit. The SOE hot paths inline this."""
         if type(x) is not np.ndarray or x.dtype is not _F64 or x.shape != self._shape:
             x = self._coerce(x)
-        if not _isfinite(x.dot(x)):  # nan/inf iff a value is non-finite (or |x| > 1e154)
+        if not _isfinite(sum(x.tolist())):  # nan/inf iff a value is non-finite (or the sum overflows)
             self._nonfinite(x)
         if type(h) is not float:
             h = _coerce_h(h)
@@ -593,7 +593,7 @@ class _CaputoSOE(_SOEBase):
         # inlined _check (hot path)
         if type(x) is not np.ndarray or x.dtype is not _F64 or x.shape != self._shape:
             x = self._coerce(x)
-        if not _isfinite(x.dot(x)):
+        if not _isfinite(sum(x.tolist())):
             self._nonfinite(x)
         if type(h) is not float:
             h = _coerce_h(h)
@@ -714,7 +714,7 @@ class _RLSOE(_SOEBase):
         # inlined _check (hot path); x is copied into _A, never kept
         if type(x) is not np.ndarray or x.dtype is not _F64 or x.shape != self._shape:
             x = self._coerce(x)
-        if not _isfinite(x.dot(x)):
+        if not _isfinite(sum(x.tolist())):
             self._nonfinite(x)
         if type(h) is not float:
             h = _coerce_h(h)
