@@ -432,8 +432,12 @@ class Fsmc:
         self._pr_prev = p_r
         mu = P.mu
         sig_s = [math.copysign(abs(v) ** mu, v) if v else 0.0 for v in s]   # sig(s)^μ (control.sig)
-        Ks3, Ks4 = self._mul_list(self._Kl["Ks3"], s), self._mul_list(self._Kl["Ks4"], sig_s)
-        rhs = [a - b + c - d - e for a, b, c, d, e in zip(S_grad, Df, Spdot_r, Ks3, Ks4)]
+        (k3, d3), (k4, d4) = self._Kl["Ks3"], self._Kl["Ks4"]
+        if d3 and d4:   # diagonal gains: the whole right-hand side in one pass
+            rhs = [a - b + c - g3 * x - g4 * y for a, b, c, g3, x, g4, y in zip(S_grad, Df, Spdot_r, k3, s, k4, sig_s)]
+        else:
+            Ks3, Ks4 = self._mul_list(self._Kl["Ks3"], s), self._mul_list(self._Kl["Ks4"], sig_s)
+            rhs = [a - b + c - d - e for a, b, c, d, e in zip(S_grad, Df, Spdot_r, Ks3, Ks4)]
         if P.use_estimate:
             rhs = [a - b for a, b in zip(rhs, d_hat.tolist())]
         s = np.array(s)
