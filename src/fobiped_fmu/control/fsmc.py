@@ -453,19 +453,19 @@ class Fsmc:
             # (M⁻¹ X)[u] = (M⁻¹ E_u)ᵀ X (M symmetric): W = rows u of M⁻¹
             Mdot_qd, W = self._implicit_terms(q, ql, qd, Mrows)
             gm = [a + b for a, b in zip(grad, Mdot_qd)]
-            if len(u) == 1 and not self.record_terms:
+            if len(u) == 1:
                 w = W[0]
                 SMu = [Mrows[i][u[0]] for i in self._S_pick] if self._S_pick is not None \
                     else (self._S @ np.array(Mrows)[:, u[0]]).tolist()
                 wB = [w[i] for i in self._B_pick] if self._B_pick is not None else \
                     [sum(map(_mul, w, col)) for col in self._B_cols]
                 tau = self._rank_one_solve(SMu, wB, rhs, sum(map(_mul, w, gm)))
-            else:
+            if len(u) != 1 or self.record_terms:   # (the terms only decompose tau: it is not recomputed)
                 SMu = self._S @ np.array(Mrows)[:, u]
                 Minv_u = np.array(W) @ np.column_stack([self._B, gm])
-                rhs = np.array(rhs)
                 A = self._SB - SMu @ Minv_u[:, :m]
-                tau = np.linalg.solve(A, rhs - SMu @ Minv_u[:, m])
+                if len(u) != 1:
+                    tau = np.linalg.solve(A, np.array(rhs) - SMu @ Minv_u[:, m])
                 if self.record_terms:
                     self._record_terms(np.linalg.inv(A), np.array(S_grad), -np.array(Df), np.array(Spdot_r), s,
                                        np.array(sig_s), d_hat, -SMu @ Minv_u[:, m])
