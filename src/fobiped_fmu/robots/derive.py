@@ -156,6 +156,196 @@ def _emit(name, args, prologue, assigns, ret=None, header=""):
     return "\n".join(lines) + "\n"
 
 
+def _ldl_solve(n, entry, rhs, out):
+    """Straight-line LDL^T solve of M x = rhs, M symmetric positive definite (n, n), no pivoting.
+
+    entry(i, j) (i >= j): the name of M[i, j], None for a structural zero; rhs, out: n names.
+    Returns the lines; they assign every name of ``out``. Factor: t_ij = M_ij - sum_k<j t_ik l_jk
+    (t_ik = l_ik d_k), d_j = t_jj, l_ij = t_ij / d_j; then L y = rhs, x = L^-T (y / d).
+    """
+    lines, t, l = [], {}, {}
+
+    def expr(head, terms):
+        body = " - ".join(terms)
+        if head is None:
+            return f"-({body})" if body else None
+        return f"{head} - {body}" if body else head
+
+    for j in range(n):
+        for i in range(j, n):
+            terms = [f"{t[i, k]}*{l[j, k]}" for k in range(j) if (i, k) in t and (j, k) in l]
+            e = expr(entry(i, j), terms)
+            if e is not None and not terms:
+                t[i, j] = e          # t_ij = M_ij: no copy
+            elif e is not None:
+                t[i, j] = f"_t{i}_{j}"
+                lines.append(f"{t[i, j]} = {e}")
+        if (j, j) not in t:
+            raise ValueError(f"M[{j}, {j}] is structurally zero: M is not positive definite")
+        lines.append(f"_r{j} = 1.0/{t[j, j]}")
+        for i in range(j + 1, n):
+            if (i, j) in t:
+                l[i, j] = f"_l{i}_{j}"
+                lines.append(f"{l[i, j]} = {t[i, j]}*_r{j}")
+    for i in range(n):
+        terms = [f"{l[i, k]}*_y{k}" for k in range(i) if (i, k) in l]
+        lines.append(f"_y{i} = {expr(rhs[i], terms)}")
+    for i in range(n - 1, -1, -1):
+        terms = [f"{l[k, i]}*{out[k]}" for k in range(i + 1, n) if (k, i) in l]
+        lines.append(f"{out[i]} = {expr(f'_y{i}*_r{i}', terms)}")
+    return lines
+
+
+def _emit_split(name, args, prologue, first, second, middle, ret, header, late):
+    """One function body with cse over ``first`` (assigned before ``middle``) and ``second`` (used in
+    ``ret`` after it): replacements that depend on a symbol of ``late`` (assigned by ``middle``) are
+    emitted after ``middle``. first: [(target, expr)]; second: [expr]; ret(list of printed second)."""
+    printer = _Printer()
+    exprs = [e for _, e in first] + list(second)
+    repl, red = sp.cse(exprs, symbols=sp.numbered_symbols("x"), optimizations="basic")
+    late = set(late)
+    before, after = [], []
+    for sym, e in repl:
+        if e.free_symbols & late:
+            late.add(sym)
+            after.append(f"    {sym} = {printer.doprint(e)}")
+        else:
+            before.append(f"    {sym} = {printer.doprint(e)}")
+    lines = [f"def {name}({args}):", f'    """{header}"""'] + ["    " + s for s in prologue] + before
+    for (target, _), e in zip(first, red[: len(first)]):
+        if e.free_symbols & late:
+            raise ValueError(f"{name}: {target} depends on a late symbol")
+        lines.append(f"    {target} = {printer.doprint(e)}")
+    lines += ["    " + s for s in middle] + after
+    lines.append(f"    return {ret([printer.doprint(e) for e in red[len(first):]])}")
+    return "\n".join(lines) + "\n"
+
+
+class _Hoist:
+    """Parameter-only subexpressions of the hot functions, computed once per model by
+    ``constants(P)`` instead of at every call: every maximal parameter-only term of a sum or
+    factor of a product (more than a bare parameter or number) becomes a symbol _k0, _k1, ..."""
+
+    def __init__(self, params):
+        self.params = set(params)
+        self.table = {}   # expr -> symbol, in order of first use
+
+    def _const(self, e) -> bool:
+        return e.free_symbols <= self.params
+
+    def _sym(self, e):
+        if e.is_Atom:
+            return e
+        if e not in self.table:
+            self.table[e] = sp.Symbol(f"_k{len(self.table)}", real=True)
+        return self.table[e]
+
+    def __call__(self, e):
+        if self._const(e):
+            return self._sym(e)
+        if e.is_Add:   # sum_i c_i T_i: the terms with the same non-constant part T share one constant
+            groups, const = {}, []
+            for a in e.args:
+                if self._const(a):
+                    const.append(a)
+                    continue
+                c, v = a.as_independent(*(a.free_symbols - self.params), as_Add=False)
+                groups.setdefault(self(v), []).append(c)
+            terms = [self._sym(sp.Add(*cs)) * v for v, cs in groups.items()]
+            if const:
+                terms.append(self._sym(sp.Add(*const)))
+            return sp.Add(*terms)
+        if e.is_Mul:
+            const = [a for a in e.args if self._const(a)]
+            var = [self(a) for a in e.args if not self._const(a)]
+            if len(const) > 1 or (const and not const[0].is_Atom):
+                const = [self._sym(e.func(*const))]
+            return e.func(*const, *var)
+        if e.args:
+            return e.func(*[self(a) for a in e.args])
+        return e
+
+
+def _hot_functions(desc: RobotDescription, d: dict) -> list[str]:
+    """The run-time hot path: plain floats in, tuples/lists out (no numpy call, no array writes).
+
+    K = constants(P): the parameters followed by the parameter-only subexpressions (_Hoist);
+    mass_solve(q, v, K) = M(q)^-1 v; rhs(x, f, K, gs) = (M^-1 p, f - gs grad_qH) fused (one set of
+    sines and cosines, generated LDL^T solve); state_terms(x, K) = (qdot, grad_qH, V, points) at x;
+    mass_rows(q, K) = M(q) as row tuples;
+    points_flat(q, K) = POINTS as (x0, y0, x1, y1, ...);
+    mdot_qd(q, qd, K) = (sum_k dM/dq_k qd_k) qd.
+    """
+    n = desc.n
+    qs, qds = d["qs"], d["qds"]
+    hoist = _Hoist(d["psyms"].values())
+    M = d["M"]
+    upper = [(i, j) for i in range(n) for j in range(i, n) if M[i, j] != 0]
+    ent = {(j, i): f"_m{i}_{j}" for i, j in upper}   # lower-triangle key (i >= j) -> name
+
+    def entry(i, j):
+        return ent.get((i, j))
+
+    first = [(f"_m{i}_{j}", hoist(M[i, j])) for i, j in upper]
+    grad = [hoist(e) for e in d["gradH"]]
+    flat = [hoist(e) for pt in d["points"] for e in pt]
+    qd = sp.Matrix(qds)
+    Mdot = sp.zeros(n, n)
+    for k in range(n):
+        Mdot += d["dM"][k] * qds[k]
+    mq = [hoist(sp.expand(e)) for e in Mdot * qd]
+    rows = [M[i, j] if i <= j else M[j, i] for i in range(n) for j in range(n)]
+    rows = [hoist(e) for e in rows]
+    energy = hoist(d["V"])
+
+    pn = ", ".join(desc.params)
+    consts = list(hoist.table)
+    names = [str(hoist.table[e]) for e in consts]
+    kn = ", ".join(list(desc.params) + names) + ("," if len(desc.params) + len(names) == 1 else "")
+    uq = f"{', '.join(str(q) for q in qs)}{',' if n == 1 else ''} = q"
+    uk = f"{kn} = K"
+    tup = lambda r: "(" + ", ".join(("0.0" if e == "0" else e) for e in r) + ("," if len(r) == 1 else "") + ")"
+    out = [_emit_split("constants", "P", [f"{pn}{',' if len(desc.params) == 1 else ''} = P"], [], consts, [],
+                       lambda r: "(" + ", ".join(list(desc.params) + [f"float({e})" for e in r]) + ")",
+                       "K: the parameters P followed by the parameter-only subexpressions of the hot functions.",
+                       [])]
+    vn = [f"_v{i}" for i in range(n)]
+    solve = _ldl_solve(n, entry, vn, [f"_x{i}" for i in range(n)])
+    out.append(_emit_split("mass_solve", "q, v, K", [uq, f"{', '.join(vn)}{',' if n == 1 else ''} = v", uk],
+                           first, [], solve, lambda _: tup([f"_x{i}" for i in range(n)]),
+                           "M(q)^-1 v as a tuple: generated LDL^T of the symmetric positive-definite M(q), "
+                           "no pivoting.", []))
+    pnames = [f"_p{i}" for i in range(n)]
+    fnames = [f"_f{i}" for i in range(n)]
+    solve = _ldl_solve(n, entry, pnames, [str(v) for v in qds])
+
+    def rhs_ret(g):
+        return "[" + ", ".join([str(v) for v in qds] + [f"{f} - gs*({e})" for f, e in zip(fnames, g)]) + "]"
+
+    out.append(_emit_split("state_terms", "x, K", [f"{', '.join(str(q) for q in qs)}, {', '.join(pnames)} = x", uk],
+                           first, grad + [energy] + flat, solve,
+                           lambda r: "(" + ", ".join([str(v) for v in qds] + [("0.0" if e == "0" else e) for e in r]) + ")",
+                           "(qdot = M^-1 p, grad_qH, V, points_flat) at x = (q, p) as one flat tuple.", qds))
+    out.append(_emit_split("rhs", "x, f, K, gs", [f"{', '.join(str(q) for q in qs)}, {', '.join(pnames)} = x",
+                                                  f"{', '.join(fnames)}{',' if n == 1 else ''} = f", uk],
+                           first, grad, solve, rhs_ret,
+                           "dx/dt for x = (q, p) as a list: (M^-1 p, f - gs grad_qH(q, M^-1 p)).", qds))
+
+    def rows_ret(r):
+        r = [("0.0" if e == "0" else e) for e in r]
+        return "(" + ", ".join("(" + ", ".join(r[i * n:(i + 1) * n]) + ("," if n == 1 else "") + ")"
+                               for i in range(n)) + ("," if n == 1 else "") + ")"
+
+    out.append(_emit_split("mass_rows", "q, K", [uq, uk], [], rows, [], rows_ret,
+                           "M(q) as a tuple of its rows (tuples).", []))
+    out.append(_emit_split("points_flat", "q, K", [uq, uk], [], flat, [], tup,
+                           "Positions of POINTS flattened (x0, y0, x1, y1, ...), stance foot at the origin.", []))
+    out.append(_emit_split("mdot_qd", "q, qd, K",
+                           [uq, f"{', '.join(str(v) for v in qds)}{',' if n == 1 else ''} = qd", uk], [], mq, [], tup,
+                           "Mdot qd = (sum_k dM/dq_k qd_k) qd as a tuple.", []))
+    return out
+
+
 def generate(desc: RobotDescription) -> str:
     """Source of the plain-Python module for a description (math.sin/cos on floats only)."""
     d = derive(desc)
@@ -168,7 +358,8 @@ def generate(desc: RobotDescription) -> str:
     out.append(f'"""Generated by scripts/derive_robots.py from the "{desc.name}" description. Do not edit.\n\n'
                "Plain Python on floats (math only, no sympy, no numpy): q, qd are sequences of floats, P the\n"
                "parameter tuple in the order PARAMS, out a preallocated zeroed numpy array that is filled\n"
-               "(only its non-zero entries are written).\n"
+               "(only its non-zero entries are written). The run-time hot path (mass_solve, rhs, points_flat,\n"
+               "mdot_qd) returns tuples or lists of floats instead of writing arrays.\n"
                '"""\n')
     out.append("from math import cos, sin\n")
     out.append(f'DESCRIPTION_HASH = "{h}"\nNAME = "{desc.name}"\nN = {n}\nPARAMS = {tuple(desc.params)!r}\n'
@@ -220,4 +411,5 @@ def generate(desc: RobotDescription) -> str:
     u1 = unpack(True)
     out.append(_emit("grad_qH", "q, qd, P, out", u1, [(f"out[{k}]", e) for k, e in enumerate(d["gradH"]) if e != 0],
                      header="dH/dq at fixed p = -1/2 qd^T dM[k] qd + G_k, with qd = M^-1 p."))
+    out += _hot_functions(desc, d)
     return "\n\n".join(out)

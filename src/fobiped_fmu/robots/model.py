@@ -16,6 +16,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from operator import mul as _mul
+
 import numpy as np
 
 from ..core import check_vector
@@ -64,6 +66,10 @@ class RobotModel:
         self._gen = generated
         self.n = n = description.n
         self._P = tuple(float(getattr(params, k)) for k in description.params)
+        self._K = generated.constants(self._P)   # P + its parameter-only subexpressions (hot functions)
+        self._zero_f = [0.0] * description.n
+        self._uncontrolled = [i for i in range(n) if i not in set(description.controlled)]
+        self._unit_u = [[1.0 if i == j else 0.0 for i in range(n)] for j in self._uncontrolled]
         act = [j for j in description.joints if j.actuated]
         self.m = len(act)
         self.B = np.array([j.angle for j in act], dtype=float).T.reshape(n, self.m)
@@ -85,6 +91,7 @@ class RobotModel:
         self.slope = float(getattr(params, description.slope))
         self._tan = math.tan(self.slope)
         self._t_dir = np.array([math.cos(self.slope), -math.sin(self.slope)])
+        self._tdx, self._tdy = self._t_dir.tolist()
         self._n_dir = np.array([math.sin(self.slope), math.cos(self.slope)])
         self.mu = float(getattr(params, "mu"))
 
@@ -109,13 +116,28 @@ class RobotModel:
         u = [i for i in range(self.n) if i not in set(self.controlled)]
         if not u:
             return self.S.copy()
-        Mq = self.M(q)
-        Minv_u = np.linalg.solve(Mq, np.eye(self.n))[u, :]
+        ql = self._q(q)
+        Mq = np.zeros((self.n, self.n))
+        self._gen.mass(ql, self._P, Mq)
+        # rows u of M^-1 = (M^-1 e_j)^T (M symmetric): the generated solve
+        Minv_u = np.array([self._gen.mass_solve(ql, [1.0 if i == j else 0.0 for i in range(self.n)], self._K)
+                           for j in u])
         return self.S - self.S @ Mq[:, u] @ Minv_u
 
+    def project_fast(self, q: list, r: list) -> list:
+        """Unchecked P(q) r (``sliding_projection``) for lists: S (r - M[:, u] (M^-1 r)[u]), with the
+        generated mass rows and solve."""
+        v = list(r)
+        if self._uncontrolled:
+            rows = self._gen.mass_rows(q, self._K)
+            for j, e in zip(self._uncontrolled, self._unit_u):
+                c = sum(map(_mul, self._gen.mass_solve(q, e, self._K), r))   # (M^-1 r)_j = (M^-1 e_j) . r
+                v = [vi - row[j] * c for vi, row in zip(v, rows)]
+        return (self.S @ np.array(v)).tolist()
+
     def solve(self, q, p) -> np.ndarray:
-        """M(q)^-1 p."""
-        return np.linalg.solve(self.M(q), check_vector("p", p, self.n))
+        """M(q)^-1 p (the generated LDL^T solve of robots/_generated)."""
+        return np.array(self._gen.mass_solve(self._q(q), check_vector("p", p, self.n).tolist(), self._K))
 
     def dM(self, q) -> np.ndarray:
         out = np.zeros((self.n, self.n, self.n))
@@ -143,9 +165,7 @@ class RobotModel:
 
     def grad_qH(self, q, p) -> np.ndarray:
         ql = self._q(q)
-        Mq = np.zeros((self.n, self.n))
-        self._gen.mass(ql, self._P, Mq)
-        qd = np.linalg.solve(Mq, check_vector("p", p, self.n)).tolist()
+        qd = self._gen.mass_solve(ql, check_vector("p", p, self.n).tolist(), self._K)
         return self.grad_qH_qdot(ql, qd)
 
     def grad_qH_qdot(self, q, qdot) -> np.ndarray:
@@ -167,25 +187,21 @@ class RobotModel:
         pdot = f - grad_scale * grad_q H (the plant's model error kappa * grad_q H enters as
         grad_scale = 1 - kappa).
         """
+        return np.array(self._gen.rhs(x, f.tolist() if isinstance(f, np.ndarray) else f, self._K, grad_scale))
+
+    def qdot_grad_fast(self, q: list, p: list) -> tuple[list, list]:
+        """Unchecked (qdot, grad_q H) at (q, p) given as lists, from one call of the generated rhs
+        (pdot = 0 - grad_q H with no force)."""
         n = self.n
-        q = x[:n]
-        Mq = np.zeros((n, n))
-        self._gen.mass(q, self._P, Mq)
-        qd = np.linalg.solve(Mq, x[n:]).tolist()
-        gH = np.zeros(n)
-        self._gen.grad_qH(q, qd, self._P, gH)
-        out = np.empty(2 * n)
-        out[:n] = qd
-        out[n:] = f
-        out[n:] -= gH if grad_scale == 1.0 else grad_scale * gH
-        return out
+        x = self._gen.rhs(q + p, self._zero_f, self._K, 1.0)
+        return x[:n], [-v for v in x[n:]]
 
     def contact_fast(self, q: list) -> tuple[float, float]:
         """Unchecked (guard h, swing foot ahead along the ground) at q given as a list."""
-        sw = np.zeros(2)
+        sw = [0.0, 0.0]
         self._gen.swing_foot(q, self._P, sw)
-        x, y = sw.tolist()
-        return y + x * self._tan, x * self._t_dir[0] + y * self._t_dir[1]
+        x, y = sw
+        return y + x * self._tan, x * self._tdx + y * self._tdy
 
     # ---- geometry ------------------------------------------------------------------------------
     def named_points(self, q) -> np.ndarray:
