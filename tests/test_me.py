@@ -282,6 +282,78 @@ def test_me_bad_parameter_and_input(me_paths):
     fmu.freeInstance()
 
 
+def _cs_instance(path, messages):
+    """A CS FMU through fmpy's FMU2Slave, its log messages into ``messages`` as (status, text)."""
+    import ctypes
+
+    from fmpy.fmi1 import calloc, free
+    from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+    from fmpy.logging import addLoggerProxy
+
+    md = read_model_description(str(path))
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(lambda env, inst, st, cat, msg: messages.append((int(st), msg.decode())))
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    addLoggerProxy(ctypes.byref(cb))
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)), modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName="bad")
+    fmu.instantiate(callbacks=cb, loggingOn=True)
+    fmu._fobiped_callbacks = cb  # kept alive with the instance
+    return fmu, {v.name: v for v in md.modelVariables}
+
+
+def test_cs_and_me_plants_share_parameter_table_and_state_document(fmu_dir, me_paths):
+    """fmi.params.ParameterTable and state_document behind both wrappers: the co-simulation plant
+    (values in a list by value reference) and the Model Exchange plant (a dict by name) report the
+    same changed parameters (the serialised state's core_overrides, from which each builds its
+    core) and refuse a changed fixed parameter with the same message, keeping the value."""
+    import json
+
+    from fmpy.fmi1 import FMICallException
+
+    changed = {"slope": SLOPE, "q0[1]": Q1, "stance_leg0": 2}  # a Real, a vector element, an Integer
+    docs, refusals = {}, {}
+    for form in ("cs", "me"):
+        msgs: list = []
+        if form == "cs":
+            fmu, var = _cs_instance(fmu_dir / "TwoLinkWalker.fmu", msgs)
+            set_real, set_int, get_real = fmu.setReal, fmu.setInteger, fmu.getReal
+            fmu.setupExperiment(startTime=0.0)
+            fmu.enterInitializationMode()
+        else:
+            fmu, vrs = _instance(me_paths["TwoLinkWalkerME"], msgs)
+            var = {v.name: v for v in read_model_description(str(me_paths["TwoLinkWalkerME"])).modelVariables}
+            set_real, set_int, get_real = fmu.setFloat64, fmu.setInt32, fmu.getFloat64
+            fmu.enterInitializationMode()
+        for name, value in changed.items():
+            (set_int if isinstance(value, int) else set_real)([var[name].valueReference], [value])
+        fmu.exitInitializationMode()
+        state = fmu.getFMUstate() if form == "cs" else fmu.getFMUState()
+        blob = fmu.serializeFMUstate(state) if form == "cs" else fmu.serializeFMUState(state)
+        docs[form] = json.loads(bytes(blob).decode())
+        a = [var["a"].valueReference]
+        with pytest.raises(FMICallException) as exc:
+            set_real(a, [0.6])
+        assert exc.value.status == FATAL
+        refusals[form] = [m for st, m in msgs if st == 3]
+        assert get_real(a) == [0.5]  # refused: unchanged
+        set_real(a, [0.5])  # the value it holds: accepted (OK) after initialisation
+        (fmu.freeFMUstate if form == "cs" else fmu.freeFMUState)(state)
+        fmu.terminate()
+        fmu.freeInstance()
+    q0_2 = float(var["q0[2]"].start)  # the untouched element keeps its default
+    want = {"slope": SLOPE, "q0": [Q1, q0_2], "stance_leg": 2}  # stance_leg0: field stance_leg
+    assert docs["cs"]["core_overrides"] == docs["me"]["core_overrides"] == want, docs
+    assert docs["cs"]["format"] == docs["me"]["format"] == 1
+    assert set(docs["me"]) - set(docs["cs"]) == {"time", "x"} and set(docs["cs"]) <= set(docs["me"])
+    text = "parameter a = 0.6 cannot be changed after initialisation (fixed)"
+    assert refusals["cs"] == [text], refusals  # CS: the message as is
+    # ME: after its label (then once more by its Float64 accessor, fmi.params.real_accessors)
+    assert refusals["me"][0] == f"TwoLinkWalkerME (bad): {text}" and all(text in m for m in refusals["me"]), refusals
+
+
 # ---- closed loop: the paper's two-link scenario with the ME plant against the CS plant --------
 def _loop(fmu_dir, stop: float, form: str, algorithm: str = "gauss-seidel"):
     from fobiped_fmu.cosim import Master

@@ -58,12 +58,12 @@ from pythonfmu.variables import Boolean, Integer, Real, String
 from ..core import Port, to_jsonable
 from ..errors import InputError, ParameterError, StateError
 from . import compat
-from .params import CAST, DEFAULT_EXPERIMENT, ParamSpec, real_to
+from .params import (CAST, DEFAULT_EXPERIMENT, ParameterTable, ParamSpec, check_state_document, real_to,
+                     state_document)
 from .params import same_values as _same
 from .compat import balance_fatal, binary_call, pin_script_globals  # noqa: F401  (FMU scripts call base.pin_script_globals)
 
 _KIND_CLASS = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
-STATE_FORMAT = 1  # version of the serialised FMU state
 compat.require("pythonfmu")  # every workaround here was measured on pythonfmu 0.7.0's binary only
 
 
@@ -137,7 +137,8 @@ class _Snapshot:
     ``values`` is a tuple copy of the flat value list (immutable scalars), ``core`` the core's
     ``get_state()`` pickled (a deep, alias-free copy of plain data: pickle keeps floats bit-exact),
     ``names`` the instance's shared tuple of variable names. ``CoreSlave._fmu_state_to_bytes``
-    turns it into the JSON document (format STATE_FORMAT) only when the host serialises it.
+    turns it into the JSON document (fmi.params.state_document, format STATE_FORMAT) only when the
+    host serialises it.
     """
 
     __slots__ = ("model", "names", "values", "initialized", "fallen_logged", "core_overrides", "core")
@@ -153,15 +154,9 @@ class _Snapshot:
 
     def to_document(self) -> dict:
         """The serialised form: plain JSON types only."""
-        return {
-            "format": STATE_FORMAT,
-            "model": self.model,
-            "values": dict(zip(self.names, self.values)),
-            "initialized": self.initialized,
-            "fallen_logged": self.fallen_logged,
-            "core_overrides": to_jsonable(self.core_overrides),
-            "core": None if self.core is None else to_jsonable(pickle.loads(self.core)),
-        }
+        return state_document(self.model, dict(zip(self.names, self.values)), self.initialized,
+                              self.fallen_logged, self.core_overrides,
+                              None if self.core is None else to_jsonable(pickle.loads(self.core)))
 
 
 class CoreSlave(Fmi2Slave):
@@ -231,7 +226,7 @@ class CoreSlave(Fmi2Slave):
                           p.kind == "Real", p.kind) for p in self._inputs]
         self._out_plan = [(p.name, v_of[p.element_names()[0]], v_of[p.element_names()[-1]] + 1, p.size,
                            _PY_TYPE[p.kind], p) for p in self._outputs]
-        self._param_vrs = [(s, [v_of[n] for n in s.element_names()], s.flat_default()) for s in self._params]
+        self._table = ParameterTable(self._params, v_of.__getitem__)  # values, changed, setters
         # the inputs are registered first (value references 0 .. n_in-1): one slice of _v holds
         # them all, checked for non-finite values with one sum and converted with one np.array
         self._n_in = sum(max(p.size, 1) for p in self._inputs)
@@ -245,7 +240,7 @@ class CoreSlave(Fmi2Slave):
         self._out_scalars = [(name, a, pt, p) for name, a, b, size, pt, p in self._out_plan if not size]
         self._fallen_vr = v_of.get("fallen")
         self._key_vrs = [v_of[n] for p in self._inputs for n in p.element_names()] + \
-            [i for _, vrs, _ in self._param_vrs for i in vrs]
+            self._table.keys
 
     def _register(self, kind: str, name: str, start: Any, causality, variability, initial,
                   unit: str = "", description: str = "", setter=None, is_input: bool = False):
@@ -321,21 +316,13 @@ class CoreSlave(Fmi2Slave):
             raise AccessError(msg)
 
     def _param_setter(self, spec: ParamSpec, name: str, vr: int):
-        cast = CAST[spec.kind]
-        values = self._v
+        """fmi.params.ParameterTable.setter on ``_v[vr]``; a tunable one set after initialisation
+        rebuilds the core at the next step."""
+        return ParameterTable.setter(self._v, vr, spec, name, lambda: self._initialized,
+                                     lambda msg: self.log(msg, Fmi2Status.error), self._tuned)
 
-        def setter(value):
-            if self._initialized and not spec.tunable:
-                if cast(value) == values[vr]:
-                    return
-                msg = f"parameter {name} = {value!r} cannot be changed after initialisation (fixed)"
-                self.log(msg, Fmi2Status.error)
-                raise ParameterError(msg)
-            values[vr] = cast(value)
-            if self._initialized:
-                self._params_dirty = True
-
-        return setter
+    def _tuned(self):
+        self._params_dirty = True
 
     # -- model description ------------------------------------------------------------------------
     def to_xml(self, model_options: dict[str, str] = dict()):
@@ -434,20 +421,10 @@ class CoreSlave(Fmi2Slave):
 
     def parameter_values(self) -> dict[str, Any]:
         """Current parameter values as ``{field: value}`` (the factory's build arguments)."""
-        v = self._v
-        return {s.arg: s.assemble([v[i] for i in vrs]) for s, vrs, _ in self._param_vrs}
-
-    def _changed_parameters(self) -> dict[str, Any]:
-        v = self._v
-        changed = {}
-        for s, vrs, default in self._param_vrs:
-            flat = [v[i] for i in vrs]
-            if flat != default:
-                changed[s.arg] = s.assemble(flat)
-        return changed
+        return self._table.values(self._v)
 
     def _build_core(self, carry_state: bool = False):
-        overrides = self._changed_parameters()
+        overrides = self._table.changed(self._v)
         if _same(overrides, self._core_overrides) and not carry_state:
             self._core.reset()
             return
@@ -611,13 +588,8 @@ class CoreSlave(Fmi2Slave):
                     raise StateError(f"FMU state of {state.model!r} does not fit {type(self).__name__}")
                 values, initialized, fallen_logged = state.values, state.initialized, state.fallen_logged
                 core_state = None if state.core is None else pickle.loads(state.core)  # fresh copy
-            elif compat.rejected_state(state) is not None:  # undecodable bytes (KeyboardInterrupt re-raised)
-                raise StateError(compat.rejected_state(state))
-            else:  # a deserialised JSON document
-                if not isinstance(state, dict) or state.get("format") != STATE_FORMAT or state.get("model") != type(self).__name__:
-                    doc = state if isinstance(state, dict) else {}
-                    raise StateError(f"FMU state of {doc.get('model')!r} (format {doc.get('format')!r}) "
-                                     f"does not fit {type(self).__name__}")
+            else:  # a deserialised JSON document (undecodable bytes: rejected, KeyboardInterrupt re-raised)
+                state = check_state_document(state, type(self).__name__)
                 doc = state["values"]
                 values = [x if n not in doc else c(doc[n]) for n, x, c in zip(self._names, self._v, self._casts)]
                 initialized, fallen_logged = state["initialized"], state["fallen_logged"]
@@ -633,9 +605,8 @@ class CoreSlave(Fmi2Slave):
             self._failed = None
             self._in_init = self._in_init and not self._initialized
             if core_state is not None:
-                overrides = self._changed_parameters()
-                if not _same(overrides, self._core_overrides):
-                    self._core, self._core_overrides = self.factory.build(overrides), overrides
+                self._core, self._core_overrides = self._table.core_for(self._v, self.factory.build, self._core,
+                                                                        self._core_overrides)
                 self._core.set_state(core_state)
         except Exception as exc:
             if changed:  # half set: refuse steps until a good state is set

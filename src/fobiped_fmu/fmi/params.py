@@ -5,6 +5,8 @@
     field_docs(cls)      {field: (description, unit)} from a parameter dataclass's docstring
     same_values(a, b)    equal as JSON (parameter overrides holding numpy arrays or tuples)
     ENUMERATIONS, encode_parameters(params)   string fields exposed as Integer codes
+    ParameterTable       a wrapper's parameters over its value store: values, changed, setters
+    STATE_FORMAT, state_document(...), check_state_document(state, model)   the FMU state document
 
 Used by fobiped_fmu.fmi.base (pythonfmu 0.7.0, co-simulation), fobiped_fmu.fmi.factories and
 fobiped_fmu.fmi3 (pythonfmu3, Model Exchange). This module imports numpy, ctypes and the numpy
@@ -22,8 +24,8 @@ import numpy as np
 
 from ..control import MEMORY_POLICIES
 from ..core import to_jsonable
-from .compat import balance_fatal, guarded  # the pythonfmu(3) binaries' workarounds (one home)
-from ..errors import ParameterError
+from .compat import balance_fatal, guarded, rejected_state  # the pythonfmu(3) binaries' workarounds (one home)
+from ..errors import ParameterError, StateError
 from ..estimators.adaptive import TARGETS as ADAPTIVE_TARGETS
 from ..fractional.operators import METHODS
 
@@ -245,3 +247,104 @@ def real_accessors(base: type, get_name: str, set_name: str, error_status):
 def same_values(a: dict, b: dict) -> bool:
     """Whether two ``{field: value}`` dicts are equal once made JSON-like (arrays, tuples -> lists)."""
     return to_jsonable(a) == to_jsonable(b)
+
+
+class ParameterTable:
+    """The FMI parameters of one wrapper, over the wrapper's own value store (one home for both).
+
+    ``specs``: the ParamSpecs; ``key_of(name)``: where a scalar element lives in the store (the
+    co-simulation wrapper keeps every value in a list indexed by value reference, the Model
+    Exchange wrapper in a dict by name). ``store`` is that list or dict.
+    """
+
+    __slots__ = ("specs", "keys", "_rows")
+
+    def __init__(self, specs, key_of):
+        self.specs: list[ParamSpec] = list(specs)
+        #: per spec: (spec, the store keys of its elements, its flat default)
+        self._rows = [(s, [key_of(n) for n in s.element_names()], s.flat_default()) for s in self.specs]
+        #: every element's store key, in spec order
+        self.keys = [k for _, ks, _ in self._rows for k in ks]
+
+    def values(self, store) -> dict[str, Any]:
+        """Current parameter values as ``{field: value}`` (the factory's build arguments)."""
+        return {s.arg: s.assemble([store[k] for k in ks]) for s, ks, _ in self._rows}
+
+    def changed(self, store) -> dict[str, Any]:
+        """``{field: value}`` of the parameters whose flat values differ from the defaults (the
+        overrides a core is built from)."""
+        changed = {}
+        for s, ks, default in self._rows:
+            flat = [store[k] for k in ks]
+            if flat != default:
+                changed[s.arg] = s.assemble(flat)
+        return changed
+
+    def core_for(self, store, build, core, overrides: dict):
+        """``(core, overrides)`` for the values in ``store``: the given ones while the changed
+        parameters equal ``overrides`` (same_values), else ``build(changed)`` and the changed ones."""
+        new = self.changed(store)
+        if same_values(new, overrides):
+            return core, overrides
+        return build(new), new
+
+    @staticmethod
+    def setter(store, key, spec: ParamSpec, name: str, initialized, log_error, tuned=None):
+        """The setter of element ``name`` of ``spec`` (kept at ``store[key]``).
+
+        The value is cast to the spec's type. After initialisation (``initialized()`` true) a fixed
+        parameter may only be set to the value it holds (a no-op); another value is refused:
+        ``log_error(message)`` (the wrapper's error-status log), then ParameterError(message), the
+        stored value unchanged. A value stored after initialisation calls ``tuned()`` if given (the
+        co-simulation wrapper rebuilds its core at the next step).
+        """
+        cast = CAST[spec.kind]
+        fixed = not spec.tunable
+
+        def setter(value):
+            value = cast(value)
+            if initialized():
+                if fixed:
+                    if value == store[key]:
+                        return
+                    msg = f"parameter {name} = {value!r} cannot be changed after initialisation (fixed)"
+                    log_error(msg)
+                    raise ParameterError(msg)
+                store[key] = value
+                if tuned is not None:
+                    tuned()
+                return
+            store[key] = value
+
+        return setter
+
+
+#: version of the serialised FMU state document (both wrappers: state_document)
+STATE_FORMAT = 1
+
+
+def state_document(model: str, values: dict, initialized: bool, fallen_logged: bool, core_overrides: dict,
+                   core, **extra) -> dict:
+    """The FMU state of either wrapper as a JSON document (format :data:`STATE_FORMAT`).
+
+    ``values``: every variable's value by name; ``core``: the core's ``get_state()`` made JSON-like
+    (None before initialisation); ``extra``: the wrapper's own entries (Model Exchange: ``time``,
+    the continuous state ``x``), placed after ``values``.
+    """
+    return {"format": STATE_FORMAT, "model": model, "values": values, **extra, "initialized": initialized,
+            "fallen_logged": fallen_logged, "core_overrides": to_jsonable(core_overrides), "core": core}
+
+
+def check_state_document(state, model: str) -> dict:
+    """``state`` if it is a deserialised state document of ``model`` (:func:`state_document`),
+    else StateError naming why: a compat.InvalidState or a document marked invalid (its reason;
+    KeyboardInterrupt re-raised, compat.rejected_state), not a dict, another model or format."""
+    reason = rejected_state(state)
+    if reason is not None:
+        raise StateError(reason)
+    if not isinstance(state, dict):
+        raise StateError(f"FMU state is a {type(state).__name__}, not a state of {model}")
+    if state.get("format") != STATE_FORMAT or state.get("model") != model:
+        raise StateError(f"FMU state of {state.get('model')!r} (format {state.get('format')!r}) "
+                         f"does not fit {model}")
+    return state

@@ -55,15 +55,14 @@ from pythonfmu3 import (Boolean, Fmi3Causality, Fmi3Initial, Fmi3SlaveBase, Fmi3
 from pythonfmu3.default_experiment import DefaultExperiment
 
 from ..core import to_jsonable
-from ..errors import InputError, ParameterError, StateError
+from ..errors import InputError, StateError
 from ..fmi import compat
 from ..fmi.compat import binary_call, guarded
-from ..fmi.params import CAST, DEFAULT_EXPERIMENT, real_accessors, same_values
+from ..fmi.params import DEFAULT_EXPERIMENT, ParameterTable, check_state_document, real_accessors, state_document
 from ..fmi.factories import PlantFactory
 
 #: |impact_indicator| (m) below which an event is taken to be on the guard (see module docstring)
 EVENT_TOLERANCE = 1e-9
-STATE_FORMAT = 1
 _KIND = {"Real": Float64, "Integer": Int32, "Boolean": Boolean, "String": String}
 #: co-simulation plant parameters that have no meaning in Model Exchange
 SKIP_PARAMETERS = ("substep",)
@@ -127,6 +126,7 @@ class PlantModelExchange(Fmi3SlaveBase, ModelExchange):
         self._fallen_logged = False
         self._units: set[str] = set()
         self._register_all()
+        self._table = ParameterTable(self._params, lambda name: name)  # the values by name (fmi.params)
         self.register_units([Unit(name=u) for u in sorted(self._units)])
 
     def _state_of_core(self) -> np.ndarray:
@@ -219,16 +219,10 @@ class PlantModelExchange(Fmi3SlaveBase, ModelExchange):
         return setter
 
     def _param_setter(self, spec, name: str):
-        cast = CAST[spec.kind]
-
-        def setter(value):
-            value = cast(value)
-            if self._initialized and not spec.tunable and value != self._values[name]:
-                self._error(f"parameter {name} = {value!r} cannot be changed after initialisation (fixed)",
-                            ParameterError)
-            self._values[name] = value
-
-        return setter
+        """fmi.params.ParameterTable.setter on ``_values[name]`` (the same checks and message as
+        the co-simulation FMUs)."""
+        return ParameterTable.setter(self._values, name, spec, name, lambda: self._initialized,
+                                     lambda msg: self.log(f"{self._label()}: {msg}", Fmi3Status.error))
 
     # ------------------------------------------------------------------ core <-> values
     def _force(self) -> np.ndarray:
@@ -271,21 +265,13 @@ class PlantModelExchange(Fmi3SlaveBase, ModelExchange):
         return float(value)
 
     def parameter_values(self) -> dict[str, Any]:
-        return {s.arg: s.assemble([self._values[n] for n in s.element_names()]) for s in self._params}
-
-    def _changed_parameters(self) -> dict[str, Any]:
-        changed = {}
-        for s in self._params:
-            flat = [self._values[n] for n in s.element_names()]
-            if flat != s.flat_default():
-                changed[s.arg] = s.assemble(flat)
-        return changed
+        return self._table.values(self._values)
 
     # ------------------------------------------------------------------ FMI calls
     @binary_call
     def exit_initialization_mode(self):
         try:
-            overrides = self._changed_parameters()
+            overrides = self._table.changed(self._values)
             if overrides != self._core_overrides or self._initialized:
                 self._core = self._factory.build(overrides)
                 self._core_overrides = overrides
@@ -385,27 +371,18 @@ class PlantModelExchange(Fmi3SlaveBase, ModelExchange):
     @binary_call
     def _get_fmu_state(self) -> dict:
         self._sync()
-        state = {"format": STATE_FORMAT, "model": type(self).__name__, "values": dict(self._values),
-                 "time": self.time, "x": self._x.tolist(), "initialized": self._initialized,
-                 "fallen_logged": self._fallen_logged, "core_overrides": to_jsonable(self._core_overrides),
-                 "core": to_jsonable(self._core.get_state())}
+        state = state_document(type(self).__name__, dict(self._values), self._initialized, self._fallen_logged,
+                               self._core_overrides, to_jsonable(self._core.get_state()),
+                               time=self.time, x=self._x.tolist())
         return json.loads(json.dumps(state))
 
     @binary_call
     def _set_fmu_state(self, state: dict):
         try:
-            reason = compat.rejected_state(state)
-            if reason is not None:
-                raise StateError(reason)
-            if not isinstance(state, dict):
-                raise StateError(f"FMU state is a {type(state).__name__}, not a state of {type(self).__name__}")
-            if state.get("format") != STATE_FORMAT or state.get("model") != type(self).__name__:
-                raise StateError(f"FMU state of {state.get('model')!r} (format {state.get('format')!r}) "
-                                 f"does not fit {type(self).__name__}")
+            state = check_state_document(state, type(self).__name__)
             self._values.update(json.loads(json.dumps(state["values"])))
-            overrides = self._changed_parameters()
-            if not same_values(overrides, self._core_overrides):
-                self._core, self._core_overrides = self._factory.build(overrides), overrides
+            self._core, self._core_overrides = self._table.core_for(self._values, self._factory.build, self._core,
+                                                                    self._core_overrides)
             self._core.set_state(json.loads(json.dumps(state["core"])))
             self._x = np.array(state["x"], dtype=float)
             self._dirty = False
