@@ -162,7 +162,8 @@ def test_sigint_during_stepping_exits_130_without_crash(fmu_dir, tmp_path):
 
     codes, lines = [], []
     for i in range(10):
-        p = subprocess.Popen([sys.executable, "-m", "fobiped_fmu", "run", "two_link_fractional",
+        # 60 s simulated: the run must still be stepping when the signal comes, however fast it steps
+        p = subprocess.Popen([sys.executable, "-m", "fobiped_fmu", "run", "two_link_fractional", "--set", "time.stop=60",
                               "--out", str(tmp_path / f"r{i}")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                              env=_env(fmu_dir))
         buf = b""
@@ -187,8 +188,8 @@ from fobiped_fmu.interrupts import RunInterrupted
 # (under load the imports alone took more than 2.5 s, and the SIGINT then landed in an import)
 fobiped_fmu.run("two_link_fractional", overrides={"time.stop": 0.01}, fmu_dir=sys.argv[2])
 threading.Timer(float(sys.argv[1]), os.kill, (os.getpid(), signal.SIGINT)).start()
-try:
-    fobiped_fmu.run("two_link_fractional", fmu_dir=sys.argv[2])
+try:   # 60 s simulated: still stepping when the timer fires, however fast the loop is
+    fobiped_fmu.run("two_link_fractional", overrides={"time.stop": 60.0}, fmu_dir=sys.argv[2])
     print("not interrupted")
 except RunInterrupted as exc:
     print("interrupted", exc.t, isinstance(exc, KeyboardInterrupt))
@@ -204,7 +205,7 @@ def test_sigint_through_the_api_raises_keyboardinterrupt_and_process_lives(fmu_d
                           text=True, timeout=120)
     out = proc.stdout.split()
     assert proc.returncode == 0, (proc.returncode, proc.stdout, proc.stderr[-2000:])
-    assert out[0] == "interrupted" and 0.0 < float(out[1]) < 10.0 and out[2] == "True", proc.stdout
+    assert out[0] == "interrupted" and 0.0 < float(out[1]) < 60.0 and out[2] == "True", proc.stdout
     assert out[-2:] == ["run", "50"], proc.stdout
 
 
