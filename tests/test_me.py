@@ -16,7 +16,7 @@ import zipfile
 import numpy as np
 import pytest
 from fmpy import extract, read_model_description
-from fmpy.fmi3 import FMU3Model, fmi3LogMessageCallback
+from fmpy.fmi3 import FMU3Model
 
 from fobiped_fmu.fmi3.build import validate_me
 from fobiped_fmu.plant import HybridPlant

@@ -80,7 +80,7 @@ from typing import Any
 import numpy as np
 
 from ..blocks import (DEFAULT_MEMORY_POLICY, ImpactBoundary, check_memory_policy, check_method, diag_or_matrix,
-                      fast_vector, freeze, mul_gain, robot_params_tuple, sig, sig_layer, sign_layer)
+                      fast_vector, freeze, mul_gain, robot_params_tuple, sig_layer, sign_layer)
 from ..core import Port, check_step, gain_matrix, params_from, require_open_unit, require_positive, to_jsonable
 from ..errors import InputError, ParameterError, StateError
 from ..fractional import CaputoDerivative, RiemannLiouvilleIntegral
@@ -364,8 +364,6 @@ class Fsmc:
             policy = P.memory_policy
             d_hat = np.zeros(m) if policy == "reset" else (d_hat[self._perm] if policy == "relabel" else d_hat)
         hs = h if self._h_prev is None else self._h_prev
-        K = self._K
-        model = self.model
         # the m- and n-vectors are plain lists of floats here (numpy's per-call cost dominates at
         # this size); the element-wise operations are those of the array form
         ql, pl = q.tolist(), p.tolist()
