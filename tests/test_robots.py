@@ -118,7 +118,7 @@ def test_hot_path_functions_agree_with_the_array_forms(model):
     against the array forms built from the generated M, dM, grad_qH, V and points and
     numpy.linalg.solve: rounding only (M is well conditioned at these states, cond < 1e3, so
     relative differences stay below 1e-12)."""
-    gen, K, n = model._gen, model._K, model.n
+    gen, K, n = model.generated, model.constants, model.n
     for _ in range(4):
         q = random_q(model, RNG)
         p = RNG.normal(0.0, 2.0, n)
@@ -261,7 +261,7 @@ def test_impact_map_physics(model, q, qd):
     assert res.impulse[1] > 0 and res.in_friction_cone
     # momentum balance of the floating base: M_e (qdot_e+ - qdot_e-) = J^T F
     Me = np.zeros((n + 2, n + 2))
-    model._gen.mass_ext(list(q), model._P, Me)
+    model.generated.mass_ext(list(q), model._P, Me)
     J = np.hstack([model.swing_foot_jacobian(q), np.eye(2)])
     dqe = res.qe_dot_plus - np.concatenate([qd, [0, 0]])
     np.testing.assert_allclose(Me @ dqe, J.T @ res.impulse_xy, atol=1e-10)

@@ -129,9 +129,9 @@ class HybridPlant:
         self._zeros_n = np.zeros(n)   # d_ext when not given (read only)
         self._memo_x, self._memo_t = None, None   # state_terms of the last state (see _terms)
         base = 2 * n + 1   # index of the first point in the state terms
-        self._i_hip = base + 2 * model._hip_index
+        self._i_hip = base + 2 * model.hip_index
         self._i_swing = base + 2 * model.point_names.index(model.description.swing_foot)
-        self._i_body = [base + 2 * k for k in model._body_points]
+        self._i_body = [base + 2 * k for k in model.body_points]
         self.feedthrough = {}
         self.fall_reason = ""
         self.reset()
@@ -297,20 +297,29 @@ class HybridPlant:
         substep ends where the next one starts, and the outputs are taken there."""
         if x == self._memo_x:
             return self._memo_t
-        t = self.model._gen.state_terms(x, self.model._K)
+        t = self.model.generated.state_terms(x, self.model.constants)
         self._memo_x, self._memo_t = x, t
         return t
+
+    def hip_margin(self, x) -> float:
+        """Hip height above the ground line minus ``fall_height`` (m) at the state x = (q, p) (a list
+        of floats): the fall test of this plant and the ME plant's fall indicator (negative: fallen)."""
+        return self._hip_height(self._terms(x)) - self.params.fall_height
+
+    def _hip_height(self, terms: tuple) -> float:
+        i = self._i_hip
+        return terms[i + 1] + terms[i] * self.model.slope_tan
 
     def _guard_of(self, terms: tuple) -> float:
         """Guard h(q) (swing-foot height above the ground line) from state terms."""
         i = self._i_swing
-        return terms[i + 1] + terms[i] * self.model._tan
+        return terms[i + 1] + terms[i] * self.model.slope_tan
 
     def _rk4(self, x: list, dt: float, f: list) -> list:
         """One classical RK4 step on plain lists (x = (q, p), f = B tau + d_ext): the same
         element-wise operations as x + (dt/6)(k1 + 2(k2 + k3) + k4) on arrays, bit for bit.
         k1 = (qdot, f - gs grad_qH) from the state terms at x, the other stages from the generated rhs."""
-        rhs, P, gs = self.model._gen.rhs, self.model._K, 1.0 - self.kappa
+        rhs, P, gs = self.model.generated.rhs, self.model.constants, 1.0 - self.kappa
         n = self.model.n
         hd = 0.5 * dt
         t = self._terms(x)
@@ -380,17 +389,16 @@ class HybridPlant:
             self._fall(self._x, "non-finite state")
             return True
         pts = self._terms(xl)   # points from index 2n + 1 on: (x0, y0, x1, y1, ...)
-        tn = model._tan
-        i = self._i_hip
-        hip_h = pts[i + 1] + pts[i] * tn
-        if hip_h < self.params.fall_height:
-            fh = self.params.fall_height
+        tn = model.slope_tan
+        fh = self.params.fall_height
+        hip_h = self._hip_height(pts)
+        if hip_h < fh:
             self._fall(np.array(xl), f"hip height {hip_h:.9g} m below fall_height = {fh:.9g} m (by {fh - hip_h:.3g} m)")
             return True
         heights = [pts[k + 1] + pts[k] * tn for k in self._i_body]
         if heights and min(heights) < 0.0:
             k = heights.index(min(heights))
-            name = model.point_names[model._body_points[k]]
+            name = model.point_names[model.body_points[k]]
             self._fall(np.array(xl), f"{name} below the ground ({heights[k]:.4g} m)")
             return True
         return False

@@ -297,7 +297,7 @@ class Fsmc:
         model = self.model
         if self._generated:
             qd, grad = model.qdot_grad_fast(ql, pl)
-            return qd, grad, model._gen.mass_rows(ql, model._K)
+            return qd, grad, model.generated.mass_rows(ql, model.constants)
         Mq = np.asarray(model.M(q), dtype=float)
         return np.linalg.solve(Mq, p).tolist(), np.asarray(model.grad_qH(q, p), dtype=float).tolist(), Mq.tolist()
 
@@ -305,7 +305,7 @@ class Fsmc:
         """(Ṁq̇ = Σ_k ∂M/∂q_k q̇_k q̇, rows u of M⁻¹) as lists (see ``_model_terms``)."""
         model = self.model
         if self._generated:
-            gen, K = model._gen, model._K
+            gen, K = model.generated, model.constants
             return gen.mdot_qd(ql, qd, K), [gen.mass_solve(ql, e, K) for e in self._E_u]
         qdv = np.array(qd)
         Mdot_qd = np.einsum("kij,k,j->i", np.asarray(model.dM(q), dtype=float), qdv, qdv)

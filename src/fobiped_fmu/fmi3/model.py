@@ -242,7 +242,7 @@ class PlantModelExchange(Fmi3SlaveBase, ModelExchange):
         q = self._x[: self._n]
         h, ahead = model.contact_fast(q.tolist())
         z_impact = max(h, core.params.min_swing_ahead - ahead)
-        z_fall = float(model.height(model.hip(q))) - core.params.fall_height
+        z_fall = core.hip_margin(self._x.tolist())   # the co-simulation plant's fall test
         return [float(z_impact), float(z_fall)]
 
     def _sync(self) -> None:

@@ -63,10 +63,10 @@ class RobotModel:
         self.description = description
         self.name = description.name
         self.params = params
-        self._gen = generated
+        self.generated = generated      # the robot's generated module (robots/_generated), public for the hot paths
         self.n = n = description.n
         self._P = tuple(float(getattr(params, k)) for k in description.params)
-        self._K = generated.constants(self._P)   # P + its parameter-only subexpressions (hot functions)
+        self.constants = generated.constants(self._P)   # P + its parameter-only subexpressions (hot functions' argument)
         self._zero_f = [0.0] * description.n
         self._uncontrolled = [i for i in range(n) if i not in set(description.controlled)]
         self._unit_u = [[1.0 if i == j else 0.0 for i in range(n)] for j in self._uncontrolled]
@@ -82,14 +82,14 @@ class RobotModel:
         self.Delta_n = np.array(description.delta_n, dtype=float)
         self._perm = [int(np.argmax(row)) for row in self.Delta_n]  # Delta_n is a permutation
         self.point_names = list(generated.POINTS)
-        self._hip_index = self.point_names.index(description.hip)
+        self.hip_index = self.point_names.index(description.hip)          # in point_names
         self._draw = [self.point_names.index(k) for k in description.drawing]
-        self._body_points = [i for i, k in enumerate(self.point_names)
+        self.body_points = [i for i, k in enumerate(self.point_names)
                              if k not in ("stance_foot", description.swing_foot)]
         self._phase = np.array(description.phase, dtype=float)
         self._phase_offset = float(description.phase_offset)
         self.slope = float(getattr(params, description.slope))
-        self._tan = math.tan(self.slope)
+        self.slope_tan = math.tan(self.slope)   # height of a point (x, y) above the slope: y + x tan
         self._t_dir = np.array([math.cos(self.slope), -math.sin(self.slope)])
         self._tdx, self._tdy = self._t_dir.tolist()
         self._n_dir = np.array([math.sin(self.slope), math.cos(self.slope)])
@@ -105,7 +105,7 @@ class RobotModel:
     # ---- dynamics ------------------------------------------------------------------------------
     def M(self, q) -> np.ndarray:
         out = np.zeros((self.n, self.n))
-        self._gen.mass(self._q(q), self._P, out)
+        self.generated.mass(self._q(q), self._P, out)
         return out
 
     def sliding_projection(self, q) -> np.ndarray:
@@ -118,9 +118,9 @@ class RobotModel:
             return self.S.copy()
         ql = self._q(q)
         Mq = np.zeros((self.n, self.n))
-        self._gen.mass(ql, self._P, Mq)
+        self.generated.mass(ql, self._P, Mq)
         # rows u of M^-1 = (M^-1 e_j)^T (M symmetric): the generated solve
-        Minv_u = np.array([self._gen.mass_solve(ql, [1.0 if i == j else 0.0 for i in range(self.n)], self._K)
+        Minv_u = np.array([self.generated.mass_solve(ql, [1.0 if i == j else 0.0 for i in range(self.n)], self.constants)
                            for j in u])
         return self.S - self.S @ Mq[:, u] @ Minv_u
 
@@ -129,27 +129,27 @@ class RobotModel:
         generated mass rows and solve."""
         v = list(r)
         if self._uncontrolled:
-            rows = self._gen.mass_rows(q, self._K)
+            rows = self.generated.mass_rows(q, self.constants)
             for j, e in zip(self._uncontrolled, self._unit_u):
-                c = sum(map(_mul, self._gen.mass_solve(q, e, self._K), r))   # (M^-1 r)_j = (M^-1 e_j) . r
+                c = sum(map(_mul, self.generated.mass_solve(q, e, self.constants), r))   # (M^-1 r)_j = (M^-1 e_j) . r
                 v = [vi - row[j] * c for vi, row in zip(v, rows)]
         return (self.S @ np.array(v)).tolist()
 
     def solve(self, q, p) -> np.ndarray:
         """M(q)^-1 p (the generated LDL^T solve of robots/_generated)."""
-        return np.array(self._gen.mass_solve(self._q(q), check_vector("p", p, self.n).tolist(), self._K))
+        return np.array(self.generated.mass_solve(self._q(q), check_vector("p", p, self.n).tolist(), self.constants))
 
     def dM(self, q) -> np.ndarray:
         out = np.zeros((self.n, self.n, self.n))
-        self._gen.dmass(self._q(q), self._P, out)
+        self.generated.dmass(self._q(q), self._P, out)
         return out
 
     def V(self, q) -> float:
-        return float(self._gen.potential(self._q(q), self._P))
+        return float(self.generated.potential(self._q(q), self._P))
 
     def G(self, q) -> np.ndarray:
         out = np.zeros(self.n)
-        self._gen.gravity(self._q(q), self._P, out)
+        self.generated.gravity(self._q(q), self._P, out)
         return out
 
     def qdot(self, q, p) -> np.ndarray:
@@ -165,13 +165,13 @@ class RobotModel:
 
     def grad_qH(self, q, p) -> np.ndarray:
         ql = self._q(q)
-        qd = self._gen.mass_solve(ql, check_vector("p", p, self.n).tolist(), self._K)
+        qd = self.generated.mass_solve(ql, check_vector("p", p, self.n).tolist(), self.constants)
         return self.grad_qH_qdot(ql, qd)
 
     def grad_qH_qdot(self, q, qdot) -> np.ndarray:
         """grad_q H expressed with the velocity: -1/2 qdot^T dM[k] qdot + G_k (unchecked lists ok)."""
         out = np.zeros(self.n)
-        self._gen.grad_qH(list(q), list(qdot), self._P, out)
+        self.generated.grad_qH(list(q), list(qdot), self._P, out)
         return out
 
     def rhs(self, x, tau, d) -> np.ndarray:
@@ -187,27 +187,27 @@ class RobotModel:
         pdot = f - grad_scale * grad_q H (the plant's model error kappa * grad_q H enters as
         grad_scale = 1 - kappa).
         """
-        return np.array(self._gen.rhs(x, f.tolist() if isinstance(f, np.ndarray) else f, self._K, grad_scale))
+        return np.array(self.generated.rhs(x, f.tolist() if isinstance(f, np.ndarray) else f, self.constants, grad_scale))
 
     def qdot_grad_fast(self, q: list, p: list) -> tuple[list, list]:
         """Unchecked (qdot, grad_q H) at (q, p) given as lists, from one call of the generated rhs
         (pdot = 0 - grad_q H with no force)."""
         n = self.n
-        x = self._gen.rhs(q + p, self._zero_f, self._K, 1.0)
+        x = self.generated.rhs(q + p, self._zero_f, self.constants, 1.0)
         return x[:n], [-v for v in x[n:]]
 
     def contact_fast(self, q: list) -> tuple[float, float]:
         """Unchecked (guard h, swing foot ahead along the ground) at q given as a list."""
         sw = [0.0, 0.0]
-        self._gen.swing_foot(q, self._P, sw)
+        self.generated.swing_foot(q, self._P, sw)
         x, y = sw
-        return y + x * self._tan, x * self._tdx + y * self._tdy
+        return y + x * self.slope_tan, x * self._tdx + y * self._tdy
 
     # ---- geometry ------------------------------------------------------------------------------
     def named_points(self, q) -> np.ndarray:
         """Positions (k, 2) of ``point_names`` (stance foot at the origin), robot frame."""
         out = np.zeros((len(self.point_names), 2))
-        self._gen.points(self._q(q), self._P, out)
+        self.generated.points(self._q(q), self._P, out)
         return out
 
     def points(self, q) -> np.ndarray:
@@ -216,36 +216,36 @@ class RobotModel:
 
     def coms(self, q) -> np.ndarray:
         out = np.zeros((len(self.description.links), 2))
-        self._gen.coms(self._q(q), self._P, out)
+        self.generated.coms(self._q(q), self._P, out)
         return out
 
     def hip(self, q) -> np.ndarray:
-        return self.named_points(q)[self._hip_index]
+        return self.named_points(q)[self.hip_index]
 
     def swing_foot(self, q) -> np.ndarray:
         out = np.zeros(2)
-        self._gen.swing_foot(self._q(q), self._P, out)
+        self.generated.swing_foot(self._q(q), self._P, out)
         return out
 
     def swing_foot_jacobian(self, q) -> np.ndarray:
         out = np.zeros((2, self.n))
-        self._gen.swing_jacobian(self._q(q), self._P, out)
+        self.generated.swing_jacobian(self._q(q), self._P, out)
         return out
 
     def height(self, xy) -> np.ndarray | float:
         """Height above the ground line through the stance foot of robot-frame point(s) xy (..., 2)."""
         xy = np.asarray(xy, dtype=float)
-        return xy[..., 1] + xy[..., 0] * self._tan
+        return xy[..., 1] + xy[..., 0] * self.slope_tan
 
     def guard(self, q) -> float:
         """h(q): swing-foot height above the ground line (m); > 0 in the air, 0 at contact."""
         sw = self.swing_foot(q)
-        return float(sw[1] + sw[0] * self._tan)
+        return float(sw[1] + sw[0] * self.slope_tan)
 
     def guard_rate(self, q, qdot) -> float:
         """dh/dt = (dh/dq) qdot."""
         J = self.swing_foot_jacobian(q)
-        return float((J[1] + self._tan * J[0]) @ check_vector("qdot", qdot, self.n))
+        return float((J[1] + self.slope_tan * J[0]) @ check_vector("qdot", qdot, self.n))
 
     def swing_foot_ahead(self, q) -> float:
         """Swing-foot distance ahead of the stance foot along the ground line (m)."""
@@ -253,7 +253,7 @@ class RobotModel:
 
     def body_heights(self, q) -> np.ndarray:
         """Heights above the ground line of every point except the two feet (hip, knees, torso...)."""
-        return self.height(self.named_points(q)[self._body_points])
+        return self.height(self.named_points(q)[self.body_points])
 
     # ---- phase ---------------------------------------------------------------------------------
     def phase(self, q) -> float:
@@ -276,9 +276,9 @@ class RobotModel:
         ql = self._q(q_minus, "q_minus")
         qd = check_vector("qdot_minus", qdot_minus, n)
         Me = np.zeros((n + 2, n + 2))
-        self._gen.mass_ext(ql, self._P, Me)
+        self.generated.mass_ext(ql, self._P, Me)
         J = np.zeros((2, n + 2))
-        self._gen.swing_jacobian(ql, self._P, J[:, :n])
+        self.generated.swing_jacobian(ql, self._P, J[:, :n])
         J[0, n] = J[1, n + 1] = 1.0
         qe = np.concatenate([qd, [0.0, 0.0]])
         MinvJT = np.linalg.solve(Me, J.T)
