@@ -55,11 +55,12 @@ from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variabil
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.variables import Boolean, Integer, Real, String
 
-from ..core import Port, to_jsonable
+from ..core import Port
 from ..errors import InputError, ParameterError, StateError
 from . import compat
-from .params import (CAST, DEFAULT_EXPERIMENT, ParameterTable, ParamSpec, check_state_document, real_to,
-                     state_document)
+from .description import add_structure
+from .params import CAST, DEFAULT_EXPERIMENT, ParameterTable, ParamSpec, real_to
+from .state import Snapshot, check_state_document
 from .params import same_values as _same
 from .compat import balance_fatal, binary_call, pin_script_globals  # noqa: F401  (FMU scripts call base.pin_script_globals)
 
@@ -129,34 +130,6 @@ def _fast_setter(kind: str):
 _F64 = np.dtype(np.float64)
 _BOOL = np.dtype(np.bool_)
 _PY_TYPE = {"Real": float, "Integer": int, "Boolean": bool}
-
-
-class _Snapshot:
-    """An FMU state in memory (what ``_get_fmu_state`` hands the binary): cheap to take.
-
-    ``values`` is a tuple copy of the flat value list (immutable scalars), ``core`` the core's
-    ``get_state()`` pickled (a deep, alias-free copy of plain data: pickle keeps floats bit-exact),
-    ``names`` the instance's shared tuple of variable names. ``CoreSlave._fmu_state_to_bytes``
-    turns it into the JSON document (fmi.params.state_document, format STATE_FORMAT) only when the
-    host serialises it.
-    """
-
-    __slots__ = ("model", "names", "values", "initialized", "fallen_logged", "core_overrides", "core")
-
-    def __init__(self, model, names, values, initialized, fallen_logged, core_overrides, core):
-        self.model = model
-        self.names = names
-        self.values = values
-        self.initialized = initialized
-        self.fallen_logged = fallen_logged
-        self.core_overrides = core_overrides
-        self.core = core
-
-    def to_document(self) -> dict:
-        """The serialised form: plain JSON types only."""
-        return state_document(self.model, dict(zip(self.names, self.values)), self.initialized,
-                              self.fallen_logged, self.core_overrides,
-                              None if self.core is None else to_jsonable(pickle.loads(self.core)))
 
 
 class CoreSlave(Fmi2Slave):
@@ -326,46 +299,10 @@ class CoreSlave(Fmi2Slave):
 
     # -- model description ------------------------------------------------------------------------
     def to_xml(self, model_options: dict[str, str] = dict()):
-        """pythonfmu's description plus units and the outputs' dependencies (from ``feedthrough``)."""
-        from xml.etree.ElementTree import Element, SubElement
-
-        root = super().to_xml(model_options)
-        if self._units:
-            units = Element("UnitDefinitions")
-            for u in sorted(self._units):
-                SubElement(units, "Unit", attrib={"name": u})
-            root.insert(list(root).index(root.find("CoSimulation")) + 1, units)
-        variables = list(self.vars.values())
-        for node, var in zip(root.find("ModelVariables"), variables):
-            real = node.find("Real")
-            if real is not None and real.get("start") is not None:
-                real.set("start", repr(float(var.getter())))  # round-trip exact (pythonfmu: %.16g)
-            unit = getattr(var, "_fobiped_unit", None)
-            if unit:
-                real.set("unit", unit)
-        index = {v.name: i + 1 for i, v in enumerate(variables)}
-        in_ports = {p.name: p for p in self._inputs}
-        feed = dict(getattr(self._core, "feedthrough", {}) or {})
-        outputs = root.find("ModelStructure/Outputs")
-        if outputs is not None:
-            out_vars = [v for v in variables if v.causality == Fmi2Causality.output]
-            port_of = {n: p.name for p in self._outputs for n in p.element_names()}
-            for node, var in zip(outputs, out_vars):
-                deps = []
-                for in_name in feed.get(port_of[var.name], ()):
-                    if in_name not in in_ports:
-                        raise ParameterError(f"{type(self).__name__}: feedthrough of "
-                                             f"{port_of[var.name]!r} names unknown input {in_name!r}")
-                    deps.extend(index[n] for n in in_ports[in_name].element_names())
-                deps = sorted(set(deps))
-                node.set("dependencies", " ".join(map(str, deps)))
-                node.set("dependenciesKind", " ".join(["dependent"] * len(deps)))
-            if self._sampled:  # outputs computed from the inputs in Initialization Mode
-                structure = root.find("ModelStructure")
-                initial = SubElement(structure, "InitialUnknowns")
-                for node in outputs:
-                    SubElement(initial, "Unknown", attrib=dict(node.attrib))
-        return root
+        """pythonfmu's description plus units and the outputs' dependencies (fmi.description)."""
+        return add_structure(super().to_xml(model_options), list(self.vars.values()), self._units,
+                             self._inputs, self._outputs, dict(getattr(self._core, "feedthrough", {}) or {}),
+                             self._sampled, type(self).__name__)
 
     # -- values <-> core --------------------------------------------------------------------------
     @staticmethod
@@ -552,8 +489,8 @@ class CoreSlave(Fmi2Slave):
 
     # -- FMU state --------------------------------------------------------------------------------
     @binary_call
-    def _get_fmu_state(self) -> _Snapshot:
-        """Every variable's value and the core's complete ``get_state()``, as a :class:`_Snapshot`.
+    def _get_fmu_state(self) -> Snapshot:
+        """Every variable's value and the core's complete ``get_state()``, as a :class:`Snapshot`.
 
         Deep and alias-free (later steps of the core cannot change it), cheap enough to take before
         every step (event-synchronised master); JSON only when serialised.
@@ -562,7 +499,7 @@ class CoreSlave(Fmi2Slave):
             core = (pickle.dumps(self._core.get_state(), pickle.HIGHEST_PROTOCOL)
                     if self._initialized else None)
             # _core_overrides is replaced, never mutated: a reference is a snapshot
-            return _Snapshot(type(self).__name__, self._names, tuple(self._v), self._initialized,
+            return Snapshot(type(self).__name__, self._names, tuple(self._v), self._initialized,
                              self._fallen_logged, self._core_overrides, core)
         except Exception as exc:
             self._fail("get_fmu_state", exc)
@@ -570,9 +507,9 @@ class CoreSlave(Fmi2Slave):
 
     @staticmethod
     def _fmu_state_to_bytes(state) -> bytes:
-        """The serialised state: a JSON document (format STATE_FORMAT), see :class:`_Snapshot`.
+        """The serialised state: a JSON document (format STATE_FORMAT), see :class:`Snapshot`.
         Never raises (called on the class: compat, bug 3); a failure serialises as invalid."""
-        return compat.encode_state(state, lambda st: st.to_document() if isinstance(st, _Snapshot) else st)
+        return compat.encode_state(state, lambda st: st.to_document() if isinstance(st, Snapshot) else st)
 
     @staticmethod
     def _fmu_state_from_bytes(state: bytes):
@@ -583,7 +520,7 @@ class CoreSlave(Fmi2Slave):
     def _set_fmu_state(self, state):
         changed = False
         try:
-            if isinstance(state, _Snapshot):  # taken in this process
+            if isinstance(state, Snapshot):  # taken in this process
                 if state.model != type(self).__name__ or state.names != self._names:
                     raise StateError(f"FMU state of {state.model!r} does not fit {type(self).__name__}")
                 values, initialized, fallen_logged = state.values, state.initialized, state.fallen_logged

@@ -6,7 +6,6 @@
     same_values(a, b)    equal as JSON (parameter overrides holding numpy arrays or tuples)
     ENUMERATIONS, encode_parameters(params)   string fields exposed as Integer codes
     ParameterTable       a wrapper's parameters over its value store: values, changed, setters
-    STATE_FORMAT, state_document(...), check_state_document(state, model)   the FMU state document
 
 Used by fobiped_fmu.fmi.base (pythonfmu 0.7.0, co-simulation), fobiped_fmu.fmi.factories and
 fobiped_fmu.fmi3 (pythonfmu3, Model Exchange). This module imports numpy, ctypes and the numpy
@@ -24,8 +23,8 @@ import numpy as np
 
 from ..control import MEMORY_POLICIES
 from ..core import to_jsonable
-from .compat import balance_fatal, guarded, rejected_state  # the pythonfmu(3) binaries' workarounds (one home)
-from ..errors import ParameterError, StateError
+from .compat import balance_fatal, guarded  # the pythonfmu(3) binaries' workarounds (one home)
+from ..errors import ParameterError
 from ..estimators.adaptive import TARGETS as ADAPTIVE_TARGETS
 from ..fractional.operators import METHODS
 
@@ -317,34 +316,3 @@ class ParameterTable:
             store[key] = value
 
         return setter
-
-
-#: version of the serialised FMU state document (both wrappers: state_document)
-STATE_FORMAT = 1
-
-
-def state_document(model: str, values: dict, initialized: bool, fallen_logged: bool, core_overrides: dict,
-                   core, **extra) -> dict:
-    """The FMU state of either wrapper as a JSON document (format :data:`STATE_FORMAT`).
-
-    ``values``: every variable's value by name; ``core``: the core's ``get_state()`` made JSON-like
-    (None before initialisation); ``extra``: the wrapper's own entries (Model Exchange: ``time``,
-    the continuous state ``x``), placed after ``values``.
-    """
-    return {"format": STATE_FORMAT, "model": model, "values": values, **extra, "initialized": initialized,
-            "fallen_logged": fallen_logged, "core_overrides": to_jsonable(core_overrides), "core": core}
-
-
-def check_state_document(state, model: str) -> dict:
-    """``state`` if it is a deserialised state document of ``model`` (:func:`state_document`),
-    else StateError naming why: a compat.InvalidState or a document marked invalid (its reason;
-    KeyboardInterrupt re-raised, compat.rejected_state), not a dict, another model or format."""
-    reason = rejected_state(state)
-    if reason is not None:
-        raise StateError(reason)
-    if not isinstance(state, dict):
-        raise StateError(f"FMU state is a {type(state).__name__}, not a state of {model}")
-    if state.get("format") != STATE_FORMAT or state.get("model") != model:
-        raise StateError(f"FMU state of {state.get('model')!r} (format {state.get('format')!r}) "
-                         f"does not fit {model}")
-    return state

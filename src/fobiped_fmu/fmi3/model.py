@@ -58,7 +58,8 @@ from ..core import to_jsonable
 from ..errors import InputError, StateError
 from ..fmi import compat
 from ..fmi.compat import binary_call, guarded
-from ..fmi.params import DEFAULT_EXPERIMENT, ParameterTable, check_state_document, real_accessors, state_document
+from ..fmi.params import DEFAULT_EXPERIMENT, ParameterTable, real_accessors
+from ..fmi.state import check_state_document, state_document
 from ..fmi.factories import PlantFactory
 
 #: |impact_indicator| (m) below which an event is taken to be on the guard (see module docstring)
