@@ -49,7 +49,7 @@ class ControllerStack:
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         if sc.experiment != "closed_loop":
             raise ScenarioError(f"scenario {sc.name!r} is a {sc.experiment!r} experiment, not a closed loop")
-        if int(sc.cosim.get("latency", 0) or 0):
+        if sc.latency:
             raise ScenarioError(f"export-controller: scenario {sc.name!r} has cosim.latency = "
                                 f"{sc.cosim['latency']!r}; the actuator delay sits between controller and plant "
                                 "and is not part of the exported controller (use --set cosim.latency=0)")

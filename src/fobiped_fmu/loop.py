@@ -173,9 +173,8 @@ def block_parameters(sc, algorithm: str | None = None) -> dict[str, dict]:
         fsmc["use_estimate"] = False
     else:
         params["estimator"] = dict(sc.estimator_defaults())
-    latency = int(sc.cosim.get("latency", 0) or 0)
-    if latency:
-        params["delay"] = {"samples": latency}
+    if sc.latency:
+        params["delay"] = {"samples": sc.latency}
     return params
 
 

@@ -86,7 +86,7 @@ def core_loop(scenario: Scenario, blocks: dict | None = None, algorithm: str = "
     if blocks is None:
         blocks = build_blocks(sc, algorithm)
     n = blocks["plant"].model.n
-    links = loop_links(sc.robot, sc.estimator, int(sc.cosim.get("latency", 0) or 0))
+    links = loop_links(sc.robot, sc.estimator, sc.latency)
     return CoreLoop(blocks, links, {"plant.d_ext": _Disturbance(sc, n)}, algorithm)
 
 

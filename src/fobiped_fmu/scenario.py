@@ -219,6 +219,11 @@ class Scenario:
         raise ScenarioError(f"scenario {self.name!r} has no variant {name!r} "
                             f"(variants: {', '.join(v.name for v in self.variants) or 'none'})")
 
+    @property
+    def latency(self) -> int:
+        """[cosim] latency: samples of actuator latency (a Delay block between fsmc.tau and plant.tau)."""
+        return int(self.cosim.get("latency", 0))
+
     def fsmc_horizon(self, algorithm: str | None = None) -> int:
         """The FSMC's prediction horizon (samples): [fsmc] horizon if given, else the loop's latency
         between the FSMC's input sample and the first sample its torque acts in: cosim.latency
@@ -226,7 +231,7 @@ class Scenario:
         if "horizon" in self.fsmc:
             return int(self.fsmc["horizon"])
         algorithm = algorithm or self.cosim["algorithm"]
-        return int(self.cosim.get("latency", 0)) + (1 if algorithm == "jacobi" else 0)
+        return self.latency + (1 if algorithm == "jacobi" else 0)
 
     def fsmc_parameters(self, algorithm: str | None = None) -> dict:
         """[fsmc] completed with the prediction horizon for ``algorithm`` (see fsmc_horizon)."""

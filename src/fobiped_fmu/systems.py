@@ -39,7 +39,7 @@ from .cosim.system import Component, Connection, ExternalInput, System
 from .errors import ScenarioError
 from .fmi.params import encode_parameters
 from .fmi.table import fmu_for
-from .loop import GAIT_INPUTS, INSTANCES, RobotLayout, block_parameters, loop_links, robot_layout
+from .loop import GAIT_INPUTS, INSTANCES, RobotLayout, block_parameters, loop_instances, loop_links, robot_layout
 from .scenario import Scenario, load_scenario
 from .signals import joint_disturbance
 
@@ -54,15 +54,11 @@ def fmu_names(scenario: Scenario) -> dict[str, str]:
     """Instance -> FMU model identifier for a closed-loop scenario (the plant: the robot's Model
     Exchange FMU when ``plant_form = "me"``)."""
     sc = scenario
-    names = {"plant": fmu_for("plant", sc.robot), "gait": fmu_for("gait", sc.robot),
-             "fopid": fmu_for("fopid", sc.robot), "fsmc": fmu_for("fsmc", sc.robot)}
+    block = {"estimator": ESTIMATOR_BLOCKS.get(sc.estimator)}   # the other instances: their block
+    names = {inst: fmu_for(block.get(inst, inst), sc.robot) for inst in loop_instances(sc.estimator, sc.latency)}
     if sc.plant_form == "me":
         from .fmi3 import me_fmu_for
         names["plant"] = me_fmu_for(sc.robot)
-    if sc.estimator != "none":
-        names["estimator"] = fmu_for(ESTIMATOR_BLOCKS[sc.estimator], sc.robot)
-    if sc.cosim.get("latency", 0):
-        names["delay"] = fmu_for("delay", sc.robot)
     return names
 
 
@@ -145,7 +141,7 @@ def system_from_scenario(scenario, fmu_dir: str | Path, algorithm: str | None = 
     if sc.plant_form == "me":  # hook: the FMI 3.0 Model Exchange plant, integrated by cosim.me
         components[0] = me_plant_component(sc, fmu_dir, params["plant"])
 
-    links = loop_links(sc.robot, sc.estimator, int(sc.cosim.get("latency", 0) or 0))
+    links = loop_links(sc.robot, sc.estimator, sc.latency)
     con = [Connection(a, b) for ln in links for a, b in ln.elements()]
     if sc.plant_form == "me":
         from .cosim.me import MeSystem
