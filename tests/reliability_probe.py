@@ -10,7 +10,6 @@ Loads FMU with fmpy, drives it down PATH (a misuse or an exception inside the FM
 
 import ctypes
 import gc
-import os
 import shutil
 import sys
 import tempfile
@@ -189,13 +188,7 @@ def main_me(path, probe):
     fresh.freeInstance()
     gc.collect()
     print("survived", flush=True)
-    # Known, separate from what this probe checks: a process that has loaded a pythonfmu3 FMU
-    # aborts at interpreter teardown ("corrupted double-linked list") in a few per cent of runs,
-    # with or without a malformed state (measured: 3 of 45 runs of this probe, 1 of 12 plain
-    # fmpy.simulate_fmu runs of RabbitME.fmu). The probe's verdict is printed above; the teardown
-    # is skipped, as engines.py's isolated child does.
-    sys.stderr.flush()
-    os._exit(0)
+    # the interpreter tears down normally: fobiped_fmu.fmi.compat bug 5 made that safe
 
 
 if __name__ == "__main__":

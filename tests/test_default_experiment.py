@@ -4,10 +4,8 @@ Each FMU runs through ``fmpy.simulate_fmu(path)`` with no other argument, each i
 process: fmpy extracts an FMU to a temporary folder and deletes it afterwards, while the FMU's
 bundled fobiped_fmu stays imported from there, so a second FMU in the same process would import
 from a deleted folder (this is fmpy's one-call-per-FMU usage, not a limitation of our master).
-The child skips interpreter teardown once its result is printed: a process that has loaded a
-pythonfmu(3) FMU aborts at teardown ("corrupted double-linked list") in a few per cent of runs
-(measured: 1 of 12 plain simulate_fmu runs of RabbitME.fmu), a known issue apart from what is
-checked here (docs/other-tools.md, "Known issues").
+The child exits normally (the binaries' exit-time double release is compensated:
+fobiped_fmu.fmi.compat, bug 5).
 """
 
 from __future__ import annotations
@@ -30,7 +28,6 @@ t = np.asarray(r["time"])
 print(json.dumps({"n": len(t), "t0": t[0], "t1": t[-1], "dmin": float(np.diff(t).min()),
                   "dmax": float(np.diff(t).max()), "finite": bool(all(np.isfinite(r[n]).all()
                   for n in r.dtype.names))}), flush=True)
-import os; os._exit(0)  # the result is out; skip teardown (known exit-time abort, see below)
 """
 
 

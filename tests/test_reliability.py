@@ -6,6 +6,9 @@ test instead of killing the session; the probe prints each status and ``survived
 
 import ctypes
 import math
+import os
+import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -97,6 +100,64 @@ def test_fmu_bug_path_is_balanced_and_host_survives(fmu_dir, path, expect):
 def test_me_fmu_malformed_state_is_balanced_and_host_survives(fmu_dir):
     res = _probe(fmu_dir / "TwoLinkWalkerME.fmu", "me_bad_blob")
     assert res["status"] == {"deserializeFMUState": [OK], "setFMUState": [FATAL], "after-setFMUState": [OK]}, res
+
+
+# ---- bug 5: the binary's interpreter-state holder, released twice at process exit -------------------
+EXIT_CHILD = r"""
+import sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi3 import FMU3Model
+
+cs, me = sys.argv[1], sys.argv[2]
+md = read_model_description(cs)
+fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(cs), modelIdentifier=md.coSimulation.modelIdentifier,
+                instanceName="cs")
+fmu.instantiate()
+fmu.setupExperiment(startTime=0.0); fmu.enterInitializationMode(); fmu.exitInitializationMode()
+fmu.doStep(0.0, 1e-3); fmu.terminate(); fmu.freeInstance()
+md3 = read_model_description(me)
+fmu3 = FMU3Model(guid=md3.guid, unzipDirectory=extract(me), modelIdentifier=md3.modelExchange.modelIdentifier,
+                 instanceName="me")
+fmu3.instantiate(); fmu3.enterInitializationMode(); fmu3.exitInitializationMode()
+# the ME instance is left alive, as a host that exits without freeing it does: freeing it would
+# unload pythonfmu3's library (it can be unloaded, in the safe destructor order); pythonfmu's
+# library stays loaded after freeInstance (its unique symbols keep dlclose from unmapping it)
+if "--release-now" in sys.argv:
+    from fobiped_fmu.fmi import compat
+    print("released", len(compat.release_holders()), " ".join(p.rsplit("/", 1)[-1] for p in compat.release_holders()))
+print("done", flush=True)
+"""  # ends normally: the interpreter and the C++ exit handlers run (no os._exit)
+
+
+def test_exit_holder_release_finds_both_binaries(fmu_dir):
+    """compat.release_holders reaches the loaded pythonfmu (CS) and pythonfmu3 (ME) binaries (the
+    FMUs registered themselves at instantiation) and may be called again (the holder is empty)."""
+    proc = subprocess.run([sys.executable, "-c", EXIT_CHILD, str(fmu_dir / "TwoLinkWalker.fmu"),
+                           str(fmu_dir / "TwoLinkWalkerME.fmu"), "--release-now"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    line = next(ln for ln in proc.stdout.splitlines() if ln.startswith("released"))
+    assert line.split()[1] == "2" and "TwoLinkWalker.so" in line and "TwoLinkWalkerME.so" in line, line
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind is not installed")
+def test_normal_exit_writes_no_freed_memory_in_the_binaries(fmu_dir):
+    """Bug 5 (fobiped_fmu.fmi.compat): without the release at exit, valgrind reports the binaries'
+    ``finalizePythonInterpreter`` reading (and decrementing) a count in the PyState block the C++
+    exit handlers freed: measured, one such error (in pythonfmu's binary; none was reported for
+    pythonfmu3's), and a glibc abort ("corrupted double-linked list") in 1 of 20 plain runs of the
+    malformed-state probe. With it, no valgrind error has a frame in an
+    FMU binary. (valgrind: ~30-60 s; its glibc strncmp/dl-load reports are not ours and ignored.)"""
+    env = dict(os.environ, PYTHONMALLOC="malloc")
+    proc = subprocess.run(["valgrind", "--error-limit=no", "--num-callers=40", sys.executable, "-c", EXIT_CHILD,
+                           str(fmu_dir / "TwoLinkWalker.fmu"), str(fmu_dir / "TwoLinkWalkerME.fmu")],
+                          capture_output=True, text=True, timeout=900, env=env)
+    assert proc.returncode == 0 and "done" in proc.stdout, proc.stderr[-3000:]
+    records = re.split(r"\n==\d+== *\n", proc.stderr)  # valgrind separates its reports by an empty line
+    ours = [r for r in records if re.search(r"Invalid (read|write)|free'd", r) and "/binaries/" in r]
+    assert not ours, "\n".join(ours)[:4000]
 
 
 # ---- 5. Model Exchange: discrete state changes only in Event Mode ---------------------------------

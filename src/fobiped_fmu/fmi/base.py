@@ -164,6 +164,7 @@ class CoreSlave(Fmi2Slave):
     # -- construction (cheap: one default core, no I/O) -------------------------------------------
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        compat.release_holder_at_exit(self.resources)  # bug 5: the binary's exit-time double release
         from .. import __version__
 
         self.version = __version__

@@ -30,6 +30,22 @@ source (``PySlaveInstance.cpp`` of both projects, the versions below) and measur
    returns Fatal (after an error-status log naming the call), and thanks to (2) the instance stays
    usable; a rejected step returns Discard (docs/architecture.md, "Statuses").
 
+5. **The interpreter-state holder released twice at process exit** (both). Each binary keeps a
+   static ``std::shared_ptr<PyState>``, created at the first instantiation. At ``exit()`` the C++
+   exit handlers destroy it (freeing the 128-byte PyState block), then the library's
+   ``__attribute__((destructor)) onLibraryUnload`` assigns ``nullptr`` to the destroyed pointer
+   and decrements a count inside the freed block. The libraries are never unloaded earlier (their
+   unique symbols keep ``dlclose`` from unmapping them), so every process that instantiated one of
+   these FMUs and exits normally writes into freed heap memory: measured under valgrind ("Invalid
+   read of size 4 ... finalizePythonInterpreter ... inside a block of size 128 free'd by
+   __run_exit_handlers"); the glibc abort "corrupted double-linked list" it causes was seen in 1 of
+   20 runs of a malformed-state probe, and in CI. :func:`release_holder_at_exit` registers, from
+   the FMU's own ``__init__``, a Python exit function that calls the library's exported
+   ``finalizePythonInterpreter`` while everything is still alive; the two destructors then find an
+   empty pointer. Only in a Python host, on the main thread (in a non-Python host the binary
+   initialised Python on its own thread, and Python's exit functions run from inside that
+   destructor chain, where calling back into the library would deadlock on the loader's lock).
+
 Each workaround depends on the exact binary, so :func:`require` refuses any other version than
 the one measured (:data:`MEASURED`). This module imports neither pythonfmu nor pythonfmu3 (the
 Model Exchange FMUs do not bundle pythonfmu 0.7.0).
@@ -37,9 +53,13 @@ Model Exchange FMUs do not bundle pythonfmu 0.7.0).
 
 from __future__ import annotations
 
+import atexit
 import ctypes
 import importlib
 import json
+import os
+import threading
+from pathlib import Path
 from typing import Any
 
 from ..errors import FobipedError
@@ -162,3 +182,47 @@ def rejected_state(state) -> str | None:
     if isinstance(state, dict) and "invalid" in state:
         return str(state["invalid"])
     return None
+
+
+#: the FMU binaries (absolute .so paths) whose interpreter-state holder is released at exit (bug 5)
+_HOLDERS: set[str] = set()
+
+
+def release_holder_at_exit(resources) -> None:
+    """Bug 5: register the binary of the FMU whose resources folder is ``resources`` (the slave's
+    ``self.resources``) for :func:`release_holders` at interpreter exit. Never raises (it is called
+    from ``__init__``, where an exception is balanced by the binary itself)."""
+    try:
+        if not resources or os.name != "posix":
+            return
+        libs = {str(p.resolve()) for p in (Path(resources).parent / "binaries").glob("*/*.so")}
+        if not _HOLDERS and libs:
+            atexit.register(release_holders)
+        _HOLDERS.update(libs)
+    except Exception:  # noqa: BLE001  (a missing fix must not fail an instantiation)
+        pass
+
+
+def release_holders() -> list[str]:
+    """Bug 5: call ``finalizePythonInterpreter`` of every registered binary still loaded in this
+    process (``dlopen`` with ``RTLD_NOLOAD`` loads nothing new); returns the paths released. Only
+    on the process's main thread of a Python host; a no-op elsewhere (see bug 5)."""
+    released: list[str] = []
+    if threading.current_thread() is not threading.main_thread() or threading.get_native_id() != os.getpid():
+        return released
+    import _ctypes
+
+    for path in sorted(_HOLDERS):
+        try:
+            lib = ctypes.CDLL(path, mode=os.RTLD_NOLOAD | os.RTLD_NOW)
+        except OSError:
+            continue  # not loaded (or gone): nothing to release
+        try:
+            fn = getattr(lib, "finalizePythonInterpreter", None)
+            if fn is not None:
+                fn.restype = None
+                fn()
+                released.append(path)
+        finally:
+            _ctypes.dlclose(lib._handle)  # the reference RTLD_NOLOAD added
+    return released

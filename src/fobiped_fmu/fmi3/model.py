@@ -101,6 +101,7 @@ class PlantModelExchange(Fmi3SlaveBase, ModelExchange):
     # ------------------------------------------------------------------ construction (cheap, no I/O)
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        compat.release_holder_at_exit(self.resources)  # bug 5: the binary's exit-time double release
         from .. import __version__
 
         self.time = 0.0
