@@ -11,8 +11,11 @@ printed/previous ones side by side:
 Columns: RMSE of joints 1 / 4 (two-link: 1 / 2) over [0.5, 10] s (rad); estimator error RMS against
 the target P d and against S d per channel (N m; 50 ms after each impact excluded), the target's RMS;
 reconstruction time per disturbance window (s until |P d - d_hat| stays below 10 % of the amplitude
-up to the window's end; "never" if it does not); peak |tau| (N m). Monolithic reference loop
-(= the FMU co-simulation bit for bit under Gauss-Seidel).
+up to the window's end; "never" if it does not); peak |tau| (N m); the error as % of the target's
+RMS (the goal: <= 20 % on RABBIT), and beside it the error of an *ideal* first-order lag of the
+estimator's rate (K_e1 or 1/rho) fed the run's exact target: the floor of a lag estimator.
+The last four rows raise the estimators' bandwidth above the paper's gains (measured, not
+adopted). Monolithic reference loop (= the FMU co-simulation bit for bit under Gauss-Seidel).
 """
 
 from __future__ import annotations
@@ -39,19 +42,39 @@ ROWS = [
     ("rabbit_robustness_adaptive", "adaptive P d, pre-impact estimate at the impact sample", {"fsmc.estimate_policy": False}),
     ("rabbit_robustness_adaptive", "adaptive S d, pre-impact estimate (both as before)",
      {"estimator_params.target": "Sd", "fsmc.estimate_policy": False}),
+    # the estimators' bandwidth (a departure from the paper's gains, measured, not adopted)
+    ("rabbit_robustness_adaptive", "adaptive P d, K_e1 = 25 /s (paper: 12.5)", {"estimator_params.Ke1": 25.0}),
+    ("rabbit_robustness_adaptive", "adaptive P d, variant fast_estimator (K_e1 = 50 /s)", {"variant": "fast_estimator"}),
+    ("rabbit_robustness_fractional", "fractional, rho = 0.05 s (paper: 0.1)", {"estimator_params.rho": 0.05}),
+    ("rabbit_robustness_fractional", "fractional, variant fast_estimator (rho = 0.025 s)", {"variant": "fast_estimator"}),
 ]
 
 
 def one(job):
     case, label, ov, stop = job
+    from fobiped_fmu.api import resolve_scenario
+    from fobiped_fmu.metrics import lag_floor
     from fobiped_fmu.reference import run_reference
     t0 = time.perf_counter()
-    s = run_reference(case, overrides={**ov, "time.stop": stop}).summary
-    return case, label, s, time.perf_counter() - t0
+    ov = dict(ov)
+    variant = ov.pop("variant", None)
+    res = run_reference(resolve_scenario(case, {**ov, "time.stop": stop}, variant))
+    s, ep = res.summary, res.scenario.estimator_params
+    floor = None
+    if res.scenario.robot == "rabbit":  # the rate of the lag each estimator is (K_e1, 1/rho)
+        rate = float(ep["Ke1"]) if res.scenario.estimator == "adaptive" else 1.0 / float(ep["rho"])
+        floor = lag_floor(res, rate)
+    return case, label, s, floor, time.perf_counter() - t0
 
 
 def f(d, fmt="{:.3g}"):
     return "-" if not d else " / ".join(fmt.format(v) for v in d.values())
+
+
+def pct(s) -> str:
+    """Estimator error as % of the target's RMS per channel (the issue's goal: <= 20 % on RABBIT)."""
+    e, r = s["estimator_error_rms"], s["target_rms"]
+    return " / ".join(f"{100.0 * e[k] / r[k]:.0f}" for k in e) if e else "-"
 
 
 def main(argv=None) -> int:
@@ -62,16 +85,18 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     jobs = [(c, l, o, args.stop) for c, l, o in ROWS]
     lines = ["| case | estimator | RMSE [rad] | error vs P d [N m] | RMS of P d [N m] | error vs S d [N m] | "
-             "reconstruction [s] | peak abs(tau) [N m] |", "|---|---|---|---|---|---|---|---|"]
+             "reconstruction [s] | peak abs(tau) [N m] | error / RMS of P d [%] | ideal lag's error [%] |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     t_all = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.jobs) as ex:
-        for case, label, s, wall in ex.map(one, jobs):
+        for case, label, s, floor, wall in ex.map(one, jobs):
             print(f"{case} / {label}: {wall:.0f} s", file=sys.stderr, flush=True)
             rm = s["rmse"]
             rmse = f({k: rm[k] for k in (("1", "4") if "4" in rm else ("1", "2"))}, "{:.2e}")
             rec = " / ".join("never" if r["time"] is None else f"{r['time']:.2f}" for r in s["reconstruction_time"] or [])
             lines.append(f"| {case} | {label} | {rmse} | {f(s['estimator_error_rms'])} | {f(s['target_rms'])} | "
-                         f"{f(s['estimator_error_rms_Sd'])} | {rec} | {f(s['peak_tau'], '{:.0f}')} |")
+                         f"{f(s['estimator_error_rms_Sd'])} | {rec} | {f(s['peak_tau'], '{:.0f}')} | "
+                         f"{pct(s)} | {'-' if floor is None else ' / '.join(f'{v:.0f}' for v in floor)} |")
     return finish(lines, f"{len(jobs)} runs of {args.stop:g} s", time.perf_counter() - t_all, "estimator_table.py", argv, args.out)
 
 

@@ -222,3 +222,34 @@ def test_fsmc_applies_the_policy_to_a_pre_impact_estimate(policy):
         got = evaluate(c, 0.0, 1e-3, {**ins, "d_hat": d_hat, "segment_e": 0})["tau"]
         ref = evaluate(c, 0.0, 1e-3, {**ins, "d_hat": expect if rule else d_hat, "segment_e": 1})["tau"]
         assert np.array_equal(got, ref), (policy, rule)
+
+
+# ---- issue 18's goal on RABBIT: the error against the target, and the floor of a lag estimator ------
+def _error_pct(summary) -> list[float]:
+    e, r = summary["estimator_error_rms"], summary["target_rms"]
+    return [100.0 * e[k] / r[k] for k in r]
+
+
+@pytest.mark.parametrize("case, rate_of", [
+    ("rabbit_robustness_adaptive", lambda ep: float(ep["Ke1"])),
+    ("rabbit_robustness_fractional", lambda ep: 1.0 / float(ep["rho"])),
+])
+def test_rabbit_error_goal_is_met_by_the_fast_estimator_variant_not_at_the_paper_rate(case, rate_of):
+    """Goal: error against P d <= 20 % of its RMS on every channel. At the paper's rates (K_e1 =
+    12.5 /s, rho = 0.1 s) even an *ideal* first-order lag fed the exact target exceeds it (measured
+    floors 20/52/20/20 % and 23/60/23/24 %: P d moves within a step), so no tuning of the laws'
+    measurement can meet it there; the variant ``fast_estimator`` (rate x4) meets it (measured
+    10/11/10/9 % and 11/19/11/11 %), walks, and keeps |tau| under the gait's 150 N m bound. 10 s runs:
+    the metrics' window is [0.5, 10] s with both disturbance windows in it."""
+    from fobiped_fmu.api import resolve_scenario
+    from fobiped_fmu.metrics import lag_floor
+    from fobiped_fmu.reference import run_reference
+
+    paper = run_reference(case, overrides={"time.stop": 10.0})
+    fast = run_reference(resolve_scenario(case, {"time.stop": 10.0}, "fast_estimator"))
+    assert max(lag_floor(paper, rate_of(paper.scenario.estimator_params))) > 20.0
+    assert max(_error_pct(paper.summary)) > 20.0
+    assert max(_error_pct(fast.summary)) <= 20.0, _error_pct(fast.summary)
+    assert not fast.summary["fallen"] and max(fast.summary["peak_tau"].values()) <= 150.0
+    # the faster estimate tracks better (the RMSE of joints 1 and 4 falls)
+    assert all(fast.summary["rmse"][j] < paper.summary["rmse"][j] for j in ("1", "4"))

@@ -103,6 +103,33 @@ def reconstruction_times(t, err, keep, windows, band: float = RECONSTRUCTION_BAN
     return out
 
 
+def lag_floor(result, rate: float) -> list[float]:
+    """Error RMS, as % of the target's RMS per channel, of an *ideal* first-order lag of rate ``rate``
+    (1/s) fed the exact target P d of ``result`` (on the samples the metrics use: the window, without
+    the time after each impact). Both estimators are such lags (rate K_e1, 1/rho: docs/equations.md
+    §4, §4a), so this is the floor of their error whatever their measurement (docs/estimators.md).
+    The lag is stepped as the estimators are, forward Euler at the loop's step."""
+    if not rate > 0:
+        raise ValueError(f"lag_floor: rate = {rate!r} must be > 0 (1/s)")
+    sc = result.scenario
+    model, _ = _controlled(sc)
+    t = np.asarray(result.time, dtype=float)
+    cols = result.columns
+    d = np.stack([np.asarray(cols[f"plant.d_ext[{j}]"], dtype=float) + np.asarray(cols[f"plant.d_model[{j}]"], dtype=float)
+                  for j in range(1, model.n + 1)], axis=1)
+    q = np.stack([np.asarray(cols[f"plant.q[{j}]"], dtype=float) for j in range(1, model.n + 1)], axis=1)
+    target = estimator_target(model, q, d)
+    w0, w1 = (float(w) for w in sc.metrics["window"])
+    keep = (t >= w0 - 1e-12) & (t <= w1 + 1e-12)
+    for ti in impact_times(result):
+        keep &= ~((t >= ti) & (t < ti + float(sc.metrics["exclude_after_impact"])))
+    a = rate * float(t[1] - t[0])
+    lag = np.zeros_like(target)
+    for k in range(1, len(t)):
+        lag[k] = lag[k - 1] + a * (target[k - 1] - lag[k - 1])
+    return [float(100.0 * _rms((target - lag)[keep, i]) / _rms(target[keep, i])) for i in range(target.shape[1])]
+
+
 def _controlled(scenario):
     from .robots import get_robot
     model = get_robot(scenario.robot, **scenario.robot_params())
@@ -170,4 +197,4 @@ def summarize(result, scenario=None) -> dict:
 
 
 __all__ = ["summarize", "impact_times", "chattering_index", "HF_CUTOFF", "estimator_target",
-           "reconstruction_times"]
+           "reconstruction_times", "lag_floor"]
