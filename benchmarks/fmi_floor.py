@@ -1,0 +1,163 @@
+#!/usr/bin/env python3
+"""The floor of an FMI call through pythonfmu 0.7.0 and fmpy, against our FMUs' calls, in one run.
+
+    python benchmarks/fmi_floor.py [--calls N] [--repeat R]
+
+Builds (in a temporary folder, with pythonfmu's own builder) an FMU whose Python does nothing: one
+Real input, four Real outputs, ``do_step`` returning True, pythonfmu's stock accessors. Then, in
+this process, times N calls of each kind through fmpy's FMU2Slave:
+
+* ``setReal`` of 1 and of 4 values, ``getReal`` of 1 and of 4 values, ``doStep``, on that FMU:
+  the cost of fmpy's ctypes call plus pythonfmu's C++ binary calling into Python, with no work;
+* the same calls on our TwoLinkGait.fmu (a sampled block: inputs impact_count,
+  last_impact_time, outputs q_d, qdot_d; its doStep runs the gait's step), for comparison.
+
+Prints the median per call (µs) over R repetitions and the spread, and the floor of one
+Gauss-Seidel step of the two-link loop: its count of FMI calls per step (from the master's plan,
+fobiped_fmu.cosim) times the empty FMU's cost per call kind. A co-simulation cannot step faster
+than that floor with pythonfmu 0.7.0, whatever its blocks do.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "src"))
+
+EMPTY = '''
+from pythonfmu import Fmi2Causality, Fmi2Slave, Real
+
+
+class Empty(Fmi2Slave):
+    """An FMU that does nothing (benchmarks/fmi_floor.py)."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.u = 0.0
+        self.y1 = self.y2 = self.y3 = self.y4 = 0.0
+        self.register_variable(Real("u", causality=Fmi2Causality.input))
+        for i in range(1, 5):
+            self.register_variable(Real(f"y{i}", causality=Fmi2Causality.output))
+
+    def do_step(self, current_time, step_size):
+        return True
+'''
+
+
+def build_empty(dest: Path) -> Path:
+    script = dest / "Empty.py"
+    script.write_text(EMPTY)
+    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d", str(dest)],
+                   check=True, capture_output=True, text=True)
+    return dest / "Empty.fmu"
+
+
+def open_fmu(path: Path, name: str):
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    md = read_model_description(str(path))
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)), modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName=name)
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    return fmu, vr
+
+
+def per_call_us(fn, calls: int) -> float:
+    t0 = time.perf_counter()
+    for _ in range(calls):
+        fn()
+    return (time.perf_counter() - t0) / calls * 1e6
+
+
+def measure(fmu, ins1, ins4, outs1, outs4, calls, step):
+    t = [0.0]
+
+    def do_step():
+        fmu.doStep(t[0], step)
+        t[0] += step
+
+    return {"setReal x1": per_call_us(lambda: fmu.setReal(ins1, [0.0] * len(ins1)), calls),
+            "setReal x4": per_call_us(lambda: fmu.setReal(ins4, [0.0] * len(ins4)), calls) if ins4 else None,
+            "getReal x1": per_call_us(lambda: fmu.getReal(outs1), calls),
+            "getReal x4": per_call_us(lambda: fmu.getReal(outs4), calls),
+            "doStep": per_call_us(do_step, calls)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--calls", type=int, default=5000)
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--fmu-dir", default=str(REPO / "fmus"))
+    args = ap.parse_args(argv)
+    # this tree's package first: an FMU opened before would make its bundled copy the process's
+    # fobiped_fmu (module names are global), and that copy has no scenarios
+    import fobiped_fmu.cosim  # noqa: F401
+    import fobiped_fmu.scenario  # noqa: F401
+    import fobiped_fmu.systems  # noqa: F401
+
+    gait_path = Path(args.fmu_dir) / "TwoLinkGait.fmu"
+    if not gait_path.is_file():
+        raise SystemExit(f"{gait_path} is missing: run python3 build_fmus.py first")
+    with tempfile.TemporaryDirectory(prefix="fmi_floor_") as tmp:
+        empty, evr = open_fmu(build_empty(Path(tmp)), "empty")
+        gait, gvr = open_fmu(gait_path, "gait")
+        rows: dict[str, dict[str, list[float]]] = {"empty FMU": {}, "TwoLinkGait": {}}
+        for _ in range(args.repeat):  # interleaved: both FMUs see the same machine load
+            for label, res in (("empty FMU", measure(empty, [evr["u"]], [], [evr["y1"]],
+                                                     [evr[f"y{i}"] for i in range(1, 5)], args.calls, 1e-3)),
+                               ("TwoLinkGait", measure(gait, [gvr["last_impact_time"]], [],
+                                                       [gvr["q_d[1]"]], [gvr["q_d[1]"], gvr["q_d[2]"],
+                                                                         gvr["qdot_d[1]"], gvr["qdot_d[2]"]],
+                                                       args.calls, 1e-3))):
+                for k, v in res.items():
+                    if v is not None:
+                        rows[label].setdefault(k, []).append(v)
+        for f in (empty, gait):
+            f.terminate()
+            f.freeInstance()
+    print(f"per call (µs), median of {args.repeat} x {args.calls} calls (spread min-max):")
+    kinds = list(rows["empty FMU"])
+    print(f"{'call':<12}" + "".join(f"{label:>26}" for label in rows))
+    for k in kinds:
+        cells = []
+        for label in rows:
+            v = rows[label].get(k)
+            cells.append(f"{statistics.median(v):8.2f} ({min(v):.2f}-{max(v):.2f})" if v else "-")
+        print(f"{k:<12}" + "".join(f"{c:>26}" for c in cells))
+    floor = {k: statistics.median(v) for k, v in rows["empty FMU"].items()}
+    setget = 0.5 * (floor["setReal x1"] + floor["getReal x1"])
+    for robot, scenario, goal in (("two-link", "two_link_fractional", 8.0), ("RABBIT", "rabbit_adaptive", 4.0)):
+        pr = step_calls(scenario, args.fmu_dir)
+        us = pr["setget_per_step"] * setget + pr["dostep_per_step"] * floor["doStep"]
+        print(f"\n{robot} Gauss-Seidel step (1 ms): {pr['setget_per_step']:.0f} set/get + {pr['dostep_per_step']:.0f} "
+              f"doStep calls. At the empty FMU's cost per call: {us:.0f} µs, a real-time factor of at most "
+              f"{1e3 / us:.1f} (goal {goal:g}) before any block does any work. Measured in the same run: "
+              f"{pr['total_us']:.0f} µs per step (FMI {pr['fmi_us']:.0f}, cores {pr['core_us']:.0f}, "
+              f"master {pr['master_us']:.0f}): real-time factor {1e3 / pr['total_us']:.1f}")
+    return 0
+
+
+def step_calls(scenario: str, fmu_dir) -> dict:
+    """FMI calls per Gauss-Seidel step of the scenario's FMU system (benchmarks/cosim.py's
+    instrumented run: every fmi2Set*/Get*/DoStep the master makes, counted and timed)."""
+    from cosim import _probe  # benchmarks/cosim.py
+
+    from fobiped_fmu.scenario import load_scenario
+
+    return _probe(load_scenario(scenario, {"time.stop": 1.0}), fmu_dir, "gauss-seidel")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
