@@ -195,7 +195,9 @@ def release_holder_at_exit(resources) -> None:
     try:
         if not resources or os.name != "posix":
             return
-        libs = {str(p.resolve()) for p in (Path(resources).parent / "binaries").glob("*/*.so")}
+        # the path as the host may have loaded it, and resolved (a host that followed a symlink)
+        found = (Path(resources).parent / "binaries").glob("*/*.so")
+        libs = {str(v) for p in found for v in (p.absolute(), p.resolve())}
         if not _HOLDERS and libs:
             atexit.register(release_holders)
         _HOLDERS.update(libs)
@@ -212,6 +214,7 @@ def release_holders() -> list[str]:
         return released
     import _ctypes
 
+    done: set[int] = set()  # library handles released (two spellings of a path: one library)
     for path in sorted(_HOLDERS):
         try:
             lib = ctypes.CDLL(path, mode=os.RTLD_NOLOAD | os.RTLD_NOW)
@@ -219,9 +222,10 @@ def release_holders() -> list[str]:
             continue  # not loaded (or gone): nothing to release
         try:
             fn = getattr(lib, "finalizePythonInterpreter", None)
-            if fn is not None:
+            if fn is not None and lib._handle not in done:
                 fn.restype = None
                 fn()
+                done.add(lib._handle)
                 released.append(path)
         finally:
             _ctypes.dlclose(lib._handle)  # the reference RTLD_NOLOAD added
