@@ -69,7 +69,7 @@ def test_me_fmus_bundle_no_pythonfmu(me_paths):
     for name, path in me_paths.items():
         files = zipfile.ZipFile(path).namelist()
         assert not [f for f in files if f.startswith("resources/pythonfmu/")], name
-        assert f"resources/pythonfmu3/__init__.py" in files and "resources/fobiped_fmu/fmi/params.py" in files
+        assert "resources/pythonfmu3/__init__.py" in files and "resources/fobiped_fmu/fmi/params.py" in files
     code = "import sys, fobiped_fmu.fmi3.model; print('pythonfmu' in sys.modules)"
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.stdout.split() == ["False"], proc.stdout + proc.stderr
@@ -172,7 +172,7 @@ def test_me_energy_and_impacts(me_paths):
     d = Driven(me_paths["TwoLinkWalkerME"], PASSIVE)
     model = get_robot("two_link", slope=SLOPE)
     h = 0.01
-    H_seg, drifts, counts, post_vel = [], [], [d.integer("impact_count")], []
+    H_seg, drifts, counts = [], [], [d.integer("impact_count")]
     for k in range(200):
         d.drv.integrate(k * h, (k + 1) * h)
         H = float(d.real("H")[0])

@@ -204,7 +204,7 @@ def test_pid_is_the_fopid_at_alpha_one_and_rolls_back():
         a, b = pid.step(k * 1e-3, 1e-3, u), fop.step(k * 1e-3, 1e-3, u)
         assert np.array_equal(a["qdot_r"], b["qdot_r"])
         if k == 30:
-            state, u30 = pid.get_state(), u
+            state = pid.get_state()
     assert state["block"] == "pid" and "alpha" not in {f for f in vars(pid.params)}
     again = Pid(Kp=30.0, Kd=0.5, Ki=10.0)
     again.set_state(state)
