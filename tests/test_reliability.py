@@ -122,7 +122,7 @@ fmu3 = FMU3Model(guid=md3.guid, unzipDirectory=extract(me), modelIdentifier=md3.
 fmu3.instantiate(); fmu3.enterInitializationMode(); fmu3.exitInitializationMode()
 # the ME instance is left alive, as a host that exits without freeing it does: freeing it would
 # unload pythonfmu3's library (it can be unloaded, in the safe destructor order); pythonfmu's
-# library stays loaded after freeInstance (its unique symbols keep dlclose from unmapping it)
+# library stays loaded after freeInstance (measured in /proc/self/maps)
 if "--release-now" in sys.argv:
     from fobiped_fmu.fmi import compat
     print("released", len(compat.release_holders()), " ".join(p.rsplit("/", 1)[-1] for p in compat.release_holders()))

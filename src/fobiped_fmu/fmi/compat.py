@@ -34,9 +34,10 @@ source (``PySlaveInstance.cpp`` of both projects, the versions below) and measur
    static ``std::shared_ptr<PyState>``, created at the first instantiation. At ``exit()`` the C++
    exit handlers destroy it (freeing the 128-byte PyState block), then the library's
    ``__attribute__((destructor)) onLibraryUnload`` assigns ``nullptr`` to the destroyed pointer
-   and decrements a count inside the freed block. The libraries are never unloaded earlier (their
-   unique symbols keep ``dlclose`` from unmapping them), so every process that instantiated one of
-   these FMUs and exits normally writes into freed heap memory: measured under valgrind ("Invalid
+   and decrements a count inside the freed block. pythonfmu's library stays mapped after fmpy's
+   ``freeInstance`` (measured in ``/proc/self/maps``; pythonfmu3's was unmapped in the same check,
+   so there only an instance still alive at exit exposes it), so every process that instantiated
+   a co-simulation FMU and exits normally writes into freed heap memory: measured under valgrind ("Invalid
    read of size 4 ... finalizePythonInterpreter ... inside a block of size 128 free'd by
    __run_exit_handlers"); the glibc abort "corrupted double-linked list" it causes was seen in 1 of
    20 runs of a malformed-state probe, and in CI. :func:`release_holder_at_exit` registers, from
