@@ -108,26 +108,42 @@ def lag_floor(result, rate: float) -> list[float]:
     (1/s) fed the exact target P d of ``result`` (on the samples the metrics use: the window, without
     the time after each impact). Both estimators are such lags (rate K_e1, 1/rho: docs/equations.md
     §4, §4a), so this is the floor of their error whatever their measurement (docs/estimators.md).
-    The lag is stepped as the estimators are, forward Euler at the loop's step."""
+    The lag is stepped as the estimators are, forward Euler at the loop's step:
+    y_k = y_(k-1) + a (x_(k-1) - y_(k-1)), a = rate h, y_0 = 0."""
+    from scipy.signal import lfilter
+
     if not rate > 0:
         raise ValueError(f"lag_floor: rate = {rate!r} must be > 0 (1/s)")
     sc = result.scenario
     model, _ = _controlled(sc)
-    t = np.asarray(result.time, dtype=float)
-    cols = result.columns
-    d = np.stack([np.asarray(cols[f"plant.d_ext[{j}]"], dtype=float) + np.asarray(cols[f"plant.d_model[{j}]"], dtype=float)
-                  for j in range(1, model.n + 1)], axis=1)
-    q = np.stack([np.asarray(cols[f"plant.q[{j}]"], dtype=float) for j in range(1, model.n + 1)], axis=1)
+    t, _, keep, _ = _samples(result, sc)
+    d, q = _disturbance(result.columns, model.n)
     target = estimator_target(model, q, d)
-    w0, w1 = (float(w) for w in sc.metrics["window"])
-    keep = (t >= w0 - 1e-12) & (t <= w1 + 1e-12)
-    for ti in impact_times(result):
-        keep &= ~((t >= ti) & (t < ti + float(sc.metrics["exclude_after_impact"])))
     a = rate * float(t[1] - t[0])
-    lag = np.zeros_like(target)
-    for k in range(1, len(t)):
-        lag[k] = lag[k - 1] + a * (target[k - 1] - lag[k - 1])
+    lag = lfilter([0.0, a], [1.0, a - 1.0], target, axis=0)
     return [float(100.0 * _rms((target - lag)[keep, i]) / _rms(target[keep, i])) for i in range(target.shape[1])]
+
+
+def _samples(result, sc):
+    """(t, in_win, keep, (w0, w1)): the metrics' window clipped to the run (a shorter --stop, a stop
+    on a fall), and keep = the window without ``exclude_after_impact`` after each impact."""
+    t = np.asarray(result.time, dtype=float)
+    w0, w1 = (float(w) for w in sc.metrics["window"])
+    if len(t):
+        w0, w1 = max(w0, float(t[0])), min(w1, float(t[-1]))
+    excl = float(sc.metrics["exclude_after_impact"])
+    in_win = (t >= w0 - 1e-12) & (t <= w1 + 1e-12)
+    keep = in_win.copy()
+    for ti in impact_times(result):
+        keep &= ~((t >= ti) & (t < ti + excl))
+    return t, in_win, keep, (w0, w1)
+
+
+def _disturbance(cols, n: int):
+    """(d, q) per row, (N, n) each: d = d_ext + d_model (the plant's model error), q the coordinates."""
+    col = lambda name, j: np.asarray(cols[f"{name}[{j}]"], dtype=float)  # noqa: E731
+    d = np.stack([col("plant.d_ext", j) + col("plant.d_model", j) for j in range(1, n + 1)], axis=1)
+    return d, np.stack([col("plant.q", j) for j in range(1, n + 1)], axis=1)
 
 
 def _controlled(scenario):
@@ -141,17 +157,11 @@ def summarize(result, scenario=None) -> dict:
     model, ctrl = _controlled(sc)
     n, m = model.n, model.m
     S = np.asarray(model.S, dtype=float)
-    t = np.asarray(result.time, dtype=float)
     cols = result.columns
-    w0, w1 = requested = [float(w) for w in sc.metrics["window"]]
-    if len(t):  # the window clipped to the run (a shorter --stop, a stop on a fall)
-        w0, w1 = max(w0, float(t[0])), min(w1, float(t[-1]))
+    requested = [float(w) for w in sc.metrics["window"]]
     excl = float(sc.metrics["exclude_after_impact"])
-    in_win = (t >= w0 - 1e-12) & (t <= w1 + 1e-12)
+    t, in_win, keep, (w0, w1) = _samples(result, sc)
     impacts = impact_times(result)
-    keep = in_win.copy()
-    for ti in impacts:
-        keep &= ~((t >= ti) & (t < ti + excl))
 
     def q(name, i):
         return np.asarray(cols[f"{name}[{i}]"], dtype=float)
@@ -165,11 +175,10 @@ def summarize(result, scenario=None) -> dict:
     out["impacts"] = impacts
     out["n_impacts"] = len(impacts)
     out["fallen"] = bool(np.any(np.asarray(cols["plant.fallen"], dtype=bool)))
-    d = np.stack([q("plant.d_ext", j + 1) + q("plant.d_model", j + 1) for j in range(n)], axis=1)
+    d, qs = _disturbance(cols, n)
     Sd = d @ S.T
     out["disturbance_rms"] = {str(i + 1): _rms(Sd[keep, i]) for i in range(m)}
     if "estimator.d_hat[1]" in cols:
-        qs = np.stack([q("plant.q", j + 1) for j in range(n)], axis=1)
         target = estimator_target(model, qs, d)
         dh = np.stack([q("estimator.d_hat", i + 1) for i in range(m)], axis=1)
         out["target_rms"] = {str(i + 1): _rms(target[keep, i]) for i in range(m)}
