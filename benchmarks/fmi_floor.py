@@ -7,7 +7,7 @@ Builds (in a temporary folder, with pythonfmu's own builder) an FMU whose Python
 Real input, four Real outputs, ``do_step`` returning True, pythonfmu's stock accessors. Then, in
 this process, times N calls of each kind through fmpy's FMU2Slave:
 
-* ``setReal`` of 1 and of 4 values, ``getReal`` of 1 and of 4 values, ``doStep``, on that FMU:
+* ``setReal`` of 1 value, ``getReal`` of 1 and of 4 values, ``doStep``, on that FMU:
   the cost of fmpy's ctypes call plus pythonfmu's C++ binary calling into Python, with no work;
 * the same calls on our TwoLinkGait.fmu (a sampled block: inputs impact_count,
   last_impact_time, outputs q_d, qdot_d; its doStep runs the gait's step), for comparison.
@@ -81,7 +81,7 @@ def per_call_us(fn, calls: int) -> float:
     return (time.perf_counter() - t0) / calls * 1e6
 
 
-def measure(fmu, ins1, ins4, outs1, outs4, calls, step):
+def measure(fmu, ins1, outs1, outs4, calls, step):
     t = [0.0]
 
     def do_step():
@@ -89,7 +89,6 @@ def measure(fmu, ins1, ins4, outs1, outs4, calls, step):
         t[0] += step
 
     return {"setReal x1": per_call_us(lambda: fmu.setReal(ins1, [0.0] * len(ins1)), calls),
-            "setReal x4": per_call_us(lambda: fmu.setReal(ins4, [0.0] * len(ins4)), calls) if ins4 else None,
             "getReal x1": per_call_us(lambda: fmu.getReal(outs1), calls),
             "getReal x4": per_call_us(lambda: fmu.getReal(outs4), calls),
             "doStep": per_call_us(do_step, calls)}
@@ -103,9 +102,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     # this tree's package first: an FMU opened before would make its bundled copy the process's
     # fobiped_fmu (module names are global), and that copy has no scenarios
-    import fobiped_fmu.cosim  # noqa: F401
-    import fobiped_fmu.scenario  # noqa: F401
-    import fobiped_fmu.systems  # noqa: F401
+    import fobiped_fmu  # noqa: F401
 
     gait_path = Path(args.fmu_dir) / "TwoLinkGait.fmu"
     if not gait_path.is_file():
@@ -115,26 +112,21 @@ def main(argv=None) -> int:
         gait, gvr = open_fmu(gait_path, "gait")
         rows: dict[str, dict[str, list[float]]] = {"empty FMU": {}, "TwoLinkGait": {}}
         for _ in range(args.repeat):  # interleaved: both FMUs see the same machine load
-            for label, res in (("empty FMU", measure(empty, [evr["u"]], [], [evr["y1"]],
+            for label, res in (("empty FMU", measure(empty, [evr["u"]], [evr["y1"]],
                                                      [evr[f"y{i}"] for i in range(1, 5)], args.calls, 1e-3)),
-                               ("TwoLinkGait", measure(gait, [gvr["last_impact_time"]], [],
+                               ("TwoLinkGait", measure(gait, [gvr["last_impact_time"]],
                                                        [gvr["q_d[1]"]], [gvr["q_d[1]"], gvr["q_d[2]"],
                                                                          gvr["qdot_d[1]"], gvr["qdot_d[2]"]],
                                                        args.calls, 1e-3))):
                 for k, v in res.items():
-                    if v is not None:
-                        rows[label].setdefault(k, []).append(v)
+                    rows[label].setdefault(k, []).append(v)
         for f in (empty, gait):
             f.terminate()
             f.freeInstance()
     print(f"per call (µs), median of {args.repeat} x {args.calls} calls (spread min-max):")
-    kinds = list(rows["empty FMU"])
     print(f"{'call':<12}" + "".join(f"{label:>26}" for label in rows))
-    for k in kinds:
-        cells = []
-        for label in rows:
-            v = rows[label].get(k)
-            cells.append(f"{statistics.median(v):8.2f} ({min(v):.2f}-{max(v):.2f})" if v else "-")
+    for k in rows["empty FMU"]:
+        cells = [f"{statistics.median(v):8.2f} ({min(v):.2f}-{max(v):.2f})" for v in (r[k] for r in rows.values())]
         print(f"{k:<12}" + "".join(f"{c:>26}" for c in cells))
     floor = {k: statistics.median(v) for k, v in rows["empty FMU"].items()}
     setget = 0.5 * (floor["setReal x1"] + floor["getReal x1"])
