@@ -106,15 +106,14 @@ def test_me_fmu_malformed_state_is_balanced_and_host_survives(fmu_dir):
 EXIT_CHILD = r"""
 import sys
 from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Model
 
+sys.path.insert(0, sys.argv[3])
+from reliability_probe import init, instantiate
+
 cs, me = sys.argv[1], sys.argv[2]
-md = read_model_description(cs)
-fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(cs), modelIdentifier=md.coSimulation.modelIdentifier,
-                instanceName="cs")
-fmu.instantiate()
-fmu.setupExperiment(startTime=0.0); fmu.enterInitializationMode(); fmu.exitInitializationMode()
+fmu, _, _ = instantiate(cs, extract(cs), "cs")
+init(fmu)
 fmu.doStep(0.0, 1e-3); fmu.terminate(); fmu.freeInstance()
 md3 = read_model_description(me)
 fmu3 = FMU3Model(guid=md3.guid, unzipDirectory=extract(me), modelIdentifier=md3.modelExchange.modelIdentifier,
@@ -125,7 +124,9 @@ fmu3.instantiate(); fmu3.enterInitializationMode(); fmu3.exitInitializationMode(
 # library stays loaded after freeInstance (measured in /proc/self/maps)
 if "--release-now" in sys.argv:
     from fobiped_fmu.fmi import compat
-    print("released", len(compat.release_holders()), " ".join(p.rsplit("/", 1)[-1] for p in compat.release_holders()))
+    for label in ("released", "again"):  # a second call finds the holders empty and is harmless
+        done = compat.release_holders()
+        print(label, len(done), " ".join(p.rsplit("/", 1)[-1] for p in done))
 print("done", flush=True)
 """  # ends normally: the interpreter and the C++ exit handlers run (no os._exit)
 
@@ -134,11 +135,12 @@ def test_exit_holder_release_finds_both_binaries(fmu_dir):
     """compat.release_holders reaches the loaded pythonfmu (CS) and pythonfmu3 (ME) binaries (the
     FMUs registered themselves at instantiation) and may be called again (the holder is empty)."""
     proc = subprocess.run([sys.executable, "-c", EXIT_CHILD, str(fmu_dir / "TwoLinkWalker.fmu"),
-                           str(fmu_dir / "TwoLinkWalkerME.fmu"), "--release-now"],
+                           str(fmu_dir / "TwoLinkWalkerME.fmu"), str(HERE), "--release-now"],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    line = next(ln for ln in proc.stdout.splitlines() if ln.startswith("released"))
-    assert line.split()[1] == "2" and "TwoLinkWalker.so" in line and "TwoLinkWalkerME.so" in line, line
+    for label in ("released", "again"):
+        line = next(ln for ln in proc.stdout.splitlines() if ln.startswith(label + " "))
+        assert line.split()[1] == "2" and "TwoLinkWalker.so" in line and "TwoLinkWalkerME.so" in line, line
 
 
 @pytest.mark.slow
@@ -152,7 +154,7 @@ def test_normal_exit_writes_no_freed_memory_in_the_binaries(fmu_dir):
     FMU binary. (valgrind: ~30-60 s; its glibc strncmp/dl-load reports are not ours and ignored.)"""
     env = dict(os.environ, PYTHONMALLOC="malloc")
     proc = subprocess.run(["valgrind", "--error-limit=no", "--num-callers=40", sys.executable, "-c", EXIT_CHILD,
-                           str(fmu_dir / "TwoLinkWalker.fmu"), str(fmu_dir / "TwoLinkWalkerME.fmu")],
+                           str(fmu_dir / "TwoLinkWalker.fmu"), str(fmu_dir / "TwoLinkWalkerME.fmu"), str(HERE)],
                           capture_output=True, text=True, timeout=900, env=env)
     assert proc.returncode == 0 and "done" in proc.stdout, proc.stderr[-3000:]
     records = re.split(r"\n==\d+== *\n", proc.stderr)  # valgrind separates its reports by an empty line
