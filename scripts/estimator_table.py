@@ -59,12 +59,8 @@ def one(job):
     ov = dict(ov)
     variant = ov.pop("variant", None)
     res = run_reference(resolve_scenario(case, {**ov, "time.stop": stop}, variant))
-    s, ep = res.summary, res.scenario.estimator_params
-    floor = None
-    if res.scenario.robot == "rabbit":  # the rate of the lag each estimator is (K_e1, 1/rho)
-        rate = float(ep["Ke1"]) if res.scenario.estimator == "adaptive" else 1.0 / float(ep["rho"])
-        floor = lag_floor(res, rate)
-    return case, label, s, floor, time.perf_counter() - t0
+    floor = lag_floor(res) if res.scenario.robot == "rabbit" else None  # at the estimator's rate
+    return case, label, res.summary, floor, time.perf_counter() - t0
 
 
 def f(d, fmt="{:.3g}"):

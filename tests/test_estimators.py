@@ -230,11 +230,8 @@ def _error_pct(summary) -> list[float]:
     return [100.0 * e[k] / r[k] for k in r]
 
 
-@pytest.mark.parametrize("case, rate_of", [
-    ("rabbit_robustness_adaptive", lambda ep: float(ep["Ke1"])),
-    ("rabbit_robustness_fractional", lambda ep: 1.0 / float(ep["rho"])),
-])
-def test_rabbit_error_goal_is_met_by_the_fast_estimator_variant_not_at_the_paper_rate(case, rate_of):
+@pytest.mark.parametrize("case", ["rabbit_robustness_adaptive", "rabbit_robustness_fractional"])
+def test_rabbit_error_goal_is_met_by_the_fast_estimator_variant_not_at_the_paper_rate(case):
     """Goal: error against P d <= 20 % of its RMS on every channel. At the paper's rates (K_e1 =
     12.5 /s, rho = 0.1 s) even an *ideal* first-order lag fed the exact target exceeds it (measured
     floors 20/52/20/20 % and 23/60/23/24 %: P d moves within a step), so no tuning of the laws'
@@ -242,12 +239,13 @@ def test_rabbit_error_goal_is_met_by_the_fast_estimator_variant_not_at_the_paper
     10/11/10/9 % and 11/19/11/11 %), walks, and keeps |tau| under the gait's 150 N m bound. 10 s runs:
     the metrics' window is [0.5, 10] s with both disturbance windows in it."""
     from fobiped_fmu.api import resolve_scenario
-    from fobiped_fmu.metrics import lag_floor
+    from fobiped_fmu.metrics import estimator_rate, lag_floor
     from fobiped_fmu.reference import run_reference
 
     paper = run_reference(case, overrides={"time.stop": 10.0})
     fast = run_reference(resolve_scenario(case, {"time.stop": 10.0}, "fast_estimator"))
-    assert max(lag_floor(paper, rate_of(paper.scenario.estimator_params))) > 20.0
+    assert estimator_rate(paper.scenario) == {"rabbit_robustness_adaptive": 12.5, "rabbit_robustness_fractional": 10.0}[case]
+    assert max(lag_floor(paper)) > 20.0   # at the paper's rate (K_e1 = 12.5 /s, 1/rho = 10 /s)
     assert max(_error_pct(paper.summary)) > 20.0
     assert max(_error_pct(fast.summary)) <= 20.0, _error_pct(fast.summary)
     assert not fast.summary["fallen"] and max(fast.summary["peak_tau"].values()) <= 150.0

@@ -103,15 +103,28 @@ def reconstruction_times(t, err, keep, windows, band: float = RECONSTRUCTION_BAN
     return out
 
 
-def lag_floor(result, rate: float) -> list[float]:
+def estimator_rate(scenario) -> float:
+    """The rate (1/s) of the first-order lag the scenario's estimator is: K_e1 (adaptive), 1/rho
+    (fractional) (docs/equations.md §4, §4a)."""
+    ep = scenario.estimator_params
+    if scenario.estimator == "adaptive":
+        return float(ep["Ke1"])
+    if scenario.estimator == "fractional":
+        return 1.0 / float(ep["rho"])
+    raise ValueError(f"estimator_rate: scenario {scenario.name!r} has no estimator ({scenario.estimator!r})")
+
+
+def lag_floor(result, rate: float | None = None) -> list[float]:
     """Error RMS, as % of the target's RMS per channel, of an *ideal* first-order lag of rate ``rate``
-    (1/s) fed the exact target P d of ``result`` (on the samples the metrics use: the window, without
-    the time after each impact). Both estimators are such lags (rate K_e1, 1/rho: docs/equations.md
-    §4, §4a), so this is the floor of their error whatever their measurement (docs/estimators.md).
-    The lag is stepped as the estimators are, forward Euler at the loop's step:
-    y_k = y_(k-1) + a (x_(k-1) - y_(k-1)), a = rate h, y_0 = 0."""
+    (1/s; default: the scenario's :func:`estimator_rate`) fed the exact target P d of ``result`` (on
+    the samples the metrics use: the window, without the time after each impact). Both estimators
+    are such lags, so this is the floor of their error whatever their measurement
+    (docs/estimators.md). The lag is stepped as the estimators are, forward Euler at the loop's
+    step: y_k = y_(k-1) + a (x_(k-1) - y_(k-1)), a = rate h, y_0 = 0."""
     from scipy.signal import lfilter
 
+    if rate is None:
+        rate = estimator_rate(result.scenario)
     if not rate > 0:
         raise ValueError(f"lag_floor: rate = {rate!r} must be > 0 (1/s)")
     sc = result.scenario
@@ -206,4 +219,4 @@ def summarize(result, scenario=None) -> dict:
 
 
 __all__ = ["summarize", "impact_times", "chattering_index", "HF_CUTOFF", "estimator_target",
-           "reconstruction_times", "lag_floor"]
+           "reconstruction_times", "lag_floor", "estimator_rate"]
