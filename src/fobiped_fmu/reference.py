@@ -105,29 +105,62 @@ class _Disturbance:
 
 
 class _Recorder:
-    """Every output port of the blocks and plant.d_ext, in preallocated columns (cosim.recorder)."""
+    """Every output port of the blocks and plant.d_ext, in preallocated columns (cosim.recorder).
+
+    A row is taken by reference: ``record`` keeps each block's outputs dict of that sample (cores
+    hand out a fresh dict of fresh values each step and never write into one they handed out:
+    fobiped_fmu.loop.CoreLoop) and every ``CHUNK`` rows the pending rows are copied into the
+    columns, one slice assignment per port (``flush``; ``finish`` copies the rest). Writing each
+    value of a row one by one cost about 10 % of the two-link loop's step.
+    """
+
+    CHUNK = 256
 
     def __init__(self, blocks: dict, n: int, rows: int):
         from .cosim.recorder import Recorder
         self.rec = Recorder(rows)
-        self.slots = []      # (core, port name, scalar?, block)
+        self.cores = []      # the recorded blocks, in column order
+        self.slots = []      # (index in cores, port name, scalar?, block)
         for inst in INSTANCES:
             core = blocks.get(inst)
             if core is None:
                 continue
+            self.cores.append(core)
             for port in core.output_ports():
                 block = self.rec.add([f"{inst}.{e}" for e in port.element_names()], port.kind)
-                self.slots.append((core, port.name, port.size == 0, block))
+                self.slots.append((len(self.cores) - 1, port.name, port.size == 0, block))
         self.d_ext = self.rec.add([f"plant.d_ext[{j}]" for j in range(1, n + 1)])
+        self._first = 0      # row of the first pending entry
+        self._rows: list[tuple] = []   # pending rows: (t, d_ext, outputs dict of each core)
 
     def record(self, row: int, t: float, d_ext: np.ndarray) -> None:
-        self.rec.time[row] = t
-        for core, name, scalar, block in self.slots:
+        if row != self._first + len(self._rows):
+            raise ValueError(f"reference recorder: row {row} recorded out of order "
+                             f"(next is {self._first + len(self._rows)})")
+        self._rows.append((t, d_ext, *[c.outputs for c in self.cores]))
+        if len(self._rows) >= self.CHUNK:
+            self.flush()
+
+    def flush(self) -> None:
+        """Copy the pending rows into the columns."""
+        rows = self._rows
+        if not rows:
+            return
+        a, b = self._first, self._first + len(rows)
+        self.rec.time[a:b] = [r[0] for r in rows]
+        self.d_ext[a:b] = [r[1] for r in rows]
+        for i, name, scalar, block in self.slots:
+            values = [r[2 + i][name] for r in rows]
             if scalar:
-                block[row, 0] = core.outputs[name]
-            else:
-                block[row] = core.outputs[name]
-        self.d_ext[row] = d_ext
+                block[a:b, 0] = values
+            else:   # one flat copy of the vectors (numpy's fastest way from a list of arrays)
+                block[a:b] = np.concatenate(values).reshape(b - a, -1)
+        self._first, self._rows = b, []
+
+    def finish(self, rows: int) -> None:
+        """The last pending rows copied; the columns cut to the ``rows`` recorded."""
+        self.flush()
+        self.rec.truncate(rows)
 
 
 def run_reference(scenario, progress: bool = False, overrides: dict | None = None, summarize: bool = True,
@@ -182,10 +215,10 @@ def run_reference(scenario, progress: bool = False, overrides: dict | None = Non
             bar.update(1)
         if plant.outputs["fallen"]:
             fallen_stop = True
-    wall = _time.perf_counter() - wall0
+    rec.finish(row)
+    wall = _time.perf_counter() - wall0   # (the recorder's last copy included)
     if bar is not None:
         bar.close()
-    rec.rec.truncate(row)
     res = Result(time=rec.rec.time, columns=rec.rec.columns, summary={}, scenario=sc, wall_time_s=wall,
                  algorithm="reference" if algorithm == "gauss-seidel" else "reference-jacobi", steps=steps)
     if summarize:

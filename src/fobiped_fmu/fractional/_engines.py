@@ -229,7 +229,26 @@ class _Engine:
 
 
 # ================================================================================ a = 1 (exact)
-class _BackwardDiff(_Engine):
+class _Exact(_Engine):
+    """Base of the a = 1 engines: the last sample (and any sums) as plain lists of floats; on a
+    few channels numpy's per-call cost is most of a step, and the element-wise arithmetic on floats
+    is the same IEEE operations in the same order as the array form."""
+
+    def _sample(self, x, h):
+        """``_check`` returning the sample as a list of floats (inlined: the hot path)."""
+        if type(x) is not np.ndarray or x.dtype is not _F64 or x.shape != self._shape:
+            x = self._coerce(x)
+        xl = x.tolist()
+        if not _isfinite(sum(xl)):
+            self._nonfinite(x)
+        if type(h) is not float:
+            h = _coerce_h(h)
+        if not 0.0 < h < _INF:
+            raise _bad_h(h)
+        return xl, h
+
+
+class _BackwardDiff(_Exact):
     """a = 1 Caputo: (x_n - x_{n-1}) / h_n."""
 
     kind, engine = "caputo", "backward_difference"
@@ -238,12 +257,11 @@ class _BackwardDiff(_Engine):
         self._x = None
 
     def step(self, x, h):
-        x, h = self._check(x, h)
-        x = x.copy()
+        x, h = self._sample(x, h)
         if self._n == 0:
             self._x, self._n = x, 1
             return self._zeros_out()
-        y = (x - self._x) / h
+        y = np.array([(a - b) / h for a, b in zip(x, self._x)])
         self._x = x
         self._n += 1
         self._t += h
@@ -256,37 +274,36 @@ class _BackwardDiff(_Engine):
         self._n, self._t, self._x = s
 
     def _state(self):
-        return {"x_last": self._x.tolist()}
+        return {"x_last": list(self._x)}
 
     def _load(self, state, n):
-        self._x = np.array(_as_float_list("x_last", state.get("x_last"), self.channels))
+        self._x = _as_float_list("x_last", state.get("x_last"), self.channels)
 
     def _permute(self, perm):
         if self._x is not None:
-            self._x = self._x[perm]
+            self._x = [self._x[i] for i in perm]
 
 
-class _Trapezoid(_Engine):
+class _Trapezoid(_Exact):
     """a = 1 integral: y_n = y_{n-1} + h_n (x_n + x_{n-1}) / 2 (what scipy's cumulative_trapezoid does)."""
 
     kind, engine = "rl", "trapezoid"
 
     def _reset(self):
         self._x = None
-        self._acc = np.zeros(self.channels)
+        self._acc = [0.0] * self.channels
 
     def step(self, x, h):
-        x, h = self._check(x, h)
-        x = x.copy()
+        x, h = self._sample(x, h)
         if self._n == 0:
             self._x, self._n = x, 1
             return self._zeros_out()
-        acc = self._acc + h * (x + self._x) / 2.0
+        acc = [a + h * (u + v) / 2.0 for a, u, v in zip(self._acc, x, self._x)]
         self._acc = acc
         self._x = x
         self._n += 1
         self._t += h
-        return acc.copy()
+        return np.array(acc)
 
     def _snapshot(self):
         return (self._n, self._t, self._x, self._acc)
@@ -295,16 +312,16 @@ class _Trapezoid(_Engine):
         self._n, self._t, self._x, self._acc = s
 
     def _state(self):
-        return {"x_last": self._x.tolist(), "integral": self._acc.tolist()}
+        return {"x_last": list(self._x), "integral": list(self._acc)}
 
     def _load(self, state, n):
-        self._x = np.array(_as_float_list("x_last", state.get("x_last"), self.channels))
-        self._acc = np.array(_as_float_list("integral", state.get("integral"), self.channels))
+        self._x = _as_float_list("x_last", state.get("x_last"), self.channels)
+        self._acc = _as_float_list("integral", state.get("integral"), self.channels)
 
     def _permute(self, perm):
         if self._x is not None:
-            self._x = self._x[perm]
-        self._acc = self._acc[perm]
+            self._x = [self._x[i] for i in perm]
+        self._acc = [self._acc[i] for i in perm]
 
 
 # ============================================================================ full-memory engines
