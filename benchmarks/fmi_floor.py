@@ -9,18 +9,22 @@ this process, times N calls of each kind through fmpy's FMU2Slave:
 
 * ``setReal`` of 1 value, ``getReal`` of 1 and of 4 values, ``doStep``, on that FMU:
   the cost of fmpy's ctypes call plus pythonfmu's C++ binary calling into Python, with no work;
-* the same calls on our TwoLinkGait.fmu (a sampled block: inputs impact_count,
+* the same four calls as the master makes them (``raw``: fmpy's ctypes functions ``dll.fmi2SetReal``
+  etc. on preallocated arrays, fobiped_fmu.cosim.adapter), which skip fmpy's per-call array
+  building;
+* all of these on our TwoLinkGait.fmu (a sampled block: inputs impact_count,
   last_impact_time, outputs q_d, qdot_d; its doStep runs the gait's step), for comparison.
 
 Prints the median per call (µs) over R repetitions and the spread, and the floor of one
-Gauss-Seidel step of the two-link loop: its count of FMI calls per step (from the master's plan,
-fobiped_fmu.cosim) times the empty FMU's cost per call kind. A co-simulation cannot step faster
+Gauss-Seidel step of either loop: its count of FMI calls per step (from the master's plan,
+fobiped_fmu.cosim) times the empty FMU's cost per raw call kind. A co-simulation cannot step faster
 than that floor with pythonfmu 0.7.0, whatever its blocks do.
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
 import statistics
 import subprocess
 import sys
@@ -88,10 +92,26 @@ def measure(fmu, ins1, outs1, outs4, calls, step):
         fmu.doStep(t[0], step)
         t[0] += step
 
+    # the master's form (fobiped_fmu.cosim.adapter.Block): the raw ctypes functions on
+    # preallocated value-reference and value arrays, no fmpy method in between
+    dll, handle = fmu.dll, fmu.component
+    vr1, val1 = (ctypes.c_uint * 1)(*ins1), (ctypes.c_double * 1)(0.0)
+    vro1, out1 = (ctypes.c_uint * 1)(*outs1), (ctypes.c_double * 1)()
+    vro4, out4 = (ctypes.c_uint * 4)(*outs4), (ctypes.c_double * 4)()
+    set_raw, get_raw, step_raw = dll.fmi2SetReal, dll.fmi2GetReal, dll.fmi2DoStep
+
+    def do_step_raw():
+        step_raw(handle, t[0], step, 1)
+        t[0] += step
+
     return {"setReal x1": per_call_us(lambda: fmu.setReal(ins1, [0.0] * len(ins1)), calls),
             "getReal x1": per_call_us(lambda: fmu.getReal(outs1), calls),
             "getReal x4": per_call_us(lambda: fmu.getReal(outs4), calls),
-            "doStep": per_call_us(do_step, calls)}
+            "doStep": per_call_us(do_step, calls),
+            "raw setReal x1": per_call_us(lambda: set_raw(handle, vr1, 1, val1), calls),
+            "raw getReal x1": per_call_us(lambda: get_raw(handle, vro1, 1, out1), calls),
+            "raw getReal x4": per_call_us(lambda: get_raw(handle, vro4, 4, out4), calls),
+            "raw doStep": per_call_us(do_step_raw, calls)}
 
 
 def main(argv=None) -> int:
@@ -129,10 +149,11 @@ def main(argv=None) -> int:
         cells = [f"{statistics.median(v):8.2f} ({min(v):.2f}-{max(v):.2f})" for v in (r[k] for r in rows.values())]
         print(f"{k:<12}" + "".join(f"{c:>26}" for c in cells))
     floor = {k: statistics.median(v) for k, v in rows["empty FMU"].items()}
-    setget = 0.5 * (floor["setReal x1"] + floor["getReal x1"])
+    # the master makes the raw calls: their cost is the floor
+    setget = 0.5 * (floor["raw setReal x1"] + floor["raw getReal x1"])
     for robot, scenario, goal in (("two-link", "two_link_fractional", 8.0), ("RABBIT", "rabbit_adaptive", 4.0)):
         pr = step_calls(scenario, args.fmu_dir)
-        us = pr["setget_per_step"] * setget + pr["dostep_per_step"] * floor["doStep"]
+        us = pr["setget_per_step"] * setget + pr["dostep_per_step"] * floor["raw doStep"]
         print(f"\n{robot} Gauss-Seidel step (1 ms): {pr['setget_per_step']:.0f} set/get + {pr['dostep_per_step']:.0f} "
               f"doStep calls. At the empty FMU's cost per call: {us:.0f} µs, a real-time factor of at most "
               f"{1e3 / us:.1f} (goal {goal:g}) before any block does any work. Measured in the same run: "

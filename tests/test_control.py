@@ -81,6 +81,23 @@ def test_fopid_feedthrough_ports_and_output_sign():
     np.testing.assert_allclose(out["qdot_r"], [1.0 - 4.0, 2.0 + 8.0], rtol=0, atol=1e-14)
 
 
+@pytest.mark.parametrize("Tf", [0.0, 0.02])
+def test_fopid_diagonal_fast_path_is_the_matrix_form_bit_for_bit(Tf):
+    """Diagonal gains run on plain floats (with or without the derivative filter T_f); the result
+    must be the array form's, bit for bit (the same IEEE operations in the same order)."""
+    rng = np.random.default_rng(7)
+    kw = dict(channels=2, Tf=Tf, Kp=[3.0, 4.0], Kd=[1.5, 2.0], Ki=[0.5, 0.7])
+    fast, matrix = Fopid(**kw), Fopid(**kw)
+    assert fast._diag_lists is not None
+    matrix._diag_lists = None            # force the array form on the same parameters
+    for k in range(300):
+        ins = {"q": rng.normal(size=2), "q_d": rng.normal(size=2), "qdot_d": rng.normal(size=2),
+               "impact_count": k // 100}   # two impacts: the filter restarts at each segment
+        a, b = fast.step(k * 1e-3, 1e-3, ins), matrix.step(k * 1e-3, 1e-3, ins)
+        assert np.array_equal(a["qdot_r"], b["qdot_r"]), k
+    assert np.any(a["qdot_r"] != 0.0)
+
+
 @pytest.mark.parametrize("kw,needle", [
     ({"alpha": 1.5}, "alpha = 1.5"), ({"alpha": 0.0}, "alpha = 0.0"), ({"alpha": -0.2}, "alpha = -0.2"),
     ({"Kp": -1.0}, "Kp"), ({"Kd": [1.0, 2.0, 3.0]}, "Kd"), ({"Ki": [[1.0, 2.0], [0.0, 1.0]]}, "Ki"),

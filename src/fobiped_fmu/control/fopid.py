@@ -193,10 +193,16 @@ class Fopid:
         De = self._D.step(e, hs)
         Ie = self._I.step(e, hs)
         g = self._gains
-        if self._diag_lists is not None and self._Tf == 0.0:   # diagonal gains on plain floats (same operations)
+        if self._diag_lists is not None:   # diagonal gains on plain floats (the same operations as below)
             kp, kd, ki = self._diag_lists
-            qdot_r = np.array([c - (a1 * x + a2 * y + a3 * z) for c, a1, x, a2, y, a3, z
-                               in zip(qdot_d.tolist(), kp, e.tolist(), kd, De.tolist(), ki, Ie.tolist())])
+            d_term = [a * b for a, b in zip(kd, De.tolist())]
+            if self._Tf > 0.0:
+                Tf = self._Tf
+                if self._y is not None:
+                    d_term = [(Tf * a + hs * b) / (Tf + hs) for a, b in zip(self._y.tolist(), d_term)]
+                self._y = np.array(d_term)
+            qdot_r = np.array([c - (a1 * x + y + a3 * z) for c, a1, x, y, a3, z
+                               in zip(qdot_d.tolist(), kp, e.tolist(), d_term, ki, Ie.tolist())])
             self._h_prev = float(h)
             self.outputs = {"qdot_r": qdot_r, "e_x": e, "segment": ic}
             return self.outputs
