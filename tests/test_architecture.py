@@ -207,7 +207,8 @@ def test_the_walk_sees_the_package():
                 "fobiped_fmu.fractional._engines", "fobiped_fmu.robots._generated.rabbit"):
         assert mod in MODULES
     assert "fobiped_fmu.blocks" in EDGES["fobiped_fmu.control.fopid"]
-    assert "fobiped_fmu.core" in EDGES["fobiped_fmu.blocks"]
+    assert "fobiped_fmu.core" in EDGES["fobiped_fmu.control.fopid"]
+    assert "fobiped_fmu.fractional" in EDGES["fobiped_fmu.blocks"]
     assert sum(len(v) for v in EDGES.values()) > 100
 
 

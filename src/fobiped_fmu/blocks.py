@@ -6,8 +6,8 @@ several blocks of the control layer need, so that no core reaches into another c
 * gains: ``diag_or_matrix`` (a diagonal gain applied element-wise) and ``mul_gain``;
 * parameter freezing: ``freeze`` (lists -> tuples in frozen parameter dataclasses) and
   ``robot_params_tuple`` (a robot-parameter mapping as a sorted tuple of (name, value));
-* checks: ``check_channels``, ``check_perm``, ``check_memory_policy``, ``check_method``;
-  ``fast_vector`` (``core.check_vector`` with a fast path);
+* checks: ``check_channels``, ``check_perm``, ``check_memory_policy``, ``check_method`` (input
+  vectors: ``core.check_vector``);
 * ``sig(x, a) = sign(x) |x|^a`` element-wise (docs/equations.md §3) and its boundary-layer forms
   ``sig_layer``/``sign_layer`` (§3a);
 * ``MEMORY_POLICIES``/``DEFAULT_MEMORY_POLICY`` and ``ImpactBoundary``, the impact-count bookkeeping
@@ -26,7 +26,6 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from .core import check_vector
 from .errors import ParameterError
 from .fractional import METHODS
 
@@ -55,13 +54,6 @@ def sign_layer(x: np.ndarray, width: float) -> np.ndarray:
     if width <= 0.0:
         return np.sign(x)
     return np.clip(x / width, -1.0, 1.0)
-
-
-# ------------------------------------------------------------------ inputs
-def fast_vector(name: str, value, size: int) -> np.ndarray:
-    """``core.check_vector``, which has the fast path (a float64 vector of the right shape: one
-    shape test and one finiteness test of the sum of its values)."""
-    return check_vector(name, value, size)
 
 
 # ------------------------------------------------------------------ parameters
@@ -179,6 +171,6 @@ class ImpactBoundary:
         return crossed
 
 
-__all__ = ["MEMORY_POLICIES", "DEFAULT_MEMORY_POLICY", "METHODS", "sig", "sig_layer", "sign_layer", "fast_vector",
+__all__ = ["MEMORY_POLICIES", "DEFAULT_MEMORY_POLICY", "METHODS", "sig", "sig_layer", "sign_layer",
            "check_memory_policy", "check_method", "check_perm", "check_channels", "freeze", "robot_params_tuple",
            "diag_or_matrix", "mul_gain", "ImpactBoundary"]

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .core import Port, check_step, params_from, to_jsonable
+from .core import Port, check_step, check_vector, params_from, to_jsonable
 from .errors import ParameterError, StateError
 
 
@@ -53,8 +53,7 @@ class Delay:
 
     def step(self, t: float, h: float, inputs: dict) -> dict:
         check_step(t, h)
-        from .blocks import fast_vector
-        self._buf.append(fast_vector("u", inputs["u"], self.m).copy())
+        self._buf.append(check_vector("u", inputs["u"], self.m).copy())
         del self._buf[0]
         self.outputs = {"y": self._buf[0]}
         return self.outputs

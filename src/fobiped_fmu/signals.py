@@ -89,12 +89,17 @@ def joint_disturbance(terms, t: float) -> float:
     return v
 
 
-def disturbance_vector(disturbances, t: float, n: int) -> np.ndarray:
-    """d_ext(t), shape (n,): :func:`joint_disturbance` of each joint's terms (1-based ``joint``)."""
-    out = np.zeros(n)
-    for j in range(n):
-        out[j] = joint_disturbance([d for d in disturbances if d.joint == j + 1], t)
-    return out
+def terms_by_joint(disturbances, n: int) -> list[list[Disturbance]]:
+    """Each joint's terms in their order (1-based ``joint``): the grouping of :func:`disturbance_vector`."""
+    return [[d for d in disturbances if d.joint == j + 1] for j in range(n)]
+
+
+def disturbance_vector(disturbances, t: float, n: int, groups=None) -> np.ndarray:
+    """d_ext(t), shape (n,): :func:`joint_disturbance` of each joint's terms (1-based ``joint``);
+    ``groups``: :func:`terms_by_joint` of the same terms, computed once by a caller that asks often."""
+    if groups is None:
+        groups = terms_by_joint(disturbances, n)
+    return np.array([joint_disturbance(terms, t) for terms in groups])
 
 
 @dataclass(frozen=True)
@@ -209,5 +214,5 @@ class DisturbanceSource:
         self.outputs = {"d": d}
 
 
-__all__ = ["Disturbance", "DisturbanceSource", "DisturbanceParams", "joint_disturbance", "disturbance_vector",
+__all__ = ["Disturbance", "DisturbanceSource", "DisturbanceParams", "joint_disturbance", "disturbance_vector", "terms_by_joint",
            "MAX_TERMS", "KIND_CODES", "DISTURBANCE_KINDS"]

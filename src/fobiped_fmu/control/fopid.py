@@ -52,8 +52,8 @@ from typing import Any
 import numpy as np
 
 from ..blocks import (DEFAULT_MEMORY_POLICY, ImpactBoundary, check_channels, check_memory_policy, check_method,
-                      check_perm, diag_or_matrix, fast_vector, freeze, mul_gain)
-from ..core import Port, check_step, gain_matrix, params_from, to_jsonable
+                      check_perm, diag_or_matrix, freeze, mul_gain)
+from ..core import Port, check_step, check_vector, gain_matrix, params_from, to_jsonable
 from ..errors import InputError, ParameterError, StateError
 from ..fractional import CaputoDerivative, RiemannLiouvilleIntegral
 
@@ -171,9 +171,9 @@ class Fopid:
         check_step(t, h)
         m = self.m
         try:
-            q = fast_vector("q", inputs["q"], m)
-            q_d = fast_vector("q_d", inputs["q_d"], m)
-            qdot_d = fast_vector("qdot_d", inputs["qdot_d"], m)
+            q = check_vector("q", inputs["q"], m)
+            q_d = check_vector("q_d", inputs["q_d"], m)
+            qdot_d = check_vector("qdot_d", inputs["qdot_d"], m)
         except KeyError as exc:
             raise InputError(f"missing input {exc.args[0]!r} (inputs: q, q_d, qdot_d, impact_count)") from None
         ic = self._impacts.read(inputs)

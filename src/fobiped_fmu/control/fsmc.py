@@ -80,8 +80,8 @@ from typing import Any
 import numpy as np
 
 from ..blocks import (DEFAULT_MEMORY_POLICY, ImpactBoundary, check_memory_policy, check_method, diag_or_matrix,
-                      fast_vector, freeze, mul_gain, robot_params_tuple, sig_layer, sign_layer)
-from ..core import Port, check_step, gain_matrix, params_from, require_open_unit, require_positive, to_jsonable
+                      freeze, mul_gain, robot_params_tuple, sig_layer, sign_layer)
+from ..core import Port, check_step, check_vector, gain_matrix, params_from, require_open_unit, require_positive, to_jsonable
 from ..errors import InputError, ParameterError, StateError
 from ..fractional import CaputoDerivative, RiemannLiouvilleIntegral
 
@@ -341,12 +341,12 @@ class Fsmc:
         check_step(t, h)
         n, m = self.n, self.m
         try:
-            q = fast_vector("q", inputs["q"], n)
-            p = fast_vector("p", inputs["p"], n)
-            qdot_r = fast_vector("qdot_r", inputs["qdot_r"], m)
+            q = check_vector("q", inputs["q"], n)
+            p = check_vector("p", inputs["p"], n)
+            qdot_r = check_vector("qdot_r", inputs["qdot_r"], m)
         except KeyError as exc:
             raise InputError(f"missing input {exc.args[0]!r} (inputs: q, p, qdot_r, d_hat, impact_count)") from None
-        d_hat = fast_vector("d_hat", inputs["d_hat"], m) if "d_hat" in inputs else np.zeros(m)
+        d_hat = check_vector("d_hat", inputs["d_hat"], m) if "d_hat" in inputs else np.zeros(m)
         ic = self._impacts.read(inputs)
         seg_r = int(inputs.get("segment_r", -1))
         if seg_r >= 0 and seg_r != ic:   # qdot_r is from the other side of an impact: hold

@@ -44,9 +44,9 @@ from typing import Any
 
 import numpy as np
 
-from ..blocks import (DEFAULT_MEMORY_POLICY, ImpactBoundary, check_memory_policy, diag_or_matrix, fast_vector, freeze,
+from ..blocks import (DEFAULT_MEMORY_POLICY, ImpactBoundary, check_memory_policy, diag_or_matrix, freeze,
                       robot_params_tuple)
-from ..core import Port, check_step, gain_matrix, params_from, to_jsonable
+from ..core import Port, check_step, check_vector, gain_matrix, params_from, to_jsonable
 from ..errors import InputError, ParameterError, StateError
 
 
@@ -135,10 +135,10 @@ class AdaptiveEstimator:
         check_step(t, h)
         n, m = self.n, self.m
         try:
-            q = fast_vector("q", inputs["q"], n)
-            p = fast_vector("p", inputs["p"], n)
-            tau = fast_vector("tau", inputs["tau"], m)
-            s = fast_vector("s", inputs["s"], m)
+            q = check_vector("q", inputs["q"], n)
+            p = check_vector("p", inputs["p"], n)
+            tau = check_vector("tau", inputs["tau"], m)
+            s = check_vector("s", inputs["s"], m)
         except KeyError as exc:
             raise InputError(f"missing input {exc.args[0]!r} (inputs: q, p, tau, s, impact_count)") from None
         ic = self._impacts.read(inputs)

@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 
 from ..blocks import (DEFAULT_MEMORY_POLICY, ImpactBoundary, check_channels, check_memory_policy, check_method,
-                      check_perm, diag_or_matrix, fast_vector, freeze, sig)
-from ..core import Port, check_step, gain_matrix, params_from, require_open_unit, require_positive, to_jsonable
+                      check_perm, diag_or_matrix, freeze, sig)
+from ..core import Port, check_step, check_vector, gain_matrix, params_from, require_open_unit, require_positive, to_jsonable
 from ..errors import InputError, StateError
 from ..fractional import CaputoDerivative, RiemannLiouvilleIntegral
 
@@ -110,7 +110,7 @@ class FractionalEstimator:
     def step(self, t: float, h: float, inputs: dict) -> dict:
         check_step(t, h)
         try:
-            s = fast_vector("s", inputs["s"], self.m)
+            s = check_vector("s", inputs["s"], self.m)
         except KeyError:
             raise InputError("missing input 's' (inputs: s, impact_count)") from None
         ic = self._impacts.read(inputs)
