@@ -15,6 +15,9 @@ this process, times N calls of each kind through fmpy's FMU2Slave:
 * all of these on our TwoLinkGait.fmu (a sampled block: inputs impact_count,
   last_impact_time, outputs q_d, qdot_d; its doStep runs the gait's step), for comparison.
 
+Then, for each FMU of the two loops' Gauss-Seidel systems, the cost of our wrapper: a raw doStep
+with the core's step replaced by one that does nothing, minus the empty FMU's raw doStep.
+
 Prints the median per call (µs) over R repetitions and the spread, and the floor of one
 Gauss-Seidel step of either loop: its count of FMI calls per step (from the master's plan,
 fobiped_fmu.cosim) times the empty FMU's cost per raw call kind. A co-simulation cannot step faster
@@ -159,7 +162,49 @@ def main(argv=None) -> int:
               f"{1e3 / us:.1f} (goal {goal:g}) before any block does any work. Measured in the same run: "
               f"{pr['total_us']:.0f} µs per step (FMI {pr['fmi_us']:.0f}, cores {pr['core_us']:.0f}, "
               f"master {pr['master_us']:.0f}): real-time factor {1e3 / pr['total_us']:.1f}")
+        wrap = wrapper_costs(scenario, args.fmu_dir, args.calls, args.repeat, floor["raw doStep"])
+        print(f"  our wrapper per doStep (raw doStep with a core that does nothing, minus the empty FMU's "
+              f"{floor['raw doStep']:.2f} µs): " + ", ".join(f"{k} {v:.2f}" for k, v in wrap.items())
+              + f"; {sum(wrap.values()):.1f} µs per step")
     return 0
+
+
+def wrapper_costs(scenario: str, fmu_dir, calls: int, repeat: int, empty_dostep_us: float) -> dict[str, float]:
+    """µs per raw doStep of each FMU of the scenario's Gauss-Seidel system with its core's ``step``
+    replaced by one that returns the core's last outputs at once: pythonfmu's binary plus our
+    wrapper (fobiped_fmu.fmi.base.CoreSlave.do_step: input checks and dict, outputs into the
+    value list), with no block work. Minus the empty FMU's doStep, that is our wrapper's cost."""
+    import gc
+
+    from fobiped_fmu.cosim import Master
+    from fobiped_fmu.scenario import load_scenario
+    from fobiped_fmu.systems import system_from_scenario
+
+    sc = load_scenario(scenario, {"time.stop": 0.1})
+    out: dict[str, float] = {}
+    with Master(system_from_scenario(sc, fmu_dir), step=sc.step, t0=sc.start, algorithm="gauss-seidel") as m:
+        m.run(sc.stop)   # inputs and outputs of a running loop
+        gc.collect()
+        # this master's instances: earlier masters' (same names) are terminated
+        slaves = [o for o in gc.get_objects() if any(c.__name__ == "CoreSlave" for c in type(o).__mro__)
+                  and not o._terminated]
+        for name, block in m._blocks.items():
+            slave, = (s for s in slaves if s.instance_name == name)
+            core = slave._core
+            last = core.outputs
+            core.step = lambda t, h, inputs, _out=last: _out   # instance attribute: no block work
+            t = [1.0]
+
+            def do_step(_b=block):
+                _b._do_step(_b.handle, t[0], 1e-3, 1)
+                t[0] += 1e-3
+
+            try:
+                times = [per_call_us(do_step, calls) for _ in range(repeat)]
+            finally:
+                del core.step
+            out[f"{name} ({type(slave).__name__})"] = statistics.median(times) - empty_dostep_us
+    return out
 
 
 def step_calls(scenario: str, fmu_dir) -> dict:
