@@ -20,7 +20,7 @@ with the core's step replaced by one that does nothing, minus the empty FMU's ra
 
 Prints the median per call (µs) over R repetitions and the spread, and the floor of one
 Gauss-Seidel step of either loop: its count of FMI calls per step (from the master's plan,
-fobiped_fmu.cosim) times the empty FMU's cost per raw call kind. A co-simulation cannot step faster
+fobiped_fmu.cosim) times the empty FMU's cost per raw call kind (its fastest repetition). A co-simulation cannot step faster
 than that floor with pythonfmu 0.7.0, whatever its blocks do.
 """
 
@@ -151,7 +151,8 @@ def main(argv=None) -> int:
     for k in rows["empty FMU"]:
         cells = [f"{statistics.median(v):8.2f} ({min(v):.2f}-{max(v):.2f})" for v in (r[k] for r in rows.values())]
         print(f"{k:<12}" + "".join(f"{c:>26}" for c in cells))
-    floor = {k: statistics.median(v) for k, v in rows["empty FMU"].items()}
+    # a floor is a lower bound: the fastest repetition estimates it best on a loaded machine
+    floor = {k: min(v) for k, v in rows["empty FMU"].items()}
     # the master makes the raw calls: their cost is the floor
     setget = 0.5 * (floor["raw setReal x1"] + floor["raw getReal x1"])
     for robot, scenario, goal in (("two-link", "two_link_fractional", 8.0), ("RABBIT", "rabbit_adaptive", 4.0)):
@@ -203,7 +204,7 @@ def wrapper_costs(scenario: str, fmu_dir, calls: int, repeat: int, empty_dostep_
                 times = [per_call_us(do_step, calls) for _ in range(repeat)]
             finally:
                 del core.step
-            out[f"{name} ({type(slave).__name__})"] = statistics.median(times) - empty_dostep_us
+            out[f"{name} ({type(slave).__name__})"] = min(times) - empty_dostep_us   # fastest, as the floor
     return out
 
 

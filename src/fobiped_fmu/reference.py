@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import time as _time
+from operator import itemgetter
 
 import numpy as np
 
@@ -122,7 +123,7 @@ class _Recorder:
         from .cosim.recorder import Recorder
         self.rec = Recorder(rows)
         self.cores = []      # the recorded blocks, in column order
-        self.slots = []      # (index in cores, port name, scalar?, block)
+        self.slots = []      # (index in cores, getter of the port's value in an outputs dict, scalar?, block)
         for inst in INSTANCES:
             core = blocks.get(inst)
             if core is None:
@@ -130,7 +131,7 @@ class _Recorder:
             self.cores.append(core)
             for port in core.output_ports():
                 block = self.rec.add([f"{inst}.{e}" for e in port.element_names()], port.kind)
-                self.slots.append((len(self.cores) - 1, port.name, port.size == 0, block))
+                self.slots.append((len(self.cores) - 1, itemgetter(port.name), port.size == 0, block))
         self.d_ext = self.rec.add([f"plant.d_ext[{j}]" for j in range(1, n + 1)])
         self._first = 0      # row of the first pending entry
         self._rows: list[tuple] = []   # pending rows: (t, d_ext, outputs dict of each core)
@@ -149,10 +150,11 @@ class _Recorder:
         if not rows:
             return
         a, b = self._first, self._first + len(rows)
-        self.rec.time[a:b] = [r[0] for r in rows]
-        self.d_ext[a:b] = [r[1] for r in rows]
-        for i, name, scalar, block in self.slots:
-            values = [r[2 + i][name] for r in rows]
+        cols = list(zip(*rows))   # (times, d_exts, outputs dicts of core 0, of core 1, ...)
+        self.rec.time[a:b] = cols[0]
+        self.d_ext[a:b] = np.concatenate(cols[1]).reshape(b - a, -1)
+        for i, get, scalar, block in self.slots:
+            values = list(map(get, cols[2 + i]))
             if scalar:
                 block[a:b, 0] = values
             else:   # one flat copy of the vectors (numpy's fastest way from a list of arrays)
