@@ -172,17 +172,24 @@ class _Engine:
         if bad:  # (else: finite values so large that their sum overflowed)
             raise InputError(f"non-finite sample: {', '.join(bad)}")
 
-    def _check(self, x, h):
-        """Validated sample (float array (channels,), possibly the caller's: copy before keeping it)
-        and float(h); raises InputError naming the culprit. The SOE hot paths inline this."""
+    def _checked(self, x, h):
+        """(validated sample: a float array (channels,), possibly the caller's, so copy it before
+        keeping it; the same values as a list of floats; float(h)); raises InputError naming the
+        culprit. The SOE hot paths inline this."""
         if type(x) is not np.ndarray or x.dtype is not _F64 or x.shape != self._shape:
             x = self._coerce(x)
-        if not _isfinite(sum(x.tolist())):  # nan/inf iff a value is non-finite (or the sum overflows)
+        xl = x.tolist()
+        if not _isfinite(sum(xl)):  # nan/inf iff a value is non-finite (or the sum overflows)
             self._nonfinite(x)
         if type(h) is not float:
             h = _coerce_h(h)
         if not 0.0 < h < _INF:
             raise _bad_h(h)
+        return x, xl, h
+
+    def _check(self, x, h):
+        """(validated sample array, float(h)): :meth:`_checked` without the list."""
+        x, _, h = self._checked(x, h)
         return x, h
 
     # -- common protocol -------------------------------------------------------------------
@@ -235,16 +242,8 @@ class _Exact(_Engine):
     is the same IEEE operations in the same order as the array form."""
 
     def _sample(self, x, h):
-        """``_check`` returning the sample as a list of floats (inlined: the hot path)."""
-        if type(x) is not np.ndarray or x.dtype is not _F64 or x.shape != self._shape:
-            x = self._coerce(x)
-        xl = x.tolist()
-        if not _isfinite(sum(xl)):
-            self._nonfinite(x)
-        if type(h) is not float:
-            h = _coerce_h(h)
-        if not 0.0 < h < _INF:
-            raise _bad_h(h)
+        """(the validated sample as a list of floats, float(h))."""
+        _, xl, h = self._checked(x, h)
         return xl, h
 
 
