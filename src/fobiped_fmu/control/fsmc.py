@@ -177,6 +177,7 @@ class Fsmc:
         self._unctrl = np.array([i for i in range(self.n) if i not in set(self._controlled.tolist())], dtype=int)
         self._identity_order = self._inv_controlled.tolist() == list(range(m))
         self._E_u = [[1.0 if i == j else 0.0 for i in range(self.n)] for j in self._unctrl.tolist()]
+        self._e_solve = self._E_u[0] if len(self._E_u) == 1 else [0.0] * self.n   # nominal_terms' M⁻¹ v
         self._SB = self._S @ self._B
         from ..robots import RobotModel
         self._generated = isinstance(model, RobotModel)   # its generated plain-float functions
@@ -292,24 +293,31 @@ class Fsmc:
         return np.linalg.solve(A, np.array(y))
 
     def _model_terms(self, q, p, ql: list, pl: list):
-        """(q̇ = M⁻¹p, ∇_qH, rows of M) of the nominal model as lists: the generated functions of a
-        RobotModel, or any model object with M(q) and grad_qH(q, p)."""
+        """(q̇ = M⁻¹p, ∇_qH at (q, p), rows of M, Ṁq̇ or None, rows u of M⁻¹ or None) of the nominal
+        model as lists: a RobotModel's generated nominal_terms (one pass: one LDL^T of M, which
+        also gives M⁻¹ e_u for one uncontrolled coordinate u), or any model object with M(q) and
+        grad_qH(q, p) (the last two None: ``_implicit_terms`` computes them when needed)."""
         model = self.model
         if self._generated:
-            qd, grad = model.qdot_grad_fast(ql, pl)
-            return qd, grad, model.generated.mass_rows(ql, model.constants)
+            qd, grad, rows, mdot_qd, w = model.generated.nominal_terms(ql, pl, self._e_solve, model.constants)
+            return qd, grad, rows, mdot_qd, ([w] if len(self._E_u) == 1 else None)
         Mq = np.asarray(model.M(q), dtype=float)
-        return np.linalg.solve(Mq, p).tolist(), np.asarray(model.grad_qH(q, p), dtype=float).tolist(), Mq.tolist()
+        return (np.linalg.solve(Mq, p).tolist(), np.asarray(model.grad_qH(q, p), dtype=float).tolist(), Mq.tolist(),
+                None, None)
 
-    def _implicit_terms(self, q, ql: list, qd: list, Mrows):
-        """(Ṁq̇ = Σ_k ∂M/∂q_k q̇_k q̇, rows u of M⁻¹) as lists (see ``_model_terms``)."""
+    def _implicit_terms(self, q, ql: list, qd: list, Mrows, Mdot_qd, W):
+        """(Ṁq̇ = Σ_k ∂M/∂q_k q̇_k q̇, rows u of M⁻¹) as lists; ``Mdot_qd`` and ``W`` as
+        ``_model_terms`` gave them (None: computed here)."""
         model = self.model
         if self._generated:
             gen, K = model.generated, model.constants
-            return gen.mdot_qd(ql, qd, K), [gen.mass_solve(ql, e, K) for e in self._E_u]
+            if Mdot_qd is None:
+                Mdot_qd = gen.mdot_qd(ql, qd, K)
+            return Mdot_qd, (W if W is not None else [gen.mass_solve(ql, e, K) for e in self._E_u])
         qdv = np.array(qd)
-        Mdot_qd = np.einsum("kij,k,j->i", np.asarray(model.dM(q), dtype=float), qdv, qdv)
-        return Mdot_qd.tolist(), [np.linalg.solve(np.array(Mrows), e).tolist() for e in self._E_u]
+        if Mdot_qd is None:
+            Mdot_qd = np.einsum("kij,k,j->i", np.asarray(model.dM(q), dtype=float), qdv, qdv).tolist()
+        return Mdot_qd, (W if W is not None else [np.linalg.solve(np.array(Mrows), e).tolist() for e in self._E_u])
 
     def _apply_S(self, v: list) -> list:
         """S v for a list (a selection S picks entries: the same numbers as the product)."""
@@ -367,7 +375,7 @@ class Fsmc:
         # the m- and n-vectors are plain lists of floats here (numpy's per-call cost dominates at
         # this size); the element-wise operations are those of the array form
         ql, pl = q.tolist(), p.tolist()
-        qd, grad, Mrows = self._model_terms(q, p, ql, pl)   # nominal q̇ = M⁻¹p, ∇_qH at (q, p), M rows
+        qd, grad, Mrows, Mdot_qd, W = self._model_terms(q, p, ql, pl)   # nominal q̇ = M⁻¹p, ∇_qH, M rows, ...
         u = self._u_list
         if self._all_controlled:
             qdot_star = qdot_r.tolist() if self._identity_order else qdot_r[self._inv_controlled].tolist()
@@ -428,7 +436,7 @@ class Fsmc:
             # implicit uncontrolled acceleration: S M[:,u] q̈_u, q̈_u = (M⁻¹(B tau - grad H))_u
             # q̈ = M⁻¹(ṗ - Ṁ q̇) (ṗ = Bτ - ∇_qH nominal): the velocity term Ṁ q̇ = Σ_k ∂M/∂q_k q̇_k q̇
             # (M⁻¹ X)[u] = (M⁻¹ E_u)ᵀ X (M symmetric): W = rows u of M⁻¹
-            Mdot_qd, W = self._implicit_terms(q, ql, qd, Mrows)
+            Mdot_qd, W = self._implicit_terms(q, ql, qd, Mrows, Mdot_qd, W)
             gm = [a + b for a, b in zip(grad, Mdot_qd)]
             if len(u) == 1:
                 w = W[0]

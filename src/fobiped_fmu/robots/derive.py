@@ -274,7 +274,9 @@ def _hot_functions(desc: RobotDescription, d: dict) -> list[str]:
     sines and cosines, generated LDL^T solve); state_terms(x, K) = (qdot, grad_qH, V, points) at x;
     mass_rows(q, K) = M(q) as row tuples;
     points_flat(q, K) = POINTS as (x0, y0, x1, y1, ...);
-    mdot_qd(q, qd, K) = (sum_k dM/dq_k qd_k) qd.
+    mdot_qd(q, qd, K) = (sum_k dM/dq_k qd_k) qd;
+    nominal_terms(q, p, v, K) = (qdot = M^-1 p, grad_qH, M rows, Mdot qdot, M^-1 v) in one pass (a
+    controller's model terms: one set of sines and cosines, one LDL^T, one cse).
     """
     n = desc.n
     qs, qds = d["qs"], d["qds"]
@@ -343,6 +345,20 @@ def _hot_functions(desc: RobotDescription, d: dict) -> list[str]:
     out.append(_emit_split("mdot_qd", "q, qd, K",
                            [uq, f"{', '.join(str(v) for v in qds)}{',' if n == 1 else ''} = qd", uk], [], mq, [], tup,
                            "Mdot qd = (sum_k dM/dq_k qd_k) qd as a tuple.", []))
+
+    def nominal_ret(r):
+        z = [("0.0" if e == "0" else e) for e in r]
+        g, rw, mm = z[:n], r[n:n + n * n], z[n + n * n:]
+        return f"({tup([str(v) for v in qds])}, {tup(g)}, {rows_ret(rw)}, {tup(mm)}, {tup([f'_x{i}' for i in range(n)])})"
+
+    # the second solve (M^-1 v) reuses the factors of the first: only its substitution lines
+    solve_v = [ln for ln in _ldl_solve(n, entry, vn, [f"_x{i}" for i in range(n)]) if ln not in set(solve)]
+    out.append(_emit_split("nominal_terms", "q, p, v, K",
+                           [uq, f"{', '.join(pnames)}{',' if n == 1 else ''} = p",
+                            f"{', '.join(vn)}{',' if n == 1 else ''} = v", uk],
+                           first, grad + rows + mq, solve + solve_v, nominal_ret,
+                           "(qdot = M^-1 p, grad_qH, M(q) rows, Mdot qdot, M^-1 v) at (q, p): a controller's "
+                           "model terms in one pass (one LDL^T of M).", qds))
     return out
 
 

@@ -248,3 +248,32 @@ def mdot_qd(q, qd, K):
     a, b, m, m_H, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9, _k10, _k11, _k12 = K
     x0 = (_k8*qd1 + _k9*qd0)*sin(q0 - q1)
     return (qd1*x0, qd0*x0)
+
+
+def nominal_terms(q, p, v, K):
+    """(qdot = M^-1 p, grad_qH, M(q) rows, Mdot qdot, M^-1 v) at (q, p): a controller's model terms in one pass (one LDL^T of M)."""
+    q0, q1 = q
+    _p0, _p1 = p
+    _v0, _v1 = v
+    a, b, m, m_H, g, slope, _k0, _k1, _k2, _k3, _k4, _k5, _k6, _k7, _k8, _k9, _k10, _k11, _k12 = K
+    x0 = q0 - q1
+    x1 = _k1*cos(x0)
+    x2 = sin(x0)
+    _m0_0 = _k0
+    _m0_1 = x1
+    _m1_1 = _k2
+    _r0 = 1.0/_m0_0
+    _l1_0 = _m0_1*_r0
+    _t1_1 = _m1_1 - _m0_1*_l1_0
+    _r1 = 1.0/_t1_1
+    _y0 = _p0
+    _y1 = _p1 - _l1_0*_y0
+    qd1 = _y1*_r1
+    qd0 = _y0*_r0 - _l1_0*qd1
+    _y0 = _v0
+    _y1 = _v1 - _l1_0*_y0
+    _x1 = _y1*_r1
+    _x0 = _y0*_r0 - _l1_0*_x1
+    x3 = qd0*qd1*x2
+    x4 = x2*(_k8*qd1 + _k9*qd0)
+    return ((qd0, qd1), (_k1*x3 + _k3*sin(q0), _k4*sin(q1) + _k5*x3), ((_k0, x1), (x1, _k2)), (qd1*x4, qd0*x4), (_x0, _x1))
