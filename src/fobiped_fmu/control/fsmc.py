@@ -177,7 +177,6 @@ class Fsmc:
         self._unctrl = np.array([i for i in range(self.n) if i not in set(self._controlled.tolist())], dtype=int)
         self._identity_order = self._inv_controlled.tolist() == list(range(m))
         self._E_u = [[1.0 if i == j else 0.0 for i in range(self.n)] for j in self._unctrl.tolist()]
-        self._e_solve = self._E_u[0] if len(self._E_u) == 1 else [0.0] * self.n   # nominal_terms' M⁻¹ v
         self._SB = self._S @ self._B
         from ..robots import RobotModel
         self._generated = isinstance(model, RobotModel)   # its generated plain-float functions
@@ -294,13 +293,12 @@ class Fsmc:
 
     def _model_terms(self, q, p, ql: list, pl: list):
         """(q̇ = M⁻¹p, ∇_qH at (q, p), rows of M, Ṁq̇ or None, rows u of M⁻¹ or None) of the nominal
-        model as lists: a RobotModel's generated nominal_terms (one pass: one LDL^T of M, which
-        also gives M⁻¹ e_u for one uncontrolled coordinate u), or any model object with M(q) and
+        model as lists: a RobotModel's ``nominal_terms_fast`` (one generated pass: one LDL^T of M,
+        which also gives M⁻¹ e_u for one uncontrolled coordinate u), or any model object with M(q) and
         grad_qH(q, p) (the last two None: ``_implicit_terms`` computes them when needed)."""
         model = self.model
         if self._generated:
-            qd, grad, rows, mdot_qd, w = model.generated.nominal_terms(ql, pl, self._e_solve, model.constants)
-            return qd, grad, rows, mdot_qd, ([w] if len(self._E_u) == 1 else None)
+            return model.nominal_terms_fast(ql, pl)
         Mq = np.asarray(model.M(q), dtype=float)
         return (np.linalg.solve(Mq, p).tolist(), np.asarray(model.grad_qH(q, p), dtype=float).tolist(), Mq.tolist(),
                 None, None)

@@ -127,12 +127,27 @@ class RobotModel:
     def project_fast(self, q: list, r: list) -> list:
         """Unchecked P(q) r (``sliding_projection``) for lists: S (r - M[:, u] (M^-1 r)[u]), with the
         generated mass rows and solve."""
+        if not self._uncontrolled:
+            return self.project_terms((), (), r)
+        gen, K = self.generated, self.constants
+        return self.project_terms(gen.mass_rows(q, K), [gen.mass_solve(q, e, K) for e in self._unit_u], r)
+
+    def nominal_terms_fast(self, q: list, p: list) -> tuple:
+        """Unchecked (qdot, grad_qH, M rows, Mdot qdot, rows u of M^-1 or None) at (q, p) from one
+        call of the generated nominal_terms: the rows of M^-1 when there is one uncontrolled
+        coordinate (RABBIT's torso), else None (``project_fast`` solves for them)."""
+        one = len(self._uncontrolled) == 1
+        qd, grad, rows, mdq, w = self.generated.nominal_terms(q, p, self._unit_u[0] if one else self._zero_f,
+                                                              self.constants)
+        return qd, grad, rows, mdq, ([w] if one else None)
+
+    def project_terms(self, rows, minv_u, r: list) -> list:
+        """P(q) r from M(q)'s rows and the rows u of M(q)^-1 (the uncontrolled coordinates, in order):
+        S (r - M[:, u] (M^-1 r)[u]), (M^-1 r)_j = (M^-1 e_j) . r."""
         v = list(r)
-        if self._uncontrolled:
-            rows = self.generated.mass_rows(q, self.constants)
-            for j, e in zip(self._uncontrolled, self._unit_u):
-                c = sum(map(_mul, self.generated.mass_solve(q, e, self.constants), r))   # (M^-1 r)_j = (M^-1 e_j) . r
-                v = [vi - row[j] * c for vi, row in zip(v, rows)]
+        for j, w in zip(self._uncontrolled, minv_u):
+            c = sum(map(_mul, w, r))
+            v = [vi - row[j] * c for vi, row in zip(v, rows)]
         return (self.S @ np.array(v)).tolist()
 
     def solve(self, q, p) -> np.ndarray:
