@@ -150,10 +150,9 @@ def test_hot_path_functions_agree_with_the_array_forms(model):
         np.testing.assert_allclose(nmdq, np.einsum("kij,k,j->i", model.dM(q), qd, qd), rtol=1e-12, atol=1e-11)
         np.testing.assert_allclose(nw, np.linalg.solve(M, f), rtol=1e-12, atol=1e-12)
         qd2, g2, rows2, _, w_u = model.nominal_terms_fast(ql, pl)
-        assert (w_u is None) == (len(model.controlled) != n - 1)   # M^-1's row for one uncontrolled q
-        if w_u is not None:
-            np.testing.assert_allclose(model.project_terms(rows2, w_u, f.tolist()), model.sliding_projection(q) @ f,
-                                       rtol=1e-12, atol=1e-12)
+        assert len(w_u) == n - len(model.controlled)   # the rows of M^-1 of the uncontrolled coordinates
+        np.testing.assert_allclose(model.project_terms(rows2, w_u, f.tolist()), model.sliding_projection(q) @ f,
+                                   rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize("model", MODELS, ids=IDS)

@@ -292,10 +292,10 @@ class Fsmc:
         return np.linalg.solve(A, np.array(y))
 
     def _model_terms(self, q, p, ql: list, pl: list):
-        """(q̇ = M⁻¹p, ∇_qH at (q, p), rows of M, Ṁq̇ or None, rows u of M⁻¹ or None) of the nominal
-        model as lists: a RobotModel's ``nominal_terms_fast`` (one generated pass: one LDL^T of M,
-        which also gives M⁻¹ e_u for one uncontrolled coordinate u), or any model object with M(q) and
-        grad_qH(q, p) (the last two None: ``_implicit_terms`` computes them when needed)."""
+        """(q̇ = M⁻¹p, ∇_qH at (q, p), rows of M, Ṁq̇, rows u of M⁻¹) of the nominal model as
+        lists: a RobotModel's ``nominal_terms_fast`` (one generated pass), or, for any model object
+        with M(q) and grad_qH(q, p), the first three (the last two None: ``_implicit_terms``
+        computes them when needed)."""
         model = self.model
         if self._generated:
             return model.nominal_terms_fast(ql, pl)
@@ -303,19 +303,14 @@ class Fsmc:
         return (np.linalg.solve(Mq, p).tolist(), np.asarray(model.grad_qH(q, p), dtype=float).tolist(), Mq.tolist(),
                 None, None)
 
-    def _implicit_terms(self, q, ql: list, qd: list, Mrows, Mdot_qd, W):
-        """(Ṁq̇ = Σ_k ∂M/∂q_k q̇_k q̇, rows u of M⁻¹) as lists; ``Mdot_qd`` and ``W`` as
-        ``_model_terms`` gave them (None: computed here)."""
-        model = self.model
+    def _implicit_terms(self, q, qd: list, Mrows, Mdot_qd, W):
+        """(Ṁq̇ = Σ_k ∂M/∂q_k q̇_k q̇, rows u of M⁻¹) as lists: those ``_model_terms`` gave for a
+        RobotModel, else computed here."""
         if self._generated:
-            gen, K = model.generated, model.constants
-            if Mdot_qd is None:
-                Mdot_qd = gen.mdot_qd(ql, qd, K)
-            return Mdot_qd, (W if W is not None else [gen.mass_solve(ql, e, K) for e in self._E_u])
+            return Mdot_qd, W
         qdv = np.array(qd)
-        if Mdot_qd is None:
-            Mdot_qd = np.einsum("kij,k,j->i", np.asarray(model.dM(q), dtype=float), qdv, qdv).tolist()
-        return Mdot_qd, (W if W is not None else [np.linalg.solve(np.array(Mrows), e).tolist() for e in self._E_u])
+        return (np.einsum("kij,k,j->i", np.asarray(self.model.dM(q), dtype=float), qdv, qdv).tolist(),
+                [np.linalg.solve(np.array(Mrows), e).tolist() for e in self._E_u])
 
     def _apply_S(self, v: list) -> list:
         """S v for a list (a selection S picks entries: the same numbers as the product)."""
@@ -434,7 +429,7 @@ class Fsmc:
             # implicit uncontrolled acceleration: S M[:,u] q̈_u, q̈_u = (M⁻¹(B tau - grad H))_u
             # q̈ = M⁻¹(ṗ - Ṁ q̇) (ṗ = Bτ - ∇_qH nominal): the velocity term Ṁ q̇ = Σ_k ∂M/∂q_k q̇_k q̇
             # (M⁻¹ X)[u] = (M⁻¹ E_u)ᵀ X (M symmetric): W = rows u of M⁻¹
-            Mdot_qd, W = self._implicit_terms(q, ql, qd, Mrows, Mdot_qd, W)
+            Mdot_qd, W = self._implicit_terms(q, qd, Mrows, Mdot_qd, W)
             gm = [a + b for a, b in zip(grad, Mdot_qd)]
             if len(u) == 1:
                 w = W[0]

@@ -147,8 +147,7 @@ class AdaptiveEstimator:
         model = self.model
         pl = p.tolist()
         if self._generated:   # ∇_qH (and M's rows, M⁻¹'s rows u for P(q)) in one generated pass
-            ql = q.tolist()
-            _, g, rows, _, minv_u = model.nominal_terms_fast(ql, pl)
+            _, g, rows, _, minv_u = model.nominal_terms_fast(q.tolist(), pl)
         else:
             g = np.asarray(model.grad_qH(q, p), dtype=float).tolist()
         Bt = (self._B @ tau).tolist()
@@ -164,7 +163,7 @@ class AdaptiveEstimator:
             if not self._project:
                 Pr = self._S @ np.array(r)
             elif self._generated:
-                Pr = np.array(model.project_terms(rows, minv_u, r) if minv_u is not None else model.project_fast(ql, r))
+                Pr = np.array(model.project_terms(rows, minv_u, r))
             else:
                 Pr = model.sliding_projection(q) @ np.array(r)
             innov = Pr - d_hat

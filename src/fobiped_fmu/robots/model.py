@@ -128,18 +128,18 @@ class RobotModel:
         """Unchecked P(q) r (``sliding_projection``) for lists: S (r - M[:, u] (M^-1 r)[u]), with the
         generated mass rows and solve."""
         if not self._uncontrolled:
-            return self.project_terms((), (), r)
+            return self.project_terms((), [], r)
         gen, K = self.generated, self.constants
         return self.project_terms(gen.mass_rows(q, K), [gen.mass_solve(q, e, K) for e in self._unit_u], r)
 
     def nominal_terms_fast(self, q: list, p: list) -> tuple:
-        """Unchecked (qdot, grad_qH, M rows, Mdot qdot, rows u of M^-1 or None) at (q, p) from one
-        call of the generated nominal_terms: the rows of M^-1 when there is one uncontrolled
-        coordinate (RABBIT's torso), else None (``project_fast`` solves for them)."""
-        one = len(self._uncontrolled) == 1
-        qd, grad, rows, mdq, w = self.generated.nominal_terms(q, p, self._unit_u[0] if one else self._zero_f,
-                                                              self.constants)
-        return qd, grad, rows, mdq, ([w] if one else None)
+        """Unchecked (qdot, grad_qH, M rows, Mdot qdot, rows u of M^-1) at (q, p), u the uncontrolled
+        coordinates in order (none: an empty list): one call of the generated nominal_terms, whose
+        second solve gives the first row (RABBIT's torso, its only one); any further row by the
+        generated mass_solve."""
+        gen, K, unit = self.generated, self.constants, self._unit_u
+        qd, grad, rows, mdq, w = gen.nominal_terms(q, p, unit[0] if unit else self._zero_f, K)
+        return qd, grad, rows, mdq, ([w] + [gen.mass_solve(q, e, K) for e in unit[1:]] if unit else [])
 
     def project_terms(self, rows, minv_u, r: list) -> list:
         """P(q) r from M(q)'s rows and the rows u of M(q)^-1 (the uncontrolled coordinates, in order):
@@ -203,13 +203,6 @@ class RobotModel:
         grad_scale = 1 - kappa).
         """
         return np.array(self.generated.rhs(x, f.tolist() if isinstance(f, np.ndarray) else f, self.constants, grad_scale))
-
-    def qdot_grad_fast(self, q: list, p: list) -> tuple[list, list]:
-        """Unchecked (qdot, grad_q H) at (q, p) given as lists, from one call of the generated rhs
-        (pdot = 0 - grad_q H with no force)."""
-        n = self.n
-        x = self.generated.rhs(q + p, self._zero_f, self.constants, 1.0)
-        return x[:n], [-v for v in x[n:]]
 
     def contact_fast(self, q: list) -> tuple[float, float]:
         """Unchecked (guard h, swing foot ahead along the ground) at q given as a list."""
