@@ -34,7 +34,7 @@ import numpy as np
 from .errors import ScenarioError
 from .loop import INSTANCES, CoreLoop, block_parameters, loop_links
 from .scenario import Scenario, load_scenario
-from .signals import disturbance_vector, terms_by_joint
+from .signals import joint_disturbances, terms_by_joint
 
 
 def build_blocks(scenario: Scenario, algorithm: str | None = None) -> dict:
@@ -93,17 +93,17 @@ def core_loop(scenario: Scenario, blocks: dict | None = None, algorithm: str = "
 
 
 class _Disturbance:
-    """plant.d_ext(t) = Scenario.d_ext(t, n), computed once per time (the recorder reads it too)."""
+    """plant.d_ext(t) = Scenario.d_ext(t, n) (its terms grouped by joint once), computed once per
+    time (the recorder reads it too)."""
 
-    __slots__ = ("sc", "n", "t", "value", "groups")
+    __slots__ = ("groups", "t", "value")
 
     def __init__(self, sc: Scenario, n: int):
-        self.sc, self.n, self.t, self.value = sc, n, None, None
-        self.groups = terms_by_joint(sc.disturbances, n)
+        self.groups, self.t, self.value = terms_by_joint(sc.disturbances, n), None, None
 
     def __call__(self, t: float) -> np.ndarray:
         if t != self.t:
-            self.t, self.value = t, disturbance_vector(self.sc.disturbances, t, self.n, self.groups)
+            self.t, self.value = t, joint_disturbances(self.groups, t)
         return self.value
 
 

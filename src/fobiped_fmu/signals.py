@@ -90,16 +90,19 @@ def joint_disturbance(terms, t: float) -> float:
 
 
 def terms_by_joint(disturbances, n: int) -> list[list[Disturbance]]:
-    """Each joint's terms in their order (1-based ``joint``): the grouping of :func:`disturbance_vector`."""
+    """Each joint's terms in their order (1-based ``joint``), for :func:`joint_disturbances`."""
     return [[d for d in disturbances if d.joint == j + 1] for j in range(n)]
 
 
-def disturbance_vector(disturbances, t: float, n: int, groups=None) -> np.ndarray:
-    """d_ext(t), shape (n,): :func:`joint_disturbance` of each joint's terms (1-based ``joint``);
-    ``groups``: :func:`terms_by_joint` of the same terms, computed once by a caller that asks often."""
-    if groups is None:
-        groups = terms_by_joint(disturbances, n)
-    return np.array([joint_disturbance(terms, t) for terms in groups])
+def joint_disturbances(groups, t: float) -> np.ndarray:
+    """d(t), one entry per joint: :func:`joint_disturbance` of each joint's terms (``groups``, as
+    :func:`terms_by_joint` gives them; a caller that asks often groups once)."""
+    return np.array([joint_disturbance(terms, t) for terms in groups], dtype=float)
+
+
+def disturbance_vector(disturbances, t: float, n: int) -> np.ndarray:
+    """d_ext(t), shape (n,): :func:`joint_disturbances` of the terms grouped by joint (1-based ``joint``)."""
+    return joint_disturbances(terms_by_joint(disturbances, n), t)
 
 
 @dataclass(frozen=True)
@@ -179,10 +182,7 @@ class DisturbanceSource:
 
     def value(self, t: float) -> np.ndarray:
         """d(t) (joints,): per joint, :func:`joint_disturbance` of its terms."""
-        out = np.zeros(self.n)
-        for j, terms in enumerate(self._terms):
-            out[j] = joint_disturbance(terms, t)
-        return out
+        return joint_disturbances(self._terms, t)
 
     def grid_time(self, t: float, h: float) -> float:
         """t + h put on the grid t0 + i grid_step (see the module docstring)."""
@@ -214,5 +214,6 @@ class DisturbanceSource:
         self.outputs = {"d": d}
 
 
-__all__ = ["Disturbance", "DisturbanceSource", "DisturbanceParams", "joint_disturbance", "disturbance_vector", "terms_by_joint",
+__all__ = ["Disturbance", "DisturbanceSource", "DisturbanceParams", "joint_disturbance", "joint_disturbances", "disturbance_vector",
+           "terms_by_joint",
            "MAX_TERMS", "KIND_CODES", "DISTURBANCE_KINDS"]

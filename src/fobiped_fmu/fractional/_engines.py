@@ -236,18 +236,10 @@ class _Engine:
 
 
 # ================================================================================ a = 1 (exact)
-class _Exact(_Engine):
-    """Base of the a = 1 engines: the last sample (and any sums) as plain lists of floats; on a
-    few channels numpy's per-call cost is most of a step, and the element-wise arithmetic on floats
-    is the same IEEE operations in the same order as the array form."""
-
-    def _sample(self, x, h):
-        """(the validated sample as a list of floats, float(h))."""
-        _, xl, h = self._checked(x, h)
-        return xl, h
-
-
-class _BackwardDiff(_Exact):
+# The last sample (and any sum) as plain lists of floats: on a few channels numpy's per-call cost
+# is most of a step, and the element-wise arithmetic on floats is the same IEEE operations in the
+# same order as the array form.
+class _BackwardDiff(_Engine):
     """a = 1 Caputo: (x_n - x_{n-1}) / h_n."""
 
     kind, engine = "caputo", "backward_difference"
@@ -256,7 +248,7 @@ class _BackwardDiff(_Exact):
         self._x = None
 
     def step(self, x, h):
-        x, h = self._sample(x, h)
+        _, x, h = self._checked(x, h)
         if self._n == 0:
             self._x, self._n = x, 1
             return self._zeros_out()
@@ -283,7 +275,7 @@ class _BackwardDiff(_Exact):
             self._x = [self._x[i] for i in perm]
 
 
-class _Trapezoid(_Exact):
+class _Trapezoid(_Engine):
     """a = 1 integral: y_n = y_{n-1} + h_n (x_n + x_{n-1}) / 2 (what scipy's cumulative_trapezoid does)."""
 
     kind, engine = "rl", "trapezoid"
@@ -293,7 +285,7 @@ class _Trapezoid(_Exact):
         self._acc = [0.0] * self.channels
 
     def step(self, x, h):
-        x, h = self._sample(x, h)
+        _, x, h = self._checked(x, h)
         if self._n == 0:
             self._x, self._n = x, 1
             return self._zeros_out()
