@@ -17,7 +17,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / "src"))  # run from a c
 
 from fobiped_fmu.fmi.build import BuildError, build_fmus  # noqa: E402
 from fobiped_fmu.fmi.table import FMU_NAMES  # noqa: E402
-from fobiped_fmu.fmi3 import ME_FMU_NAMES  # noqa: E402  (FMI 3.0 Model Exchange plants, pythonfmu3)
+from fobiped_fmu.fmi.fmi3 import ME_FMU_NAMES  # noqa: E402  (FMI 3.0 Model Exchange plants, pythonfmu3)
 
 
 def main(argv=None) -> int:
@@ -35,7 +35,7 @@ def main(argv=None) -> int:
         if cs_names or not args.names:
             reports += build_fmus(args.dest, cs_names or None, only_stale=args.stale, echo=print)
         if me_names or not args.names:
-            from fobiped_fmu.fmi3.build import build_me_fmus
+            from fobiped_fmu.fmi.fmi3.build import build_me_fmus
             reports += build_me_fmus(args.dest, me_names or None, only_stale=args.stale, echo=print)
     except BuildError as exc:
         print(f"build_fmus.py: {exc}", file=sys.stderr)

@@ -35,8 +35,8 @@ CTRL = ("gait", "fopid", "fsmc", "estimator")
 
 def container_json(scenario: str, fmu_dir: Path, stop: float) -> dict:
     """The toolbox's container description of the scenario's controller FMUs (see module docstring)."""
-    from fobiped_fmu.scenario import load_scenario
-    from fobiped_fmu.systems import system_from_scenario
+    from fobiped_fmu.scenario.file import load_scenario
+    from fobiped_fmu.loop.fmu_system import system_from_scenario
 
     sc = load_scenario(scenario, {"time.stop": stop})
     system = system_from_scenario(sc, fmu_dir)

@@ -44,7 +44,7 @@ GOALS = {"two_link": 8.0, "rabbit": 4.0}  # real-time factor of Gauss-Seidel on 
 
 def _cosim(sc, fmu_dir, alg):
     from fobiped_fmu.cosim import Master
-    from fobiped_fmu.systems import system_from_scenario
+    from fobiped_fmu.loop.fmu_system import system_from_scenario
 
     with Master(system_from_scenario(sc, fmu_dir), step=sc.step, t0=sc.start, algorithm=alg) as m:
         res = m.run(sc.stop)
@@ -85,7 +85,7 @@ def _probe(sc, fmu_dir, alg) -> dict:
     from fmpy.fmi2 import FMU2Slave
 
     from fobiped_fmu.cosim import Master
-    from fobiped_fmu.systems import system_from_scenario
+    from fobiped_fmu.loop.fmu_system import system_from_scenario
 
     acc = {"setget": 0.0, "setget_n": 0, "doStep": 0.0, "doStep_n": 0, "core": 0.0}
     orig = FMU2Slave.instantiate
@@ -128,11 +128,11 @@ def child(argv) -> int:
     """One measurement in this tree: prints {"wall", "t_sim"[, "probe"]} as JSON."""
     _baseline.check_child_tree()
     robot, loop, stop, fmu_dir, probe = argv[0], argv[1], float(argv[2]), argv[3], argv[4] == "1"
-    from fobiped_fmu.scenario import load_scenario
+    from fobiped_fmu.scenario.file import load_scenario
 
     sc = load_scenario(CASES[robot], {"time.stop": stop})
     if loop == "reference":
-        from fobiped_fmu.reference import run_reference
+        from fobiped_fmu.loop.reference import run_reference
 
         ref = run_reference(sc)
         out = {"wall": ref.wall_time_s, "t_sim": float(ref.time[-1] - ref.time[0])}
@@ -147,8 +147,8 @@ def child(argv) -> int:
 
 def fmu_names_child(argv) -> int:
     _baseline.check_child_tree()
-    from fobiped_fmu.scenario import load_scenario
-    from fobiped_fmu.systems import fmu_names
+    from fobiped_fmu.scenario.file import load_scenario
+    from fobiped_fmu.loop.fmu_system import fmu_names
 
     names = []
     for robot in argv[0].split(","):
@@ -227,10 +227,10 @@ def main(argv=None) -> int:
         if args.fmu_dir:
             ap.error("--fmu-dir does not go with --baseline (each tree uses its own fmus/)")
         return compare(args, algs)
-    from fobiped_fmu.api import ensure_fmus
-    from fobiped_fmu.reference import run_reference
-    from fobiped_fmu.scenario import load_scenario
-    from fobiped_fmu.systems import fmu_names
+    from fobiped_fmu.app.api import ensure_fmus
+    from fobiped_fmu.loop.reference import run_reference
+    from fobiped_fmu.scenario.file import load_scenario
+    from fobiped_fmu.loop.fmu_system import fmu_names
 
     rows = []
     for robot in args.robots.split(","):

@@ -3,8 +3,8 @@
 
     python benchmarks/engines.py [--stop 3.0] [--fmu-dir DIR]
 
-Exports the scenario's closed system as an .ssp (fobiped_fmu.ssp) and runs it, each engine in its
-own child process (fobiped_fmu.engines.run_isolated), at 1 ms for --stop seconds (the walker falls
+Exports the scenario's closed system as an .ssp (fobiped_fmu.interop.ssp) and runs it, each engine in its
+own child process (fobiped_fmu.interop.engines.run_isolated), at 1 ms for --stop seconds (the walker falls
 at 1.586 s under Jacobi; after that the plant holds its state but every FMU is still stepped, so
 the cost per step stays representative). Stepping time only (no loading); every run records
 plant.q[1], plant.q[2] at every step, except the row marked "no recording" (libcosim without its
@@ -18,8 +18,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
-from fobiped_fmu.engines import run_isolated  # noqa: E402
-from fobiped_fmu.ssp import export_ssp  # noqa: E402
+from fobiped_fmu.interop.engines import run_isolated  # noqa: E402
+from fobiped_fmu.interop.ssp import export_ssp  # noqa: E402
 
 
 def main(argv=None) -> int:

@@ -178,8 +178,8 @@ def wrapper_costs(scenario: str, fmu_dir, calls: int, repeat: int, empty_dostep_
     import gc
 
     from fobiped_fmu.cosim import Master
-    from fobiped_fmu.scenario import load_scenario
-    from fobiped_fmu.systems import system_from_scenario
+    from fobiped_fmu.scenario.file import load_scenario
+    from fobiped_fmu.loop.fmu_system import system_from_scenario
 
     sc = load_scenario(scenario, {"time.stop": 0.1})
     out: dict[str, float] = {}
@@ -213,7 +213,7 @@ def step_calls(scenario: str, fmu_dir) -> dict:
     instrumented run: every fmi2Set*/Get*/DoStep the master makes, counted and timed)."""
     from cosim import _probe  # benchmarks/cosim.py
 
-    from fobiped_fmu.scenario import load_scenario
+    from fobiped_fmu.scenario.file import load_scenario
 
     return _probe(load_scenario(scenario, {"time.stop": 1.0}), fmu_dir, "gauss-seidel")
 

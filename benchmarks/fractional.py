@@ -33,7 +33,7 @@ import numpy as np
 if not os.environ.get("FOBIPED_BENCH_TREE"):  # a --baseline child imports its tree's sources (PYTHONPATH)
     sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src"))
 
-from fobiped_fmu.fractional import CaputoDerivative, RiemannLiouvilleIntegral, soe_info  # noqa: E402
+from fobiped_fmu.blocks.fractional import CaputoDerivative, RiemannLiouvilleIntegral, soe_info  # noqa: E402
 
 ALPHA = 0.75
 H = 1e-3

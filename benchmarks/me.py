@@ -25,8 +25,8 @@ CHILD = r"""
 import json, sys, time
 import numpy as np
 from fobiped_fmu.cosim import Master
-from fobiped_fmu.scenario import load_scenario
-from fobiped_fmu.systems import system_from_scenario
+from fobiped_fmu.scenario.file import load_scenario
+from fobiped_fmu.loop.fmu_system import system_from_scenario
 name, stop, form, fmu_dir, out = sys.argv[1], float(sys.argv[2]), sys.argv[3], sys.argv[4], sys.argv[5]
 sc = load_scenario(name, {"time.stop": stop, "plant_form": form})
 system = system_from_scenario(sc, fmu_dir)

@@ -20,8 +20,8 @@ import time
 
 import numpy as np
 
-from fobiped_fmu.plant import HybridPlant
-from fobiped_fmu.robots import rabbit, two_link
+from fobiped_fmu.blocks.plant import HybridPlant
+from fobiped_fmu.blocks.robots import rabbit, two_link
 
 
 def per_call(fn, number):

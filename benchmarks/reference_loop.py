@@ -14,7 +14,7 @@ import cProfile
 import pstats
 import time
 
-from fobiped_fmu.reference import run_reference
+from fobiped_fmu.loop.reference import run_reference
 
 PARTS = {"fractional": "/fractional/", "plant+robots": ("/plant.py", "/robots/"), "control": "/control/",
          "estimators": "/estimators/", "gait": "/gait/", "reference+scenario": ("/reference.py", "/scenario.py"),

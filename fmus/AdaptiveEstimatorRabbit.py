@@ -2,7 +2,7 @@
 from fobiped_fmu.fmi.boot import ensure_fresh_package
 
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
-from fobiped_fmu.estimators.adaptive import AdaptiveEstimator
+from fobiped_fmu.blocks.estimators.adaptive import AdaptiveEstimator
 from fobiped_fmu.fmi import base
 from fobiped_fmu.fmi.factories import CoreFactory
 

@@ -9,6 +9,6 @@ base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_
 
 
 class Disturbance2(base.CoreSlave):
-    """External disturbance d_ext(t) (piecewise sinusoids, fobiped_fmu.signals) on the two-link walker's 2 coordinates."""
+    """External disturbance d_ext(t) (piecewise sinusoids, fobiped_fmu.blocks.disturbance) on the two-link walker's 2 coordinates."""
 
     factory = fmu_factory(joints=2)

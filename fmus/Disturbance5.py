@@ -9,6 +9,6 @@ base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_
 
 
 class Disturbance5(base.CoreSlave):
-    """External disturbance d_ext(t) (piecewise sinusoids, fobiped_fmu.signals) on RABBIT's 5 coordinates."""
+    """External disturbance d_ext(t) (piecewise sinusoids, fobiped_fmu.blocks.disturbance) on RABBIT's 5 coordinates."""
 
     factory = fmu_factory(joints=5)

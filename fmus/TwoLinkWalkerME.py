@@ -4,7 +4,7 @@ from fobiped_fmu.fmi.boot import ensure_fresh_package
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
 from pythonfmu3 import Fmi3SlaveBase, ModelExchange
 
-from fobiped_fmu.fmi3.model import PlantModelExchange
+from fobiped_fmu.fmi.fmi3.model import PlantModelExchange
 
 
 class TwoLinkWalkerME(PlantModelExchange, Fmi3SlaveBase, ModelExchange):

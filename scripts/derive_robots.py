@@ -1,4 +1,4 @@
-"""Regenerate the plain-numpy robot modules in src/fobiped_fmu/robots/_generated from the descriptions.
+"""Regenerate the plain-numpy robot modules in src/fobiped_fmu/blocks/robots/_generated from the descriptions.
 
     python3 scripts/derive_robots.py           # write the modules
     python3 scripts/derive_robots.py --check   # exit 1 if a committed module differs
@@ -10,10 +10,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from fobiped_fmu.robots.derive import generate
-from fobiped_fmu.robots.descriptions import DESCRIPTIONS
+from fobiped_fmu.design.derive import generate
+from fobiped_fmu.blocks.robots.descriptions import DESCRIPTIONS
 
-OUT = Path(__file__).resolve().parents[1] / "src" / "fobiped_fmu" / "robots" / "_generated"
+OUT = Path(__file__).resolve().parents[1] / "src" / "fobiped_fmu" / "blocks" / "robots" / "_generated"
 
 
 def main(argv=None) -> int:

@@ -10,7 +10,7 @@ after each impact, as in summary.json) and peak |tau| (N m),
 and for the external engines the largest |q - q_ours| against our Jacobi run of the same package.
 The engines record row k after the step ending at t_k, so their sampled outputs (gait.q_d,
 fsmc.tau) are one row late: the RMSE pairs q at row k with q_d at row k + 1. Each engine runs in
-its own process (fobiped_fmu.engines.run_isolated). The package is the one for parallel engines
+its own process (fobiped_fmu.interop.engines.run_isolated). The package is the one for parallel engines
 (fsmc.horizon = 1); the "fobiped-gauss-seidel" rows run that same package under Gauss-Seidel, where
 the loop's latency is 0: they show what a horizon larger than the engine's latency does.
 """
@@ -34,10 +34,10 @@ CASES = ("two_link_fractional", "two_link_no_estimate", "two_link_adaptive",
 
 
 def main(argv=None) -> int:
-    from fobiped_fmu.engines import run_isolated
-    from fobiped_fmu.scenario import load_scenario
-    from fobiped_fmu.ssp import export_ssp
-    from fobiped_fmu.systems import robot_layout
+    from fobiped_fmu.interop.engines import run_isolated
+    from fobiped_fmu.scenario.file import load_scenario
+    from fobiped_fmu.interop.ssp import export_ssp
+    from fobiped_fmu.loop.fmu_system import robot_layout
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", default=",".join(CASES))

@@ -52,9 +52,9 @@ ROWS = [
 
 def one(job):
     case, label, ov, stop = job
-    from fobiped_fmu.api import resolve_scenario
-    from fobiped_fmu.metrics import lag_floor
-    from fobiped_fmu.reference import run_reference
+    from fobiped_fmu.app.api import resolve_scenario
+    from fobiped_fmu.results.metrics import lag_floor
+    from fobiped_fmu.loop.reference import run_reference
     t0 = time.perf_counter()
     ov = dict(ov)
     variant = ov.pop("variant", None)

@@ -39,7 +39,7 @@ def one(job):
         if fmu:
             res = fobiped_fmu.run(case, overrides=ov, algorithm=alg)
         else:
-            from fobiped_fmu.reference import run_reference
+            from fobiped_fmu.loop.reference import run_reference
             res = run_reference(case, overrides=ov, algorithm=alg)
         s = res.summary
         return {"case": case, "alg": alg, "latency": latency, "law": law, "fallen": s["fallen"],

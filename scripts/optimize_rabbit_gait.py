@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
-"""Optimise the RABBIT virtual-constraint gait and write src/fobiped_fmu/gait/data/rabbit_gait.json.
+"""Optimise the RABBIT virtual-constraint gait and write src/fobiped_fmu/blocks/gait/data/rabbit_gait.json.
 
-Formulation (docs/rabbit_gait.md; the equations are in fobiped_fmu/gait/rabbit.py, the tools in gait/hzd.py):
+Formulation (docs/rabbit_gait.md; the equations are in fobiped_fmu/blocks/gait/rabbit.py, the tools in design/hzd.py):
 
 * decision variables: the Bezier coefficients alpha_2..alpha_5 (4 x 4 = 16 shape parameters) of the
   actuated joints (q31, q32, q41, q42) as functions of s = (theta - theta+)/(theta- - theta+).
@@ -34,10 +34,10 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import minimize
 
-from fobiped_fmu.core import to_jsonable
-from fobiped_fmu.robots import description_hash
-from fobiped_fmu.gait.hzd import HybridZeroDynamics
-from fobiped_fmu.gait.rabbit import DEGREE, VirtualConstraints, phase_coefficients
+from fobiped_fmu.blocks.core import to_jsonable
+from fobiped_fmu.blocks.robots import description_hash
+from fobiped_fmu.design.hzd import HybridZeroDynamics
+from fobiped_fmu.blocks.gait.rabbit import DEGREE, VirtualConstraints, phase_coefficients
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_OUT = ROOT / "src" / "fobiped_fmu" / "gait" / "data" / "rabbit_gait.json"
@@ -229,7 +229,7 @@ def main(argv=None) -> int:
     ap.add_argument("--speed-min", type=float, default=LIMITS["speed_min"], help="m/s")
     ap.add_argument("--maxiter", type=int, default=200)
     args = ap.parse_args(argv)
-    from fobiped_fmu.robots import rabbit
+    from fobiped_fmu.blocks.robots import rabbit
     model = rabbit()
     problem = GaitProblem(model, limits={"speed_min": args.speed_min})
     x0 = seed(model, problem)

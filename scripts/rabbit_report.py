@@ -66,9 +66,9 @@ def loop_disturbance(res, model) -> np.ndarray:
 
 
 def run_case(name: str, variant: str | None = None, breakdown: bool = False) -> dict:
-    from fobiped_fmu.reference import run_reference
-    from fobiped_fmu.robots import get_robot
-    from fobiped_fmu.scenario import load_scenario
+    from fobiped_fmu.loop.reference import run_reference
+    from fobiped_fmu.blocks.robots import get_robot
+    from fobiped_fmu.scenario.file import load_scenario
 
     sc = load_scenario(name)
     if variant is not None:
@@ -124,7 +124,7 @@ def run_case(name: str, variant: str | None = None, breakdown: bool = False) -> 
 
 def torque_breakdown(sc, res) -> dict:
     """Replay the FSMC on the recorded inputs with record_terms and decompose the torque peaks."""
-    from fobiped_fmu.reference import build_blocks
+    from fobiped_fmu.loop.reference import build_blocks
     c, t = res.columns, np.asarray(res.time, dtype=float)
     if int(sc.cosim.get("record_every", 1)) != 1:
         raise SystemExit("--breakdown needs record_every = 1")
@@ -228,7 +228,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default="", help="write the rows to this JSON file")
     ap.add_argument("--breakdown", action="store_true", help="decompose the torque peaks (FSMC replay)")
     args = ap.parse_args(argv)
-    from fobiped_fmu.scenario import load_scenario
+    from fobiped_fmu.scenario.file import load_scenario
     jobs = []
     for name in args.cases:
         jobs.append((name, None, args.breakdown))

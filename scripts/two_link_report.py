@@ -15,7 +15,7 @@ import argparse
 import json
 import time
 
-from fobiped_fmu.reference import run_fopid_sweep, run_reference
+from fobiped_fmu.loop.reference import run_fopid_sweep, run_reference
 
 CASES = ["two_link_fractional", "two_link_fractional:kappa_minus", "two_link_no_estimate", "two_link_adaptive"]
 

@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fobiped_fmu import cli
+from fobiped_fmu.app import cli
 from fobiped_fmu.fmi.table import FMU_NAMES
-from fobiped_fmu.fmi3 import ME_FMU_NAMES
-from fobiped_fmu.scenario import list_scenarios
+from fobiped_fmu.fmi.fmi3 import ME_FMU_NAMES
+from fobiped_fmu.scenario.file import list_scenarios
 
 SUMMARY_KEYS = {"rmse", "impacts", "fallen", "estimator_error_rms", "steps", "wall_time_s", "algorithm",
                 "peak_tau", "window", "scenario"}
@@ -30,8 +30,8 @@ PNGS = {"joint_angles.png", "position_errors.png", "phase_portraits.png", "torqu
 
 
 def fobiped(*args, cwd=None):
-    """The console script (``fobiped = fobiped_fmu.cli:main``) in a child process."""
-    code = "import sys; from fobiped_fmu.cli import main; sys.argv[0] = 'fobiped'; sys.exit(main())"
+    """The console script (``fobiped = fobiped_fmu.app.cli:main``) in a child process."""
+    code = "import sys; from fobiped_fmu.app.cli import main; sys.argv[0] = 'fobiped'; sys.exit(main())"
     return subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, cwd=cwd,
                           timeout=600)
 
@@ -149,7 +149,7 @@ def test_list_and_validate(fmu_dir, tmp_path, capsys):
 
 
 def test_report_table_rows():
-    from fobiped_fmu.report import Case, table_rows
+    from fobiped_fmu.app.report import Case, table_rows
     s = {"rmse": {"1": 0.012, "4": 0.02, "2": 0.001, "3": 0.002}, "estimator_error_rms": None,
          "peak_tau": {"1": 10.0, "2": 1.0, "3": 2.0, "4": 3.0}, "n_impacts": 13, "fallen": False}
     lines = table_rows([(Case("rabbit_robustness_adaptive", "adaptive x1.5"), s)])
@@ -166,7 +166,7 @@ def test_run_model_exchange_plant_from_an_empty_fmu_dir(fmu_dir, tmp_path):
     """plant_form = "me": run() builds the ME plant (and the other FMUs) into an empty folder, finds
     them up to date the second time, and walks like the co-simulation plant (to 1e-6 rad)."""
     import fobiped_fmu
-    from fobiped_fmu.api import ensure_fmus
+    from fobiped_fmu.app.api import ensure_fmus
 
     empty = tmp_path / "fmus"
     me = fobiped_fmu.run("two_link_fractional", overrides={"plant_form": "me", "time.stop": 1.2}, fmu_dir=empty)
@@ -185,7 +185,7 @@ def test_run_writes_the_animated_walk(two_link_runs):
     """walk.gif: one frame per 1/20 s of simulated time (1.5 s -> 31 frames, 50 ms each), small."""
     from PIL import Image
 
-    from fobiped_fmu.plots import WALK_FPS
+    from fobiped_fmu.results.plots import WALK_FPS
 
     d, stdout = two_link_runs["cosim"]
     gif = d / "walk.gif"

@@ -5,8 +5,8 @@ Read from the source with ``ast`` (nothing is imported), over every module of ``
 * private names: ``from X import _name`` and ``X._name`` (X a package module bound by an import)
   where ``_name`` starts with ``_`` and is not a dunder, and X is another module of the package,
   fail; so does a module of the package importing its own package's private names from a
-  different module. A *module* whose name starts with ``_`` (``fractional/_engines.py``,
-  ``robots/_generated/``, ``_data/``) is private to its parent package: the modules of that
+  different module. A *module* whose name starts with ``_`` (``blocks/fractional/_engines.py``,
+  ``blocks/robots/_generated/``, ``_data/``) is private to its parent package: the modules of that
   package (and of its subpackages) may import it and its public names; no other module may.
 * cycles: among the module-level imports (statements run at import time: the module body, class
   bodies, ``if``/``try`` blocks; not ``if TYPE_CHECKING:``), there is no cycle. Imports inside
@@ -203,12 +203,12 @@ ABOVE_THE_CORES = ("pythonfmu", "pythonfmu3", "fmpy", f"{PKG}.fmi", f"{PKG}.fmi3
 
 def test_the_walk_sees_the_package():
     # the package's known layers are all found, and imports are seen (a walk that found nothing passes nothing)
-    for mod in ("fobiped_fmu.core", "fobiped_fmu.blocks", "fobiped_fmu.control.fopid", "fobiped_fmu.cosim.master",
-                "fobiped_fmu.fractional._engines", "fobiped_fmu.robots._generated.rabbit"):
+    for mod in ("fobiped_fmu.blocks.core", "fobiped_fmu.blocks.toolkit", "fobiped_fmu.blocks.control.fopid", "fobiped_fmu.cosim.master",
+                "fobiped_fmu.blocks.fractional._engines", "fobiped_fmu.blocks.robots._generated.rabbit"):
         assert mod in MODULES
-    assert "fobiped_fmu.blocks" in EDGES["fobiped_fmu.control.fopid"]
-    assert "fobiped_fmu.core" in EDGES["fobiped_fmu.control.fopid"]
-    assert "fobiped_fmu.fractional" in EDGES["fobiped_fmu.blocks"]
+    assert "fobiped_fmu.blocks.toolkit" in EDGES["fobiped_fmu.blocks.control.fopid"]
+    assert "fobiped_fmu.blocks.core" in EDGES["fobiped_fmu.blocks.control.fopid"]
+    assert "fobiped_fmu.blocks.fractional" in EDGES["fobiped_fmu.blocks.toolkit"]
     assert sum(len(v) for v in EDGES.values()) > 100
 
 
@@ -251,7 +251,7 @@ def test_no_import_cycle():
 
 
 def test_the_numpy_cores_import_nothing_above_them():
-    # anywhere in the module (imports inside functions too): signals.py, for one, holds no FMI code
+    # anywhere in the module (imports inside functions too): blocks/disturbance.py, for one, holds no FMI code
     # and takes its Disturbance from nobody above it
     bad = []
     for mod, targets in ANY_IMPORTS.items():
@@ -261,4 +261,4 @@ def test_the_numpy_cores_import_nothing_above_them():
             if any(target == a or target.startswith(a + ".") for a in ABOVE_THE_CORES):
                 bad.append(f"{mod} imports {target}")
     assert not bad, "\n".join(sorted(bad))
-    assert "fobiped_fmu.core" in ANY_IMPORTS["fobiped_fmu.signals"]   # the walk sees signals' imports
+    assert "fobiped_fmu.blocks.core" in ANY_IMPORTS["fobiped_fmu.blocks.disturbance"]   # the walk sees signals' imports

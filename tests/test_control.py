@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from fobiped_fmu.control import Fopid, Fsmc, sig
+from fobiped_fmu.blocks.control import Fopid, Fsmc, sig
 from fobiped_fmu.errors import InputError, ParameterError
 
 H = 1e-3
@@ -152,7 +152,7 @@ def test_fsmc_bad_parameters(kw, needle):
 
 def test_fsmc_first_sample_is_the_equivalent_torque():
     """At t0 (s = 0, no history) B_a tau = S grad_qH - D^(1-s)f|t0 - d_hat with the model's own numbers."""
-    from fobiped_fmu.robots import get_robot
+    from fobiped_fmu.blocks.robots import get_robot
     model = get_robot("two_link")
     core = Fsmc()
     q = np.array([0.2, -0.4])
@@ -174,8 +174,8 @@ def test_sliding_variable_reaches_the_band_within_theorem2_bound():
     """Exact model, no disturbance, 0.3 / -0.2 rad/s initial velocity error: s peaks, then enters
     |s| < 0.05 and stays there for the rest of the step; the time from the peak is below the
     paper's Theorem 2 bound t_r <= 1/(2 l3 (1-mu)) ln((l3 V^((1-mu)/beta) + l4)/l4)."""
-    from fobiped_fmu.reference import run_reference
-    from fobiped_fmu.scenario import load_scenario
+    from fobiped_fmu.loop.reference import run_reference
+    from fobiped_fmu.scenario.file import load_scenario
     sc = load_scenario("two_link_no_estimate").to_dict()
     sc["plant"]["kappa"] = 0.0
     sc["disturbance"] = []
@@ -205,7 +205,7 @@ def _states_json(blocks):
 def _continue(blocks, sc, k0, k1):
     """Run the loop's connection table in process (the reference loop's CoreLoop) from step k0 to k1
     on existing blocks; return every output row."""
-    from fobiped_fmu.reference import core_loop
+    from fobiped_fmu.loop.reference import core_loop
     loop = core_loop(sc, blocks)
     b = blocks
     rows = []
@@ -221,8 +221,8 @@ def _continue(blocks, sc, k0, k1):
 def test_state_round_trip_through_json_is_bit_exact(name, policy):
     """Save every core mid-run (t = 0.95 s), continue through the impact at 1 s; restoring the JSON
     state in fresh cores reproduces the continuation bit for bit."""
-    from fobiped_fmu.reference import build_blocks
-    from fobiped_fmu.scenario import load_scenario
+    from fobiped_fmu.loop.reference import build_blocks
+    from fobiped_fmu.scenario.file import load_scenario
     sc = load_scenario(name, {"fopid.memory_policy": policy, "fsmc.memory_policy": policy,
                               "estimator_params.memory_policy": policy, "time.stop": 1.2})
     blocks = build_blocks(sc)

@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from fobiped_fmu.cli import main as cli_main
-from fobiped_fmu.controller import ControllerStack, model_identifier
+from fobiped_fmu.app.cli import main as cli_main
+from fobiped_fmu.loop.controller import ControllerStack, model_identifier
 from fobiped_fmu.errors import ScenarioError
-from fobiped_fmu.scenario import load_scenario
+from fobiped_fmu.scenario.file import load_scenario
 
 STOP = 1.5
 AGREE = 1e-9  # rad
@@ -29,8 +29,8 @@ import json, shutil, sys
 import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
-from fobiped_fmu.scenario import load_scenario
-from fobiped_fmu.systems import system_from_scenario
+from fobiped_fmu.scenario.file import load_scenario
+from fobiped_fmu.loop.fmu_system import system_from_scenario
 
 ctrl_path, fmu_dir, scenario, stop, out, form = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4]), sys.argv[5], sys.argv[6]
 sc = load_scenario(scenario, {"time.stop": stop, "plant_form": form})
@@ -150,7 +150,7 @@ def test_controller_plus_plant_in_fmpy_reproduce_gauss_seidel(controller_fmu, fm
 
 def test_stack_core_matches_the_reference_loop():
     """In-process, without FMI: the stack's torques are the reference loop's (same cores, same order)."""
-    from fobiped_fmu.reference import build_blocks, run_reference
+    from fobiped_fmu.loop.reference import build_blocks, run_reference
 
     sc = load_scenario("two_link_fractional", {"time.stop": 0.3})
     ref = run_reference(sc)

@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 from fobiped_fmu.cosim import Master
-from fobiped_fmu.reference import build_blocks, run_reference
-from fobiped_fmu.scenario import load_scenario
-from fobiped_fmu.systems import system_from_scenario
+from fobiped_fmu.loop.reference import build_blocks, run_reference
+from fobiped_fmu.scenario.file import load_scenario
+from fobiped_fmu.loop.fmu_system import system_from_scenario
 
 SCENARIO = "two_link_fractional"
 MEASURED_ES = 2e-4   # event-sync vs reference, max |dq| over [0, 1.5] s: measured 9.385e-5 rad
@@ -77,7 +77,7 @@ def test_jacobi_walks_and_differs(fmu_dir, ref3):
     the Gauss-Seidel reference by the latency's effect (equality with the reference loop's Jacobi
     emulation is tests/test_latency.py)."""
     sc = load_scenario(SCENARIO, {"time.stop": 3.0})
-    from fobiped_fmu.metrics import summarize
+    from fobiped_fmu.results.metrics import summarize
     res, _ = _cosim(fmu_dir, sc, "jacobi")
     s = summarize(res, sc)
     assert not s["fallen"] and s["n_impacts"] >= 2   # one a second (Gauss-Seidel: the third lands at 2.99999 s)

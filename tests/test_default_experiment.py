@@ -19,7 +19,7 @@ from fmpy import read_model_description
 
 from fobiped_fmu.fmi.params import DEFAULT_EXPERIMENT
 from fobiped_fmu.fmi.table import FMU_NAMES
-from fobiped_fmu.fmi3 import ME_FMU_NAMES
+from fobiped_fmu.fmi.fmi3 import ME_FMU_NAMES
 
 CODE = """
 import json, sys, numpy as np, fmpy

@@ -26,9 +26,9 @@ import sys
 import numpy as np
 import pytest
 
-from fobiped_fmu.engines import preload_tbb, run_isolated, tbb_library
-from fobiped_fmu.scenario import load_scenario
-from fobiped_fmu.ssp import export_ssp
+from fobiped_fmu.interop.engines import preload_tbb, run_isolated, tbb_library
+from fobiped_fmu.scenario.file import load_scenario
+from fobiped_fmu.interop.ssp import export_ssp
 
 Q = ["plant.q[1]", "plant.q[2]"]
 RECORD = Q + ["plant.impact_count", "disturbance.d[1]", "disturbance.d[2]", "gait.q_d[1]", "gait.q_d[2]"]
@@ -70,7 +70,7 @@ def test_tbb_is_found_from_the_distribution_and_ecospy_imports():
     path = tbb_library()
     assert path is not None and path.name.startswith("libtbb.so.12")
     preload_tbb()
-    code = "from fobiped_fmu.engines import import_ecospy; print(import_ecospy().EcosLib.version())"
+    code = "from fobiped_fmu.interop.engines import import_ecospy; print(import_ecospy().EcosLib.version())"
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0 and proc.stdout.startswith("v0.7"), proc.stderr
 
@@ -119,8 +119,8 @@ def test_early_disturbances_before_the_fall(fmu_dir, tmp_path):
     code = f"""
 import json, sys, numpy as np
 from fobiped_fmu.cosim import Master
-from fobiped_fmu.scenario import load_scenario
-from fobiped_fmu.systems import system_from_scenario
+from fobiped_fmu.scenario.file import load_scenario
+from fobiped_fmu.loop.fmu_system import system_from_scenario
 sc = load_scenario(json.loads(sys.argv[1]))
 with Master(system_from_scenario(sc, sys.argv[2], "jacobi"), step=sc.step, algorithm="jacobi") as m:
     r = m.run(sc.stop, record={Q!r}, stop_on=[])

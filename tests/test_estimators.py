@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from fobiped_fmu.control import Fopid, Fsmc
+from fobiped_fmu.blocks.control import Fopid, Fsmc
 from fobiped_fmu.errors import ParameterError
-from fobiped_fmu.estimators import AdaptiveEstimator, FractionalEstimator
+from fobiped_fmu.blocks.estimators import AdaptiveEstimator, FractionalEstimator
 
 H = 1e-3
 
@@ -99,7 +99,7 @@ def test_fractional_estimator_is_integrating_and_starts_at_zero():
 
 
 def test_adaptive_memory_policies():
-    from fobiped_fmu.robots import get_robot
+    from fobiped_fmu.blocks.robots import get_robot
     model = get_robot("two_link")
     q, qdot = np.array([0.2, -0.4]), np.array([-0.6, -0.1])
     p = model.M(q) @ qdot
@@ -146,8 +146,8 @@ def test_adaptive_estimator_bad_parameters(kw, needle):
 
 # ---- the estimators' target on an underactuated robot (docs/equations.md §4a) -----------------------
 def _const_disturbance_run(estimator: str):
-    from fobiped_fmu.reference import run_reference
-    from fobiped_fmu.scenario import load_scenario
+    from fobiped_fmu.loop.reference import run_reference
+    from fobiped_fmu.scenario.file import load_scenario
 
     raw = load_scenario("rabbit_robustness_fractional").to_dict()
     raw.update(estimator=estimator, estimator_params={})
@@ -167,8 +167,8 @@ def test_rabbit_estimators_converge_to_the_sliding_target(estimator):
     (adaptive), 1.5 / 0.24 / 0.64 / 0.08 (fractional), with P d of RMS 60.5 / 0.45 / 25.7 / 0.19;
     against S d the error is ~50 / 25 N m on channels 1 and 3. Bounds: 5 % of the target's RMS on the
     channels it loads (1, 3), 0.5 N m (5 % of the amplitude) on the others."""
-    from fobiped_fmu.metrics import estimator_target, impact_times
-    from fobiped_fmu.robots import get_robot
+    from fobiped_fmu.results.metrics import estimator_target, impact_times
+    from fobiped_fmu.blocks.robots import get_robot
 
     r = _const_disturbance_run(estimator)
     t = r.time
@@ -189,8 +189,8 @@ def test_rabbit_estimators_converge_to_the_sliding_target(estimator):
 
 
 def test_target_is_S_d_on_the_two_link_walker():
-    from fobiped_fmu.metrics import estimator_target
-    from fobiped_fmu.robots import get_robot
+    from fobiped_fmu.results.metrics import estimator_target
+    from fobiped_fmu.blocks.robots import get_robot
 
     model = get_robot("two_link")
     rng = np.random.default_rng(3)
@@ -210,8 +210,8 @@ def test_target_is_S_d_on_the_two_link_walker():
 def test_fsmc_applies_the_policy_to_a_pre_impact_estimate(policy):
     """At the impact sample the FSMC's d_hat is stamped with the old impact count: it uses the policy's
     value at that sample (reset 0, relabel permuted, keep as is); estimate_policy = False uses it raw."""
-    from fobiped_fmu.control import Fsmc
-    from fobiped_fmu.core import evaluate
+    from fobiped_fmu.blocks.control import Fsmc
+    from fobiped_fmu.blocks.core import evaluate
 
     q, p = np.array([0.2, -0.45]), np.array([-9.5, 1.0])
     d_hat = np.array([30.0, -7.0])
@@ -238,9 +238,9 @@ def test_rabbit_error_goal_is_met_by_the_fast_estimator_variant_not_at_the_paper
     measurement can meet it there; the variant ``fast_estimator`` (rate x4) meets it (measured
     10/11/10/9 % and 11/19/11/11 %), walks, and keeps |tau| under the gait's 150 N m bound. 10 s runs:
     the metrics' window is [0.5, 10] s with both disturbance windows in it."""
-    from fobiped_fmu.api import resolve_scenario
-    from fobiped_fmu.metrics import estimator_rate, lag_floor
-    from fobiped_fmu.reference import run_reference
+    from fobiped_fmu.app.api import resolve_scenario
+    from fobiped_fmu.results.metrics import estimator_rate, lag_floor
+    from fobiped_fmu.loop.reference import run_reference
 
     paper = run_reference(case, overrides={"time.stop": 10.0})
     fast = run_reference(resolve_scenario(case, {"time.stop": 10.0}, "fast_estimator"))

@@ -18,7 +18,7 @@ from fmpy import read_model_description
 from fobiped_fmu.errors import ParameterError
 from fobiped_fmu.fmi.params import ENUMERATIONS, encode_parameter, encode_parameters
 from fobiped_fmu.fmi.table import FMU_NAMES
-from fobiped_fmu.fmi3 import ME_FMU_NAMES
+from fobiped_fmu.fmi.fmi3 import ME_FMU_NAMES
 
 #: the one String parameter left: a file path (RabbitGait's optional gait file; "" = the packaged one)
 STRING_PARAMETERS = {("RabbitGait", "gait_file")}

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fobiped_fmu.core import evaluate
+from fobiped_fmu.blocks.core import evaluate
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException, calloc, free
@@ -25,7 +25,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 from fmpy.logging import addLoggerProxy
 
-from fobiped_fmu.core import to_jsonable
+from fobiped_fmu.blocks.core import to_jsonable
 from fobiped_fmu.fmi.build import FMU_OPTIONS, build_fmu, stale_fmus, validate
 from fobiped_fmu.fmi.params import encode_parameter
 from fobiped_fmu.fmi.table import FMU_NAMES, FMUS, fmu_for
@@ -37,8 +37,8 @@ TWO_PERM, RABBIT_PERM = (1, 0), (1, 0, 3, 2)
 
 # ---- reference cores, built here independently of the FMU scripts --------------------------------
 def make_core(name: str, **params):
-    from fobiped_fmu.plant import HybridPlant
-    from fobiped_fmu.robots import get_robot
+    from fobiped_fmu.blocks.plant import HybridPlant
+    from fobiped_fmu.blocks.robots import get_robot
 
     robot = {e.name: e.robot for e in FMUS}[name]
     if name in ("TwoLinkWalker", "Rabbit"):
@@ -46,31 +46,31 @@ def make_core(name: str, **params):
         rp = {k: v for k, v in params.items() if k in robot_fields}
         return HybridPlant(get_robot(robot, **rp), **{k: v for k, v in params.items() if k not in rp})
     if name == "TwoLinkGait":
-        from fobiped_fmu.gait.two_link import TwoLinkGait
+        from fobiped_fmu.blocks.gait.two_link import TwoLinkGait
         return TwoLinkGait(**params)
     if name == "RabbitGait":
-        from fobiped_fmu.gait.rabbit import RabbitGait
+        from fobiped_fmu.blocks.gait.rabbit import RabbitGait
         return RabbitGait(**params)
     perm = TWO_PERM if robot == "two_link" else RABBIT_PERM
     if name.startswith("Fopid"):
-        from fobiped_fmu.control.fopid import Fopid
+        from fobiped_fmu.blocks.control.fopid import Fopid
         return Fopid(channels=len(perm), channel_perm=perm, **params)
     if name.startswith("Fsmc"):
-        from fobiped_fmu.control.fsmc import Fsmc
+        from fobiped_fmu.blocks.control.fsmc import Fsmc
         return Fsmc(robot=robot, **params)
     if name.startswith("FractionalEstimator"):
-        from fobiped_fmu.estimators.fractional import FractionalEstimator
+        from fobiped_fmu.blocks.estimators.fractional import FractionalEstimator
         return FractionalEstimator(channels=len(perm), channel_perm=perm, **params)
     if name.startswith("Disturbance"):
-        from fobiped_fmu.signals import DisturbanceSource
+        from fobiped_fmu.blocks.disturbance import DisturbanceSource
         return DisturbanceSource(joints=2 if robot == "two_link" else 5, **params)
     if name.startswith("Pid"):
-        from fobiped_fmu.control.pid import Pid
+        from fobiped_fmu.blocks.control.pid import Pid
         return Pid(channels=len(perm), channel_perm=perm, **params)
     if name.startswith("Delay"):
-        from fobiped_fmu.delay import Delay
+        from fobiped_fmu.blocks.delay import Delay
         return Delay(channels=len(perm), **params)
-    from fobiped_fmu.estimators.adaptive import AdaptiveEstimator
+    from fobiped_fmu.blocks.estimators.adaptive import AdaptiveEstimator
     return AdaptiveEstimator(robot=robot, **params)
 
 
@@ -470,7 +470,7 @@ def test_fmu_runs_from_its_bundle_without_sympy(fmu_dir, tmp_path):
 
 
 def test_table_matches_scripts():
-    from fobiped_fmu.fmi3 import ME_FMUS
+    from fobiped_fmu.fmi.fmi3 import ME_FMUS
 
     scripts = {p.stem for p in (REPO / "fmus").glob("*.py")}
     assert scripts == set(FMU_NAMES) | set(ME_FMUS)
@@ -484,7 +484,7 @@ TOY = '''
 """Toy FMU for the base's tests."""
 from dataclasses import dataclass, field, replace
 import numpy as np
-from fobiped_fmu.core import Port, check_step, check_vector, require_positive
+from fobiped_fmu.blocks.core import Port, check_step, check_vector, require_positive
 from fobiped_fmu.errors import ParameterError
 from fobiped_fmu.fmi import base
 from fobiped_fmu.fmi.factories import CoreFactory

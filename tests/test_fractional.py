@@ -20,7 +20,7 @@ from scipy.integrate import cumulative_trapezoid
 from scipy.special import gamma
 
 from fobiped_fmu.errors import InputError, ParameterError, StateError
-from fobiped_fmu.fractional import (
+from fobiped_fmu.blocks.fractional import (
     SOE_MAX_TIME,
     SOE_MIN_GAP,
     SOE_TOL,

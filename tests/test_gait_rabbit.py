@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from fobiped_fmu.errors import InputError, ParameterError
-from fobiped_fmu.gait.hzd import HybridZeroDynamics
-from fobiped_fmu.gait.rabbit import RabbitGait, VirtualConstraints, bezier, load_rabbit_gait
-from fobiped_fmu.robots import description_hash, rabbit
+from fobiped_fmu.design.hzd import HybridZeroDynamics
+from fobiped_fmu.blocks.gait.rabbit import RabbitGait, VirtualConstraints, bezier, load_rabbit_gait
+from fobiped_fmu.blocks.robots import description_hash, rabbit
 
 
 @pytest.fixture(scope="module")

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from fobiped_fmu.errors import ParameterError
-from fobiped_fmu.gait import TwoLinkGait, make_gait
-from fobiped_fmu.robots import get_robot
+from fobiped_fmu.blocks.gait import TwoLinkGait, make_gait
+from fobiped_fmu.blocks.robots import get_robot
 
 D = math.pi / 180
 

@@ -18,13 +18,13 @@ import math
 import numpy as np
 import pytest
 
-from fobiped_fmu.control import Fopid, Fsmc, sig, sig_layer, sign_layer
-from fobiped_fmu.core import evaluate
-from fobiped_fmu.delay import Delay
+from fobiped_fmu.blocks.control import Fopid, Fsmc, sig, sig_layer, sign_layer
+from fobiped_fmu.blocks.core import evaluate
+from fobiped_fmu.blocks.delay import Delay
 from fobiped_fmu.errors import ParameterError
-from fobiped_fmu.metrics import chattering_index
-from fobiped_fmu.reference import build_blocks, run_reference
-from fobiped_fmu.scenario import load_scenario
+from fobiped_fmu.results.metrics import chattering_index
+from fobiped_fmu.loop.reference import build_blocks, run_reference
+from fobiped_fmu.scenario.file import load_scenario
 
 
 # ------------------------------------------------------------------------------ initial outputs
@@ -238,8 +238,8 @@ def test_fopid_holds_across_an_impact_and_commits_nothing():
 def test_fsmc_prediction_is_the_nominal_plant_ahead():
     """horizon D: the law sees the state the nominal plant reaches after the D issued torques; with
     a zero torque history the prediction equals HybridPlant (kappa = 0, substep = h) D steps ahead."""
-    from fobiped_fmu.plant import HybridPlant
-    from fobiped_fmu.robots import get_robot
+    from fobiped_fmu.blocks.plant import HybridPlant
+    from fobiped_fmu.blocks.robots import get_robot
 
     model = get_robot("two_link")
     D, h = 3, 1e-3

@@ -1,13 +1,13 @@
-"""The connection table of fobiped_fmu.loop: complete, consistent with the cores, and the one both
+"""The connection table of fobiped_fmu.loop.table: complete, consistent with the cores, and the one both
 the FMU system and the in-process loop are built from (the bit-for-bit agreement of the two is in
 tests/test_cosim_vs_reference.py and tests/test_latency.py)."""
 
 import numpy as np
 import pytest
 
-from fobiped_fmu.loop import CoreLoop, Link, loop_instances, loop_links, robot_layout
-from fobiped_fmu.reference import build_blocks, core_loop
-from fobiped_fmu.scenario import load_scenario
+from fobiped_fmu.loop.table import CoreLoop, Link, loop_instances, loop_links, robot_layout
+from fobiped_fmu.loop.reference import build_blocks, core_loop
+from fobiped_fmu.scenario.file import load_scenario
 
 CASES = ["two_link_fractional", "two_link_adaptive", "two_link_no_estimate", "rabbit_adaptive",
          "rabbit_fractional", "rabbit_no_estimate"]
@@ -57,7 +57,7 @@ def test_a_wrong_link_is_refused_with_its_names():
 
 def test_system_connections_are_the_table(fmu_dir):
     """The FMU system's connections are the table's links element by element, nothing else."""
-    from fobiped_fmu.systems import system_from_scenario
+    from fobiped_fmu.loop.fmu_system import system_from_scenario
     sc = load_scenario("rabbit_adaptive", {"cosim.latency": 1})
     system = system_from_scenario(sc, fmu_dir)
     got = {(c.source, c.target) for c in system.connections}

@@ -1,4 +1,4 @@
-"""FMI 3.0 Model Exchange plants (fobiped_fmu.fmi3) and the master's ME driver (cosim.me).
+"""FMI 3.0 Model Exchange plants (fobiped_fmu.fmi.fmi3) and the master's ME driver (cosim.me).
 
 The FMUs come from build_fmus.py (conftest.fmu_dir). Physics is checked through the FMI interface:
 fmpy's own ME simulation of the passive walker, energy and impact checks of tests/test_plant.py,
@@ -18,9 +18,9 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi3 import FMU3Model
 
-from fobiped_fmu.fmi3.build import validate_me
-from fobiped_fmu.plant import HybridPlant
-from fobiped_fmu.robots import get_robot
+from fobiped_fmu.fmi.fmi3.build import validate_me
+from fobiped_fmu.blocks.plant import HybridPlant
+from fobiped_fmu.blocks.robots import get_robot
 
 FATAL = 4
 # Passive gait of the two-link walker (paper parameters) on a 0.0504 rad slope: a fixed point of the
@@ -70,7 +70,7 @@ def test_me_fmus_bundle_no_pythonfmu(me_paths):
         files = zipfile.ZipFile(path).namelist()
         assert not [f for f in files if f.startswith("resources/pythonfmu/")], name
         assert "resources/pythonfmu3/__init__.py" in files and "resources/fobiped_fmu/fmi/params.py" in files
-    code = "import sys, fobiped_fmu.fmi3.model; print('pythonfmu' in sys.modules)"
+    code = "import sys, fobiped_fmu.fmi.fmi3.model; print('pythonfmu' in sys.modules)"
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.stdout.split() == ["False"], proc.stdout + proc.stderr
 
@@ -86,7 +86,7 @@ def test_build_after_loading_me_and_cs_fmus_in_process(fmu_dir, tmp_path):
         from fmpy.fmi2 import FMU2Slave
         from fmpy.fmi3 import FMU3Model
         from fobiped_fmu.fmi.build import build_fmu, validate  # this checkout's package, as any host
-        from fobiped_fmu.fmi3.build import build_me_fmu, validate_me
+        from fobiped_fmu.fmi.fmi3.build import build_me_fmu, validate_me
         assert "pythonfmu" not in sys.modules and "pythonfmu3" not in sys.modules
         fmus, out = Path(r"{fmu_dir}"), Path(r"{tmp_path}")
         me_md = read_model_description(str(fmus / "TwoLinkWalkerME.fmu"))
@@ -357,8 +357,8 @@ def test_cs_and_me_plants_share_parameter_table_and_state_document(fmu_dir, me_p
 # ---- closed loop: the paper's two-link scenario with the ME plant against the CS plant --------
 def _loop(fmu_dir, stop: float, form: str, algorithm: str = "gauss-seidel"):
     from fobiped_fmu.cosim import Master
-    from fobiped_fmu.scenario import load_scenario
-    from fobiped_fmu.systems import system_from_scenario
+    from fobiped_fmu.scenario.file import load_scenario
+    from fobiped_fmu.loop.fmu_system import system_from_scenario
 
     sc = load_scenario("two_link_fractional", {"time.stop": stop, "plant_form": form})
     system = system_from_scenario(sc, fmu_dir)

@@ -19,8 +19,8 @@ import pytest
 
 from fobiped_fmu import resources
 from fobiped_fmu.fmi.table import FMU_NAMES
-from fobiped_fmu.fmi3 import ME_FMU_NAMES
-from fobiped_fmu.scenario import list_scenarios, scenarios_dir
+from fobiped_fmu.fmi.fmi3 import ME_FMU_NAMES
+from fobiped_fmu.scenario.file import list_scenarios, scenarios_dir
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from fobiped_fmu.errors import InputError, ParameterError
-from fobiped_fmu.plant import HybridPlant
-from fobiped_fmu.robots import rabbit, two_link
+from fobiped_fmu.blocks.plant import HybridPlant
+from fobiped_fmu.blocks.robots import rabbit, two_link
 
 ZERO2 = {"tau": np.zeros(2), "d_ext": np.zeros(2)}
 ZERO_R = {"tau": np.zeros(4), "d_ext": np.zeros(5)}

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from fobiped_fmu.gait.hzd import poincare_eigenvalue, simulate_ideal_walk
-from fobiped_fmu.gait.rabbit import load_rabbit_gait
+from fobiped_fmu.design.hzd import poincare_eigenvalue, simulate_ideal_walk
+from fobiped_fmu.blocks.gait.rabbit import load_rabbit_gait
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +62,7 @@ def _assert_impacts_in_cone(res, mu=0.7):
 
 
 def test_paper_controllers_walk_three_steps_through_run_reference():
-    from fobiped_fmu.reference import run_reference
+    from fobiped_fmu.loop.reference import run_reference
     res = run_reference("rabbit_no_disturbance", overrides={"time.stop": 2.3})
     assert not res.summary["fallen"], res.summary.get("fall_reason")
     assert len(res.summary["impacts"]) == 3
@@ -77,8 +77,8 @@ def test_fsmc_terms_sum_to_tau_and_no_spurious_disturbance_on_rabbit():
     disturbance of the sliding dynamics, must stay near 0. Before the FSMC's uncontrolled
     acceleration included -(M^-1 Mdot qdot)_u the estimate on joint 1 had RMS 1.17 N m (the
     missing velocity term, RMS 1.37 N m); with it 0.51 N m (discretisation)."""
-    from fobiped_fmu.reference import build_blocks, run_reference
-    from fobiped_fmu.scenario import load_scenario
+    from fobiped_fmu.loop.reference import build_blocks, run_reference
+    from fobiped_fmu.scenario.file import load_scenario
     ov = {"time.stop": 3.0, "plant.kappa": 0.0, "disturbance": []}
     sc = load_scenario("rabbit_fractional", ov)
     res = run_reference(sc)
@@ -109,8 +109,8 @@ PAPER_CASES = [("rabbit_no_disturbance", None), ("rabbit_adaptive", None), ("rab
 @pytest.mark.slow
 @pytest.mark.parametrize("name,variant", PAPER_CASES)
 def test_paper_case_walks_to_its_end(name, variant):
-    from fobiped_fmu.reference import run_reference
-    from fobiped_fmu.scenario import load_scenario
+    from fobiped_fmu.loop.reference import run_reference
+    from fobiped_fmu.scenario.file import load_scenario
     sc = load_scenario(name)
     if variant:
         sc = sc.variant(variant)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fobiped_fmu.cosim.recorder import Recorder
+from fobiped_fmu.results.recorder import Recorder
 
 
 def test_blocks_rows_and_column_types():

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from fobiped_fmu.metrics import summarize
-from fobiped_fmu.reference import build_blocks, run_fopid_sweep, run_reference
-from fobiped_fmu.scenario import load_scenario
+from fobiped_fmu.results.metrics import summarize
+from fobiped_fmu.loop.reference import build_blocks, run_fopid_sweep, run_reference
+from fobiped_fmu.scenario.file import load_scenario
 
 COLUMNS = ["plant.q[1]", "plant.qdot[2]", "plant.p[1]", "plant.H", "plant.impact_count", "plant.last_impact_time",
            "plant.hip_x", "plant.hip_y", "plant.fallen", "plant.d_model[2]", "plant.d_ext[1]", "plant.d_ext[2]",
@@ -50,7 +50,7 @@ def test_record_every_keeps_the_last_point():
 
 
 def test_metrics_on_a_constructed_result():
-    from fobiped_fmu.cosim.result import Result
+    from fobiped_fmu.results.result import Result
     sc = load_scenario("two_link_fractional", {"time.stop": 2.0, "metrics.window": [0.0, 2.0]})
     t = 1e-3 * np.arange(2001)
     cols = {f"plant.q[{i}]": np.full_like(t, 0.1 * i) for i in (1, 2)}

@@ -246,7 +246,7 @@ def test_sigint_during_stepping_exits_130_without_crash(fmu_dir, tmp_path):
 API_INTERRUPT = r"""
 import gc, os, signal, threading, sys
 import fobiped_fmu
-from fobiped_fmu.interrupts import RunInterrupted
+from fobiped_fmu.cosim.interrupts import RunInterrupted
 # a short run first: every import and the first instantiation are done before the timer starts
 # (under load the imports alone took more than 2.5 s, and the SIGINT then landed in an import)
 fobiped_fmu.run("two_link_fractional", overrides={"time.stop": 0.01}, fmu_dir=sys.argv[2])
@@ -293,7 +293,7 @@ def _folder(d: Path) -> dict:
 
 def test_interrupted_write_leaves_the_previous_folder_intact(tmp_path, monkeypatch):
     import fobiped_fmu
-    from fobiped_fmu import plots
+    from fobiped_fmu.results import plots
 
     out = tmp_path / "res"
     fobiped_fmu.run("two_link_fractional", overrides={"time.stop": 0.6}, reference=True, out_dir=out)
@@ -384,7 +384,7 @@ def test_sigterm_during_a_run_removes_temporary_folders(fmu_dir, tmp_path):
     (["export-ssp", "two_link_fractional", "x.ssp", "--swap", "fopid=Pid2"], "Kd = 5.0 (default of Pid2: 0.2)"),
 ])
 def test_user_errors_are_one_line_before_any_work(fmu_dir, tmp_path, capsys, args, text):
-    from fobiped_fmu.cli import main
+    from fobiped_fmu.app.cli import main
 
     (tmp_path / "bad.toml").write_bytes(b'robot = "\xff"\n')
     (tmp_path / "folder.toml").mkdir()
@@ -404,7 +404,7 @@ def test_user_errors_are_one_line_before_any_work(fmu_dir, tmp_path, capsys, arg
 
 
 def test_list_survives_unreadable_scenario_files(tmp_path, capsys, monkeypatch):
-    from fobiped_fmu.cli import main
+    from fobiped_fmu.app.cli import main
 
     (tmp_path / "bad.toml").write_bytes(b'robot = "\xff"\n')
     (tmp_path / "folder.toml").mkdir()
@@ -428,8 +428,8 @@ def test_metrics_window_is_clipped_to_the_run_and_said_so():
 def test_fall_message_tells_the_heights_apart():
     import numpy as np
 
-    from fobiped_fmu.plant import HybridPlant
-    from fobiped_fmu.robots import get_robot
+    from fobiped_fmu.blocks.plant import HybridPlant
+    from fobiped_fmu.blocks.robots import get_robot
 
     plant = HybridPlant(get_robot("two_link"), q0=[0.2, -0.4], qdot0=[0.0, 0.0])
     fh = plant.params.fall_height

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from fobiped_fmu.errors import ParameterError
-from fobiped_fmu.robots import get_robot, rabbit, two_link
-from fobiped_fmu.robots.description import description_hash
+from fobiped_fmu.blocks.robots import get_robot, rabbit, two_link
+from fobiped_fmu.blocks.robots.description import description_hash
 
 RNG = np.random.default_rng(12345)
 ROOT = Path(__file__).resolve().parents[1]
@@ -30,12 +30,12 @@ IDS = ["two_link", "rabbit"]
 @pytest.mark.parametrize("name", ["two_link", "rabbit"])
 def test_generated_module_matches_description(name):
     """Regenerating from the description gives the committed module, byte for byte."""
-    from fobiped_fmu.robots.derive import generate
-    from fobiped_fmu.robots.descriptions import DESCRIPTIONS
+    from fobiped_fmu.design.derive import generate
+    from fobiped_fmu.blocks.robots.descriptions import DESCRIPTIONS
     import importlib
 
     desc = DESCRIPTIONS[name][0]
-    gen = importlib.import_module(f"fobiped_fmu.robots._generated.{name}")
+    gen = importlib.import_module(f"fobiped_fmu.blocks.robots._generated.{name}")
     assert gen.DESCRIPTION_HASH == description_hash(desc)
     assert Path(gen.__file__).read_text() == generate(desc)
 
@@ -44,7 +44,7 @@ def test_build_in_fresh_process_is_sympy_free():
     # the generated modules are plain Python: building both robots never imports sympy (the
     # derivation is offline, scripts/derive_robots.py). No wall-time assertion here: on a shared
     # machine a timing says nothing about the code (the build time is a benchmark figure).
-    code = ("import sys; from fobiped_fmu.robots import two_link, rabbit; "
+    code = ("import sys; from fobiped_fmu.blocks.robots import two_link, rabbit; "
             "w, r = two_link(), rabbit(); print(w.n, r.n, 'sympy' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["2", "5", "False"]

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from fobiped_fmu.errors import ScenarioError
-from fobiped_fmu.scenario import list_scenarios, load_scenario, scenarios_dir
+from fobiped_fmu.scenario.file import list_scenarios, load_scenario, scenarios_dir
 
 
 def test_shipped_two_link_scenarios_load():

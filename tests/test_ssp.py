@@ -1,4 +1,4 @@
-"""SSP export (fobiped_fmu.ssp), the disturbance source core and FMU, the integer-order PID core.
+"""SSP export (fobiped_fmu.interop.ssp), the disturbance source core and FMU, the integer-order PID core.
 
 Schema: tests/fixtures/ssp/ holds the SSP 1.0 XSD files of the Modelica Association (copied from
 the ones FMPy ships in fmpy/ssp/schema; BSD licence in their headers).
@@ -12,14 +12,14 @@ from xml.etree import ElementTree as ET
 import numpy as np
 import pytest
 
-from fobiped_fmu.cli import main as cli_main
-from fobiped_fmu.control.fopid import Fopid
-from fobiped_fmu.control.pid import Pid
+from fobiped_fmu.app.cli import main as cli_main
+from fobiped_fmu.blocks.control.fopid import Fopid
+from fobiped_fmu.blocks.control.pid import Pid
 from fobiped_fmu.errors import ParameterError, ScenarioError, SystemError_
-from fobiped_fmu.scenario import load_scenario
+from fobiped_fmu.scenario.file import load_scenario
 from fobiped_fmu.fmi.disturbance import disturbance_parameters
-from fobiped_fmu.signals import DisturbanceSource
-from fobiped_fmu.ssp import NS, closed_system, export_ssp, read_ssd, swap_component, system_from_ssp, validate_ssp
+from fobiped_fmu.blocks.disturbance import DisturbanceSource
+from fobiped_fmu.interop.ssp import NS, closed_system, export_ssp, read_ssd, swap_component, system_from_ssp, validate_ssp
 
 SCHEMAS = Path(__file__).parent / "fixtures" / "ssp"
 
@@ -100,8 +100,8 @@ def test_swap_fopid_for_pid(fmu_dir):
 
 
 def test_export_refuses_what_it_cannot_write(fmu_dir, tmp_path):
-    from fobiped_fmu.ssp import export_system_ssp
-    from fobiped_fmu.systems import system_from_scenario
+    from fobiped_fmu.interop.ssp import export_system_ssp
+    from fobiped_fmu.loop.fmu_system import system_from_scenario
 
     with pytest.raises(SystemError_, match="system boundary"):
         export_system_ssp(system_from_scenario("two_link_fractional", fmu_dir), tmp_path / "x.ssp")
@@ -227,7 +227,7 @@ def test_export_me_plant_variant(fmu_dir, tmp_path):
     from fmpy import read_model_description
 
     from fobiped_fmu.cosim.me import MeSystem
-    from fobiped_fmu.engines import run_isolated
+    from fobiped_fmu.interop.engines import run_isolated
 
     out = tmp_path / "me.ssp"
     rc = cli_main(["export-ssp", "two_link_fractional", str(out), "--fmu-dir", str(fmu_dir),

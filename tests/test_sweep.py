@@ -19,8 +19,8 @@ import pytest
 
 import fobiped_fmu
 from fobiped_fmu.errors import ScenarioError
-from fobiped_fmu.scenario import load_scenario
-from fobiped_fmu.sweep import (TEST_KILL_ENV, StudyError, expand, holds_up_to, list_studies, load_study,
+from fobiped_fmu.scenario.file import load_scenario
+from fobiped_fmu.app.sweep import (TEST_KILL_ENV, StudyError, expand, holds_up_to, list_studies, load_study,
                                read_table, sweep)
 
 STOP = 0.3
@@ -192,7 +192,7 @@ def test_external_scheduler_two_workers(tmp_path, fmu_dir):
     `fobiped sweep --scheduler`, then everything shut down (bounded waits)."""
     from distributed import Client
 
-    from fobiped_fmu import cli
+    from fobiped_fmu.app import cli
 
     env = dict(os.environ, DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES="0")
     env.pop(TEST_KILL_ENV, None)

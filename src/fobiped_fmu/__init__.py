@@ -4,7 +4,7 @@ See README.md for the commands and docs/architecture.md for the layers and contr
 
     import fobiped_fmu
     res = fobiped_fmu.run("two_link_fractional", out_dir="results/two_link")   # -> Result
-    table = fobiped_fmu.sweep("two_link_robustness")                          # -> SweepTable (Dask)
+    table = fobiped_fmu.sweep("two_link_robustness")                              # -> SweepTable (Dask)
 """
 
 __version__ = "0.1.0"
@@ -14,15 +14,15 @@ __all__ = ["run", "sweep", "load_scenario", "Result", "__version__"]
 
 def __getattr__(name):  # lazy: importing fobiped_fmu (e.g. inside an FMU) stays cheap
     if name == "run":
-        from .api import run
+        from fobiped_fmu.app.api import run
         return run
-    if name == "sweep":  # the module fobiped_fmu.sweep, callable as its sweep() (no name clash)
-        import importlib
-        return importlib.import_module(".sweep", __name__)
+    if name == "sweep":
+        from fobiped_fmu.app.sweep import sweep
+        return sweep
     if name == "load_scenario":
-        from .scenario import load_scenario
+        from fobiped_fmu.scenario.file import load_scenario
         return load_scenario
     if name == "Result":
-        from .cosim.result import Result
+        from fobiped_fmu.results.result import Result
         return Result
     raise AttributeError(f"module 'fobiped_fmu' has no attribute {name!r}")

@@ -2,6 +2,6 @@
 
 import sys
 
-from .cli import main
+from fobiped_fmu.app.cli import main
 
 sys.exit(main())

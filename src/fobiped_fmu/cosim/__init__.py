@@ -9,19 +9,19 @@
         result = master.run(10.0, record_every=10)
     result.to_csv("run.csv")
 
-``Result`` lives in :mod:`fobiped_fmu.cosim.result` (numpy only) and is shared with the monolithic
+``Result`` lives in :mod:`fobiped_fmu.results.result` (numpy only) and is shared with the monolithic
 reference loop; importing it does not import fmpy.
 """
 
-from .result import Result
-from .system import Component, Connection, ExternalInput, System
+from fobiped_fmu.results.result import Result
+from fobiped_fmu.cosim.system import Component, Connection, ExternalInput, System
 
 __all__ = ["Component", "Connection", "ExternalInput", "System", "Master", "FmuStepError", "Result", "ALGORITHMS"]
 
 
 def __getattr__(name):  # the master imports fmpy only when it is used
     if name in ("Master", "FmuStepError", "ALGORITHMS"):
-        from . import master
+        from fobiped_fmu.cosim import master
 
         return getattr(master, name)
     raise AttributeError(f"module 'fobiped_fmu.cosim' has no attribute {name!r}")

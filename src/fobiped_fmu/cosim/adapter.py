@@ -25,7 +25,7 @@ from typing import Any, Callable, Protocol
 
 import numpy as np
 
-from ..errors import FobipedError
+from fobiped_fmu.errors import FobipedError
 
 _C_TYPES = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int}
 NP_TYPES = {"Real": np.float64, "Integer": np.int32, "Boolean": np.int32}

@@ -21,7 +21,7 @@ import math
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
-from .adapter import Block
+from fobiped_fmu.cosim.adapter import Block
 
 
 @dataclass

@@ -55,14 +55,14 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from .. import interrupts
-from ..errors import ParameterError, SystemError_
-from .adapter import NP_TYPES as _NP_TYPES
-from .adapter import TYPES, Block, FmuStepError, open_slave
-from .algorithms import ALGORITHMS as _ALGORITHM_CLASSES
-from .recorder import Recorder
-from .result import Result
-from .system import System, suggest, split_name
+from fobiped_fmu.cosim import interrupts
+from fobiped_fmu.errors import ParameterError, SystemError_
+from fobiped_fmu.cosim.adapter import NP_TYPES as _NP_TYPES
+from fobiped_fmu.cosim.adapter import TYPES, Block, FmuStepError, open_slave
+from fobiped_fmu.cosim.algorithms import ALGORITHMS as _ALGORITHM_CLASSES
+from fobiped_fmu.results.recorder import Recorder
+from fobiped_fmu.results.result import Result
+from fobiped_fmu.cosim.system import System, suggest, split_name
 
 ALGORITHMS = tuple(_ALGORITHM_CLASSES)  # ("jacobi", "gauss-seidel", "event-sync")
 

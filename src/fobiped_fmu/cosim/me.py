@@ -1,4 +1,4 @@
-"""Drive an FMI 3.0 Model Exchange plant (fobiped_fmu.fmi3) inside the master's closed loop.
+"""Drive an FMI 3.0 Model Exchange plant (fobiped_fmu.fmi.fmi3) inside the master's closed loop.
 
     system = MeSystem(components, connections, inputs, me=("plant",))   # a cosim.System
     with Master(system, step=1e-3) as master: ...                      # the ME plant is integrated here
@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from .system import FmuInfo, System, VarInfo
+from fobiped_fmu.cosim.system import FmuInfo, System, VarInfo
 
 #: FMI 3.0 type -> the master's FMI 2.0 type names
 TYPE_MAP = {"Float64": "Real", "Float32": "Real", "Int32": "Integer", "Boolean": "Boolean", "String": "String"}

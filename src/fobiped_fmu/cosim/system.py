@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
-from ..errors import SystemError_
+from fobiped_fmu.errors import SystemError_
 
 TYPES = ("Real", "Integer", "Boolean", "String")
 

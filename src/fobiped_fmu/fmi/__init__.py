@@ -8,6 +8,6 @@
 Only this package imports pythonfmu (the builder also uses fmpy.validation).
 """
 
-from .table import FMU_NAMES, FMUS, FmuEntry, fmu_for
+from fobiped_fmu.fmi.table import FMU_NAMES, FMUS, FmuEntry, fmu_for
 
 __all__ = ["FMUS", "FMU_NAMES", "FmuEntry", "fmu_for"]

@@ -55,14 +55,14 @@ from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variabil
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.variables import Boolean, Integer, Real, String
 
-from ..core import Port
-from ..errors import InputError, ParameterError, StateError
-from . import compat
-from .description import add_structure
-from .params import CAST, DEFAULT_EXPERIMENT, ParameterTable, ParamSpec, real_to
-from .state import Snapshot, check_state_document
-from .params import same_values as _same
-from .compat import balance_fatal, binary_call, pin_script_globals  # noqa: F401  (FMU scripts call base.pin_script_globals)
+from fobiped_fmu.blocks.core import Port
+from fobiped_fmu.errors import InputError, ParameterError, StateError
+from fobiped_fmu.fmi import compat
+from fobiped_fmu.fmi.description import add_structure
+from fobiped_fmu.fmi.params import CAST, DEFAULT_EXPERIMENT, ParameterTable, ParamSpec, real_to
+from fobiped_fmu.fmi.state import Snapshot, check_state_document
+from fobiped_fmu.fmi.params import same_values as _same
+from fobiped_fmu.fmi.compat import balance_fatal, binary_call, pin_script_globals  # noqa: F401  (FMU scripts call base.pin_script_globals)
 
 _KIND_CLASS = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 compat.require("pythonfmu")  # every workaround here was measured on pythonfmu 0.7.0's binary only
@@ -165,7 +165,7 @@ class CoreSlave(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         compat.release_holder_at_exit(self.resources)  # bug 5: the binary's exit-time double release
-        from .. import __version__
+        from fobiped_fmu import __version__
 
         self.version = __version__
         doc = (type(self).__doc__ or "").strip().splitlines()
@@ -411,7 +411,7 @@ class CoreSlave(Fmi2Slave):
             return
         self._init_key = key
         try:
-            from ..core import evaluate
+            from fobiped_fmu.blocks.core import evaluate
             self._build_core()
             if self._sampled:
                 self._write_outputs(evaluate(self._core, self._start_time, self.INIT_STEP, self._read_inputs()))

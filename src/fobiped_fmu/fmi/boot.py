@@ -5,7 +5,7 @@ pythonfmu FMUs run inside the host's Python process, and each puts its own ``res
 decides where ``fobiped_fmu`` is imported from. Hosts such as ``fmpy.simulate_fmu`` extract an FMU
 to a temporary folder and delete it after the run; a second FMU instantiated later in the same
 process would then find ``fobiped_fmu`` in ``sys.modules`` pointing at a deleted folder and fail on
-its first not-yet-imported submodule ("No module named 'fobiped_fmu.control'", seen here).
+its first not-yet-imported submodule ("No module named 'fobiped_fmu.blocks.control'", seen here).
 :func:`ensure_fresh_package` drops such a stale package from ``sys.modules`` so that it is imported
 again from the FMU being instantiated. This module imports nothing from the package, so it works
 from the cache even when its own folder is gone.

@@ -35,9 +35,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable
 
-from ..errors import FobipedError
-from ..resources import PACKAGE_DIR, default_fmu_dir, fmu_scripts_dir
-from .table import FMU_NAMES
+from fobiped_fmu.errors import FobipedError
+from fobiped_fmu.resources import PACKAGE_DIR, default_fmu_dir, fmu_scripts_dir
+from fobiped_fmu.fmi.table import FMU_NAMES
 
 SCRIPTS_DIR = fmu_scripts_dir()  # the FMU scripts (fmus/ of a checkout, package data when installed)
 STAMP = "fobiped_build.json"
@@ -248,7 +248,7 @@ def build_fmus(dest: Path | str | None = None, names: Iterable[str] | None = Non
 def build_and_validate(names: list[str], dest: Path | str | None, stale, build_one, validate_one, *,
                        only_stale: bool = False, scripts_dir: Path | None = None, check: bool = True,
                        echo=None) -> list[BuildReport]:
-    """The loop of build_fmus (and fobiped_fmu.fmi3.build.build_me_fmus): build the ``names``
+    """The loop of build_fmus (and fobiped_fmu.fmi.fmi3.build.build_me_fmus): build the ``names``
     (only the ``stale(dest, names, scripts_dir)`` ones with only_stale) with
     ``build_one(name, dest, scripts_dir)``, check every FMU with ``validate_one(path)``."""
     dest = Path(dest or default_fmu_dir())

@@ -63,7 +63,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from ..errors import FobipedError
+from fobiped_fmu.errors import FobipedError
 
 #: the binary versions every workaround here was read from and measured on
 MEASURED = {"pythonfmu": "0.7.0", "pythonfmu3": "0.3.4"}

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from xml.etree.ElementTree import Element, SubElement
 
-from ..errors import ParameterError
+from fobiped_fmu.errors import ParameterError
 
 
 def add_structure(root, variables, units, inputs, outputs, feedthrough: dict, sampled: bool, label: str):

@@ -1,7 +1,7 @@
 """The disturbance source on the FMI side: the FMU scripts' factory (Disturbance2, Disturbance5) and
 the FMI parameter values that make a source reproduce a scenario's disturbances (used by ``ssp``).
 
-The core, ``fobiped_fmu.signals.DisturbanceSource``, knows nothing of FMI; what is FMI here: the
+The core, ``fobiped_fmu.blocks.disturbance.DisturbanceSource``, knows nothing of FMI; what is FMI here: the
 parameter names (``amplitude[j,k]`` ...), ``kind[j,k]`` exposed as Integer parameters, and an
 infinite t_end written as the largest double (:data:`T_END_INF`, 1.8e308 s), because FMI/SSP hosts
 parse "inf" inconsistently.
@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ScenarioError
-from ..signals import KIND_CODES, MAX_TERMS, DisturbanceSource
+from fobiped_fmu.errors import ScenarioError
+from fobiped_fmu.blocks.disturbance import KIND_CODES, MAX_TERMS, DisturbanceSource
 
 T_END_INF = float(np.finfo(float).max)  # stands for t_end = inf in FMI/SSP files
 
@@ -54,7 +54,7 @@ def disturbance_parameters(disturbances, joints: int, terms: int = MAX_TERMS, t0
 def fmu_factory(joints: int, terms: int = MAX_TERMS):
     """The FMU scripts' factory (imports the FMI layer, hence pythonfmu, only when called): the
     source with fixed ``joints``/``terms``, and ``kind[j,k]`` exposed as Integer parameters."""
-    from .factories import CoreFactory   # imports pythonfmu: only when an FMU script asks
+    from fobiped_fmu.fmi.factories import CoreFactory   # imports pythonfmu: only when an FMU script asks
 
     class DisturbanceFactory(CoreFactory):
         def parameters(self, core):

@@ -20,8 +20,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Iterable
 
-from ..errors import ParameterError
-from .params import ParamSpec, field_docs, param_spec
+from fobiped_fmu.errors import ParameterError
+from fobiped_fmu.fmi.params import ParamSpec, field_docs, param_spec
 
 
 @dataclasses.dataclass(frozen=True)
@@ -31,7 +31,7 @@ class Robot:
     name: str
 
     def resolve(self):
-        from ..robots import get_robot
+        from fobiped_fmu.blocks.robots import get_robot
 
         return get_robot(self.name)
 
@@ -63,7 +63,7 @@ def _specs(params: Any, skip: Iterable[str], tunable: Iterable[str],
 def channels_of(robot: str) -> dict:
     """Fixed dimensions of a block acting on ``robot``'s controlled channels, from its description:
     ``{"channels": m, "channel_perm": relabelling at an impact}`` (no model is built)."""
-    from ..robots import DESCRIPTIONS
+    from fobiped_fmu.blocks.robots import DESCRIPTIONS
 
     desc = DESCRIPTIONS[robot][0]
     return {"channels": len(desc.controlled), "channel_perm": tuple(int(i) for i in desc.channel_perm)}
@@ -106,13 +106,13 @@ class PlantFactory:
         self.tunable = tuple(tunable)
 
     def _robot_fields(self) -> set[str]:
-        from ..robots import DESCRIPTIONS
+        from fobiped_fmu.blocks.robots import DESCRIPTIONS
 
         return {f.name for f in dataclasses.fields(DESCRIPTIONS[self.robot][1])}
 
     def build(self, overrides: dict[str, Any]):
-        from ..plant import HybridPlant
-        from ..robots import get_robot
+        from fobiped_fmu.blocks.plant import HybridPlant
+        from fobiped_fmu.blocks.robots import get_robot
 
         robot_fields = self._robot_fields()
         robot_kw = {k: v for k, v in overrides.items() if k in robot_fields}

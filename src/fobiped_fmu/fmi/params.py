@@ -8,7 +8,7 @@
     ParameterTable       a wrapper's parameters over its value store: values, changed, setters
 
 Used by fobiped_fmu.fmi.base (pythonfmu 0.7.0, co-simulation), fobiped_fmu.fmi.factories and
-fobiped_fmu.fmi3 (pythonfmu3, Model Exchange). This module imports numpy, ctypes and the numpy
+fobiped_fmu.fmi.fmi3 (pythonfmu3, Model Exchange). This module imports numpy, ctypes and the numpy
 cores only, so the Model Exchange FMUs load no pythonfmu 0.7.0 (and do not bundle it).
 """
 
@@ -21,12 +21,12 @@ from typing import Any
 
 import numpy as np
 
-from ..control import MEMORY_POLICIES
-from ..core import to_jsonable
-from .compat import balance_fatal, guarded  # the pythonfmu(3) binaries' workarounds (one home)
-from ..errors import ParameterError
-from ..estimators.adaptive import TARGETS as ADAPTIVE_TARGETS
-from ..fractional.operators import METHODS
+from fobiped_fmu.blocks.control import MEMORY_POLICIES
+from fobiped_fmu.blocks.core import to_jsonable
+from fobiped_fmu.fmi.compat import balance_fatal, guarded  # the pythonfmu(3) binaries' workarounds (one home)
+from fobiped_fmu.errors import ParameterError
+from fobiped_fmu.blocks.estimators.adaptive import TARGETS as ADAPTIVE_TARGETS
+from fobiped_fmu.blocks.fractional.operators import METHODS
 
 CAST = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
 

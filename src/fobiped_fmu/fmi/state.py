@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import pickle
 
-from ..core import to_jsonable
-from ..errors import StateError
-from .compat import rejected_state
+from fobiped_fmu.blocks.core import to_jsonable
+from fobiped_fmu.errors import StateError
+from fobiped_fmu.fmi.compat import rejected_state
 
 #: version of the serialised FMU state document (both wrappers: state_document)
 STATE_FORMAT = 1

@@ -29,7 +29,7 @@ FMUS: tuple[FmuEntry, ...] = (
     FmuEntry("FractionalEstimator4", "fractional_estimator", "rabbit"),
     FmuEntry("AdaptiveEstimatorTwoLink", "adaptive_estimator", "two_link"),
     FmuEntry("AdaptiveEstimatorRabbit", "adaptive_estimator", "rabbit"),
-    # other-tool support (fobiped_fmu.ssp): disturbance sources and a drop-in integer-order PID
+    # other-tool support (fobiped_fmu.interop.ssp): disturbance sources and a drop-in integer-order PID
     FmuEntry("Disturbance2", "disturbance", "two_link"),
     FmuEntry("Disturbance5", "disturbance", "rabbit"),
     FmuEntry("Pid2", "pid", "two_link"),

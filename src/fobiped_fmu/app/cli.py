@@ -1,0 +1,414 @@
+"""The ``fobiped`` command line: a thin layer over :mod:`fobiped_fmu.app.api`.
+
+    fobiped build [--dest DIR] [--force]          build the FMUs (co-simulation and Model Exchange)
+                                                  that are missing or stale
+    fobiped run SCENARIO [--out DIR] [--algorithm jacobi|gauss-seidel|event-sync] [--reference]
+                [--variant NAME] [--set KEY=VALUE ...] [--stop T] [--no-progress] [--no-animation]
+    fobiped validate [--dir DIR]                  fmpy validation of every FMU (exit 1 on a problem)
+    fobiped list                                  scenarios with a one-line description
+    fobiped report [--out FILE] [--quick] [--reference]   Markdown comparison with the paper
+    fobiped export-controller SCENARIO OUT.fmu [--set K=V] [--variant NAME]
+                                                  gait + FOPID + FSMC + estimator as one FMU (fobiped_fmu.loop.controller)
+    fobiped demo                                  fractional relaxation demo (fobiped_fmu.app.demo)
+    fobiped export-ssp SCENARIO OUT.ssp [--fmu-dir DIR] [--set K=V] [--swap fopid=Pid2] [--param fopid.Kd=0.2]
+                                                  SSP 1.0 package of the closed system (fobiped_fmu.interop.ssp)
+    fobiped sweep STUDY [--out DIR] [--workers N] [--scheduler ADDRESS] [--resume] [--keep-runs]
+                                                  a parameter study on Dask (fobiped_fmu.app.sweep, docs/sweep.md)
+
+Errors in what the user gave (a missing scenario, an unknown key, a value of the wrong type or out
+of range) end with exit status 2 and one line on stderr, no traceback. ``--set`` values are TOML
+values (``plant.kappa=-0.1``, ``fopid.Kp=30``, ``fsmc.use_estimate=false``); a value that is not
+valid TOML is taken as a string (``estimator=adaptive``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import signal
+import sys
+import tomllib
+from pathlib import Path
+
+from fobiped_fmu.errors import FobipedError, ParameterError, ScenarioError, SystemError_
+
+USER_ERRORS = (ScenarioError, ParameterError, SystemError_)
+FMU_DIR_HELP = "FMU folder (default $FOBIPED_FMU_DIR, else fmus/ of a source checkout, else the user cache)"
+
+
+class UsageError(Exception):
+    """A malformed command-line argument (exit status 2)."""
+
+
+def parse_set(items) -> dict:
+    """``["plant.kappa=-0.1", "estimator=adaptive"]`` -> {"plant.kappa": -0.1, "estimator": "adaptive"}."""
+    out = {}
+    for item in items or ():
+        if "=" not in item:
+            raise UsageError(f"--set {item!r}: expected KEY=VALUE (e.g. plant.kappa=-0.1)")
+        key, text = item.split("=", 1)
+        key = key.strip()
+        if not key:
+            raise UsageError(f"--set {item!r}: empty key")
+        try:
+            value = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text.strip()
+        out[key] = value
+    return out
+
+
+def _first_line(text: str, width: int = 110) -> str:
+    line = " ".join(text.split())
+    return line if len(line) <= width else line[: width - 3] + "..."
+
+
+def _fmt(x) -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, float):
+        return f"{x:.4g}" if math.isfinite(x) else str(x)
+    return str(x)
+
+
+def _chan(d) -> str:
+    if not d:
+        return "-"
+    return ", ".join(f"{k}: {_fmt(v)}" for k, v in d.items())
+
+
+def _check_target(flag: str, path, folder: bool) -> Path:
+    """UsageError (one line naming the flag) unless ``path`` can be written as a folder
+    (``folder``) or a file: checked before any work."""
+    p = Path(path)
+    if folder and p.exists() and not p.is_dir():
+        raise UsageError(f"{flag} {path}: exists and is not a folder")
+    if not folder and p.is_dir():
+        raise UsageError(f"{flag} {path}: is a folder; give a file name")
+    anc = p if folder and p.exists() else p.absolute().parent
+    while not anc.exists():
+        anc = anc.parent
+    if not anc.is_dir():
+        raise UsageError(f"{flag} {path}: {anc} is not a folder")
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise UsageError(f"{flag} {path}: {anc} is not writable")
+    return p
+
+
+# ------------------------------------------------------------------------------------ commands
+def cmd_build(args) -> int:
+    from fobiped_fmu.fmi.build import BuildError, build_fmus
+    from fobiped_fmu.fmi.fmi3.build import build_me_fmus
+    from fobiped_fmu.app.api import default_fmu_dir
+
+    dest = _check_target("--dest", args.dest, folder=True) if args.dest else default_fmu_dir()
+    dest.mkdir(parents=True, exist_ok=True)
+    try:  # the FMI 2.0 co-simulation FMUs, then the FMI 3.0 Model Exchange plants
+        reports = build_fmus(dest, only_stale=not args.force, echo=print)
+        reports += build_me_fmus(dest, only_stale=not args.force, echo=print)
+    except BuildError as exc:
+        print(f"fobiped build: {exc}", file=sys.stderr)
+        return 1
+    built = sum(r.built for r in reports)
+    print(f"{built} FMU(s) built, {len(reports) - built} up to date, all valid, in {dest}")
+    return 0
+
+
+def cmd_run(args) -> int:
+    from fobiped_fmu.app.api import run, resolve_scenario
+
+    if args.out:
+        _check_target("--out", args.out, folder=True)  # before any work
+    if args.fmu_dir:
+        _check_target("--fmu-dir", args.fmu_dir, folder=True)
+    overrides = parse_set(args.set)
+    if args.stop is not None:
+        overrides["time.stop"] = args.stop
+    sc = resolve_scenario(args.scenario, overrides, args.variant)
+    w0 = sc.metrics["window"][0]
+    if w0 >= sc.stop:  # the metrics would have no sample: refuse before the work
+        raise ScenarioError(f"{Path(sc.source).name + ': ' if sc.source else ''}metrics.window = "
+                            f"{sc.metrics['window']} starts at or after time.stop = {sc.stop:g} s: the metrics "
+                            "would have no sample (lower metrics.window or raise the stop time)")
+    out = Path(args.out) if args.out else Path("results") / sc.name.replace(":", "_")
+    res = run(sc, algorithm=args.algorithm, reference=args.reference, out_dir=out,
+              progress=not args.no_progress, fmu_dir=args.fmu_dir, animation=not args.no_animation)
+    s = res.summary
+    print(f"scenario {sc.name} ({sc.robot}, estimator {sc.estimator}), {s['algorithm']}, "
+          f"{s['steps']} steps of {sc.step:g} s in {s['wall_time_s']:.2f} s")
+    print(f"results: {out / 'results.csv'}")
+    print(f"summary: {out / 'summary.json'}")
+    pngs = [f for f in s.get("files", []) if f.endswith(".png")]
+    print(f"plots:   {out}/ ({', '.join(pngs)})")
+    if "walk.gif" in s.get("files", []):
+        print(f"walk:    {out / 'walk.gif'} ({(out / 'walk.gif').stat().st_size / 1e6:.2f} MB)")
+    clipped = f" (clipped to the run; scenario window {s['window_requested']})" if s.get("window_requested") else ""
+    print(f"RMSE [rad] over {s['window']}{clipped}: {_chan(s['rmse'])}")
+    print(f"estimator error RMS [N m] (vs P d, the disturbance in the sliding dynamics): "
+          f"{_chan(s.get('estimator_error_rms'))}")
+    print(f"peak |tau| [N m]: {_chan(s.get('peak_tau'))}")
+    if s.get("chattering"):
+        print(f"chattering [N m per sample]: {_chan(s['chattering']['rms_dtau'])}")
+    print(f"impacts: {s['n_impacts']}; fallen: {'yes' if s['fallen'] else 'no'}"
+          + (f" (stopped at t = {s['stop_time']:g} s)" if s.get("stop_time") is not None else ""))
+    bad = [k for k, v in (s.get("rmse") or {}).items() if v is None or not math.isfinite(v)]
+    if bad:  # NaN metrics never end with status 0
+        why = "no sample in the metrics window" if s.get("window_empty") else "non-finite signals"
+        print(f"fobiped run: failed: RMSE of joint(s) {', '.join(bad)} is not a number ({why}); "
+              f"results kept in {out}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_validate(args) -> int:
+    from fobiped_fmu.app.api import default_fmu_dir
+    from fobiped_fmu.fmi.build import stale_fmus, validate
+    from fobiped_fmu.fmi.table import FMU_NAMES
+    from fobiped_fmu.fmi.fmi3 import ME_FMU_NAMES
+    from fobiped_fmu.fmi.fmi3.build import stale_me_fmus, validate_me
+
+    d = Path(args.dir) if args.dir else default_fmu_dir()
+    bad = 0
+    stale = (set(stale_fmus(d)) | set(stale_me_fmus(d))) if d.is_dir() else set(FMU_NAMES + ME_FMU_NAMES)
+    names = FMU_NAMES + ME_FMU_NAMES
+    for name in names:
+        path = d / f"{name}.fmu"
+        if not path.is_file():
+            print(f"{name:26s} MISSING ({path}); run `fobiped build`")
+            bad += 1
+            continue
+        problems = validate_me(path) if name in ME_FMU_NAMES else validate(path)
+        note = " (stale: built from other sources; `fobiped build` rebuilds it)" if name in stale else ""
+        if problems:
+            bad += 1
+            print(f"{name:26s} PROBLEMS: " + "; ".join(problems))
+        else:
+            print(f"{name:26s} valid{note}")
+    print(f"{len(names) - bad} of {len(names)} FMUs valid in {d}")
+    return 1 if bad else 0
+
+
+def cmd_list(args) -> int:
+    from fobiped_fmu.scenario.file import list_scenarios, load_scenario, scenarios_dir
+
+    names = list_scenarios()
+    if not names:
+        print(f"no scenarios in {scenarios_dir()}")
+        return 0
+    width = max(len(n) for n in names)
+    for name in names:
+        try:
+            sc = load_scenario(name)
+            desc = _first_line(sc.description) or "(no description)"
+            extra = f" [variants: {', '.join(v.name for v in sc.variants)}]" if sc.variants else ""
+        except FobipedError as exc:   # every problem of the file, on the one line of its name
+            desc, extra = "INVALID: " + "; ".join(getattr(exc, "problems", None) or [str(exc)]), ""
+        print(f"{name:{width}s}  {desc}{extra}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from fobiped_fmu.app.report import build_report
+
+    if args.out:
+        _check_target("--out", args.out, folder=False)  # before the runs
+    if args.fmu_dir:
+        _check_target("--fmu-dir", args.fmu_dir, folder=True)
+    text = build_report(quick=args.quick, reference=args.reference, fmu_dir=args.fmu_dir, algorithm=args.algorithm,
+                        echo=lambda line: print(line, file=sys.stderr))
+    if args.out:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_name(f".{out.name}.part-{os.getpid()}")
+        try:
+            tmp.write_text(text)
+            os.replace(tmp, out)  # atomic: the previous report or the new one
+        finally:
+            tmp.unlink(missing_ok=True)
+        print(f"report written to {args.out}")
+    else:
+        print(text, end="")
+    return 0
+
+
+def cmd_export_ssp(args) -> int:
+    from fobiped_fmu.interop.ssp import export_ssp
+
+    _check_target("export-ssp OUT", args.out, folder=False)  # before any work
+    if args.fmu_dir:
+        _check_target("--fmu-dir", args.fmu_dir, folder=True)
+    swap = {}
+    for item in args.swap:
+        if "=" not in item:
+            raise UsageError(f"--swap {item!r}: expected INSTANCE=FMU (e.g. fopid=Pid2)")
+        inst, fmu = (x.strip() for x in item.split("=", 1))
+        swap[inst] = fmu
+    params: dict = {}
+    for key, value in parse_set(args.param).items():
+        if "." not in key:
+            raise UsageError(f"--param {key!r}: expected INSTANCE.NAME=VALUE (e.g. fopid.Kd=0.2)")
+        inst, name = key.split(".", 1)
+        params.setdefault(inst, {})[name] = value
+    out = export_ssp(args.scenario, args.out, fmu_dir=args.fmu_dir, swap=swap, parameters=params,
+                     overrides=parse_set(args.set))
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_export_controller(args) -> int:
+    from fobiped_fmu.loop.controller import export_controller
+
+    export_controller(args.scenario, args.out, overrides=parse_set(args.set), variant=args.variant, echo=print)
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    from fobiped_fmu.app.sweep import sweep
+
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers {args.workers}: need at least 1")
+    table = sweep(args.study, out_dir=args.out, workers=args.workers, scheduler=args.scheduler,
+                  resume=args.resume, keep_runs=args.keep_runs, fmu_dir=args.fmu_dir,
+                  echo=lambda line: print(line, flush=True))
+    c = table.counts()
+    print("runs: " + ", ".join(f"{k} {v}" for k, v in c.items() if v))
+    print(f"table:   {table.csv}")
+    if table.summary:
+        print(f"summary: {table.summary}")
+    if table.plots:
+        print(f"plots:   {', '.join(p.name for p in table.plots)}")
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from fobiped_fmu.app import demo
+
+    demo.main()
+    return 0
+
+
+# ------------------------------------------------------------------------------------ parser
+def build_parser() -> argparse.ArgumentParser:
+    from fobiped_fmu.cosim import ALGORITHMS
+
+    ap = argparse.ArgumentParser(prog="fobiped", description="Fractional-order robust control of walking "
+                                 "robots as FMI co-simulation (scenarios -> FMUs -> fmpy master -> results).")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("build", help="build the FMUs that are missing or stale")
+    p.add_argument("--dest", help="destination folder" + FMU_DIR_HELP[len("FMU folder"):])
+    p.add_argument("--force", action="store_true", help="rebuild every FMU")
+    p.set_defaults(func=cmd_build)
+
+    p = sub.add_parser("run", help="run a scenario, write results.csv, summary.json and plots")
+    p.add_argument("scenario", help="scenario name (see `fobiped list`), NAME:VARIANT, or a .toml path")
+    p.add_argument("--out", help="results folder (default results/<scenario>)")
+    p.add_argument("--algorithm", choices=ALGORITHMS, help="master algorithm (default: the scenario's)")
+    p.add_argument("--reference", action="store_true", help="run the monolithic reference loop, no FMUs")
+    p.add_argument("--variant", help="one of the scenario's [[variants]]")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario value, e.g. plant.kappa=-0.1 (repeatable)")
+    p.add_argument("--stop", type=float, help="stop time (s), same as --set time.stop=T")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-animation", action="store_true", help="no walk.gif (the animated walk)")
+    p.add_argument("--fmu-dir", help=FMU_DIR_HELP)
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("validate", help="fmpy validation of every FMU")
+    p.add_argument("--dir", help=FMU_DIR_HELP)
+    p.set_defaults(func=cmd_validate)
+
+    p = sub.add_parser("list", help="list the scenarios")
+    p.set_defaults(func=cmd_list)
+
+    p = sub.add_parser("report", help="Markdown comparison tables with the paper, from fresh runs")
+    p.add_argument("--out", help="write the report to FILE (default: stdout)")
+    p.add_argument("--algorithm", choices=ALGORITHMS, default=None,
+                   help="master algorithm for every case (default: each scenario's)")
+    p.add_argument("--quick", action="store_true", help="short runs (stop at the report's QUICK_STOP)")
+    p.add_argument("--reference", action="store_true", help="use the reference loop instead of the FMUs")
+    p.add_argument("--fmu-dir", help=FMU_DIR_HELP)
+    p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("export-ssp", help="write the scenario's closed system as an SSP 1.0 package (.ssp)")
+    p.add_argument("scenario", help="scenario name, NAME:VARIANT, or a .toml path")
+    p.add_argument("out", help="the .ssp file to write")
+    p.add_argument("--fmu-dir", help=FMU_DIR_HELP)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scenario override (repeatable)")
+    p.add_argument("--swap", action="append", default=[], metavar="INSTANCE=FMU",
+                   help="run INSTANCE on another FMU, e.g. fopid=Pid2 (repeatable)")
+    p.add_argument("--param", action="append", default=[], metavar="INSTANCE.NAME=VALUE",
+                   help="set a component parameter, e.g. fopid.Kd=0.2 (repeatable)")
+    p.set_defaults(func=cmd_export_ssp)
+
+    p = sub.add_parser("export-controller", help="the scenario's controller (gait, FOPID, FSMC, estimator) "
+                       "as one FMI 2.0 co-simulation FMU")
+    p.add_argument("scenario", help="scenario name, NAME:VARIANT, or a .toml path")
+    p.add_argument("out", help="the .fmu file to write (its stem is the model identifier when valid)")
+    p.add_argument("--variant", help="one of the scenario's [[variants]]")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scenario override (repeatable)")
+    p.set_defaults(func=cmd_export_controller)
+
+    p = sub.add_parser("sweep", help="run a parameter study (studies/*.toml) on Dask, write sweep.csv, plots")
+    p.add_argument("study", help="study name (studies/ or $FOBIPED_STUDIES) or a .toml path")
+    p.add_argument("--out", help="results folder (default results/sweep/<study>)")
+    p.add_argument("--workers", type=int, help="LocalCluster worker processes (default: the machine's cores)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler, e.g. tcp://host:8786")
+    p.add_argument("--resume", action="store_true", help="keep the finished rows of DIR/sweep.csv")
+    p.add_argument("--keep-runs", action="store_true", help="keep each run's results folder in DIR/runs/")
+    p.add_argument("--fmu-dir", help="FMU folder (default fmus/ or $FOBIPED_FMU_DIR)")
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("demo", help="fractional relaxation demo (writes results/demo/relaxation.png)")
+    p.set_defaults(func=cmd_demo)
+    return ap
+
+
+def main(argv=None) -> int:
+    """Run the command line; returns the exit status (the console entry point exits with it).
+
+    As the console entry point (``argv`` None) the output streams are flushed before returning.
+    """
+    rc = _main(argv)
+    if argv is None:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    return rc
+
+
+def _main(argv=None) -> int:
+    if argv is None:  # the console entry point: SIGTERM unwinds like Ctrl-C (temporary folders removed)
+        from fobiped_fmu.cosim.interrupts import raise_on_sigterm
+
+        raise_on_sigterm()
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except UsageError as exc:
+        print(f"fobiped {args.command}: {exc}", file=sys.stderr)
+        return 2
+    except USER_ERRORS as exc:
+        msg = " ".join(str(exc).split())
+        print(f"fobiped {args.command}: error: {msg}", file=sys.stderr)
+        return 2
+    except FileNotFoundError as exc:
+        print(f"fobiped {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except FobipedError as exc:  # a failure while running (build, FMU step): one line, status 1
+        msg = " ".join(str(exc).split())
+        print(f"fobiped {args.command}: failed: {type(exc).__name__}: {msg}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt as exc:  # one line; interrupts.RunInterrupted knows the time reached
+        from fobiped_fmu.cosim.interrupts import last_signal
+
+        t = getattr(exc, "t", None)
+        what = "terminated" if last_signal[0] == signal.SIGTERM else "interrupted"
+        print(f"fobiped {args.command}: {what}" + (f" at t = {t:.6g} s" if t is not None else ""),
+              file=sys.stderr)
+        return 128 + int(last_signal[0])
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

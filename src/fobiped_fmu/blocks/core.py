@@ -1,0 +1,160 @@
+"""Shared pieces of every block core: the port description and input/parameter checks.
+
+A core is a plain class (no FMI) following the protocol of docs/architecture.md: a frozen parameter
+dataclass, ``input_ports()``/``output_ports()`` returning :class:`Port` lists, ``feedthrough``,
+``outputs``, ``reset()``, ``step(t, h, inputs)``, ``get_state()``/``set_state()``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+
+from fobiped_fmu.errors import InputError, ParameterError
+
+KINDS = ("Real", "Integer", "Boolean")
+
+
+@dataclass(frozen=True)
+class Port:
+    """One input or output of a block.
+
+    name: base name; vectors appear in FMI as ``name[1]`` ... ``name[size]``.
+    size: 0 for a scalar, k >= 1 for a vector of k elements.
+    kind: "Real", "Integer" or "Boolean".
+    unit: SI unit string ("rad", "N.m", ...), "" for dimensionless.
+    description: one line, shown in the FMU's model description.
+    start: start value (scalar, used for every element of a vector).
+    """
+
+    name: str
+    size: int = 0
+    kind: str = "Real"
+    unit: str = ""
+    description: str = ""
+    start: float = 0.0
+
+    def __post_init__(self):
+        if self.kind not in KINDS:
+            raise ParameterError(f"Port {self.name!r}: kind = {self.kind!r} is not one of {KINDS}")
+        if self.size < 0:
+            raise ParameterError(f"Port {self.name!r}: size = {self.size} is negative")
+
+    def element_names(self) -> list[str]:
+        """FMI structured names of the port's scalars (``q[1]``, ``q[2]`` or just ``H``)."""
+        if self.size == 0:
+            return [self.name]
+        return [f"{self.name}[{i}]" for i in range(1, self.size + 1)]
+
+
+def params_from(cls: type, params: Any, overrides: dict) -> Any:
+    """A core's parameter object from its ``(params=None, **overrides)`` arguments: ``cls(**overrides)``
+    without ``params``, else ``params`` itself or, with overrides, a new ``cls`` holding its fields
+    and the overrides (validated again by ``cls``)."""
+    if params is None:
+        return cls(**overrides)
+    if overrides:
+        return cls(**{**{f.name: getattr(params, f.name) for f in fields(params)}, **overrides})
+    return params
+
+
+_F64 = np.dtype(np.float64)
+_ndarray = np.ndarray
+_isfinite = math.isfinite
+
+
+def check_vector(name: str, value: Any, size: int) -> np.ndarray:
+    """Return ``value`` as a float array of shape (size,), or raise InputError naming it."""
+    # fast path: already a float64 vector of the right shape, finite iff the sum of its values is
+    # (values whose sum overflows take the full check below)
+    if type(value) is _ndarray and value.dtype is _F64 and value.shape == (size,) and _isfinite(sum(value.tolist())):
+        return value
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0 and size == 1:
+        arr = arr.reshape(1)
+    if arr.shape != (size,):
+        raise InputError(f"{name}: expected {size} values, got shape {arr.shape} ({value!r})")
+    if not _isfinite(arr.dot(arr)) and not np.all(np.isfinite(arr)):
+        bad = [f"{name}[{i + 1}] = {v}" for i, v in enumerate(arr) if not math.isfinite(v)]
+        raise InputError(f"non-finite input: {', '.join(bad)}")
+    return arr
+
+
+def check_step(t: float, h: float) -> None:
+    """Validate a communication step's time and size, raising InputError naming the bad one."""
+    if type(t) is float and type(h) is float and _isfinite(t) and _isfinite(h) and h > 0.0:
+        return
+    if not (isinstance(t, (int, float, np.floating)) and math.isfinite(t)):
+        raise InputError(f"t = {t!r} is not a finite number")
+    if not (isinstance(h, (int, float, np.floating)) and math.isfinite(h) and h > 0):
+        raise InputError(f"h = {h!r} must be a finite number > 0")
+
+
+def require_open_unit(name: str, value: float) -> float:
+    """Check 0 < value < 1 (orders and exponents), raising ParameterError otherwise."""
+    v = float(value)
+    if not (math.isfinite(v) and 0.0 < v < 1.0):
+        raise ParameterError(f"{name} = {value!r} is outside (0, 1)")
+    return v
+
+
+def require_positive(name: str, value: float) -> float:
+    """Check value > 0, raising ParameterError otherwise."""
+    v = float(value)
+    if not (math.isfinite(v) and v > 0.0):
+        raise ParameterError(f"{name} = {value!r} must be > 0")
+    return v
+
+
+def gain_matrix(name: str, value: Any, size: int) -> np.ndarray:
+    """A gain given as a scalar (times identity), a vector (diagonal) or a (size, size) matrix.
+
+    Returns the (size, size) matrix; raises ParameterError unless it is symmetric positive definite.
+    """
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        mat = float(arr) * np.eye(size)
+    elif arr.shape == (size,):
+        mat = np.diag(arr)
+    elif arr.shape == (size, size):
+        mat = arr.copy()
+    else:
+        raise ParameterError(f"{name}: expected a scalar, {size} values or a {size}x{size} matrix, got shape {arr.shape}")
+    if not np.all(np.isfinite(mat)):
+        raise ParameterError(f"{name} = {value!r} is not finite")
+    if not np.allclose(mat, mat.T):
+        raise ParameterError(f"{name} = {value!r} is not symmetric")
+    if np.linalg.eigvalsh(mat).min() <= 0.0:
+        raise ParameterError(f"{name} = {value!r} is not positive definite")
+    return mat
+
+
+def to_jsonable(obj: Any) -> Any:
+    """Convert numpy arrays/scalars inside nested dicts/lists to plain Python numbers and lists."""
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.floating,)):
+        return float(obj)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (np.bool_,)):
+        return bool(obj)
+    if isinstance(obj, dict):
+        return {k: to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    return obj
+
+
+def evaluate(core, t: float, h: float, inputs: dict) -> dict:
+    """The outputs ``core.step(t, h, inputs)`` would give, without committing anything: the core's
+    state is saved and restored (bit-exact by the Core protocol). Used for consistent initial
+    outputs of sampled blocks (docs/architecture.md, "Initialisation")."""
+    state = core.get_state()
+    try:
+        return dict(core.step(t, h, inputs))
+    finally:
+        core.set_state(state)

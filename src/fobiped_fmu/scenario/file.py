@@ -1,0 +1,660 @@
+"""Scenario files (TOML) -> validated :class:`Scenario` objects.
+
+A scenario names the robot, the blocks' parameters, disturbances, model error, step, stop time and
+metrics; the monolithic reference loop (``fobiped_fmu.loop.reference``) and the co-simulation master read
+the same files. Format (every section optional except where noted; units SI, angles in rad)::
+
+    name = "two_link_fractional"            # required; the file stem by convention
+    description = "..."
+    experiment = "closed_loop"              # "closed_loop" (default) | "fopid_sweep"
+    robot = "two_link"                      # "two_link" | "rabbit"            (closed_loop)
+    estimator = "fractional"                # "none" | "fractional" | "adaptive"
+    plant_form = "cs"                       # "cs" (FMI 2.0 co-simulation plant) | "me" (FMI 3.0
+                                            # Model Exchange plant integrated by cosim.me)
+
+    [time]      start = 0.0   stop = 10.0   step = 1e-3                    (s; stop > start, step > 0)
+    [cosim]     algorithm = "gauss-seidel"  # "jacobi" | "gauss-seidel" | "event-sync"
+                record_every = 1            # record every k-th communication point (int >= 1)
+                latency = 0                 # added samples of actuator latency between fsmc.tau and
+                                            # plant.tau (int, 0..50): a Delay block in the loop
+    [plant]     kappa = 0.1, q0 = [...], qdot0 = [...], the HybridPlant options (substep,
+                fall_height, min_swing_ahead, stance_leg, foot0) and the robot's physical parameters
+                (two-link: a, b, m, m_H, g, slope, mu) as overrides
+    [gait]      the gait's parameters (two-link: TwoLinkGaitParams; RABBIT: RabbitGaitParams)
+    [fopid]     alpha, Kp, Kd, Ki, method, memory_policy                    (FopidParams)
+    [fsmc]      sigma, beta, zeta, mu, Ks1..Ks4, use_estimate, memory_policy, method, Phi, horizon
+                (FsmcParams; horizon defaults to the loop's latency: cosim.latency, plus 1 under
+                Jacobi, see Scenario.fsmc_horizon)
+    [estimator_params]  fractional: rho, sigma, mu, Ks3, Ks4, memory_policy, method
+                        adaptive: Ke1, Ke2, memory_policy
+                        (sigma, mu, Ks3, Ks4 default to the [fsmc] values: the estimator relies on them)
+    [[disturbance]]  joint = 1 (1-based, of the n plant coordinates), kind = "cos" | "sin" | "const",
+                     amplitude = 25.0 (N.m), omega = 2.0 (rad/s), t_start = 2.0, t_end = 4.0 (s)
+                     # d_ext[joint] += A cos(omega t) | A sin(omega t) | A  for t_start <= t < t_end
+    disturbance_scale = 1.0                 # factor on every [[disturbance]] amplitude (>= 0)
+    disturbance_phase = 0.0                 # rad added to omega t of every cos/sin term: A cos(omega t + phi)
+                     # (applied as the two terms A cos(phi) cos(omega t) - A sin(phi) sin(omega t),
+                     # so every consumer of Scenario.disturbances sees plain cos/sin terms)
+    [metrics]   window = [0.5, 10.0] (s), exclude_after_impact = 0.05 (s)
+    [[variants]] name = "kappa_minus", description = "...", overrides = { "plant.kappa" = -0.1 }
+    [sweep]     (experiment = "fopid_sweep") alpha = [0.25, 0.6, 0.9, 1.0], Kp, Kd, Ki, e0 = 1.0,
+                method = "soe", settle_band = 0.02 (fraction of |e0|)
+
+Names passed to :func:`load_scenario` are resolved against the shipped ``scenarios/`` folder
+(or ``$FOBIPED_SCENARIOS``; fobiped_fmu.resources). Validation reports every problem at once: one
+ScenarioError whose message has a line per problem, each naming the file and the key (also as the
+list ``exc.problems``): unknown keys (with the valid ones), wrong types, values out of range; the
+blocks' own parameter checks (ParameterError) are run too, reported with the section name (each bad
+key of a section separately).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import dataclasses
+import math
+import os
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from fobiped_fmu.cosim import ALGORITHMS   # the master's algorithms, defined once (cosim)
+from fobiped_fmu.errors import ParameterError, ScenarioError
+from fobiped_fmu.blocks.disturbance import DISTURBANCE_KINDS, Disturbance, disturbance_vector
+
+ROBOTS = ("two_link", "rabbit")
+ESTIMATORS = ("none", "fractional", "adaptive")
+EXPERIMENTS = ("closed_loop", "fopid_sweep")
+TOP_KEYS = ("name", "description", "experiment", "robot", "estimator", "time", "cosim", "plant", "gait",
+            "fopid", "fsmc", "estimator_params", "disturbance", "metrics", "variants", "sweep", "plant_form")
+PLANT_FORMS = ("cs", "me")  # plant FMU: FMI 2.0 co-simulation | FMI 3.0 Model Exchange (cosim.me)
+SECTIONS = ("time", "cosim", "plant", "gait", "fopid", "fsmc", "estimator_params", "metrics", "sweep")
+PLANT_OWN_KEYS = ("kappa", "q0", "qdot0", "substep", "fall_height", "min_swing_ahead", "stance_leg", "foot0")
+DERIVED_KEYS = {"fopid": ("channels", "channel_perm"), "fsmc": ("robot", "robot_params"),
+                "gait": ("robot_params",), "estimator_params": ("channels", "channel_perm", "robot", "robot_params")}
+DISTURBANCE_KEYS = ("joint", "kind", "amplitude", "omega", "t_start", "t_end")
+SWEEP_KEYS = ("alpha", "Kp", "Kd", "Ki", "e0", "method", "settle_band")
+VARIANT_KEYS = ("name", "description", "overrides")
+DISTURBANCE_ALL_KEYS = ("disturbance_scale", "disturbance_phase")  # top-level: every [[disturbance]] at once
+TOP_KEYS = TOP_KEYS + DISTURBANCE_ALL_KEYS
+
+
+def scenarios_dir() -> Path:
+    """The scenarios folder: $FOBIPED_SCENARIOS, else the shipped scenarios (fobiped_fmu.resources)."""
+    from fobiped_fmu.resources import scenarios_dir as _scenarios_dir
+    return _scenarios_dir()
+
+
+def list_scenarios() -> list[str]:
+    """Names (file stems) of the scenario files in :func:`scenarios_dir`."""
+    d = scenarios_dir()
+    return sorted(p.stem for p in d.glob("*.toml")) if d.is_dir() else []
+
+
+# ----------------------------------------------------------------------------------------- helpers
+def _err(where: str, msg: str) -> ScenarioError:
+    return ScenarioError(f"{where}: {msg}")
+
+
+def check_keys(where: str, table: dict, valid, error: type = ScenarioError) -> None:
+    """Raise ``error`` naming every key of ``table`` not in ``valid`` (and listing the valid ones)."""
+    unknown = [k for k in table if k not in valid]
+    if unknown:
+        raise error(f"{where}: unknown key{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))}; "
+                    f"valid keys: {', '.join(valid)}")
+
+
+
+def _table(where: str, value) -> dict:
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise _err(where, f"expected a table, got {type(value).__name__} ({value!r})")
+    return value
+
+
+def _number(where: str, value, *, lo=None, hi=None, lo_open=False, integer=False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise _err(where, f"expected a number, got {type(value).__name__} ({value!r})")
+    if integer and (not isinstance(value, int) and not float(value).is_integer()):
+        raise _err(where, f"expected an integer, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise _err(where, f"{value!r} is not finite")
+    if lo is not None and (v < lo or (lo_open and v == lo)):
+        raise _err(where, f"{value!r} must be {'>' if lo_open else '>='} {lo}")
+    if hi is not None and v > hi:
+        raise _err(where, f"{value!r} must be <= {hi}")
+    return int(v) if integer else v
+
+
+def _choice(where: str, value, choices) -> str:
+    if not isinstance(value, str) or value not in choices:
+        raise _err(where, f"{value!r} is not one of {choices}")
+    return value
+
+
+def _param_fields(cls) -> tuple[str, ...]:
+    return tuple(f.name for f in dataclasses.fields(cls))
+
+
+@dataclass(frozen=True)
+class Variant:
+    name: str
+    overrides: dict
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario. Sections are plain dicts (treat them as read-only); ``raw`` is the
+    validated source dict (``apply_overrides`` works on it)."""
+
+    name: str
+    description: str
+    experiment: str
+    robot: str
+    estimator: str
+    start: float
+    stop: float
+    step: float
+    cosim: dict
+    plant: dict
+    gait: dict
+    fopid: dict
+    fsmc: dict
+    estimator_params: dict
+    disturbances: tuple
+    metrics: dict
+    variants: tuple
+    sweep: dict
+    raw: dict = field(repr=False)
+    source: str | None = None
+    plant_form: str = "cs"
+
+    # --------------------------------------------------------------- time grid (t_k = t0 + k h)
+    @property
+    def n_steps(self) -> int:
+        """Number N of macro steps: t_N = start + N step is the stop time (rounded to the grid)."""
+        return int(round((self.stop - self.start) / self.step))
+
+    def time_at(self, k: int) -> float:
+        return self.start + k * self.step
+
+    # --------------------------------------------------------------- plant pieces
+    def robot_params(self) -> dict:
+        """The robot's physical parameter overrides from [plant]."""
+        return {k: v for k, v in self.plant.items() if k not in PLANT_OWN_KEYS}
+
+    def plant_options(self) -> dict:
+        return {k: v for k, v in self.plant.items() if k in PLANT_OWN_KEYS}
+
+    def d_ext(self, t: float, n: int) -> np.ndarray:
+        """External disturbance vector (n,) at time t (``signals.disturbance_vector``)."""
+        return disturbance_vector(self.disturbances, t, n)
+
+    def disturbance_windows(self) -> list[tuple[float, float]]:
+        return list(dict.fromkeys((d.t_start, d.t_end) for d in self.disturbances if d.amplitude != 0.0))
+
+    # --------------------------------------------------------------- overrides / variants
+    def to_dict(self) -> dict:
+        return copy.deepcopy(self.raw)
+
+    def apply_overrides(self, overrides: dict | None) -> "Scenario":
+        """A new Scenario with dotted-key overrides, e.g. {"plant.kappa": -0.1, "fopid.alpha": 0.6,
+        "estimator": "adaptive", "time.stop": 5.0}; re-validated."""
+        return _from_dict(overridden(self.raw, overrides or {}), self.source)
+
+    def variant(self, name: str) -> "Scenario":
+        for v in self.variants:
+            if v.name == name:
+                s = self.apply_overrides(v.overrides)
+                raw = s.to_dict()
+                raw["name"] = f"{self.name}:{name}"
+                raw.pop("variants", None)
+                return _from_dict(raw, self.source)
+        raise ScenarioError(f"scenario {self.name!r} has no variant {name!r} "
+                            f"(variants: {', '.join(v.name for v in self.variants) or 'none'})")
+
+    @property
+    def latency(self) -> int:
+        """[cosim] latency: samples of actuator latency (a Delay block between fsmc.tau and plant.tau)."""
+        return int(self.cosim.get("latency", 0))
+
+    def fsmc_horizon(self, algorithm: str | None = None) -> int:
+        """The FSMC's prediction horizon (samples): [fsmc] horizon if given, else the loop's latency
+        between the FSMC's input sample and the first sample its torque acts in: cosim.latency
+        (the Delay block) plus 1 when the blocks are stepped in parallel (Jacobi)."""
+        if "horizon" in self.fsmc:
+            return int(self.fsmc["horizon"])
+        algorithm = algorithm or self.cosim["algorithm"]
+        return self.latency + (1 if algorithm == "jacobi" else 0)
+
+    def fsmc_parameters(self, algorithm: str | None = None) -> dict:
+        """[fsmc] completed with the prediction horizon for ``algorithm`` (see fsmc_horizon)."""
+        return {**self.fsmc, "horizon": self.fsmc_horizon(algorithm)}
+
+    def estimator_defaults(self) -> dict:
+        """[estimator_params] completed with the FSMC values the fractional estimator relies on."""
+        out = dict(self.estimator_params)
+        if self.estimator == "fractional":
+            for k in ("sigma", "mu", "Ks3", "Ks4", "method"):
+                if k not in out and k in self.fsmc:
+                    out[k] = self.fsmc[k]
+        return out
+
+
+def overridden(raw: dict, overrides: dict) -> dict:
+    """A deep copy of the raw scenario dict with the overrides ("section.key" or a top-level key) applied."""
+    out = copy.deepcopy(raw)
+    for key, value in overrides.items():
+        parts = str(key).split(".")
+        if len(parts) > 2:
+            raise ScenarioError(f"override {key!r}: expected 'section.key' or a top-level key")
+        if len(parts) == 1:
+            if parts[0] not in TOP_KEYS or parts[0] in SECTIONS:
+                raise ScenarioError(f"override {key!r}: unknown top-level key; valid: "
+                                    f"{', '.join(k for k in TOP_KEYS if k not in SECTIONS)}")
+            out[parts[0]] = value
+        else:
+            sec, k = parts
+            if sec not in SECTIONS:
+                raise ScenarioError(f"override {key!r}: unknown section {sec!r}; valid: {', '.join(SECTIONS)}")
+            out.setdefault(sec, {})
+            out[sec] = dict(out[sec])
+            out[sec][k] = value
+    return out
+
+
+# ----------------------------------------------------------------------------------------- validation
+class _Problems:
+    """The problems of one validation, collected so that one ScenarioError reports them all: a
+    check that fails is recorded (its message names the key) and the validation goes on, with a
+    default in place of the bad value (the way ``cosim.System.validate`` reports a system)."""
+
+    def __init__(self):
+        self.items: list[str] = []
+
+    def add(self, where: str, msg: str) -> None:
+        self.items.append(f"{where}: {msg}")
+
+    def extend(self, exc: ScenarioError) -> None:
+        self.items.extend(getattr(exc, "problems", None) or [str(exc)])
+
+    def value(self, check, *args, default=None, **kwargs):
+        """check(*args, **kwargs), or ``default`` with its problem recorded."""
+        try:
+            return check(*args, **kwargs)
+        except ScenarioError as exc:
+            self.extend(exc)
+            return default
+
+    @contextlib.contextmanager
+    def group(self):
+        """Checks that depend on each other: the group stops at its first problem, the rest goes on."""
+        try:
+            yield
+        except ScenarioError as exc:
+            self.extend(exc)
+
+
+def _scenario_error(problems: list[str], prefix: str = "") -> ScenarioError:
+    """One ScenarioError for every problem (``.problems``: one line each, naming the file and key)."""
+    lines = [p if not prefix or p.startswith(prefix + ": ") else f"{prefix}: {p}" for p in problems]
+    if len(lines) == 1:
+        exc = ScenarioError(lines[0])
+    else:
+        head = f"{prefix}: " if prefix else ""
+        exc = ScenarioError(f"{head}{len(lines)} problems:\n  " + "\n  ".join(lines))
+    exc.problems = lines
+    return exc
+
+
+def _build_problems(where: str, table: dict, build) -> list[str]:
+    """The problems ``build(table)`` (a block's parameter class) raises; when it fails, each key is
+    also tried alone, so that every bad key is named, not only the first the class checks."""
+    def message(exc):
+        return f"{where}: wrong type: {exc}" if isinstance(exc, TypeError) else f"{where}: {exc}"
+
+    try:
+        build(table)
+        return []
+    except (ValueError, TypeError) as exc:   # ParameterError included
+        first = message(exc)
+    alone = []
+    for k, v in table.items():
+        try:
+            build({k: v})
+        except (ValueError, TypeError) as exc:
+            alone.append(message(exc))
+    return alone or [first]
+
+
+def _check_gain(where: str, k: str, v, m: int) -> None:
+    """The one rule for gains in a scenario: a positive number (times the identity). The cores
+    also take vectors and matrices, but the FMUs carry one value per gain, and the reference loop
+    and the co-simulation must run the same scenario."""
+    from fobiped_fmu.blocks.core import gain_matrix
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise _err(f"{where}.{k}", f"{v!r}: a gain is one positive number (times the identity) "
+                   "on every path (reference loop and FMUs)")
+    try:
+        gain_matrix(k, v, m)
+    except (ValueError, TypeError) as exc:
+        raise _err(where, str(exc)) from None
+
+
+def _validate_block(P: _Problems, where: str, table: dict, cls, derived: tuple, build=None,
+                    gains: tuple = (), m: int = 0) -> dict:
+    """A block section: unknown keys, the gains (one positive number each), then the block's own
+    parameter checks (``build``) on the keys that passed."""
+    valid = tuple(k for k in _param_fields(cls) if k not in derived)
+    P.value(check_keys, where, table, valid)
+    known = {k: v for k, v in table.items() if k in valid}
+    for k in gains:
+        if k in known:
+            try:
+                _check_gain(where, k, known[k], m)
+            except ScenarioError as exc:
+                P.extend(exc)
+                del known[k]
+    if build is not None:
+        P.items.extend(_build_problems(where, known, build))
+    return dict(table)
+
+
+#: largest number of plant RK4 substeps per communication step (plant.substep >= time.step / this)
+MAX_SUBSTEPS = 1000
+#: largest number of communication steps of one run
+MAX_STEPS = 10 ** 7
+
+
+def _scaled_and_phased(disturbances: list, d: dict) -> list:
+    """disturbance_scale multiplies every amplitude; disturbance_phase phi turns A cos(w t) into
+    A cos(phi) cos(w t) - A sin(phi) sin(w t) and A sin(w t) into A cos(phi) sin(w t) + A sin(phi) cos(w t)
+    (const terms unchanged). Defaults (1, 0) leave the terms exactly as written."""
+    scale = _number("disturbance_scale", d.get("disturbance_scale", 1.0), lo=0.0)
+    phase = _number("disturbance_phase", d.get("disturbance_phase", 0.0))
+    out = []
+    for dist in disturbances:
+        a = dist.amplitude * scale if scale != 1.0 else dist.amplitude
+        if phase == 0.0 or dist.kind == "const":
+            out.append(dataclasses.replace(dist, amplitude=a))
+            continue
+        other = "sin" if dist.kind == "cos" else "cos"
+        sign = -1.0 if dist.kind == "cos" else 1.0
+        out.append(dataclasses.replace(dist, amplitude=a * math.cos(phase)))
+        out.append(dataclasses.replace(dist, kind=other, amplitude=sign * a * math.sin(phase)))
+    return out
+
+
+def _from_dict(d: dict, source: str | None = None) -> Scenario:
+    """_validated with the file's name in front of every problem (problems name the file and the key)."""
+    try:
+        return _validated(d, source)
+    except ScenarioError as exc:
+        name = Path(source).name if source else ""
+        if name:
+            raise _scenario_error(getattr(exc, "problems", None) or [str(exc)], name) from None
+        raise
+
+
+def _time_grid(tt: dict) -> tuple[float, float, float]:
+    start = _number("time.start", tt.get("start", 0.0))
+    stop = _number("time.stop", tt.get("stop", 10.0))
+    step = _number("time.step", tt.get("step", 1e-3), lo=0.0, lo_open=True)
+    if not stop > start:
+        raise _err("time.stop", f"{stop!r} must be > time.start = {start!r}")
+    nsteps = (stop - start) / step
+    if abs(nsteps - round(nsteps)) > 1e-6 * max(1.0, nsteps):
+        raise _err("time.step", f"{step!r} does not divide stop - start = {stop - start!r}")
+    if nsteps > MAX_STEPS:
+        raise _err("time.step", f"{step!r} makes {round(nsteps)} steps over [{start!r}, {stop!r}] "
+                   f"(at most {MAX_STEPS})")
+    return start, stop, step
+
+
+def _array_of_tables(P: _Problems, d: dict, key: str) -> list:
+    """d[key] as a list ([[key]] in TOML; [] when absent or, with its problem recorded, not a list)."""
+    value = d.get(key, [])
+    if not isinstance(value, list):
+        P.add(key, f"expected an array of tables [[{key}]], got {value!r}")
+        return []
+    return value
+
+
+def _disturbance(where: str, dd, n: int, start: float) -> Disturbance:
+    dd = _table(where, dd)
+    check_keys(where, dd, DISTURBANCE_KEYS)
+    if "joint" not in dd:
+        raise _err(where, "'joint' is required (1-based plant coordinate)")
+    joint = _number(f"{where}.joint", dd["joint"], lo=1, hi=n, integer=True)
+    kind = _choice(f"{where}.kind", dd.get("kind", "const"), DISTURBANCE_KINDS)
+    t_s = _number(f"{where}.t_start", dd.get("t_start", start))
+    t_e = dd.get("t_end", math.inf)
+    t_e = math.inf if t_e == math.inf else _number(f"{where}.t_end", t_e)
+    if not t_e > t_s:
+        raise _err(f"{where}.t_end", f"{t_e!r} must be > t_start = {t_s!r}")
+    return Disturbance(joint=joint, kind=kind, amplitude=_number(f"{where}.amplitude", dd.get("amplitude", 0.0)),
+                       omega=_number(f"{where}.omega", dd.get("omega", 0.0)), t_start=t_s, t_end=t_e)
+
+
+def _validated(d: dict, source: str | None = None) -> Scenario:
+    if not isinstance(d, dict):
+        raise ScenarioError(f"a scenario must be a table/dict, got {type(d).__name__}")
+    P = _Problems()
+    P.value(check_keys, "scenario", d, TOP_KEYS)
+    raw = copy.deepcopy(d)
+    name = d.get("name")
+    if not isinstance(name, str) or not name:
+        P.add("name", f"a non-empty string is required, got {name!r}")
+    desc = d.get("description", "")
+    if not isinstance(desc, str):
+        P.add("description", f"expected a string, got {desc!r}")
+    experiment = P.value(_choice, "experiment", d.get("experiment", "closed_loop"), EXPERIMENTS, default=None)
+    robot = P.value(_choice, "robot", d.get("robot", "two_link"), ROBOTS, default=None)
+    estimator = P.value(_choice, "estimator", d.get("estimator", "none"), ESTIMATORS, default="none")
+    plant_form = P.value(_choice, "plant_form", d.get("plant_form", "cs"), PLANT_FORMS, default="cs")
+    tt = P.value(_table, "time", d.get("time"), default={})
+    P.value(check_keys, "time", tt, ("start", "stop", "step"))
+    grid = P.value(_time_grid, tt)
+    start, stop, step = grid or (0.0, 10.0, 1e-3)
+    cosim = dict(P.value(_table, "cosim", d.get("cosim"), default={}))
+    P.value(check_keys, "cosim", cosim, ("algorithm", "record_every", "latency"))
+    cosim.setdefault("algorithm", "gauss-seidel")
+    cosim.setdefault("record_every", 1)
+    cosim.setdefault("latency", 0)
+    cosim["latency"] = P.value(_number, "cosim.latency", cosim["latency"], lo=0, hi=50, integer=True, default=0)
+    P.value(_choice, "cosim.algorithm", cosim["algorithm"], ALGORITHMS)
+    P.value(_number, "cosim.record_every", cosim["record_every"], lo=1, integer=True)
+    metrics = dict(P.value(_table, "metrics", d.get("metrics"), default={}))
+    P.value(check_keys, "metrics", metrics, ("window", "exclude_after_impact"))
+    with P.group():
+        win = metrics.setdefault("window", [min(0.5, start + 0.5 * (stop - start)), stop])
+        if not (isinstance(win, (list, tuple)) and len(win) == 2):
+            raise _err("metrics.window", f"expected [t_from, t_to], got {win!r}")
+        w0, w1 = (_number(f"metrics.window[{i}]", w) for i, w in enumerate(win))
+        if not w1 > w0:
+            raise _err("metrics.window", f"{win!r}: the end must be after the start")
+        metrics["window"] = [w0, w1]
+    metrics["exclude_after_impact"] = P.value(_number, "metrics.exclude_after_impact",
+                                              metrics.get("exclude_after_impact", 0.05), lo=0.0, default=0.05)
+
+    sections = {}
+    for sec in ("plant", "gait", "fopid", "fsmc", "estimator_params", "sweep"):
+        sections[sec] = dict(P.value(_table, sec, d.get(sec), default={}))
+    plant, gait, fopid, fsmc, est, sweep = sections.values()
+    disturbances: list[Disturbance] = []
+
+    if experiment == "closed_loop" and robot is not None:
+        disturbances = _closed_loop(P, d, robot, estimator, start, step if grid else None, plant, gait, fopid,
+                                    fsmc, est)
+        if sweep:
+            P.add("sweep", "only for experiment = 'fopid_sweep'")
+    elif experiment == "fopid_sweep":
+        _fopid_sweep(P, sweep, {"plant": plant, "gait": gait, "fopid": fopid, "fsmc": fsmc, "estimator_params": est})
+
+    variants = []
+    for i, vv in enumerate(_array_of_tables(P, d, "variants")):
+        where = f"variants[{i}]"
+        with P.group():
+            vv = _table(where, vv)
+            check_keys(where, vv, VARIANT_KEYS)
+            vname = vv.get("name")
+            if not isinstance(vname, str) or not vname:
+                raise _err(f"{where}.name", f"a non-empty string is required, got {vname!r}")
+            ov = _table(f"{where}.overrides", vv.get("overrides", {}))
+            if not P.items:   # a variant of a valid scenario (else its problems are the scenario's)
+                try:
+                    _from_dict(overridden({k: v for k, v in raw.items() if k != "variants"}, ov))
+                except ScenarioError as exc:
+                    raise _scenario_error(getattr(exc, "problems", None) or [str(exc)],
+                                          f"variants[{i}] ({vname})") from None
+            variants.append(Variant(name=vname, overrides=dict(ov), description=str(vv.get("description", ""))))
+
+    if P.items:
+        raise _scenario_error(P.items)
+    return Scenario(name=name, description=desc, experiment=experiment, robot=robot, estimator=estimator,
+                    start=start, stop=stop, step=step, cosim=cosim, plant=plant, gait=gait, fopid=fopid,
+                    fsmc=fsmc, estimator_params=est, disturbances=tuple(disturbances), metrics=metrics,
+                    variants=tuple(variants), sweep=sweep, raw=raw, source=source, plant_form=plant_form)
+
+
+def _closed_loop(P: _Problems, d: dict, robot: str, estimator: str, start: float, step: float | None,
+                 plant: dict, gait: dict, fopid: dict, fsmc: dict, est: dict) -> list[Disturbance]:
+    """The closed loop's sections (plant, blocks, disturbances); returns the disturbances.
+    ``step`` is None when [time] is invalid (then the checks against it are skipped)."""
+    from fobiped_fmu.blocks.control import FopidParams, FsmcParams
+    from fobiped_fmu.blocks.estimators import AdaptiveEstimatorParams, FractionalEstimatorParams
+    from fobiped_fmu.blocks.gait import gait_classes
+    from fobiped_fmu.blocks.plant import HybridPlant
+    from fobiped_fmu.blocks.robots import DESCRIPTIONS, get_robot
+    desc_, robot_par_cls = DESCRIPTIONS[robot]
+    n = len(desc_.coords)
+    robot_keys = _param_fields(robot_par_cls)
+    before = len(P.items)
+    P.value(check_keys, "plant", plant, PLANT_OWN_KEYS + robot_keys)
+    rp = {k: v for k, v in plant.items() if k in robot_keys}
+    model = None
+    try:
+        model = get_robot(robot, **rp)
+    except ParameterError as exc:
+        P.add("plant", str(exc))
+    except TypeError as exc:
+        P.add("plant", f"wrong type: {exc}")
+    if "kappa" in plant:
+        P.value(_number, "plant.kappa", plant["kappa"])
+    for key in ("q0", "qdot0"):
+        if key in plant:
+            with P.group():
+                v = plant[key]
+                if not (isinstance(v, (list, tuple)) and len(v) == n):
+                    raise _err(f"plant.{key}", f"expected a list of {n} numbers, got {v!r}")
+                for i, x in enumerate(v):
+                    _number(f"plant.{key}[{i}]", x)
+    if "substep" in plant:
+        with P.group():
+            sub = _number("plant.substep", plant["substep"])
+            if step is not None and not step / MAX_SUBSTEPS <= sub <= step * (1 + 1e-12):
+                raise _err("plant.substep", f"{sub!r} s is outside [time.step / {MAX_SUBSTEPS} = "
+                           f"{step / MAX_SUBSTEPS:g}, time.step = {step:g}] s (the RK4 substep of one "
+                           "communication step)")
+    if model is not None and len(P.items) == before:   # the plant's own checks, on a plant section without problems
+        try:
+            HybridPlant(model, **{k: v for k, v in plant.items() if k in PLANT_OWN_KEYS})
+        except ParameterError as exc:
+            P.add("plant", str(exc))
+        except (TypeError, ValueError) as exc:
+            P.add("plant", f"{exc}")
+    if model is None:
+        model = get_robot(robot)          # the blocks are checked against the robot's dimensions
+    m, perm = model.m, tuple(model.channel_perm)
+    gait_cls, gait_par = gait_classes(robot)
+    _validate_block(P, "gait", gait, gait_par, DERIVED_KEYS["gait"], lambda t: gait_par(**t))
+    _validate_block(P, "fopid", fopid, FopidParams, DERIVED_KEYS["fopid"],
+                    lambda t: FopidParams(**t, channels=m, channel_perm=perm), ("Kp", "Kd", "Ki"), m)
+    _validate_block(P, "fsmc", fsmc, FsmcParams, DERIVED_KEYS["fsmc"], lambda t: FsmcParams(**t),
+                    ("Ks1", "Ks2", "Ks3", "Ks4"), m)
+    if "use_estimate" in fsmc and not isinstance(fsmc["use_estimate"], bool):
+        P.add("fsmc.use_estimate", f"expected true/false, got {fsmc['use_estimate']!r}")
+    if estimator == "fractional":
+        _validate_block(P, "estimator_params", est, FractionalEstimatorParams, DERIVED_KEYS["estimator_params"],
+                        lambda t: FractionalEstimatorParams(**t, channels=m, channel_perm=perm))
+    elif estimator == "adaptive":
+        _validate_block(P, "estimator_params", est, AdaptiveEstimatorParams, DERIVED_KEYS["estimator_params"],
+                        lambda t: AdaptiveEstimatorParams(**t), ("Ke1", "Ke2"), m)
+    elif est:
+        P.add("estimator_params", f"given but estimator = 'none' (keys {', '.join(est)})")
+    # estimator = "none" with use_estimate: d_hat is the FSMC's unconnected input (0), tau = tau_eq
+    disturbances = []
+    for i, dd in enumerate(_array_of_tables(P, d, "disturbance")):
+        dist = P.value(_disturbance, f"disturbance[{i}]", dd, n, start)
+        if dist is not None:
+            disturbances.append(dist)
+    return P.value(_scaled_and_phased, disturbances, d, default=disturbances)
+
+
+def _fopid_sweep(P: _Problems, sweep: dict, unused: dict) -> None:
+    """[sweep] of experiment = "fopid_sweep" (completed in place with its defaults)."""
+    from fobiped_fmu.blocks.fractional import METHODS
+    P.value(check_keys, "sweep", sweep, SWEEP_KEYS)
+    with P.group():
+        alphas = sweep.setdefault("alpha", [0.25, 0.6, 0.9, 1.0])
+        if not isinstance(alphas, list) or not alphas:
+            raise _err("sweep.alpha", f"expected a non-empty list, got {alphas!r}")
+        for i, a in enumerate(alphas):
+            a = _number(f"sweep.alpha[{i}]", a)
+            if not 0.0 < a <= 1.0:
+                raise _err(f"sweep.alpha[{i}]", f"{a!r} is outside (0, 1]")
+    for k, dflt in (("Kp", 5.0), ("Kd", 1.5), ("Ki", 2.5)):
+        sweep[k] = P.value(_number, f"sweep.{k}", sweep.get(k, dflt), lo=0.0, lo_open=True)
+    sweep["e0"] = P.value(_number, "sweep.e0", sweep.get("e0", 1.0))
+    sweep["settle_band"] = P.value(_number, "sweep.settle_band", sweep.get("settle_band", 0.02), lo=0.0, lo_open=True)
+    sweep["method"] = P.value(_choice, "sweep.method", sweep.get("method", "soe"), METHODS)
+    for sec, tab in unused.items():
+        if tab:
+            P.add(sec, "not used by experiment = 'fopid_sweep'")
+
+
+def load_scenario(spec: "str | os.PathLike | dict | Scenario", overrides: dict | None = None) -> Scenario:
+    """Load and validate a scenario from a path, a name in :func:`scenarios_dir` or a dict.
+
+    ``overrides``: dotted keys applied after loading ({"plant.kappa": -0.1, ...}). A name may carry
+    a variant after a colon: "two_link_fractional:kappa_minus".
+    """
+    if isinstance(spec, Scenario):
+        sc = spec
+    elif isinstance(spec, dict):
+        sc = _from_dict(spec)
+    else:
+        text = os.fspath(spec)
+        variant = None
+        path = Path(text)
+        if not path.suffix == ".toml" and ":" in text and not path.exists():
+            text, variant = text.split(":", 1)
+            path = Path(text)
+        from fobiped_fmu.resources import named_file
+        path = named_file(text, scenarios_dir(), list_scenarios, "scenario", ScenarioError)
+        if path.is_dir():
+            raise ScenarioError(f"{path}: is a folder, not a scenario file (.toml)")
+        try:
+            with path.open("rb") as fh:
+                data = tomllib.load(fh)
+        except tomllib.TOMLDecodeError as exc:
+            raise ScenarioError(f"{path.name}: invalid TOML: {exc}") from None
+        except UnicodeDecodeError as exc:
+            raise ScenarioError(f"{path.name}: not UTF-8 text (byte {exc.start}: {exc.reason})") from None
+        except OSError as exc:
+            raise ScenarioError(f"{path}: cannot be read: {exc.strerror or exc}") from None
+        sc = _from_dict(data, str(path))
+        if variant:
+            sc = sc.variant(variant)
+    if overrides:
+        sc = sc.apply_overrides(overrides)
+    return sc
+
+
+__all__ = ["Scenario", "Disturbance", "Variant", "load_scenario", "list_scenarios", "scenarios_dir"]
