@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The controller as one FMU, two ways: our export-controller against an fmu-manipulation-toolbox
 container of the four controller FMUs; each next to TwoLinkWalker.fmu in the plain fmpy loop of
-tests/test_controller.py, compared with our Gauss-Seidel run.
+tests/loop/test_controller.py, compared with our Gauss-Seidel run.
 
     python benchmarks/controller_container.py --fmucontainer PATH/TO/fmucontainer [--stop 1.5]
 
@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent / "tests"))  # the fmpy loop of tests/test_controller.py
+sys.path.insert(0, str(HERE.parent / "tests"))  # the fmpy loop of tests/loop/test_controller.py
 
 CTRL = ("gait", "fopid", "fsmc", "estimator")
 

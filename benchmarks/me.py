@@ -7,7 +7,7 @@ Builds the FMUs it needs (build_fmus.py --stale) into --fmu-dir (default: a temp
 then runs the scenario through the master with plant_form = "cs" and "me" (Gauss-Seidel), each in
 a child process, and prints wall time per simulated second, the ME driver's derivative
 evaluations and events, and the largest differences in impact times and joint angles. Also times
-fmpy's own simulate_fmu (Model Exchange, CVode) on the passive two-link gait of tests/test_me.py.
+fmpy's own simulate_fmu (Model Exchange, CVode) on the passive two-link gait of tests/fmi/test_me.py.
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ Each row is one 10 s run: walks (no fall, and the number of impacts), RMSE of th
 (rad) over the metrics window, chattering index (RMS of tau_k - tau_(k-1), N m per sample, without
 50 ms after each impact) and peak |tau| (N m). Runs use the monolithic loop with the parallel
 stepping emulated (``run_reference(algorithm="jacobi")``), which equals the FMU co-simulation bit
-for bit (tests/test_latency.py); ``--fmu`` runs the FMUs through the fmpy master instead.
+for bit (tests/loop/test_latency.py); ``--fmu`` runs the FMUs through the fmpy master instead.
 The "printed" rows switch the departures off: fopid.Tf = 0, fsmc.Phi = 0, fsmc.horizon = 0.
 """
 

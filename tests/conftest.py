@@ -9,6 +9,13 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 
 
+def pytest_collection_modifyitems(config, items):
+    """Every test that uses the built FMUs carries the ``fmus`` marker (``-m "not fmus"``: the cores only)."""
+    for item in items:
+        if "fmu_dir" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.fmus)
+
+
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory):
     """All FMUs of fobiped_fmu.fmi.table, built by ``build_fmus.py --dest`` (the CLI itself).

@@ -337,7 +337,7 @@ __all__ = ["run_libcosim", "run_ecos", "run_fobiped", "run_engine", "run_isolate
 if __name__ == "__main__":
     # The child process of run_isolated ends with os._exit once its result file is written (saved
     # and closed before): nothing after that matters to the parent. It was added when about one run
-    # of tests/test_engines.py in three had a child abort at exit ("corrupted double-linked list");
+    # of tests/interop/test_engines.py in three had a child abort at exit ("corrupted double-linked list");
     # the cause, pythonfmu's exit-time double release, is now compensated (fobiped_fmu.fmi.compat,
     # bug 5), and 24 of 24 libcosim/ecos children exiting normally passed.
     import sys

@@ -36,7 +36,7 @@ plant_form=me``) packs the robot's FMI 3.0 Model Exchange plant (TwoLinkWalkerME
 ``plant`` component, for hosts that integrate ME FMUs themselves; :func:`system_from_ssp` reads it
 back as an MeSystem so our master runs it. libcosim and ecos load FMI 2.0 co-simulation FMUs only.
 
-The .ssd validates against the SSP 1.0 XML schema (tests/fixtures/ssp/, the Modelica Association's
+The .ssd validates against the SSP 1.0 XML schema (tests/interop/fixtures/ssp/, the Modelica Association's
 SystemStructureDescription.xsd and the files it imports; :func:`validate_ssp`).
 """
 

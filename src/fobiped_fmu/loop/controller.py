@@ -18,7 +18,7 @@ docs/architecture.md (and of fobiped_fmu.loop.reference):
 
 so the block is sampled with direct feedthrough (tau_k depends on the inputs at t_k), and a host
 that steps it and then the plant over [t_k, t_k + h] with tau_k held runs exactly our
-Gauss-Seidel co-simulation (tests/test_controller.py: <= 1e-9 rad, measured bit-identical).
+Gauss-Seidel co-simulation (tests/loop/test_controller.py: <= 1e-9 rad, measured bit-identical).
 The cores are the project's own (built by fobiped_fmu.loop.reference.build_blocks from the scenario),
 so no parameter is lost or re-typed: the FMU carries the scenario itself.
 """

@@ -175,7 +175,7 @@ def run_reference(scenario, progress: bool = False, overrides: dict | None = Non
     a Jacobi master emulated on the cores (each sampled block reads the other sampled blocks'
     outputs of the previous communication point; the initial outputs are the step-0 evaluations of
     the sampled blocks in Gauss-Seidel order, as a master that propagates initial values sees them).
-    It reproduces the FMU Jacobi run of the same scenario (tests/test_latency.py).
+    It reproduces the FMU Jacobi run of the same scenario (tests/loop/test_latency.py).
     ``[cosim] latency = L`` puts a Delay of L samples between fsmc.tau and plant.tau in both.
     Both run :class:`fobiped_fmu.loop.table.CoreLoop` over the connection table the FMU system is built from.
     """

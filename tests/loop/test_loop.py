@@ -1,6 +1,6 @@
 """The connection table of fobiped_fmu.loop.table: complete, consistent with the cores, and the one both
 the FMU system and the in-process loop are built from (the bit-for-bit agreement of the two is in
-tests/test_cosim_vs_reference.py and tests/test_latency.py)."""
+tests/loop/test_cosim_vs_reference.py and tests/loop/test_latency.py)."""
 
 import numpy as np
 import pytest

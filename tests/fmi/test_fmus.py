@@ -30,7 +30,7 @@ from fobiped_fmu.fmi.build import FMU_OPTIONS, build_fmu, stale_fmus, validate
 from fobiped_fmu.fmi.params import encode_parameter
 from fobiped_fmu.fmi.table import FMU_NAMES, FMUS, fmu_for
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 DISCARD, ERROR, FATAL = 2, 3, 4
 TWO_PERM, RABBIT_PERM = (1, 0), (1, 0, 3, 2)
 

@@ -22,7 +22,7 @@ from fobiped_fmu.fmi.table import FMU_NAMES
 from fobiped_fmu.fmi.fmi3 import ME_FMU_NAMES
 from fobiped_fmu.scenario.file import list_scenarios, scenarios_dir
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def test_checkout_lookup_points_at_the_top_level_folders(monkeypatch):
@@ -67,7 +67,7 @@ def test_wheel_in_a_fresh_venv(tmp_path):
     (sdist,) = dist.glob("*.tar.gz")
     with tarfile.open(sdist) as tf:
         members = {m.split("/", 1)[1] for m in tf.getnames() if "/" in m}
-    for must in ("tests/conftest.py", "tests/test_packaging.py", "tests/fixtures/ssp/SystemStructureDescription.xsd",
+    for must in ("tests/conftest.py", "tests/app/test_packaging.py", "tests/interop/fixtures/ssp/SystemStructureDescription.xsd",
                  "scenarios/two_link_fractional.toml", "fmus/TwoLinkWalker.py", "setup.py"):
         assert must in members, must
     _run([sys.executable, "-m", "pip", "wheel", str(sdist), "--no-deps", "-q", "-w", str(dist)])

@@ -1,6 +1,6 @@
 """SSP export (fobiped_fmu.interop.ssp), the disturbance source core and FMU, the integer-order PID core.
 
-Schema: tests/fixtures/ssp/ holds the SSP 1.0 XSD files of the Modelica Association (copied from
+Schema: tests/interop/fixtures/ssp/ holds the SSP 1.0 XSD files of the Modelica Association (copied from
 the ones FMPy ships in fmpy/ssp/schema; BSD licence in their headers).
 """
 

@@ -1,7 +1,7 @@
 """FMI 3.0 Model Exchange plants (fobiped_fmu.fmi.fmi3) and the master's ME driver (cosim.me).
 
 The FMUs come from build_fmus.py (conftest.fmu_dir). Physics is checked through the FMI interface:
-fmpy's own ME simulation of the passive walker, energy and impact checks of tests/test_plant.py,
+fmpy's own ME simulation of the passive walker, energy and impact checks of tests/blocks/test_plant.py,
 and the paper's two-link closed loop with the ME plant against the same loop with the CS plant.
 """
 

@@ -13,7 +13,7 @@ from fobiped_fmu.blocks.robots import get_robot, rabbit, two_link
 from fobiped_fmu.blocks.robots.description import description_hash
 
 RNG = np.random.default_rng(12345)
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def random_q(model, rng):

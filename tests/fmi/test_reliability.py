@@ -1,6 +1,6 @@
 """Reliability (issue 13): no host crash on any FMU path, no half-written results, errors before work.
 
-Crash-prone paths run in a subprocess (tests/reliability_probe.py) so that a segfault fails one
+Crash-prone paths run in a subprocess (tests/fmi/reliability_probe.py) so that a segfault fails one
 test instead of killing the session; the probe prints each status and ``survived`` at the end.
 """
 
@@ -78,7 +78,7 @@ def test_compat_balance_adds_one_reference_each():
     ("bad_blob", {"deSerializeFMUstate": [OK], "setFMUstate": [FATAL]}),   # malformed state bytes
     ("bad_document", {"deSerializeFMUstate": [OK], "setFMUstate": [FATAL]}),  # JSON, not a state
     # getReal of an Integer scalar is served on purpose (hosts that read every variable as Real,
-    # issue 17: tests/test_fmi_hosts.py); the other mismatches are rejected naming the variable
+    # issue 17: tests/interop/test_fmi_hosts.py); the other mismatches are rejected naming the variable
     ("type_mismatch", {"getInteger": [FATAL], "getReal": [OK], "setBoolean": [FATAL]}),
     ("unknown_vr", {"getReal": [FATAL], "setReal": [FATAL]}),
     ("fixed_parameter", {"setReal": [FATAL]}),

@@ -1,4 +1,4 @@
-"""Co-simulation master (fobiped_fmu.cosim) on tiny test-only FMUs (tests/fmus_for_master/).
+"""Co-simulation master (fobiped_fmu.cosim) on tiny test-only FMUs (tests/cosim/fmus_for_master/).
 
 The FMUs: MasterTestIntegrator (integrating: x' = u + c*u2, threshold event with jump),
 MasterTestGain (sampled: acc += x, u = -k*x - k2*x2 - ki*acc, direct feedthrough declared) and

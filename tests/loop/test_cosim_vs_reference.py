@@ -75,7 +75,7 @@ def test_jacobi_walks_and_differs(fmu_dir, ref3):
     fsmc: tau lags the state by up to 3 steps). With the loop of docs/equations.md §8 the walker
     still walks the paper's case (before it, it fell at t = 1.586 s); the trajectory differs from
     the Gauss-Seidel reference by the latency's effect (equality with the reference loop's Jacobi
-    emulation is tests/test_latency.py)."""
+    emulation is tests/loop/test_latency.py)."""
     sc = load_scenario(SCENARIO, {"time.stop": 3.0})
     from fobiped_fmu.results.metrics import summarize
     res, _ = _cosim(fmu_dir, sc, "jacobi")
