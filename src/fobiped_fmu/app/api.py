@@ -42,15 +42,9 @@ from typing import Any
 
 from fobiped_fmu.cosim import interrupts
 from fobiped_fmu.results.result import Result
-from fobiped_fmu.errors import FobipedError, ParameterError, ScenarioError
+from fobiped_fmu.errors import BuildFailed, FobipedError, ParameterError, ScenarioError
 from fobiped_fmu.resources import default_fmu_dir  # $FOBIPED_FMU_DIR, fmus/ of a checkout, else a user cache
 from fobiped_fmu.scenario.file import Scenario, load_scenario, list_scenarios
-
-
-class BuildFailed(FobipedError, RuntimeError):
-    """The FMUs a run needs could not be built."""
-
-
 
 
 def resolve_scenario(scenario, overrides: dict | None = None, variant: str | None = None) -> Scenario:

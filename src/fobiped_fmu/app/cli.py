@@ -31,14 +31,10 @@ import sys
 import tomllib
 from pathlib import Path
 
-from fobiped_fmu.errors import FobipedError, ParameterError, ScenarioError, SystemError_
+from fobiped_fmu.errors import FobipedError, ParameterError, ScenarioError, SystemError_, UsageError
 
 USER_ERRORS = (ScenarioError, ParameterError, SystemError_)
 FMU_DIR_HELP = "FMU folder (default $FOBIPED_FMU_DIR, else fmus/ of a source checkout, else the user cache)"
-
-
-class UsageError(Exception):
-    """A malformed command-line argument (exit status 2)."""
 
 
 def parse_set(items) -> dict:

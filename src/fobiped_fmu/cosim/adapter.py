@@ -25,16 +25,12 @@ from typing import Any, Callable, Protocol
 
 import numpy as np
 
-from fobiped_fmu.errors import FobipedError
+from fobiped_fmu.errors import FmuStepError
 
 _C_TYPES = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int}
 NP_TYPES = {"Real": np.float64, "Integer": np.int32, "Boolean": np.int32}
 TYPES = ("Real", "Integer", "Boolean")
 _STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
-
-
-class FmuStepError(FobipedError, RuntimeError):
-    """An FMU answered a call (doStep, set/get, state handling) with fmi2Discard/Error/Fatal."""
 
 
 class Slave(Protocol):  # pragma: no cover - documentation of the adapter protocol

@@ -26,6 +26,8 @@ import contextlib
 import signal
 import threading
 
+from fobiped_fmu.errors import RunInterrupted
+
 _pending: list[int] = []  # signals received while deferred (at most one kept)
 _depth = [0]  # nesting of deferred_sigint blocks that installed (or inherited) our handler
 last_signal = [signal.SIGINT]  # the signal behind the last interrupt
@@ -40,15 +42,6 @@ def raise_on_sigterm() -> None:
     """SIGTERM raises KeyboardInterrupt (deferred inside :func:`deferred_sigint`); main thread only."""
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _raise)
-
-
-class RunInterrupted(KeyboardInterrupt):
-    """Ctrl-C during a run; ``t`` is the time reached (s): every step up to t is complete."""
-
-    def __init__(self, t: float, signum: int = signal.SIGINT):
-        super().__init__(f"interrupted at t = {t:.6g} s")
-        self.t = float(t)
-        self.signum = signum
 
 
 def _handler(signum, frame):

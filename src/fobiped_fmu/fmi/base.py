@@ -56,7 +56,7 @@ from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.variables import Boolean, Integer, Real, String
 
 from fobiped_fmu.blocks.core import Port
-from fobiped_fmu.errors import InputError, ParameterError, StateError
+from fobiped_fmu.errors import AccessError, InputError, ParameterError, StateError
 from fobiped_fmu.fmi import compat
 from fobiped_fmu.fmi.description import add_structure
 from fobiped_fmu.fmi.params import CAST, DEFAULT_EXPERIMENT, ParameterTable, ParamSpec, real_to
@@ -66,10 +66,6 @@ from fobiped_fmu.fmi.compat import balance_fatal, binary_call, pin_script_global
 
 _KIND_CLASS = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 compat.require("pythonfmu")  # every workaround here was measured on pythonfmu 0.7.0's binary only
-
-
-class AccessError(ParameterError):
-    """A get/set call naming an unknown value reference, one of another type or an output."""
 
 
 def _fast_getter(kind: str):

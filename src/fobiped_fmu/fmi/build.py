@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable
 
-from fobiped_fmu.errors import FobipedError
+from fobiped_fmu.errors import BuildError, FobipedError
 from fobiped_fmu.resources import PACKAGE_DIR, default_fmu_dir, fmu_scripts_dir
 from fobiped_fmu.fmi.table import FMU_NAMES
 
@@ -48,10 +48,6 @@ FMU_OPTIONS = {
     "canSerializeFMUstate": True,
     "canBeInstantiatedOnlyOncePerProcess": False,
 }
-
-
-class BuildError(FobipedError, RuntimeError):
-    """An FMU failed to build or to validate."""
 
 
 @dataclass

@@ -63,14 +63,10 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from fobiped_fmu.errors import FobipedError
+from fobiped_fmu.errors import UnsupportedVersion
 
 #: the binary versions every workaround here was read from and measured on
 MEASURED = {"pythonfmu": "0.7.0", "pythonfmu3": "0.3.4"}
-
-
-class UnsupportedVersion(FobipedError, ImportError):
-    """pythonfmu/pythonfmu3 of a version whose binary was not measured."""
 
 
 def check_version(package: str, version: str, where: str = "") -> None:

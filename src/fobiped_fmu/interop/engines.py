@@ -40,13 +40,9 @@ from typing import Sequence
 
 import numpy as np
 
-from fobiped_fmu.errors import FobipedError
+from fobiped_fmu.errors import EngineError
 
 ENGINES = ("libcosim", "ecos")  # external engines; RUNNERS adds our master
-
-
-class EngineError(FobipedError, RuntimeError):
-    """An external engine failed to load, initialise or step a package."""
 
 
 @dataclass
