@@ -339,7 +339,44 @@ class Fsmc:
         return out
 
     def step(self, t: float, h: float, inputs: dict) -> dict:
+        """One sample t_k (a sampled block): returns τ_k, s_k, e_v,k, V_s,k, held over [t_k, t_k + h).
+
+        The concerns in the order they act: the inputs; the stamps (hold when q̇_r belongs to the
+        other side of an impact); the latency prediction; the memory policy at an impact (the
+        block's memories, then a pre-impact d̂); the model terms; the sliding variable; the law's
+        right-hand side; the torque (explicit, or the implicit solve of the uncontrolled
+        coordinates); the outputs.
+        """
         check_step(t, h)
+        q, p, qdot_r, d_hat, ic = self._read_inputs(inputs)
+        if self._reference_from_other_segment(inputs, ic):
+            return self._hold(h)
+        if self._horizon and self._issued:
+            q, p = self._predict(q, p, h)
+        if self._impacts.cross(ic):
+            self._apply_policy()
+        d_hat = self._estimate_for_sample(inputs, ic, d_hat)
+        hs = h if self._h_prev is None else self._h_prev   # time since the previous committed sample
+        # the m- and n-vectors are plain lists of floats from here on (numpy's per-call cost
+        # dominates at this size); the element-wise operations are those of the array form
+        ql, pl = q.tolist(), p.tolist()
+        qd, grad, Mrows, Mdot_qd, W = self._model_terms(q, p, ql, pl)   # nominal q̇ = M⁻¹p, ∇_qH, M rows, ...
+        p_r, p_r_held = self._reference_momentum(qd, qdot_r, Mrows)
+        e_v, S_grad = self._momentum_error(pl, p_r, grad)
+        s, Df = self._sliding(t, h, hs, e_v)
+        Spdot_r, differenced = self._reference_momentum_rate(p_r, p_r_held, hs)
+        sig_s, rhs = self._law_rhs(S_grad, Df, Spdot_r, s, d_hat)
+        s = np.array(s)
+        law = (S_grad, Df, Spdot_r, s, sig_s, d_hat)   # the terms, for record_terms only
+        if self._all_controlled or not differenced:
+            tau = self._explicit_torque(rhs, law)
+        else:
+            tau = self._implicit_torque(q, qd, grad, Mrows, Mdot_qd, W, rhs, law)
+        return self._commit_outputs(h, tau, s, e_v)
+
+    # ------------------------------------------------------------------ the concerns of step
+    def _read_inputs(self, inputs: dict):
+        """(q, p, q̇_r, d̂, impact_count), checked; d̂ = 0 when not given."""
         n, m = self.n, self.m
         try:
             q = check_vector("q", inputs["q"], n)
@@ -348,51 +385,67 @@ class Fsmc:
         except KeyError as exc:
             raise InputError(f"missing input {exc.args[0]!r} (inputs: q, p, qdot_r, d_hat, impact_count)") from None
         d_hat = check_vector("d_hat", inputs["d_hat"], m) if "d_hat" in inputs else np.zeros(m)
-        ic = self._impacts.read(inputs)
+        return q, p, qdot_r, d_hat, self._impacts.read(inputs)
+
+    @staticmethod
+    def _reference_from_other_segment(inputs: dict, ic: int) -> bool:
+        """Stamp ``segment_r``: q̇_r is connected (>= 0) and belongs to the other side of an impact."""
         seg_r = int(inputs.get("segment_r", -1))
-        if seg_r >= 0 and seg_r != ic:   # qdot_r is from the other side of an impact: hold
-            if self._h_prev is not None:
-                self._h_prev += float(h)
-            self._issue(self.outputs["tau"])
-            return self.outputs
-        if self._horizon and self._issued:
-            q, p = self._predict(q, p, h)
-        if self._impacts.cross(ic):
-            self._apply_policy()
+        return seg_r >= 0 and seg_r != ic
+
+    def _hold(self, h: float) -> dict:
+        """Hold τ and commit nothing; the next committed sample's time step spans the held one."""
+        if self._h_prev is not None:
+            self._h_prev += float(h)
+        self._issue(self.outputs["tau"])
+        return self.outputs
+
+    def _estimate_for_sample(self, inputs: dict, ic: int, d_hat: np.ndarray) -> np.ndarray:
+        """Stamp ``segment_e``: a d̂ computed before the impact (connected, >= 0, another segment)
+        gets the memory policy at this sample (reset: 0, relabel: permuted, keep: as it is)."""
         P = self.params
         seg_e = int(inputs.get("segment_e", -1))
-        if seg_e >= 0 and seg_e != ic and P.estimate_policy:   # d_hat from before the impact: policy now
+        if seg_e >= 0 and seg_e != ic and P.estimate_policy:
             policy = P.memory_policy
-            d_hat = np.zeros(m) if policy == "reset" else (d_hat[self._perm] if policy == "relabel" else d_hat)
-        hs = h if self._h_prev is None else self._h_prev
-        # the m- and n-vectors are plain lists of floats here (numpy's per-call cost dominates at
-        # this size); the element-wise operations are those of the array form
-        ql, pl = q.tolist(), p.tolist()
-        qd, grad, Mrows, Mdot_qd, W = self._model_terms(q, p, ql, pl)   # nominal q̇ = M⁻¹p, ∇_qH, M rows, ...
-        u = self._u_list
+            return np.zeros(self.m) if policy == "reset" else (d_hat[self._perm] if policy == "relabel" else d_hat)
+        return d_hat
+
+    def _reference_momentum(self, qd: list, qdot_r: np.ndarray, Mrows: list):
+        """(p_r = M q̇_r*, the p_r that ṗ_r differences), q̇_r* = q̇ with the controlled entries
+        replaced by q̇_r. With uncontrolled coordinates u the differenced p_r holds q̇_u at its
+        previous sample (their acceleration enters the law implicitly); commits q̇_u."""
         if self._all_controlled:
             qdot_star = qdot_r.tolist() if self._identity_order else qdot_r[self._inv_controlled].tolist()
             p_r = [sum(map(_mul, row, qdot_star)) for row in Mrows]
-            p_r_held = p_r
-        else:
-            qdot_star = list(qd)
-            qdot_u = [qdot_star[i] for i in u]
-            for i, v in zip(self._ctrl_list, qdot_r.tolist()):
+            return p_r, p_r
+        u = self._u_list
+        qdot_star = list(qd)
+        qdot_u = [qdot_star[i] for i in u]
+        for i, v in zip(self._ctrl_list, qdot_r.tolist()):
+            qdot_star[i] = v
+        p_r = [sum(map(_mul, row, qdot_star)) for row in Mrows]
+        if self._qdu_prev is not None:
+            for i, v in zip(u, self._qdu_prev):
                 qdot_star[i] = v
-            p_r = [sum(map(_mul, row, qdot_star)) for row in Mrows]
-            if self._qdu_prev is not None:
-                for i, v in zip(u, self._qdu_prev):
-                    qdot_star[i] = v
-                p_r_held = [sum(map(_mul, row, qdot_star)) for row in Mrows]
-            else:
-                p_r_held = p_r
-            self._qdu_prev = qdot_u
+            p_r_held = [sum(map(_mul, row, qdot_star)) for row in Mrows]
+        else:
+            p_r_held = p_r
+        self._qdu_prev = qdot_u
+        return p_r, p_r_held
+
+    def _momentum_error(self, pl: list, p_r: list, grad: list):
+        """(e_v = S (p - p_r), S ∇_qH); the first e_v of a segment becomes e_v(t0)."""
         dp = [a - b for a, b in zip(pl, p_r)]
         e_v, S_grad = (dp, grad) if self._S_is_identity else (self._apply_S(dp), self._apply_S(grad))
         if self._ev0 is None:
             self._ev0 = np.array(e_v)
-        f = self._switching(e_v)
-        f_a = np.array(f)
+        return e_v, S_grad
+
+    def _sliding(self, t: float, h: float, hs: float, e_v: list):
+        """(s, D_RL^(1-σ) f) at t_k, committing e_v and f to the fractional memories: s =
+        D^-(1-σ)[e_v - e_v(t0)] + ∫ f dt; D_RL^(1-σ) f = the Caputo derivative plus f(t0)'s
+        initial-value term averaged over [t_k, t_k + h) (module docstring)."""
+        f_a = np.array(self._switching(e_v))
         if self._f0 is None:
             self._f0 = f_a
             self._t_seg = float(t)
@@ -401,13 +454,23 @@ class Fsmc:
         ta = t - self._t_seg
         c0 = ((ta + h) ** self._sigma - ta ** self._sigma) / (h * self._gamma1s)
         Df = [a + b * c0 for a, b in zip(self._D.step(f_a, hs).tolist(), self._f0.tolist())]
+        return s, Df
+
+    def _reference_momentum_rate(self, p_r: list, p_r_held: list, hs: float):
+        """(S ṗ_r, differenced): the backward difference of p_r over hs, 0 at the first sample of a
+        segment (differenced False); commits p_r."""
         differenced = self._pr_prev is not None
         if not differenced:
-            Spdot_r = [0.0] * m
+            Spdot_r = [0.0] * self.m
         else:
             dpr = [(a - b) / hs for a, b in zip(p_r_held, self._pr_prev)]
             Spdot_r = dpr if self._S_is_identity else self._apply_S(dpr)
         self._pr_prev = p_r
+        return Spdot_r, differenced
+
+    def _law_rhs(self, S_grad: list, Df: list, Spdot_r: list, s: list, d_hat: np.ndarray):
+        """(sig(s)^μ, S∇_qH - D^(1-σ)f + Sṗ_r - K_s3 s - K_s4 sig(s)^μ [- d̂ when use_estimate])."""
+        P = self.params
         mu = P.mu
         sig_s = [math.copysign(abs(v) ** mu, v) if v else 0.0 for v in s]   # sig(s)^μ (control.sig)
         (k3, d3), (k4, d4) = self._Kl["Ks3"], self._Kl["Ks4"]
@@ -418,37 +481,52 @@ class Fsmc:
             rhs = [a - b + c - d - e for a, b, c, d, e in zip(S_grad, Df, Spdot_r, Ks3, Ks4)]
         if P.use_estimate:
             rhs = [a - b for a, b in zip(rhs, d_hat.tolist())]
-        s = np.array(s)
-        if self._all_controlled or not differenced:
-            rhs = np.array(rhs)
-            tau = self._Ba_inv @ rhs
+        return sig_s, rhs
+
+    def _explicit_torque(self, rhs: list, law: tuple) -> np.ndarray:
+        """τ = B_a⁻¹ rhs (every coordinate controlled, or no ṗ_r yet in this segment)."""
+        tau = self._Ba_inv @ np.array(rhs)
+        if self.record_terms:
+            self._record_law_terms(self._Ba_inv, law, np.zeros(self.m))
+        return tau
+
+    def _implicit_torque(self, q, qd: list, grad: list, Mrows: list, Mdot_qd, W, rhs: list, law: tuple) -> np.ndarray:
+        """τ with the uncontrolled acceleration S M[:,u] q̈_u solved together with it:
+        (B_a - S M[:,u] (M⁻¹B)[u,:]) τ = rhs - S M[:,u] (M⁻¹(∇_qH + Ṁq̇))_u (module docstring).
+
+        q̈ = M⁻¹(ṗ - Ṁ q̇) with the nominal ṗ = Bτ - ∇_qH and Ṁ q̇ = Σ_k ∂M/∂q_k q̇_k q̇;
+        (M⁻¹ X)[u] = (M⁻¹ E_u)ᵀ X (M symmetric), W = rows u of M⁻¹. One uncontrolled coordinate
+        (RABBIT): Sherman-Morrison on the constant B_a⁻¹; several: np.linalg.solve.
+        """
+        m, u = self.m, self._u_list
+        Mdot_qd, W = self._implicit_terms(q, qd, Mrows, Mdot_qd, W)
+        gm = [a + b for a, b in zip(grad, Mdot_qd)]
+        if len(u) == 1:
+            w = W[0]
+            SMu = [Mrows[i][u[0]] for i in self._S_pick] if self._S_pick is not None \
+                else (self._S @ np.array(Mrows)[:, u[0]]).tolist()
+            wB = [w[i] for i in self._B_pick] if self._B_pick is not None else \
+                [sum(map(_mul, w, col)) for col in self._B_cols]
+            tau = self._rank_one_solve(SMu, wB, rhs, sum(map(_mul, w, gm)))
+        if len(u) != 1 or self.record_terms:   # (the terms only decompose tau: it is not recomputed)
+            SMu = self._S @ np.array(Mrows)[:, u]
+            Minv_u = np.array(W) @ np.column_stack([self._B, gm])
+            A = self._SB - SMu @ Minv_u[:, :m]
+            if len(u) != 1:
+                tau = np.linalg.solve(A, np.array(rhs) - SMu @ Minv_u[:, m])
             if self.record_terms:
-                self._record_terms(self._Ba_inv, np.array(S_grad), -np.array(Df), np.array(Spdot_r), s,
-                                   np.array(sig_s), d_hat, np.zeros(m))
-        else:
-            # implicit uncontrolled acceleration: S M[:,u] q̈_u, q̈_u = (M⁻¹(B tau - grad H))_u
-            # q̈ = M⁻¹(ṗ - Ṁ q̇) (ṗ = Bτ - ∇_qH nominal): the velocity term Ṁ q̇ = Σ_k ∂M/∂q_k q̇_k q̇
-            # (M⁻¹ X)[u] = (M⁻¹ E_u)ᵀ X (M symmetric): W = rows u of M⁻¹
-            Mdot_qd, W = self._implicit_terms(q, qd, Mrows, Mdot_qd, W)
-            gm = [a + b for a, b in zip(grad, Mdot_qd)]
-            if len(u) == 1:
-                w = W[0]
-                SMu = [Mrows[i][u[0]] for i in self._S_pick] if self._S_pick is not None \
-                    else (self._S @ np.array(Mrows)[:, u[0]]).tolist()
-                wB = [w[i] for i in self._B_pick] if self._B_pick is not None else \
-                    [sum(map(_mul, w, col)) for col in self._B_cols]
-                tau = self._rank_one_solve(SMu, wB, rhs, sum(map(_mul, w, gm)))
-            if len(u) != 1 or self.record_terms:   # (the terms only decompose tau: it is not recomputed)
-                SMu = self._S @ np.array(Mrows)[:, u]
-                Minv_u = np.array(W) @ np.column_stack([self._B, gm])
-                A = self._SB - SMu @ Minv_u[:, :m]
-                if len(u) != 1:
-                    tau = np.linalg.solve(A, np.array(rhs) - SMu @ Minv_u[:, m])
-                if self.record_terms:
-                    self._record_terms(np.linalg.inv(A), np.array(S_grad), -np.array(Df), np.array(Spdot_r), s,
-                                       np.array(sig_s), d_hat, -SMu @ Minv_u[:, m])
+                self._record_law_terms(np.linalg.inv(A), law, -SMu @ Minv_u[:, m])
+        return tau
+
+    def _record_law_terms(self, Ainv, law: tuple, implicit) -> None:
+        S_grad, Df, Spdot_r, s, sig_s, d_hat = law
+        self._record_terms(Ainv, np.array(S_grad), -np.array(Df), np.array(Spdot_r), s, np.array(sig_s), d_hat,
+                           implicit)
+
+    def _commit_outputs(self, h: float, tau: np.ndarray, s: np.ndarray, e_v: list) -> dict:
+        """The outputs of this sample (V_s = (sᵀs)^β); τ joins the issued torques (prediction)."""
         self._h_prev = float(h)
-        self.outputs = {"tau": tau, "s": s, "e_v": np.array(e_v), "V_s": float(np.dot(s, s)) ** P.beta}
+        self.outputs = {"tau": tau, "s": s, "e_v": np.array(e_v), "V_s": float(np.dot(s, s)) ** self.params.beta}
         self._issue(tau)
         return self.outputs
 
