@@ -1,10 +1,10 @@
+# generated from fobiped_fmu.blocks.catalogue by scripts/write_fmu_scripts.py; do not edit
 """FMU AdaptiveEstimatorRabbit: Adaptive disturbance estimator (docs/equations.md §4) with the nominal RABBIT model."""
 from fobiped_fmu.fmi.boot import ensure_fresh_package
 
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
-from fobiped_fmu.blocks.estimators.adaptive import AdaptiveEstimator
 from fobiped_fmu.fmi import base
-from fobiped_fmu.fmi.factories import CoreFactory
+from fobiped_fmu.fmi.factories import factory_for
 
 base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_fmu.fmi.base
 
@@ -12,4 +12,4 @@ base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_
 class AdaptiveEstimatorRabbit(base.CoreSlave):
     """Adaptive disturbance estimator (docs/equations.md §4) with the nominal RABBIT model."""
 
-    factory = CoreFactory(AdaptiveEstimator, robot="rabbit")
+    factory = factory_for("AdaptiveEstimatorRabbit")

@@ -1,10 +1,10 @@
-"""FMU Delay4: a delay of L samples on a 4-channel signal (actuator latency; fobiped_fmu.blocks.delay)."""
+# generated from fobiped_fmu.blocks.catalogue by scripts/write_fmu_scripts.py; do not edit
+"""FMU Delay4: Delay of L samples (actuator latency, fobiped_fmu.blocks.delay) on the rabbit robot's 4 torque channels."""
 from fobiped_fmu.fmi.boot import ensure_fresh_package
 
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
-from fobiped_fmu.blocks.delay import Delay
 from fobiped_fmu.fmi import base
-from fobiped_fmu.fmi.factories import CoreFactory, channels_of
+from fobiped_fmu.fmi.factories import factory_for
 
 base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_fmu.fmi.base
 
@@ -12,4 +12,4 @@ base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_
 class Delay4(base.CoreSlave):
     """Delay of L samples (actuator latency, fobiped_fmu.blocks.delay) on the rabbit robot's 4 torque channels."""
 
-    factory = CoreFactory(Delay, channels=channels_of("rabbit")["channels"])
+    factory = factory_for("Delay4")

@@ -1,10 +1,10 @@
+# generated from fobiped_fmu.blocks.catalogue by scripts/write_fmu_scripts.py; do not edit
 """FMU Fopid2: FOPID outer loop (docs/equations.md §2) on the two-link walker's 2 joints."""
 from fobiped_fmu.fmi.boot import ensure_fresh_package
 
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
-from fobiped_fmu.blocks.control.fopid import Fopid
 from fobiped_fmu.fmi import base
-from fobiped_fmu.fmi.factories import CoreFactory, channels_of
+from fobiped_fmu.fmi.factories import factory_for
 
 base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_fmu.fmi.base
 
@@ -12,4 +12,4 @@ base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_
 class Fopid2(base.CoreSlave):
     """FOPID outer loop (docs/equations.md §2) on the two-link walker's 2 joints."""
 
-    factory = CoreFactory(Fopid, tunable=("Kp", "Kd", "Ki"), **channels_of("two_link"))
+    factory = factory_for("Fopid2")

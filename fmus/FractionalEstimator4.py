@@ -1,10 +1,10 @@
+# generated from fobiped_fmu.blocks.catalogue by scripts/write_fmu_scripts.py; do not edit
 """FMU FractionalEstimator4: Fractional-calculus disturbance estimator (docs/equations.md §4), 4 channels (RABBIT)."""
 from fobiped_fmu.fmi.boot import ensure_fresh_package
 
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
-from fobiped_fmu.blocks.estimators.fractional import FractionalEstimator
 from fobiped_fmu.fmi import base
-from fobiped_fmu.fmi.factories import CoreFactory, channels_of
+from fobiped_fmu.fmi.factories import factory_for
 
 base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_fmu.fmi.base
 
@@ -12,4 +12,4 @@ base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_
 class FractionalEstimator4(base.CoreSlave):
     """Fractional-calculus disturbance estimator (docs/equations.md §4), 4 channels (RABBIT)."""
 
-    factory = CoreFactory(FractionalEstimator, **channels_of("rabbit"))
+    factory = factory_for("FractionalEstimator4")

@@ -1,10 +1,10 @@
+# generated from fobiped_fmu.blocks.catalogue by scripts/write_fmu_scripts.py; do not edit
 """FMU FsmcRabbit: Fractional sliding-mode inner loop (docs/equations.md §3) with the nominal RABBIT model."""
 from fobiped_fmu.fmi.boot import ensure_fresh_package
 
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
-from fobiped_fmu.blocks.control.fsmc import Fsmc
 from fobiped_fmu.fmi import base
-from fobiped_fmu.fmi.factories import CoreFactory
+from fobiped_fmu.fmi.factories import factory_for
 
 base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_fmu.fmi.base
 
@@ -12,4 +12,4 @@ base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_
 class FsmcRabbit(base.CoreSlave):
     """Fractional sliding-mode inner loop (docs/equations.md §3) with the nominal RABBIT model."""
 
-    factory = CoreFactory(Fsmc, tunable=("Ks1", "Ks2", "Ks3", "Ks4", "use_estimate"), robot="rabbit")
+    factory = factory_for("FsmcRabbit")

@@ -1,10 +1,10 @@
-"""FMU Pid2: integer-order PID outer loop with the FOPID's ports, on the two-link walker's 2 joints."""
+# generated from fobiped_fmu.blocks.catalogue by scripts/write_fmu_scripts.py; do not edit
+"""FMU Pid2: Integer-order PID outer loop (drop-in for Fopid2) on the two-link walker's 2 joints."""
 from fobiped_fmu.fmi.boot import ensure_fresh_package
 
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
-from fobiped_fmu.blocks.control.pid import Pid
 from fobiped_fmu.fmi import base
-from fobiped_fmu.fmi.factories import CoreFactory, channels_of
+from fobiped_fmu.fmi.factories import factory_for
 
 base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_fmu.fmi.base
 
@@ -12,4 +12,4 @@ base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_
 class Pid2(base.CoreSlave):
     """Integer-order PID outer loop (drop-in for Fopid2) on the two-link walker's 2 joints."""
 
-    factory = CoreFactory(Pid, tunable=("Kp", "Kd", "Ki"), **channels_of("two_link"))
+    factory = factory_for("Pid2")

@@ -1,9 +1,10 @@
+# generated from fobiped_fmu.blocks.catalogue by scripts/write_fmu_scripts.py; do not edit
 """FMU Rabbit: RABBIT plant, HybridPlant of robots.rabbit (docs/equations.md §1, 1b)."""
 from fobiped_fmu.fmi.boot import ensure_fresh_package
 
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
 from fobiped_fmu.fmi import base
-from fobiped_fmu.fmi.factories import PlantFactory
+from fobiped_fmu.fmi.factories import factory_for
 
 base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_fmu.fmi.base
 
@@ -11,4 +12,4 @@ base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_
 class Rabbit(base.CoreSlave):
     """RABBIT plant, HybridPlant of robots.rabbit (docs/equations.md §1, 1b)."""
 
-    factory = PlantFactory("rabbit")
+    factory = factory_for("Rabbit")

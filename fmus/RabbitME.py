@@ -1,4 +1,5 @@
-"""FMU RabbitME: RABBIT plant, FMI 3.0 Model Exchange with event indicators (docs/equations.md §1, 1b)."""
+# generated from fobiped_fmu.blocks.catalogue by scripts/write_fmu_scripts.py; do not edit
+"""FMU RabbitME: RABBIT plant, HybridPlant of robots.rabbit, FMI 3.0 Model Exchange (docs/equations.md §1, 1b)."""
 from fobiped_fmu.fmi.boot import ensure_fresh_package
 
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot

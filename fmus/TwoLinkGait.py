@@ -1,10 +1,10 @@
+# generated from fobiped_fmu.blocks.catalogue by scripts/write_fmu_scripts.py; do not edit
 """FMU TwoLinkGait: Time-indexed gait planner of the two-link walker (docs/equations.md §6)."""
 from fobiped_fmu.fmi.boot import ensure_fresh_package
 
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
-from fobiped_fmu.blocks.gait.two_link import TwoLinkGait as Core
 from fobiped_fmu.fmi import base
-from fobiped_fmu.fmi.factories import CoreFactory
+from fobiped_fmu.fmi.factories import factory_for
 
 base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_fmu.fmi.base
 
@@ -12,4 +12,4 @@ base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_
 class TwoLinkGait(base.CoreSlave):
     """Time-indexed gait planner of the two-link walker (docs/equations.md §6)."""
 
-    factory = CoreFactory(Core)
+    factory = factory_for("TwoLinkGait")

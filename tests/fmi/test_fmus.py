@@ -220,7 +220,8 @@ def unzipped(fmu_dir):
 EXPECTED = {  # (inputs, outputs that must exist, parameters that must exist) from the brief
     "plant": ({"tau", "d_ext"}, {"q", "qdot", "p", "H", "guard", "impact_count", "last_impact_time",
                                    "stance_leg", "hip_x", "hip_y", "fallen"}, {"kappa", "q0", "qdot0"}),
-    "gait": ({"impact_count", "last_impact_time"}, {"q_d", "qdot_d"}, set()),
+    "two_link_gait": ({"impact_count", "last_impact_time"}, {"q_d", "qdot_d"}, set()),
+    "rabbit_gait": ({"impact_count", "last_impact_time", "q", "qdot"}, {"q_d", "qdot_d"}, set()),
     "fopid": ({"q", "q_d", "qdot_d", "impact_count"}, {"qdot_r"}, {"alpha", "Kp", "Kd", "Ki", "method"}),
     "fsmc": ({"q", "p", "qdot_r", "d_hat", "impact_count"}, {"tau", "s", "e_v", "V_s"},
              {"sigma", "zeta", "mu", "beta", "Ks1", "Ks2", "Ks3", "Ks4", "use_estimate", "memory_policy"}),
@@ -249,8 +250,6 @@ def test_model_description(fmu_dir, name):
     outs = {base(v.name) for v in md.modelVariables if v.causality == "output"}
     pars = {base(v.name) for v in md.modelVariables if v.causality == "parameter"}
     exp_in, exp_out, exp_par = EXPECTED[entry.block]
-    if entry.block == "gait" and entry.robot == "rabbit":
-        exp_in = exp_in | {"q", "qdot"}
     if entry.block == "plant":
         exp_par = exp_par | ROBOT_PARAMS[entry.robot]
     assert ins == {p.name for p in core.input_ports()} and exp_in <= ins
@@ -470,11 +469,18 @@ def test_fmu_runs_from_its_bundle_without_sympy(fmu_dir, tmp_path):
 
 
 def test_table_matches_scripts():
+    """The scripts fmus/*.py are exactly the catalogue's FMUs, each as generated from it (regenerate:
+    python3 scripts/write_fmu_scripts.py), and the table answers by block kind or loop instance."""
     from fobiped_fmu.fmi.fmi3 import ME_FMUS
+    from fobiped_fmu.fmi.scripts import script_text, stale_scripts
 
     scripts = {p.stem for p in (REPO / "fmus").glob("*.py")}
     assert scripts == set(FMU_NAMES) | set(ME_FMUS)
+    assert stale_scripts(REPO / "fmus") == []
+    assert 'factory = factory_for("Fopid4")' in script_text("Fopid4")
     assert fmu_for("fopid", "rabbit") == "Fopid4" and fmu_for("plant", "two_link") == "TwoLinkWalker"
+    assert fmu_for("gait", "rabbit") == "RabbitGait" and fmu_for("plant", "rabbit", "me") == "RabbitME"
+    assert fmu_for("estimator", "two_link", estimator="adaptive") == "AdaptiveEstimatorTwoLink"
     with pytest.raises(KeyError):
         fmu_for("fopid", "hexapod")
 

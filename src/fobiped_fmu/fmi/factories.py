@@ -1,7 +1,7 @@
-"""How an FMU script names its core: the core class, its fixed dimensions / robot, its parameters.
+"""How an FMU builds its core: the catalogue's block for the FMU's robot, and its FMI parameters.
 
-    CoreFactory(Fopid, n=2)                        # gait, controllers, estimators
-    CoreFactory(Fsmc, model=Robot("two_link"))     # a core holding the nominal robot model
+    factory_for("Fopid2")                          # what every generated FMU script calls
+    CoreFactory(Fopid, channels=2)                 # any core with fixed construction arguments
     PlantFactory("two_link")                       # HybridPlant(get_robot("two_link", ...), ...)
 
 A factory answers two questions for :class:`fobiped_fmu.fmi.base.CoreSlave`:
@@ -24,22 +24,6 @@ from fobiped_fmu.errors import ParameterError
 from fobiped_fmu.fmi.params import ParamSpec, field_docs, param_spec
 
 
-@dataclasses.dataclass(frozen=True)
-class Robot:
-    """A fixed constructor argument standing for the nominal robot model ``get_robot(name)``."""
-
-    name: str
-
-    def resolve(self):
-        from fobiped_fmu.blocks.robots import get_robot
-
-        return get_robot(self.name)
-
-
-def _resolve(fixed: dict) -> dict:
-    return {k: (v.resolve() if isinstance(v, Robot) else v) for k, v in fixed.items()}
-
-
 def _specs(params: Any, skip: Iterable[str], tunable: Iterable[str],
            rename: dict[str, str] | None = None) -> list[ParamSpec]:
     if not dataclasses.is_dataclass(params):
@@ -60,15 +44,6 @@ def _specs(params: Any, skip: Iterable[str], tunable: Iterable[str],
     return out
 
 
-def channels_of(robot: str) -> dict:
-    """Fixed dimensions of a block acting on ``robot``'s controlled channels, from its description:
-    ``{"channels": m, "channel_perm": relabelling at an impact}`` (no model is built)."""
-    from fobiped_fmu.blocks.robots import DESCRIPTIONS
-
-    desc = DESCRIPTIONS[robot][0]
-    return {"channels": len(desc.controlled), "channel_perm": tuple(int(i) for i in desc.channel_perm)}
-
-
 class CoreFactory:
     """A core class plus its fixed construction arguments (dimensions, nominal robot model)."""
 
@@ -81,7 +56,7 @@ class CoreFactory:
         clash = sorted(set(overrides) & set(self.fixed))
         if clash:
             raise ParameterError(f"{self.core.__name__}: {clash} are fixed by the FMU, not parameters")
-        return self.core(**_resolve(self.fixed), **overrides)
+        return self.core(**self.fixed, **overrides)
 
     def parameters(self, core) -> list[ParamSpec]:
         return _specs(core.params, self.fixed, self.tunable)
@@ -91,6 +66,37 @@ class CoreFactory:
         return f"CoreFactory({self.core.__name__}{', ' if args else ''}{args})"
 
 
+class BlockFactory(CoreFactory):
+    """The catalogue's block ``spec`` for ``robot``: built by :meth:`BlockSpec.build` (the one
+    construction rule the reference loop uses too), FMI parameters from the core's dataclass."""
+
+    def __init__(self, spec, robot: str):
+        super().__init__(spec.core_class(), tunable=spec.tunable, **spec.fixed(robot))
+        self.spec, self.robot = spec, robot
+
+    def build(self, overrides: dict[str, Any]):
+        clash = sorted(set(overrides) & set(self.fixed))
+        if clash:
+            raise ParameterError(f"{self.core.__name__}: {clash} are fixed by the FMU, not parameters")
+        return self.spec.build(self.robot, overrides)
+
+    def __repr__(self):
+        return f"BlockFactory({self.spec.kind!r}, {self.robot!r})"
+
+
+def factory_for(name: str):
+    """The factory of the co-simulation FMU with model identifier ``name`` (catalogue data: its
+    block kind and robot; a block with a factory of its own, e.g. the disturbance source, names it)."""
+    from fobiped_fmu.blocks.catalogue import fmu_spec, load_ref
+
+    spec, robot, _ = fmu_spec(name)
+    if spec.binding == "plant":
+        return PlantFactory(robot, tunable=spec.tunable)
+    if spec.factory:
+        return load_ref(spec.factory)(**spec.fixed(robot))
+    return BlockFactory(spec, robot)
+
+
 class PlantFactory:
     """HybridPlant of the named robot: FMI parameters = robot parameters + plant parameters.
 
@@ -98,30 +104,21 @@ class PlantFactory:
     parameter ``stance_leg0``, the initial stance leg), like ``q0`` and ``qdot0``.
     """
 
-    RENAME = {"stance_leg": "stance_leg0"}
-
     def __init__(self, robot: str, *, tunable: Iterable[str] = (), **fixed):
         self.robot = robot
         self.fixed = dict(fixed)
         self.tunable = tuple(tunable)
 
-    def _robot_fields(self) -> set[str]:
-        from fobiped_fmu.blocks.robots import DESCRIPTIONS
-
-        return {f.name for f in dataclasses.fields(DESCRIPTIONS[self.robot][1])}
-
     def build(self, overrides: dict[str, Any]):
-        from fobiped_fmu.blocks.plant import HybridPlant
-        from fobiped_fmu.blocks.robots import get_robot
+        from fobiped_fmu.blocks.catalogue import BLOCKS
 
-        robot_fields = self._robot_fields()
-        robot_kw = {k: v for k, v in overrides.items() if k in robot_fields}
-        plant_kw = {k: v for k, v in overrides.items() if k not in robot_fields}
-        return HybridPlant(get_robot(self.robot, **robot_kw), **self.fixed, **plant_kw)
+        return BLOCKS["plant"].build(self.robot, {**self.fixed, **overrides})
 
     def parameters(self, core) -> list[ParamSpec]:
+        from fobiped_fmu.blocks.catalogue import robot_entry
+
         robot = _specs(core.model.params, (), self.tunable)
-        plant = _specs(core.params, self.fixed, self.tunable, self.RENAME)
+        plant = _specs(core.params, self.fixed, self.tunable, dict(robot_entry(self.robot).plant_rename))
         n = core.model.n
         for name, what, unit in (("q0", "initial generalised coordinates", "rad"),
                                  ("qdot0", "initial generalised velocities", "rad/s")):

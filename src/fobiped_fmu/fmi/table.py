@@ -1,50 +1,40 @@
-"""The FMUs of fobiped_fmu: model identifiers (public interface), their block and robot.
+"""The FMUs of fobiped_fmu as the catalogue lists them (fobiped_fmu.blocks.catalogue): model
+identifiers (public interface), their block kind, robot and interface.
 
-Each entry has one pythonfmu script ``fmus/<name>.py`` (a few lines: a :class:`CoreSlave` subclass
-naming its core factory and dimensions). The master and the CLI look FMUs up here by block/robot.
+Each FMU has one pythonfmu script ``fmus/<name>.py``, generated from the catalogue
+(fobiped_fmu.fmi.scripts; ``python3 scripts/write_fmu_scripts.py``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+from fobiped_fmu.blocks.catalogue import all_fmus, block, block_for
+
 
 @dataclass(frozen=True)
 class FmuEntry:
-    name: str   # model identifier = script name = class name
-    block: str  # plant | gait | fopid | fsmc | fractional_estimator | adaptive_estimator
-    robot: str  # two_link | rabbit
+    name: str       # model identifier = script name = class name
+    block: str      # block kind of the catalogue (plant, two_link_gait, fopid, ...)
+    robot: str      # two_link | rabbit
+    interface: str = "cs"   # cs (FMI 2.0 co-simulation) | me (FMI 3.0 Model Exchange)
 
 
-FMUS: tuple[FmuEntry, ...] = (
-    FmuEntry("TwoLinkWalker", "plant", "two_link"),
-    FmuEntry("Rabbit", "plant", "rabbit"),
-    FmuEntry("TwoLinkGait", "gait", "two_link"),
-    FmuEntry("RabbitGait", "gait", "rabbit"),
-    FmuEntry("Fopid2", "fopid", "two_link"),
-    FmuEntry("Fopid4", "fopid", "rabbit"),
-    FmuEntry("FsmcTwoLink", "fsmc", "two_link"),
-    FmuEntry("FsmcRabbit", "fsmc", "rabbit"),
-    FmuEntry("FractionalEstimator2", "fractional_estimator", "two_link"),
-    FmuEntry("FractionalEstimator4", "fractional_estimator", "rabbit"),
-    FmuEntry("AdaptiveEstimatorTwoLink", "adaptive_estimator", "two_link"),
-    FmuEntry("AdaptiveEstimatorRabbit", "adaptive_estimator", "rabbit"),
-    # other-tool support (fobiped_fmu.interop.ssp): disturbance sources and a drop-in integer-order PID
-    FmuEntry("Disturbance2", "disturbance", "two_link"),
-    FmuEntry("Disturbance5", "disturbance", "rabbit"),
-    FmuEntry("Pid2", "pid", "two_link"),
-    # actuator latency as a block (cosim.latency)
-    FmuEntry("Delay2", "delay", "two_link"),
-    FmuEntry("Delay4", "delay", "rabbit"),
-)
-
+#: the FMI 2.0 co-simulation FMUs
+FMUS: tuple[FmuEntry, ...] = tuple(FmuEntry(n, s.kind, r, i) for n, s, r, i in all_fmus("cs"))
 FMU_NAMES: tuple[str, ...] = tuple(e.name for e in FMUS)
+#: the FMI 3.0 Model Exchange FMUs (the plants)
+ME_ENTRIES: tuple[FmuEntry, ...] = tuple(FmuEntry(n, s.kind, r, i) for n, s, r, i in all_fmus("me"))
 
 
-def fmu_for(block: str, robot: str) -> str:
-    """Model identifier of the FMU implementing ``block`` for ``robot``."""
-    for e in FMUS:
-        if e.block == block and e.robot == robot:
-            return e.name
-    blocks = sorted({e.block for e in FMUS})
-    raise KeyError(f"no FMU for block = {block!r}, robot = {robot!r} (blocks: {blocks})")
+def fmu_for(block_or_instance: str, robot: str, interface: str = "cs", estimator: str = "none") -> str:
+    """Model identifier of the FMU of a block kind (``fopid``, ``rabbit_gait``, ...) or of a loop
+    instance (``gait``: the robot's gait; ``estimator``: ``estimator``'s kind) for ``robot``."""
+    if block_or_instance in ("gait", "estimator"):
+        spec = block_for(block_or_instance, robot, estimator)
+    else:
+        spec = block(block_or_instance)
+    return spec.fmu(robot, interface)
+
+
+__all__ = ["FMUS", "FMU_NAMES", "ME_ENTRIES", "FmuEntry", "fmu_for"]

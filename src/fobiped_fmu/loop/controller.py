@@ -42,7 +42,7 @@ class ControllerStack:
     """Gait, FOPID, FSMC and estimator of one closed-loop scenario as a single core."""
 
     def __init__(self, scenario):
-        from fobiped_fmu.loop.table import GAIT_INPUTS, CoreLoop, loop_links
+        from fobiped_fmu.loop.table import CoreLoop, gait_inputs, loop_links
         from fobiped_fmu.loop.reference import build_blocks
         from fobiped_fmu.scenario.file import Scenario, load_scenario
 
@@ -62,7 +62,7 @@ class ControllerStack:
         ctrl = {k: blocks[k] for k in ("gait", "fopid", "fsmc", "estimator")}
         self._loop = CoreLoop(ctrl, loop_links(sc.robot, sc.estimator), algorithm="gauss-seidel")
         self._plant = self._loop.sources["plant"]
-        wants = set(GAIT_INPUTS[sc.robot]) | {p.name for p in self.gait.input_ports()}
+        wants = set(gait_inputs(sc.robot)) | {p.name for p in self.gait.input_ports()}
         n, m = self.n, self.m
         ports = [Port("q", n, "Real", "rad", "plant generalised coordinates q(t_k)"),
                  Port("p", n, "Real", "kg.m2/s", "plant generalised momenta p(t_k)")]

@@ -11,7 +11,7 @@ reference loop): ``plant``, ``gait``, ``fopid``, ``fsmc``, ``estimator`` (left o
 scenario's estimator is "none": ``fsmc.d_hat`` then stays at its start value 0 and
 ``fsmc.use_estimate`` is set false, so tau = tau_eq exactly as in the reference loop).
 
-The FMU of each instance comes from the FMU table (``fobiped_fmu.fmi.table.fmu_for(block, robot)``);
+The FMU of each instance comes from the catalogue (``fobiped_fmu.blocks.catalogue.block_for(instance, robot, estimator).fmu(robot)``);
 the connections are the loop's connection table (:func:`fobiped_fmu.loop.table.loop_links`, the same
 table the reference loop runs in process), expanded element by element (``plant.q[3] ->
 fopid.q[2]``); what differs between robots is data there (the plant outputs the gait reads, the
@@ -32,41 +32,29 @@ from the reference loop, whose controllers use the overridden nominal model).
 
 from __future__ import annotations
 
-from dataclasses import fields
 from pathlib import Path
 
 from fobiped_fmu.cosim.system import Component, Connection, ExternalInput, System
 from fobiped_fmu.errors import ScenarioError
 from fobiped_fmu.fmi.params import encode_parameters
-from fobiped_fmu.fmi.table import fmu_for
-from fobiped_fmu.loop.table import GAIT_INPUTS, INSTANCES, RobotLayout, block_parameters, loop_instances, loop_links, robot_layout
+from fobiped_fmu.blocks.catalogue import block_for, robot_entry
+from fobiped_fmu.loop.table import INSTANCES, RobotLayout, block_parameters, loop_instances, loop_links, robot_layout
 from fobiped_fmu.scenario.file import Scenario, load_scenario
 from fobiped_fmu.blocks.disturbance import joint_disturbance
-
-#: FMU table block of each estimator kind
-ESTIMATOR_BLOCKS = {"fractional": "fractional_estimator", "adaptive": "adaptive_estimator"}
-
-#: [plant] keys renamed in the plant FMU (fields that are also outputs carry a 0 suffix)
-PLANT_RENAME = {"stance_leg": "stance_leg0"}
-
 
 def fmu_names(scenario: Scenario) -> dict[str, str]:
     """Instance -> FMU model identifier for a closed-loop scenario (the plant: the robot's Model
     Exchange FMU when ``plant_form = "me"``)."""
     sc = scenario
-    block = {"estimator": ESTIMATOR_BLOCKS.get(sc.estimator)}   # the other instances: their block
-    names = {inst: fmu_for(block.get(inst, inst), sc.robot) for inst in loop_instances(sc.estimator, sc.latency)}
+    names = {inst: block_for(inst, sc.robot, sc.estimator).fmu(sc.robot)
+             for inst in loop_instances(sc.estimator, sc.latency)}
     if sc.plant_form == "me":
-        from fobiped_fmu.fmi.fmi3 import me_fmu_for
-        names["plant"] = me_fmu_for(sc.robot)
+        names["plant"] = block_for("plant", sc.robot).fmu(sc.robot, "me")
     return names
 
 
 def _non_default_robot_params(sc: Scenario) -> dict:
-    from fobiped_fmu.blocks.robots import DESCRIPTIONS
-
-    cls = DESCRIPTIONS[sc.robot][1]
-    defaults = {f.name: f.default for f in fields(cls)}
+    defaults = robot_entry(sc.robot).default_params()
     return {k: v for k, v in sc.robot_params().items() if float(v) != float(defaults[k])}
 
 
@@ -100,10 +88,11 @@ def disturbance_inputs(sc: Scenario, n: int) -> list[ExternalInput]:
 
 def scenario_parameters(sc: Scenario, algorithm: str | None = None) -> dict[str, dict]:
     """Instance -> FMU parameters ({name: value}; lists expand to name[1..n]): the shared
-    ``loop.block_parameters`` with the plant's FMU names (PLANT_RENAME); ``algorithm`` (default:
-    the scenario's) sets the FSMC's default prediction horizon."""
+    ``loop.block_parameters`` with the plant's FMU names (RobotEntry.plant_rename); ``algorithm``
+    (default: the scenario's) sets the FSMC's default prediction horizon."""
     params = block_parameters(sc, algorithm)
-    params["plant"] = {PLANT_RENAME.get(k, k): v for k, v in params["plant"].items()}
+    rename = robot_entry(sc.robot).plant_rename
+    params["plant"] = {rename.get(k, k): v for k, v in params["plant"].items()}
     return params
 
 
@@ -155,11 +144,9 @@ def me_plant_component(sc: Scenario, fmu_dir: str | Path, plant_params: dict) ->
     Same parameters as the co-simulation plant except ``substep`` (RK4 substep of the CS plant;
     the ME plant is integrated by cosim.me's solver), which is dropped.
     """
-    from fobiped_fmu.fmi.fmi3 import me_fmu_for
-
     params = {k: v for k, v in plant_params.items() if k != "substep"}
-    return Component("plant", Path(fmu_dir) / f"{me_fmu_for(sc.robot)}.fmu", params)
+    return Component("plant", Path(fmu_dir) / f"{block_for('plant', sc.robot).fmu(sc.robot, 'me')}.fmu", params)
 
 
 __all__ = ["system_from_scenario", "me_plant_component", "check_scenario", "scenario_parameters", "fmu_names", "disturbance_inputs",
-           "robot_layout", "RobotLayout", "JointDisturbance", "GAIT_INPUTS", "INSTANCES"]
+           "robot_layout", "RobotLayout", "JointDisturbance", "INSTANCES"]

@@ -32,53 +32,30 @@ from operator import itemgetter
 import numpy as np
 
 from fobiped_fmu.errors import ScenarioError
-from fobiped_fmu.loop.table import INSTANCES, CoreLoop, block_parameters, loop_links
+from fobiped_fmu.blocks.catalogue import block_for, robot_entry
+from fobiped_fmu.loop.table import INSTANCES, CoreLoop, block_parameters, loop_instances, loop_links
 from fobiped_fmu.scenario.file import Scenario, load_scenario
 from fobiped_fmu.blocks.disturbance import joint_disturbances, terms_by_joint
 
 
 def build_blocks(scenario: Scenario, algorithm: str | None = None) -> dict:
     """The cores of a closed-loop scenario: {"plant", "gait", "fopid", "fsmc", "estimator" (or None),
-    "delay" (or None: cosim.latency = 0)}, with the parameters of ``loop.block_parameters`` (the ones
-    the FMU system gets); ``algorithm`` sets the FSMC's default horizon. The controllers' nominal
-    model has the scenario's robot parameters (kappa = 0 by construction); the FMUs' is the default
-    robot, which systems.check_scenario enforces."""
+    "delay" (or None: cosim.latency = 0)}, each built by the catalogue's one rule
+    (:meth:`fobiped_fmu.blocks.catalogue.BlockSpec.build`) with the parameters of
+    ``loop.block_parameters`` (the ones the FMU system gets); ``algorithm`` sets the FSMC's default
+    horizon. The controllers' nominal model has the scenario's robot parameters (kappa = 0 by
+    construction); the FMUs' is the default robot, which fmu_system.check_scenario enforces."""
     sc = scenario
     if sc.experiment != "closed_loop":
         raise ScenarioError(f"scenario {sc.name!r} is a {sc.experiment!r} experiment, not a closed loop")
-    from fobiped_fmu.blocks.control import Fopid, Fsmc
-    from fobiped_fmu.blocks.estimators import AdaptiveEstimator, FractionalEstimator
-    from fobiped_fmu.blocks.gait import gait_classes
-    from fobiped_fmu.blocks.plant import HybridPlant
-    from fobiped_fmu.blocks.robots import DESCRIPTIONS, get_robot
-
     params = block_parameters(sc, algorithm)
     rp = sc.robot_params()
-    robot_fields = {f for f in DESCRIPTIONS[sc.robot][1].__dataclass_fields__}
-    nominal = get_robot(sc.robot, **rp)
-    plant_kw = {k: v for k, v in params["plant"].items() if k not in robot_fields}
-    plant = HybridPlant(get_robot(sc.robot, **rp), **plant_kw)
-
-    gait_cls, gait_par = gait_classes(sc.robot)
-    gp = dict(params["gait"])
-    if "robot_params" in gait_par.__dataclass_fields__:
-        gp.setdefault("robot_params", rp)
-    gait = gait_cls(gait_par(**gp), model=nominal)
-
-    chan = {"channels": nominal.m, "channel_perm": tuple(nominal.channel_perm)}
-    robot = {"robot": sc.robot, "robot_params": rp}
-    fopid = Fopid(**params["fopid"], **chan)
-    fsmc = Fsmc(**params["fsmc"], **robot, model=nominal)
-    est = None
-    if sc.estimator == "fractional":
-        est = FractionalEstimator(**params["estimator"], **chan)
-    elif sc.estimator == "adaptive":
-        est = AdaptiveEstimator(**params["estimator"], **robot, model=nominal)
-    delay = None
-    if "delay" in params:
-        from fobiped_fmu.blocks.delay import Delay
-        delay = Delay(**params["delay"], channels=nominal.m)
-    return {"plant": plant, "gait": gait, "fopid": fopid, "fsmc": fsmc, "estimator": est, "delay": delay}
+    nominal = robot_entry(sc.robot).model(**rp)
+    blocks = {inst: None for inst in INSTANCES}
+    for inst in loop_instances(sc.estimator, sc.latency):
+        spec = block_for(inst, sc.robot, sc.estimator)
+        blocks[inst] = spec.build(sc.robot, params[inst], model=nominal, robot_params=rp)
+    return blocks
 
 
 def core_loop(scenario: Scenario, blocks: dict | None = None, algorithm: str = "gauss-seidel") -> CoreLoop:

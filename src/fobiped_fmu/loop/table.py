@@ -13,7 +13,7 @@ The table (:func:`loop_links`) for a robot, an estimator kind and an actuator la
 
     plant.impact_count         -> gait, fopid, fsmc, estimator   (every block with memory)
     plant.last_impact_time     -> gait
-    plant.q, plant.qdot        -> gait                (RABBIT: phase-based gait; GAIT_INPUTS)
+    plant.q, plant.qdot        -> gait                (RABBIT: phase-based gait; gait_inputs)
     plant.q[c_i]               -> fopid.q[i]          (c_i: the i-th controlled coordinate)
     gait.q_d, gait.qdot_d      -> fopid
     gait.segment, t_sample     -> fopid.segment_d, fopid.t_d   (stamps, docs/equations.md §8)
@@ -49,17 +49,11 @@ SAMPLED = ("gait", "fopid", "fsmc")
 #: blocks whose outputs at t_(k+1) come from their inputs at t_k (no feedthrough)
 INTEGRATING = ("estimator", "delay", "plant")
 
-#: plant outputs each robot's gait reads (same names on both sides)
-GAIT_INPUTS = {
-    "two_link": ("impact_count", "last_impact_time"),
-    "rabbit": ("impact_count", "last_impact_time", "q", "qdot"),
-}
-
-#: plant signals each estimator kind reads besides fsmc.s and impact_count
-ESTIMATOR_PLANT_INPUTS = {"fractional": (), "adaptive": ("q", "p")}
-
-#: estimator kinds that read the applied torque
-ESTIMATOR_TORQUE_INPUT = {"fractional": False, "adaptive": True}
+def gait_inputs(robot: str) -> tuple[str, ...]:
+    """The plant outputs the gait of ``robot`` reads (same names on both sides; the catalogue's
+    ``plant_inputs`` of the robot's gait, after impact_count)."""
+    from fobiped_fmu.blocks.catalogue import block_for
+    return ("impact_count",) + block_for("gait", robot).plant_inputs
 
 #: inputs that come from outside the loop (the scenario's disturbances)
 EXTERNAL = ("plant.d_ext",)
@@ -76,11 +70,10 @@ class RobotLayout:
 
 
 def robot_layout(robot: str) -> RobotLayout:
-    from fobiped_fmu.blocks.robots import DESCRIPTIONS
+    from fobiped_fmu.blocks.catalogue import robot_entry
 
-    desc = DESCRIPTIONS[robot][0]
-    ctrl = tuple(int(c) for c in desc.controlled)
-    return RobotLayout(robot, len(desc.coords), len(ctrl), ctrl)
+    r = robot_entry(robot)
+    return RobotLayout(robot, r.n, r.m, r.controlled)
 
 
 @dataclass(frozen=True)
@@ -119,14 +112,15 @@ def loop_instances(estimator: str, latency: int) -> tuple[str, ...]:
 def loop_links(robot: str, estimator: str, latency: int = 0) -> tuple[Link, ...]:
     """The connection table of the closed loop (module docstring) for one robot, estimator kind and
     actuator latency (samples; 0: fsmc.tau drives the plant directly)."""
-    if robot not in GAIT_INPUTS:
-        raise ValueError(f"robot = {robot!r} has no loop (known: {tuple(GAIT_INPUTS)})")
-    if estimator != "none" and estimator not in ESTIMATOR_PLANT_INPUTS:
-        raise ValueError(f"estimator = {estimator!r} is not 'none' or one of {tuple(ESTIMATOR_PLANT_INPUTS)}")
+    from fobiped_fmu.blocks.catalogue import ESTIMATOR_KINDS, ROBOTS, block_for
+    if robot not in ROBOTS:
+        raise ValueError(f"robot = {robot!r} has no loop (known: {tuple(ROBOTS)})")
+    if estimator not in ESTIMATOR_KINDS:
+        raise ValueError(f"estimator = {estimator!r} is not one of {tuple(ESTIMATOR_KINDS)}")
     lay = robot_layout(robot)
     n, m = lay.n, lay.m
     vec = {"q": n, "qdot": n, "p": n}
-    L = [Link(f"plant.{s}", f"gait.{s}", vec.get(s, 0)) for s in GAIT_INPUTS[robot]]
+    L = [Link(f"plant.{s}", f"gait.{s}", vec.get(s, 0)) for s in gait_inputs(robot)]
     L += [Link("plant.q", "fopid.q", m, lay.controlled), Link("gait.q_d", "fopid.q_d", m),
           Link("gait.qdot_d", "fopid.qdot_d", m), Link("plant.impact_count", "fopid.impact_count"),
           Link("gait.segment", "fopid.segment_d"), Link("gait.t_sample", "fopid.t_d")]
@@ -134,9 +128,10 @@ def loop_links(robot: str, estimator: str, latency: int = 0) -> tuple[Link, ...]
           Link("plant.impact_count", "fsmc.impact_count"), Link("fopid.segment", "fsmc.segment_r")]
     applied = "delay.y" if latency else "fsmc.tau"        # the torque the plant applies
     if estimator != "none":
+        est = block_for("estimator", robot, estimator)
         L.append(Link("fsmc.s", "estimator.s", m))
-        L += [Link(f"plant.{s}", f"estimator.{s}", n) for s in ESTIMATOR_PLANT_INPUTS[estimator]]
-        if ESTIMATOR_TORQUE_INPUT[estimator]:
+        L += [Link(f"plant.{s}", f"estimator.{s}", n) for s in est.plant_inputs]
+        if est.reads_torque:
             L.append(Link(applied, "estimator.tau", m))
         L += [Link("plant.impact_count", "estimator.impact_count"),
               Link("estimator.d_hat", "fsmc.d_hat", m), Link("estimator.segment", "fsmc.segment_e")]
@@ -157,7 +152,7 @@ def block_parameters(sc, algorithm: str | None = None) -> dict[str, dict]:
     * estimator: [estimator_params] completed from [fsmc] (Scenario.estimator_defaults);
     * delay: ``samples`` = cosim.latency (only with a latency).
     """
-    from fobiped_fmu.blocks.robots import get_robot
+    from fobiped_fmu.blocks.catalogue import block_for, robot_entry
 
     def plain(section):
         return {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in section.items()}
@@ -165,8 +160,11 @@ def block_parameters(sc, algorithm: str | None = None) -> dict[str, dict]:
     plant = plain(sc.plant)
     plant["t0"] = sc.start
     gait = plain(sc.gait)
-    if sc.robot == "two_link":
-        gait.setdefault("slope", float(get_robot(sc.robot, **sc.robot_params()).slope))
+    defaults = block_for("gait", sc.robot).robot_defaults   # e.g. the two-link gait's slope
+    if defaults:
+        model = robot_entry(sc.robot).model(**sc.robot_params())
+        for name, attr in defaults:
+            gait.setdefault(name, float(getattr(model, attr)))
     fsmc = sc.fsmc_parameters(algorithm)
     params = {"plant": plant, "gait": gait, "fopid": dict(sc.fopid), "fsmc": fsmc}
     if sc.estimator == "none":
@@ -313,5 +311,5 @@ def _start(port):
     return np.full(port.size, conv(port.start)) if port.size else conv(port.start)
 
 
-__all__ = ["INSTANCES", "SAMPLED", "INTEGRATING", "GAIT_INPUTS", "ESTIMATOR_PLANT_INPUTS", "EXTERNAL",
+__all__ = ["INSTANCES", "SAMPLED", "INTEGRATING", "gait_inputs", "EXTERNAL",
            "RobotLayout", "robot_layout", "Link", "loop_links", "loop_instances", "block_parameters", "CoreLoop"]

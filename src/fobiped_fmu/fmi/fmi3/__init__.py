@@ -15,17 +15,17 @@ This module imports neither pythonfmu3 nor fmpy.
 
 from __future__ import annotations
 
-#: Model Exchange plant FMUs: model identifier -> robot (script fmus/<name>.py)
-ME_FMUS: dict[str, str] = {"TwoLinkWalkerME": "two_link", "RabbitME": "rabbit"}
+from fobiped_fmu.blocks.catalogue import BLOCKS
+
+#: Model Exchange plant FMUs: model identifier -> robot (script fmus/<name>.py; the catalogue's
+#: me_fmus of the plant block)
+ME_FMUS: dict[str, str] = {f.name: robot for robot, f in BLOCKS["plant"].me_fmus.items()}
 ME_FMU_NAMES: tuple[str, ...] = tuple(ME_FMUS)
 
 
 def me_fmu_for(robot: str) -> str:
     """Model identifier of the Model Exchange plant of ``robot``."""
-    for name, r in ME_FMUS.items():
-        if r == robot:
-            return name
-    raise KeyError(f"no Model Exchange plant for robot = {robot!r} (robots: {sorted(set(ME_FMUS.values()))})")
+    return BLOCKS["plant"].fmu(robot, "me")
 
 
 def __getattr__(name):  # lazy: the wrapper and the builder import pythonfmu3
