@@ -55,7 +55,7 @@ class Algorithm:
 
     def step(self, t: float, h: float, record_row) -> None:
         """One (sub-)step from t of size h; record_row() at the point of the row of t (or None)."""
-        self.master._refresh_external(t)
+        self.master.refresh_external(t)
         self.step_plan.run(t, h, record_row)
 
     def macro(self, k: int, record_row) -> None:
@@ -97,44 +97,37 @@ class Jacobi(Algorithm):
 
 
 class EventSync(GaussSeidel):
-    """Gauss-Seidel with rollback to the event instant (see fobiped_fmu.cosim.master)."""
+    """Gauss-Seidel with rollback to the event instant (see fobiped_fmu.cosim.master).
+
+    Uses the master's public checkpoint API only: ``keep_checkpoint``/``rewind``/``drop_checkpoint``
+    (the rolling checkpoint), ``snapshot``/``rollback``/``free_snapshot`` (the state at t* of a
+    split) and ``event_counters``/``event_instant`` (the watched event outputs).
+    """
 
     name = "event-sync"
 
     def macro(self, k: int, record_row) -> None:
         m = self.master
-        cp = m._checkpoint
-        if cp is None or not (0 <= k - cp["k"] < m.checkpoint_every):
-            m._drop_checkpoint()
-            cp = m._checkpoint = m.snapshot()  # at t_k (m.k == k)
+        m.keep_checkpoint(k)  # at t_k (m.k == k)
         t_a = m.time_at(k)
         t_b = m.time_at(k + 1)
         h_a = m.h
         tol = m.event_tolerance
-        store = m._store
-        real = store["Real"]
-        events = m._events
         splits = 0
         sub = None  # snapshot at the start of a later sub-step (t* of the previous split)
         try:
             while True:
-                before = [store[typ][islot] for typ, islot, _tslot, _inst in events]
+                before = m.event_counters()
                 self.step(t_a, h_a, record_row if sub is None else None)
-                t_star = math.inf
-                for (typ, islot, tslot, _inst), c0 in zip(events, before):
-                    if store[typ][islot] != c0:
-                        t_star = min(t_star, float(real[tslot]))
+                t_star = m.event_instant(before)
                 if not (math.isfinite(t_star) and t_a + tol < t_star < t_b - tol) or splits >= m.max_event_splits:
                     if math.isfinite(t_star) and not (m.event_times and abs(m.event_times[-1] - t_star) <= tol):
                         m.event_times.append(t_star)
                     break
                 if sub is None:  # back to t_k: the checkpoint, then its steps up to k again
-                    m._restore(cp)
-                    for j in range(cp["k"], k):
-                        self.step(m.time_at(j), m.h, None)
-                    m.k = k
+                    m.rewind(k)
                 else:
-                    m._restore(sub)
+                    m.rollback(sub)
                     m.free_snapshot(sub)
                     sub = None
                 self.step(t_a, t_star - t_a, record_row if splits == 0 else None)
@@ -147,7 +140,7 @@ class EventSync(GaussSeidel):
             if sub is not None:
                 m.free_snapshot(sub)
         if splits:
-            m._drop_checkpoint()  # the next step saves afresh: a replay never crosses a split
+            m.drop_checkpoint()  # the next step saves afresh: a replay never crosses a split
 
 
 ALGORITHMS = {a.name: a for a in (Jacobi, GaussSeidel, EventSync)}

@@ -51,6 +51,7 @@ import shutil
 import tempfile
 import time as _time
 from collections import deque
+from dataclasses import dataclass
 from typing import Any, Iterable, Sequence
 
 import numpy as np
@@ -66,7 +67,19 @@ from fobiped_fmu.cosim.system import System, suggest, split_name
 
 ALGORITHMS = tuple(_ALGORITHM_CLASSES)  # ("jacobi", "gauss-seidel", "event-sync")
 
-__all__ = ["Master", "FmuStepError", "ALGORITHMS"]
+__all__ = ["Master", "Checkpoint", "FmuStepError", "ALGORITHMS"]
+
+
+@dataclass
+class Checkpoint:
+    """A point the master can roll back to (:meth:`Master.snapshot`): every FMU's state, the value
+    store (every output and external input) and the communication-point index ``k`` (the clock:
+    t = t0 + k*h). The recorder is not part of it: a run's row index moves only when a macro step
+    is complete, and a row written again after a rollback overwrites itself."""
+
+    states: dict
+    store: dict
+    k: int
 
 
 class Master:
@@ -105,7 +118,7 @@ class Master:
         if not (isinstance(checkpoint_every, int) and checkpoint_every >= 1):
             raise ParameterError(f"checkpoint_every = {checkpoint_every!r} must be an integer >= 1")
         self.checkpoint_every = checkpoint_every
-        self._checkpoint: dict | None = None  # event-sync: rollback point (a snapshot())
+        self._checkpoint: Checkpoint | None = None  # event-sync: the rolling rollback point
         self.warnings = system.validate()
         self.order = system.step_order()
         self.k = 0  # current communication point index
@@ -235,7 +248,7 @@ class Master:
             b.lifecycle("enterInitializationMode", self.t0)
         for b in blocks:
             b.get_outputs(self.t0)
-        self._refresh_external(self.t0, constants=True)
+        self.refresh_external(self.t0, constants=True)
         for b in blocks:
             b.set_inputs(self.t0)
             if b.feedthrough:
@@ -250,7 +263,8 @@ class Master:
         self._forget_sent()
 
     # ------------------------------------------------------------------ helpers
-    def _refresh_external(self, t: float, constants: bool = False):
+    def refresh_external(self, t: float, constants: bool = False):
+        """Write the external inputs at t into the value store (the constant ones too when asked)."""
         if constants:
             for store, i, value in self._ext_const:
                 store[i] = value
@@ -280,8 +294,8 @@ class Master:
         return float(v) if typ == "Real" else (bool(v) if typ == "Boolean" else int(v))
 
     # ------------------------------------------------------------------ state
-    def snapshot(self) -> dict:
-        """Save every FMU's state, the value store and the step index (for restore())."""
+    def snapshot(self) -> Checkpoint:
+        """Save every FMU's state, the value store and the step index (for restore()/rollback())."""
         states = {}
         t = self.time_at(self.k)
         try:
@@ -290,33 +304,76 @@ class Master:
         except BaseException:
             self._free(states)
             raise
-        return {"states": states, "store": {t: s.copy() for t, s in self._store.items()}, "k": self.k}
+        return Checkpoint(states, {t: s.copy() for t, s in self._store.items()}, self.k)
 
-    def restore(self, snap: dict) -> None:
-        """Roll every FMU and the value store back to a snapshot (which stays valid)."""
-        self._drop_checkpoint()  # it may lie after the restored point
-        self._restore(snap)
+    def restore(self, snap: Checkpoint) -> None:
+        """Roll every FMU and the value store back to a snapshot (which stays valid); the
+        event-sync rolling checkpoint is dropped (it may lie after the restored point)."""
+        self.drop_checkpoint()
+        self.rollback(snap)
 
-    def _restore(self, snap: dict) -> None:
-        for name, st in snap["states"].items():
+    def rollback(self, snap: Checkpoint) -> None:
+        """Roll every FMU, the value store and k back to a snapshot (which stays valid); the
+        rolling checkpoint is kept (an algorithm's rollback within a macro step)."""
+        for name, st in snap.states.items():
             self._blocks[name].set_state(st)
-        for t, s in snap["store"].items():
+        for t, s in snap.store.items():
             np.copyto(self._store[t], s)
-        self.k = snap["k"]
+        self.k = snap.k
         self._forget_sent()
 
-    def free_snapshot(self, snap: dict) -> None:
-        self._free(snap["states"])
-        snap["states"] = {}
+    def free_snapshot(self, snap: Checkpoint) -> None:
+        """Free the FMU states a snapshot holds (it cannot be restored afterwards)."""
+        self._free(snap.states)
+        snap.states = {}
 
     def _free(self, states: dict):
         for name, st in states.items():
             self._blocks[name].free_state(st)
 
-    def _drop_checkpoint(self) -> None:
+    # ---- the rolling checkpoint of event-sync (module docstring)
+    def keep_checkpoint(self, k: int) -> None:
+        """At t_k (self.k == k): keep the rolling checkpoint if it is at most checkpoint_every - 1
+        macro steps old, else take a new one here."""
+        cp = self._checkpoint
+        if cp is None or not (0 <= k - cp.k < self.checkpoint_every):
+            self.drop_checkpoint()
+            self._checkpoint = self.snapshot()
+
+    def rewind(self, k: int) -> None:
+        """Back to t_k (k between the rolling checkpoint's index and the current one): the checkpoint
+        restored, then its macro steps up to k taken again with the algorithm's plain step (the same
+        deterministic calls, so the same state bit for bit; no event handling, nothing recorded)."""
+        cp = self._checkpoint
+        if cp is None or not cp.k <= k:
+            raise ParameterError(f"rewind to k = {k}: no checkpoint at or before it")
+        self.rollback(cp)
+        for j in range(cp.k, k):
+            self._algo.step(self.time_at(j), self.h, None)
+        self.k = k
+
+    def drop_checkpoint(self) -> None:
+        """Free the rolling checkpoint (the next keep_checkpoint takes a new one)."""
         if self._checkpoint is not None:
             cp, self._checkpoint = self._checkpoint, None
             self.free_snapshot(cp)
+
+    # ---- event outputs (event-sync)
+    def event_counters(self) -> tuple:
+        """The current values of the watched event outputs (compare with :meth:`event_instant`)."""
+        store = self._store
+        return tuple(store[typ][islot] for typ, islot, _tslot, _inst in self._events)
+
+    def event_instant(self, before: tuple) -> float:
+        """The earliest event time (``event_time_variable``) of the event outputs whose value
+        differs from ``before`` (an :meth:`event_counters`); inf when none changed."""
+        store = self._store
+        real = store["Real"]
+        t_star = math.inf
+        for (typ, islot, tslot, _inst), c0 in zip(self._events, before):
+            if store[typ][islot] != c0:
+                t_star = min(t_star, float(real[tslot]))
+        return t_star
 
     # ------------------------------------------------------------------ stepping
     def advance(self, n_steps: int = 1, record_row=None) -> None:
@@ -340,7 +397,7 @@ class Master:
         if can_save:
             snap = {b.name: b.get_state(t) for b in self._sampled}
             saved = {typ: s.copy() for typ, s in self._store.items()}
-        self._refresh_external(t)
+        self.refresh_external(t)
         self._algo.last_plan.run(t, self.h, record_row)
         if snap is None:
             self._finished = True
@@ -459,7 +516,7 @@ class Master:
             return
         self._closed = True
         try:
-            self._drop_checkpoint()
+            self.drop_checkpoint()
         except Exception:
             pass
         for b in self._blocks.values():
