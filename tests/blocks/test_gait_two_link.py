@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from fobiped_fmu.errors import ParameterError
-from fobiped_fmu.blocks.gait import TwoLinkGait, make_gait
+from fobiped_fmu.blocks.catalogue import block_for
+from fobiped_fmu.blocks.gait import TwoLinkGait
 from fobiped_fmu.blocks.robots import get_robot
 
 D = math.pi / 180
@@ -79,9 +80,9 @@ def test_phase_from_last_impact_time(gait):
     assert gait.feedthrough["q_d"] == ("impact_count", "last_impact_time")
 
 
-def test_make_gait_by_robot_name():
-    g = make_gait("two_link", step_time=1.0)
-    assert isinstance(g, TwoLinkGait)
+def test_gait_by_robot_name():
+    g = block_for("gait", "two_link").build("two_link", {"step_time": 1.0})
+    assert isinstance(g, TwoLinkGait) and g.params.step_time == 1.0
 
 
 @pytest.mark.parametrize("kw,needle", [

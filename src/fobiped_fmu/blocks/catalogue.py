@@ -149,6 +149,7 @@ class BlockSpec:
     fmus: Mapping[str, Fmu]       # robot -> its FMI 2.0 co-simulation FMU
     me_fmus: Mapping[str, Fmu] = field(default_factory=dict)   # robot -> FMI 3.0 Model Exchange FMU
     tunable: tuple[str, ...] = ()  # parameters a host may change between steps
+    gains: tuple[str, ...] = ()    # gain parameters (one positive number each in a scenario)
     sampled: bool = False          # direct feedthrough (sampled) or integrating block
     #: plant outputs it reads in the loop (fobiped_fmu.loop.table), besides impact_count
     plant_inputs: tuple[str, ...] = ()
@@ -181,6 +182,12 @@ class BlockSpec:
         if self.binding in ("gait", "plant"):
             return {}
         raise ParameterError(f"block {self.kind!r}: unknown binding {self.binding!r}")
+
+    def derived(self, robot: str) -> tuple[str, ...]:
+        """Parameter fields a scenario section must not set: the ones the robot fixes, and the
+        nominal model's ``robot_params`` (from [plant])."""
+        fields = self.params_class().__dataclass_fields__
+        return tuple(self.fixed(robot)) + (("robot_params",) if "robot_params" in fields else ())
 
     def build(self, robot: str, params: Mapping[str, Any] | None = None, model=None,
               robot_params: Mapping[str, float] | None = None):
@@ -243,17 +250,18 @@ BLOCKS: dict[str, BlockSpec] = {spec.kind: spec for spec in (
     BlockSpec("fopid", "fobiped_fmu.blocks.control.fopid:Fopid", "channels", "fopid", "fopid",
               _fmus(two_link=("Fopid2", "FOPID outer loop (docs/equations.md §2) on the two-link walker's 2 joints."),
                     rabbit=("Fopid4", "FOPID outer loop (docs/equations.md §2) on RABBIT's 4 actuated joints.")),
-              tunable=_GAINS, sampled=True),
+              tunable=_GAINS, gains=_GAINS, sampled=True),
     BlockSpec("pid", "fobiped_fmu.blocks.control.pid:Pid", "channels", "fopid", "fopid",
               _fmus(two_link=("Pid2", "Integer-order PID outer loop (drop-in for Fopid2) on the two-link walker's "
                                       "2 joints.")),
-              tunable=_GAINS, sampled=True),
+              tunable=_GAINS, gains=_GAINS, sampled=True),
     BlockSpec("fsmc", "fobiped_fmu.blocks.control.fsmc:Fsmc", "robot", "fsmc", "fsmc",
               _fmus(two_link=("FsmcTwoLink", "Fractional sliding-mode inner loop (docs/equations.md §3) with the "
                                              "nominal two-link model."),
                     rabbit=("FsmcRabbit", "Fractional sliding-mode inner loop (docs/equations.md §3) with the "
                                           "nominal RABBIT model.")),
-              tunable=("Ks1", "Ks2", "Ks3", "Ks4", "use_estimate"), sampled=True, plant_inputs=("q", "p")),
+              tunable=("Ks1", "Ks2", "Ks3", "Ks4", "use_estimate"), gains=("Ks1", "Ks2", "Ks3", "Ks4"), sampled=True,
+              plant_inputs=("q", "p")),
     BlockSpec("fractional_estimator", "fobiped_fmu.blocks.estimators.fractional:FractionalEstimator", "channels",
               "estimator", "estimator_params",
               _fmus(two_link=("FractionalEstimator2", "Fractional-calculus disturbance estimator (docs/equations.md "
@@ -266,7 +274,7 @@ BLOCKS: dict[str, BlockSpec] = {spec.kind: spec for spec in (
                                                           "with the nominal two-link model."),
                     rabbit=("AdaptiveEstimatorRabbit", "Adaptive disturbance estimator (docs/equations.md §4) with "
                                                        "the nominal RABBIT model.")),
-              plant_inputs=("q", "p"), reads_torque=True),
+              gains=("Ke1", "Ke2"), plant_inputs=("q", "p"), reads_torque=True),
     BlockSpec("delay", "fobiped_fmu.blocks.delay:Delay", "width", "delay", None,
               _fmus(two_link=("Delay2", "Delay of L samples (actuator latency, fobiped_fmu.blocks.delay) on the "
                                         "two_link robot's 2 torque channels."),

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from fobiped_fmu.algorithm import as_algorithm
 from fobiped_fmu.cosim.system import Component, Connection, ExternalInput, System
 from fobiped_fmu.errors import ScenarioError
 from fobiped_fmu.fmi.params import encode_parameters
@@ -101,9 +102,7 @@ def check_scenario(sc: Scenario, algorithm: str | None = None) -> None:
     if sc.experiment != "closed_loop":
         raise ScenarioError(f"scenario {sc.name!r} is a {sc.experiment!r} experiment, not a closed loop")
     if algorithm is not None:
-        from fobiped_fmu.cosim import ALGORITHMS
-        if algorithm not in ALGORITHMS:
-            raise ScenarioError(f"algorithm = {algorithm!r} is not one of {ALGORITHMS}")
+        as_algorithm(algorithm, ScenarioError)
     bad = _non_default_robot_params(sc)
     if bad:
         raise ScenarioError(

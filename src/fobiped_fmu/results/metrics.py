@@ -104,14 +104,14 @@ def reconstruction_times(t, err, keep, windows, band: float = RECONSTRUCTION_BAN
 
 
 def estimator_rate(scenario) -> float:
-    """The rate (1/s) of the first-order lag the scenario's estimator is: K_e1 (adaptive), 1/rho
-    (fractional) (docs/equations.md §4, §4a)."""
-    ep = scenario.estimator_params
-    if scenario.estimator == "adaptive":
-        return float(ep["Ke1"])
-    if scenario.estimator == "fractional":
-        return 1.0 / float(ep["rho"])
-    raise ValueError(f"estimator_rate: scenario {scenario.name!r} has no estimator ({scenario.estimator!r})")
+    """The rate (1/s) of the first-order lag the scenario's estimator is (each estimator core's
+    ``lag_rate``: K_e1 adaptive, 1/rho fractional; docs/equations.md §4, §4a)."""
+    from fobiped_fmu.blocks.catalogue import block_for
+
+    if scenario.estimator == "none":
+        raise ValueError(f"estimator_rate: scenario {scenario.name!r} has no estimator ({scenario.estimator!r})")
+    spec = block_for("estimator", scenario.robot, scenario.estimator)
+    return spec.core_class().lag_rate(scenario.estimator_params)
 
 
 def lag_floor(result, rate: float | None = None) -> list[float]:

@@ -61,20 +61,19 @@ from pathlib import Path
 
 import numpy as np
 
-from fobiped_fmu.cosim import ALGORITHMS   # the master's algorithms, defined once (cosim)
+from fobiped_fmu.algorithm import ALGORITHMS
+from fobiped_fmu.blocks.catalogue import ESTIMATOR_KINDS, ROBOTS as CATALOGUE_ROBOTS, robot_entry
 from fobiped_fmu.errors import ParameterError, ScenarioError
 from fobiped_fmu.blocks.disturbance import DISTURBANCE_KINDS, Disturbance, disturbance_vector
 
-ROBOTS = ("two_link", "rabbit")
-ESTIMATORS = ("none", "fractional", "adaptive")
+ROBOTS = tuple(CATALOGUE_ROBOTS)              # the catalogue's robots and estimator kinds
+ESTIMATORS = tuple(ESTIMATOR_KINDS)
 EXPERIMENTS = ("closed_loop", "fopid_sweep")
 TOP_KEYS = ("name", "description", "experiment", "robot", "estimator", "time", "cosim", "plant", "gait",
             "fopid", "fsmc", "estimator_params", "disturbance", "metrics", "variants", "sweep", "plant_form")
 PLANT_FORMS = ("cs", "me")  # plant FMU: FMI 2.0 co-simulation | FMI 3.0 Model Exchange (cosim.me)
 SECTIONS = ("time", "cosim", "plant", "gait", "fopid", "fsmc", "estimator_params", "metrics", "sweep")
 PLANT_OWN_KEYS = ("kappa", "q0", "qdot0", "substep", "fall_height", "min_swing_ahead", "stance_leg", "foot0")
-DERIVED_KEYS = {"fopid": ("channels", "channel_perm"), "fsmc": ("robot", "robot_params"),
-                "gait": ("robot_params",), "estimator_params": ("channels", "channel_perm", "robot", "robot_params")}
 DISTURBANCE_KEYS = ("joint", "kind", "amplitude", "omega", "t_start", "t_end")
 SWEEP_KEYS = ("alpha", "Kp", "Kd", "Ki", "e0", "method", "settle_band")
 VARIANT_KEYS = ("name", "description", "overrides")
@@ -187,10 +186,10 @@ class Scenario:
     # --------------------------------------------------------------- plant pieces
     def robot_params(self) -> dict:
         """The robot's physical parameter overrides from [plant]."""
-        return {k: v for k, v in self.plant.items() if k not in PLANT_OWN_KEYS}
+        return robot_entry(self.robot).split(self.plant)[0]
 
     def plant_options(self) -> dict:
-        return {k: v for k, v in self.plant.items() if k in PLANT_OWN_KEYS}
+        return robot_entry(self.robot).split(self.plant)[1]
 
     def d_ext(self, t: float, n: int) -> np.ndarray:
         """External disturbance vector (n,) at time t (``signals.disturbance_vector``)."""
@@ -527,14 +526,12 @@ def _closed_loop(P: _Problems, d: dict, robot: str, estimator: str, start: float
                  plant: dict, gait: dict, fopid: dict, fsmc: dict, est: dict) -> list[Disturbance]:
     """The closed loop's sections (plant, blocks, disturbances); returns the disturbances.
     ``step`` is None when [time] is invalid (then the checks against it are skipped)."""
-    from fobiped_fmu.blocks.control import FopidParams, FsmcParams
-    from fobiped_fmu.blocks.estimators import AdaptiveEstimatorParams, FractionalEstimatorParams
-    from fobiped_fmu.blocks.gait import gait_classes
+    from fobiped_fmu.blocks.catalogue import block_for
     from fobiped_fmu.blocks.plant import HybridPlant
-    from fobiped_fmu.blocks.robots import DESCRIPTIONS, get_robot
-    desc_, robot_par_cls = DESCRIPTIONS[robot]
-    n = len(desc_.coords)
-    robot_keys = _param_fields(robot_par_cls)
+    from fobiped_fmu.blocks.robots import get_robot
+    entry = robot_entry(robot)
+    n = entry.n
+    robot_keys = entry.param_fields
     before = len(P.items)
     P.value(check_keys, "plant", plant, PLANT_OWN_KEYS + robot_keys)
     rp = {k: v for k, v in plant.items() if k in robot_keys}
@@ -572,22 +569,18 @@ def _closed_loop(P: _Problems, d: dict, robot: str, estimator: str, start: float
     if model is None:
         model = get_robot(robot)          # the blocks are checked against the robot's dimensions
     m, perm = model.m, tuple(model.channel_perm)
-    gait_cls, gait_par = gait_classes(robot)
-    _validate_block(P, "gait", gait, gait_par, DERIVED_KEYS["gait"], lambda t: gait_par(**t))
-    _validate_block(P, "fopid", fopid, FopidParams, DERIVED_KEYS["fopid"],
-                    lambda t: FopidParams(**t, channels=m, channel_perm=perm), ("Kp", "Kd", "Ki"), m)
-    _validate_block(P, "fsmc", fsmc, FsmcParams, DERIVED_KEYS["fsmc"], lambda t: FsmcParams(**t),
-                    ("Ks1", "Ks2", "Ks3", "Ks4"), m)
-    if "use_estimate" in fsmc and not isinstance(fsmc["use_estimate"], bool):
-        P.add("fsmc.use_estimate", f"expected true/false, got {fsmc['use_estimate']!r}")
-    if estimator == "fractional":
-        _validate_block(P, "estimator_params", est, FractionalEstimatorParams, DERIVED_KEYS["estimator_params"],
-                        lambda t: FractionalEstimatorParams(**t, channels=m, channel_perm=perm))
-    elif estimator == "adaptive":
-        _validate_block(P, "estimator_params", est, AdaptiveEstimatorParams, DERIVED_KEYS["estimator_params"],
-                        lambda t: AdaptiveEstimatorParams(**t), ("Ke1", "Ke2"), m)
-    elif est:
-        P.add("estimator_params", f"given but estimator = 'none' (keys {', '.join(est)})")
+    for role in ("gait", "fopid", "fsmc", "estimator"):   # each block section, by the catalogue
+        if role == "estimator" and estimator == "none":
+            if est:
+                P.add("estimator_params", f"given but estimator = 'none' (keys {', '.join(est)})")
+            continue
+        spec = block_for(role, robot, estimator)
+        cls, fixed = spec.params_class(), spec.fixed(robot)
+        fixed = {k: v for k, v in fixed.items() if k in cls.__dataclass_fields__}
+        _validate_block(P, spec.section, {"gait": gait, "fopid": fopid, "fsmc": fsmc, "estimator": est}[role],
+                        cls, spec.derived(robot), lambda t, cls=cls, fixed=fixed: cls(**t, **fixed), spec.gains, m)
+        if role == "fsmc" and "use_estimate" in fsmc and not isinstance(fsmc["use_estimate"], bool):
+            P.add("fsmc.use_estimate", f"expected true/false, got {fsmc['use_estimate']!r}")
     # estimator = "none" with use_estimate: d_hat is the FSMC's unconnected input (0), tau = tau_eq
     disturbances = []
     for i, dd in enumerate(_array_of_tables(P, d, "disturbance")):

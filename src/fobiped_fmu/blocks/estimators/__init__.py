@@ -5,8 +5,4 @@ fsmc -> estimator -> fsmc."""
 from fobiped_fmu.blocks.estimators.adaptive import AdaptiveEstimator, AdaptiveEstimatorParams
 from fobiped_fmu.blocks.estimators.fractional import FractionalEstimator, FractionalEstimatorParams
 
-ESTIMATORS = {"fractional": (FractionalEstimator, FractionalEstimatorParams),
-              "adaptive": (AdaptiveEstimator, AdaptiveEstimatorParams)}
-
-__all__ = ["FractionalEstimator", "FractionalEstimatorParams", "AdaptiveEstimator", "AdaptiveEstimatorParams",
-           "ESTIMATORS"]
+__all__ = ["FractionalEstimator", "FractionalEstimatorParams", "AdaptiveEstimator", "AdaptiveEstimatorParams"]

@@ -86,6 +86,12 @@ class AdaptiveEstimatorParams:
 class AdaptiveEstimator:
     """Adaptive estimator (integrating block): inputs q, p (n), tau, s (m), impact_count; output d_hat."""
 
+    @staticmethod
+    def lag_rate(params) -> float:
+        """The rate (1/s) of the first-order lag this estimator is: K_e1 (docs/equations.md §4a);
+        ``params``: a scenario's [estimator_params] (defaults for what it leaves out)."""
+        return float(params.get("Ke1", AdaptiveEstimatorParams.Ke1))
+
     def __init__(self, params: AdaptiveEstimatorParams | None = None, model=None, **overrides):
         params = params_from(AdaptiveEstimatorParams, params, overrides)
         self.params = params

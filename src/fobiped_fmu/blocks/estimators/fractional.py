@@ -72,6 +72,12 @@ class FractionalEstimatorParams:
 class FractionalEstimator:
     """Fractional estimator (integrating block): inputs s (m), impact_count; output d_hat (m)."""
 
+    @staticmethod
+    def lag_rate(params) -> float:
+        """The rate (1/s) of the first-order lag this estimator is: 1/rho (docs/equations.md §4);
+        ``params``: a scenario's [estimator_params] (defaults for what it leaves out)."""
+        return 1.0 / float(params.get("rho", FractionalEstimatorParams.rho))
+
     feedthrough: dict = {"d_hat": ()}
 
     def __init__(self, params: FractionalEstimatorParams | None = None, **overrides):
