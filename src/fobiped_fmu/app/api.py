@@ -43,6 +43,7 @@ from typing import Any
 from fobiped_fmu.cosim import interrupts
 from fobiped_fmu.results.result import Result
 from fobiped_fmu.errors import BuildFailed, FobipedError, ParameterError, ScenarioError
+from fobiped_fmu.files import new_staging_folder, publish
 from fobiped_fmu.resources import default_fmu_dir  # $FOBIPED_FMU_DIR, fmus/ of a checkout, else a user cache
 from fobiped_fmu.scenario.file import Scenario, load_scenario, list_scenarios
 
@@ -219,25 +220,14 @@ class OutputDir:
         self._lock = fh
 
     def stage(self) -> Path:
-        import tempfile
-
-        d = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.part-", dir=self.target.parent))
+        d = new_staging_folder(self.target)
         self._staged.append(d)
         return d
 
     def commit(self, staged: Path) -> None:
-        import shutil
-
         with interrupts.deferred_sigint():  # the two renames are not split by Ctrl-C
-            old = None
-            if self.target.exists():
-                old = self.target.parent / f".{self.target.name}.old-{os.getpid()}"
-                shutil.rmtree(old, ignore_errors=True)
-                os.rename(self.target, old)
-            os.rename(staged, self.target)
+            publish(staged, self.target)
             self._staged.remove(staged)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
 
     def close(self) -> None:
         import shutil

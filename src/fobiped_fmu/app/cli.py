@@ -32,6 +32,7 @@ import tomllib
 from pathlib import Path
 
 from fobiped_fmu.errors import FobipedError, ParameterError, ScenarioError, SystemError_, UsageError
+from fobiped_fmu.files import atomic_write_text
 
 USER_ERRORS = (ScenarioError, ParameterError, SystemError_)
 FMU_DIR_HELP = "FMU folder (default $FOBIPED_FMU_DIR, else fmus/ of a source checkout, else the user cache)"
@@ -214,14 +215,7 @@ def cmd_report(args) -> int:
     text = build_report(quick=args.quick, reference=args.reference, fmu_dir=args.fmu_dir, algorithm=args.algorithm,
                         echo=lambda line: print(line, file=sys.stderr))
     if args.out:
-        out = Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_name(f".{out.name}.part-{os.getpid()}")
-        try:
-            tmp.write_text(text)
-            os.replace(tmp, out)  # atomic: the previous report or the new one
-        finally:
-            tmp.unlink(missing_ok=True)
+        atomic_write_text(args.out, text)  # the previous report or the new one, never a partial one
         print(f"report written to {args.out}")
     else:
         print(text, end="")

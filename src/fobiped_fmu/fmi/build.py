@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Iterable
 
 from fobiped_fmu.errors import BuildError, FobipedError
+from fobiped_fmu.files import publish, staging_folder
 from fobiped_fmu.resources import PACKAGE_DIR, default_fmu_dir, fmu_scripts_dir
 from fobiped_fmu.fmi.table import FMU_NAMES
 
@@ -209,13 +210,11 @@ def build_with(builder, name: str, dest: Path | str, scripts_dir: Path | str, so
     """``builder.build_FMU`` (pythonfmu's or pythonfmu3's) on ``scripts_dir/<name>.py`` with the
     package and the build stamp as project files.
 
-    Built into a temporary folder beside the target and renamed into place (atomic): a run that
-    opens the .fmu meanwhile reads the old or the new file, never a partial one; concurrent builds
-    into one folder both succeed (the last rename wins)."""
+    Built into a staging folder beside the target and renamed into place (fobiped_fmu.files): a
+    run that opens the .fmu meanwhile reads the old or the new file, never a partial one;
+    concurrent builds into one folder both succeed (the last rename wins)."""
     scripts_dir, dest = Path(scripts_dir), Path(dest)
-    dest.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix="fobiped_stamp_") as tmp, \
-            tempfile.TemporaryDirectory(prefix=f".{name}.building-", dir=dest) as part:
+    with tempfile.TemporaryDirectory(prefix="fobiped_stamp_") as tmp, staging_folder(dest / f"{name}.fmu") as part:
         stamp = Path(tmp) / STAMP
         stamp.write_text(json.dumps({"name": name, "source_hash": source_hash(name, scripts_dir)}))
         try:
@@ -223,9 +222,7 @@ def build_with(builder, name: str, dest: Path | str, scripts_dir: Path | str, so
                                            project_files=[PACKAGE_DIR, stamp], **options))
         except Exception as exc:
             raise BuildError(f"build failed: {type(exc).__name__}: {exc}") from exc
-        target = dest / built.name
-        os.replace(built, target)
-        return target
+        return publish(built, dest / built.name)
 
 
 def build_fmus(dest: Path | str | None = None, names: Iterable[str] | None = None, *,

@@ -54,6 +54,7 @@ from xml.etree import ElementTree as ET
 
 from fobiped_fmu.cosim.system import Component, Connection, System, read_fmu_info, split_name
 from fobiped_fmu.errors import ScenarioError, SystemError_
+from fobiped_fmu.files import atomic_path
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -247,19 +248,13 @@ def export_system_ssp(system: System, out_path: str | Path, name: str = "system"
     out = Path(out_path)
     if out.is_dir():
         raise SystemError_(f"SSP target {out_path}: is a folder; give a file name (e.g. {out / 'system.ssp'})")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.part-{os.getpid()}")  # renamed into place: never a partial .ssp
-    try:
-        with zipfile.ZipFile(tmp, "w") as z:
-            z.writestr("SystemStructure.ssd", _xml_bytes(root), compress_type=zipfile.ZIP_DEFLATED)
-            for inst, arc in ssv.items():
-                z.writestr(arc, _xml_bytes(_parameter_set(system, system.component(inst))),
-                           compress_type=zipfile.ZIP_DEFLATED)
-            for arc, path in files.items():
-                z.write(path, arc, compress_type=zipfile.ZIP_STORED)  # an FMU is a zip already
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
+    with atomic_path(out) as tmp, zipfile.ZipFile(tmp, "w") as z:   # never a partial .ssp
+        z.writestr("SystemStructure.ssd", _xml_bytes(root), compress_type=zipfile.ZIP_DEFLATED)
+        for inst, arc in ssv.items():
+            z.writestr(arc, _xml_bytes(_parameter_set(system, system.component(inst))),
+                       compress_type=zipfile.ZIP_DEFLATED)
+        for arc, path in files.items():
+            z.write(path, arc, compress_type=zipfile.ZIP_STORED)  # an FMU is a zip already
     return out
 
 

@@ -36,6 +36,7 @@ import numpy as np
 
 from fobiped_fmu.blocks.core import Port
 from fobiped_fmu.errors import ParameterError, ScenarioError
+from fobiped_fmu.files import atomic_copy
 
 
 class ControllerStack:
@@ -198,18 +199,10 @@ def export_controller(scenario, out_path: str | Path, overrides: dict | None = N
         problems = validate(built)
         if problems:
             raise BuildError(f"exported controller {name}: " + "; ".join(problems))
-        _move(built, out)
+        atomic_copy(built, out)   # the temporary folder may be on another file system
     if echo is not None:
         echo(f"wrote {out} (model identifier {name}, scenario {sc.name})")
     return out
-
-
-def _move(src: Path, dst: Path) -> None:
-    import shutil
-
-    tmp = dst.with_name(dst.name + ".part")
-    shutil.copyfile(src, tmp)
-    os.replace(tmp, dst)
 
 
 __all__ = ["ControllerStack", "StackFactory", "export_controller", "model_identifier"]
