@@ -23,6 +23,8 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1] / "src" / "fobiped_fmu"
 PKG = "fobiped_fmu"
 
@@ -193,12 +195,59 @@ def _cycles(edges: dict[str, set[str]]) -> list[list[str]]:
 ANY_IMPORTS: dict[str, set[str]] = {}   # module -> every module it imports, anywhere (functions included)
 PRIVATE, EDGES = _analyse()
 
-#: the numpy cores (docs/architecture.md): they never import the FMI layer, the master or what sits above
-CORES = ("core", "blocks", "errors", "fractional", "robots", "plant", "gait", "control", "estimators", "signals",
-         "delay")
-ABOVE_THE_CORES = ("pythonfmu", "pythonfmu3", "fmpy", f"{PKG}.fmi", f"{PKG}.fmi3", f"{PKG}.cosim", f"{PKG}.scenario",
-                   f"{PKG}.systems", f"{PKG}.reference", f"{PKG}.controller", f"{PKG}.ssp", f"{PKG}.engines",
-                   f"{PKG}.api", f"{PKG}.cli", f"{PKG}.sweep")
+#: THE layer table (docs/architecture.md, "Layers"): a module may import its own layer and the
+#: layers below it, never one above, anywhere in the module (imports inside functions too). The
+#: package root (its lazy API: run, sweep, ...), __main__ and the one-release shims of old public
+#: paths sit above everything and are not checked.
+LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("foundation", ("errors", "resources", "algorithm", "files", "_data")),
+    ("blocks", ("blocks",)),                 # the numpy cores and the catalogue
+    ("design", ("design",)),                 # offline: sympy derivation, HZD tools
+    ("scenario", ("scenario",)),
+    ("results", ("results",)),
+    ("fmi", ("fmi", "native")),              # the FMUs: pythonfmu wrappers, native builds
+    ("cosim", ("cosim",)),                   # the master
+    ("loop", ("loop",)),
+    ("interop", ("interop",)),
+    ("app", ("app",)),
+)
+UNCHECKED = {PKG, f"{PKG}.__main__", f"{PKG}.systems", f"{PKG}.fractional"}
+#: third-party packages only some layers may import
+FOREIGN = {"pythonfmu": "fmi", "pythonfmu3": "fmi", "fmpy": "fmi", "sympy": "design"}
+
+
+def layer_of(mod: str) -> int | None:
+    """Index in LAYERS of a package module (None: unchecked or outside the package)."""
+    if mod in UNCHECKED or not mod.startswith(PKG + "."):
+        return None
+    head = mod.split(".")[1]
+    for i, (_, heads) in enumerate(LAYERS):
+        if head in heads:
+            return i
+    raise AssertionError(f"module {mod} is in no layer of LAYERS: add its folder to the table")
+
+
+def layer_violations(imports: dict[str, set[str]]) -> list[str]:
+    """``importer -> imported`` pairs that go up the layer table, or bring a foreign package into a
+    layer below the one allowed to use it."""
+    bad = []
+    for mod, targets in imports.items():
+        lm = layer_of(mod) if mod in MODULES else None   # (the detector test's hand-made modules: not ours)
+        if lm is None:
+            continue
+        for target in targets:
+            root = target.split(".")[0]
+            if root in FOREIGN:
+                allowed = [n for n, _ in LAYERS].index(FOREIGN[root])
+                if lm < allowed and root != "sympy":
+                    bad.append(f"{mod} ({LAYERS[lm][0]}) imports {target} (allowed from {FOREIGN[root]} up)")
+                continue
+            if root != PKG or target == PKG:
+                continue
+            lt = layer_of(target)
+            if lt is not None and lt > lm:
+                bad.append(f"{mod} ({LAYERS[lm][0]}) imports {target} ({LAYERS[lt][0]})")
+    return sorted(bad)
 
 
 def test_the_walk_sees_the_package():
@@ -250,15 +299,27 @@ def test_no_import_cycle():
         "\n".join(" <-> ".join(c) for c in cycles)
 
 
-def test_the_numpy_cores_import_nothing_above_them():
-    # anywhere in the module (imports inside functions too): blocks/disturbance.py, for one, holds no FMI code
-    # and takes its Disturbance from nobody above it
-    bad = []
-    for mod, targets in ANY_IMPORTS.items():
-        if (mod.split(".") + [""])[1] not in CORES:
-            continue
-        for target in targets:
-            if any(target == a or target.startswith(a + ".") for a in ABOVE_THE_CORES):
-                bad.append(f"{mod} imports {target}")
-    assert not bad, "\n".join(sorted(bad))
-    assert "fobiped_fmu.blocks.core" in ANY_IMPORTS["fobiped_fmu.blocks.disturbance"]   # the walk sees signals' imports
+def test_every_module_is_in_a_layer():
+    for mod in MODULES:
+        layer_of(mod)
+
+
+def test_no_import_goes_up_the_layer_table():
+    bad = layer_violations(ANY_IMPORTS)
+    assert not bad, "imports into a higher layer (docs/architecture.md, Layers):\n" + "\n".join(bad)
+    assert "fobiped_fmu.blocks.core" in ANY_IMPORTS["fobiped_fmu.blocks.disturbance"]   # the walk sees imports
+
+
+@pytest.mark.parametrize("importer,imported", [
+    ("fobiped_fmu.scenario.file", "fobiped_fmu.cosim"),        # the scenario loading the whole master
+    ("fobiped_fmu.interop.ssp", "fobiped_fmu.app.api"),        # SSP export through the API
+    ("fobiped_fmu.loop.controller", "fobiped_fmu.app.api"),    # the controller export through the API
+    ("fobiped_fmu.loop.reference", "fobiped_fmu.interop.ssp"), # the reference loop above the master's users
+    ("fobiped_fmu.blocks.gait.rabbit", "fobiped_fmu.design.hzd"),  # a core reaching into the design tools
+    ("fobiped_fmu.blocks.control.fopid", "pythonfmu"),         # a core importing FMI
+])
+def test_the_layer_check_can_fail(importer, imported):
+    """Each upward edge the layer move removed (and a core importing FMI) is caught when reintroduced."""
+    imports = {k: set(v) for k, v in ANY_IMPORTS.items()}
+    imports[importer].add(imported)
+    assert any(v.startswith(f"{importer} (") for v in layer_violations(imports))

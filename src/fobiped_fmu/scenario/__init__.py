@@ -2,6 +2,6 @@
 is the docstring of :mod:`fobiped_fmu.scenario.file`)."""
 
 from fobiped_fmu.scenario.file import (Scenario, list_scenarios, load_scenario,  # noqa: F401
-                                       scenarios_dir)
+                                       resolve_scenario, scenarios_dir)
 
-__all__ = ["Scenario", "list_scenarios", "load_scenario", "scenarios_dir"]
+__all__ = ["Scenario", "list_scenarios", "load_scenario", "resolve_scenario", "scenarios_dir"]

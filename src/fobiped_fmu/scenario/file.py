@@ -650,4 +650,14 @@ def load_scenario(spec: "str | os.PathLike | dict | Scenario", overrides: dict |
     return sc
 
 
-__all__ = ["Scenario", "Disturbance", "Variant", "load_scenario", "list_scenarios", "scenarios_dir"]
+def resolve_scenario(scenario, overrides: dict | None = None, variant: str | None = None) -> Scenario:
+    """Scenario object from a name/path/dict/Scenario, with a variant and overrides applied."""
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    if variant:
+        sc = sc.variant(variant)
+    if overrides:
+        sc = sc.apply_overrides(overrides)
+    return sc
+
+
+__all__ = ["Scenario", "Disturbance", "Variant", "load_scenario", "resolve_scenario", "list_scenarios", "scenarios_dir"]
