@@ -37,7 +37,7 @@ with its parameter at its "printed" value):
   impact_count: the gait's outputs are older than the impact) is not used: the block holds its
   outputs and commits nothing (the next sample is taken h later). q_d is corrected for its age:
   q_d + (t - t_d) q̇_d (zero under Gauss-Seidel, h under Jacobi). segment_d = -1 (the start value:
-  not connected) trusts q_d as current and impact_count alone, as before.
+  not connected) trusts q_d as current and follows impact_count alone (the printed block).
 * output ``segment``: the impact count of the sample the outputs were computed from (the FSMC's
   stamp).
 """

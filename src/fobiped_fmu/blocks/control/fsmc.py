@@ -34,10 +34,10 @@ computes e_v(t_k), commits it to its memory and returns τ_k, held over the step
   with the nominal q̈_u = (M⁻¹(Bτ - ∇_qH - Ṁq̇))_u (q̈ = M⁻¹(ṗ - Ṁq̇), Ṁq̇ = Σ_k ∂M/∂q_k q̇_k q̇):
       (B_a - S M[:,u] (M⁻¹B)[u,:]) τ = rhs - S M[:,u] (M⁻¹(∇_qH + Ṁq̇))_u
   (docs/rabbit_gait.md). With every coordinate controlled (two-link walker) nothing changes.
-  The first version used (M⁻¹ṗ)_u for q̈_u, i.e. dropped -(M⁻¹Ṁq̇)_u: on the RABBIT gait that left
-  an unmodelled term S M[:,u](M⁻¹Ṁq̇)_u of RMS 1.3 / 0.01 / 0.7 / 0.01 N m (peak 5.5 N m, channel 1)
-  in the sliding dynamics, which the fractional estimator then reported as disturbance
-  (docs/rabbit_results.md).
+  The velocity term -(M⁻¹Ṁq̇)_u of q̈_u is needed: taking q̈_u = (M⁻¹ṗ)_u leaves an unmodelled
+  term S M[:,u](M⁻¹Ṁq̇)_u in the sliding dynamics, of RMS 1.3 / 0.01 / 0.7 / 0.01 N m (peak
+  5.5 N m, channel 1) on the RABBIT gait, which the fractional estimator reports as disturbance
+  (measured, docs/rabbit_results.md).
 
 Impacts (§5), applied when ``impact_count`` changes, before the new sample: "keep" (memory stays
 with the joint role), "relabel" (every history, the integrator state and e_v(t0) are permuted with
@@ -105,7 +105,8 @@ class FsmcParams:
     robot_params: overrides of the robot's parameters (mapping name -> value), e.g. {"slope": 0.13}.
     Phi: boundary-layer half-width of the switching terms (units of e_v, kg.m^2/s, >= 0); 0 = printed law.
     estimate_policy: apply the memory policy to a d_hat stamped before the impact (segment_e) at the
-        impact sample (true) or use it as it is (false, the behaviour before; for measurements).
+        impact sample (true) or use it as it is (false: the pre-impact estimate acts at the impact
+        sample; kept for measurements, docs/equations.md §5).
     horizon: samples between the input sample and the first sample at which the torque acts (int,
         0..50): the law is evaluated at the state predicted that far ahead; 0 = printed law.
     """
