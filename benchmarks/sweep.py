@@ -20,7 +20,7 @@ import os
 import tempfile
 import time
 
-from fobiped_fmu.app.sweep import local_cluster, sweep
+from fobiped_fmu.app.study import local_cluster, sweep
 
 
 def _study(name: str, stop: float, n: int) -> dict:

@@ -17,7 +17,7 @@ def __getattr__(name):  # lazy: importing fobiped_fmu (e.g. inside an FMU) stays
         from fobiped_fmu.app.api import run
         return run
     if name == "sweep":
-        from fobiped_fmu.app.sweep import sweep
+        from fobiped_fmu.app.study import sweep
         return sweep
     if name == "load_scenario":
         from fobiped_fmu.scenario.file import load_scenario

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -20,8 +21,8 @@ import pytest
 import fobiped_fmu
 from fobiped_fmu.errors import ScenarioError
 from fobiped_fmu.scenario.file import load_scenario
-from fobiped_fmu.app.sweep import (TEST_KILL_ENV, StudyError, expand, holds_up_to, list_studies, load_study,
-                               read_table, sweep)
+from fobiped_fmu.app.study import (StudyError, expand, holds_up_to, list_studies, load_study, read_table, run_one,
+                                   sweep)
 
 STOP = 0.3
 
@@ -46,6 +47,17 @@ x = "fopid.alpha"
 y = "rmse_1"
 """)
     return p
+
+
+def _killing_worker(key: str, value: str):
+    """run_one, except that a run whose overrides set key to value (as written by str) kills its own
+    worker process with SIGKILL first. A local function: cloudpickle sends it to the workers by value."""
+    def worker(task: dict) -> dict:
+        ov = task.get("overrides", {})
+        if key in ov and str(ov[key]) == value:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return run_one(task)
+    return worker
 
 
 # ------------------------------------------------------------------------------- no cluster needed
@@ -102,11 +114,10 @@ def test_holds_up_to():
 
 # ------------------------------------------------------------------------------- LocalCluster
 def test_local_cluster_rows_failures_kill_and_resume(tmp_path, monkeypatch, fmu_dir):
-    """4 runs on 2 worker processes: alpha 0.5 kills its worker (test hook, SIGKILL), 1.5 is an
+    """4 runs on 2 worker processes: alpha 0.5 kills its worker (SIGKILL), 1.5 is an
     invalid value, 0.75 and 0.6 finish; the study goes on. Then resume of a changed study."""
     study = _study(tmp_path, "tiny", [0.5, 0.75, 1.5, 0.6])
     out = tmp_path / "out"
-    monkeypatch.setenv(TEST_KILL_ENV, "fopid.alpha=0.5")   # inherited by the worker processes
     # what a process that has run FMUs looks like: an FMU's extracted resources/ folder, with a
     # bundled copy of fobiped_fmu, in front of sys.path (spawned workers inherit sys.path). The
     # workers must import the real package, not this copy (it raises on import).
@@ -117,9 +128,9 @@ def test_local_cluster_rows_failures_kill_and_resume(tmp_path, monkeypatch, fmu_
     monkeypatch.syspath_prepend(str(fake / "resources"))
     lines: list[str] = []
     t0 = time.perf_counter()
-    table = sweep(study, out_dir=out, workers=2, echo=lines.append, fmu_dir=fmu_dir)
+    table = sweep(study, out_dir=out, workers=2, echo=lines.append, fmu_dir=fmu_dir,
+                  worker=_killing_worker("fopid.alpha", "0.5"))
     first_s = time.perf_counter() - t0
-    monkeypatch.delenv(TEST_KILL_ENV)
     assert len(table) == 4
     by = {r["fopid.alpha"]: r for r in table.rows}
     assert by[0.5]["status"] == "killed" and "KilledWorker" in by[0.5]["error"]
@@ -195,7 +206,6 @@ def test_external_scheduler_two_workers(tmp_path, fmu_dir):
     from fobiped_fmu.app import cli
 
     env = dict(os.environ, DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES="0")
-    env.pop(TEST_KILL_ENV, None)
     sfile = tmp_path / "scheduler.json"
     log = (tmp_path / "dask.log").open("w")
     procs = []

@@ -254,7 +254,7 @@ def cmd_export_controller(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from fobiped_fmu.app.sweep import sweep
+    from fobiped_fmu.app.study import sweep
 
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers {args.workers}: need at least 1")
