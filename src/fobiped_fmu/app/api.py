@@ -35,8 +35,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -45,62 +43,8 @@ from fobiped_fmu.results.result import Result
 from fobiped_fmu.errors import BuildFailed, FobipedError, ParameterError, ScenarioError
 from fobiped_fmu.files import new_staging_folder, publish
 from fobiped_fmu.resources import default_fmu_dir  # $FOBIPED_FMU_DIR, fmus/ of a checkout, else a user cache
-from fobiped_fmu.scenario.file import Scenario, load_scenario, list_scenarios
-
-
-def resolve_scenario(scenario, overrides: dict | None = None, variant: str | None = None) -> Scenario:
-    """Scenario object from a name/path/dict/Scenario, with a variant and overrides applied."""
-    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-    if variant:
-        sc = sc.variant(variant)
-    if overrides:
-        sc = sc.apply_overrides(overrides)
-    return sc
-
-
-def ensure_fmus(names, fmu_dir: str | Path | None = None, force: bool = False, echo=None) -> Path:
-    """Build the named FMUs into fmu_dir when missing or stale (all of them when force).
-
-    Names of the FMI 2.0 co-simulation FMUs (fobiped_fmu.fmi.FMU_NAMES) and of the FMI 3.0 Model
-    Exchange plants (fobiped_fmu.fmi.fmi3.ME_FMUS) may be mixed. The build runs in a subprocess
-    (pythonfmu's builder imports the FMU scripts by module name, which the host process that later
-    instantiates the FMUs must not have done). Returns fmu_dir.
-    """
-    from fobiped_fmu.fmi.build import stale_fmus
-    from fobiped_fmu.fmi.fmi3 import ME_FMUS
-    from fobiped_fmu.fmi.fmi3.build import stale_me_fmus
-
-    dest = Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()
-    names = list(dict.fromkeys(names))
-    if force:
-        todo = names
-    else:
-        cs, me = [n for n in names if n not in ME_FMUS], [n for n in names if n in ME_FMUS]
-        stale = set(stale_fmus(dest, cs) if cs else ()) | set(stale_me_fmus(dest, me) if me else ())
-        todo = [n for n in names if n in stale]
-    if not todo:
-        return dest
-    dest.mkdir(parents=True, exist_ok=True)
-    code = ("import sys; from fobiped_fmu.fmi.build import build_fmus, BuildError\n"
-            "from fobiped_fmu.fmi.fmi3 import ME_FMUS; from fobiped_fmu.fmi.fmi3.build import build_me_fmus\n"
-            "cs = [n for n in sys.argv[2:] if n not in ME_FMUS]; me = [n for n in sys.argv[2:] if n in ME_FMUS]\n"
-            "try:\n"
-            "    if cs:\n"
-            "        build_fmus(sys.argv[1], cs, echo=print)\n"
-            "    if me:\n"
-            "        build_me_fmus(sys.argv[1], me, echo=print)\n"
-            "except BuildError as exc:\n"
-            "    print(exc, file=sys.stderr); sys.exit(1)\n")
-    if echo is not None:
-        echo(f"building {len(todo)} FMU(s) into {dest}: {', '.join(todo)}")
-    proc = subprocess.run([sys.executable, "-c", code, str(dest), *todo], capture_output=True, text=True)
-    if echo is not None and proc.stdout:
-        for line in proc.stdout.splitlines():
-            echo(line)
-    if proc.returncode != 0:
-        msg = (proc.stderr.strip().splitlines() or ["(no message)"])
-        raise BuildFailed(f"building {', '.join(todo)} failed: " + " | ".join(msg[-6:]))
-    return dest
+from fobiped_fmu.fmi.build import ensure_fmus  # noqa: F401  (the API's build entry point)
+from fobiped_fmu.scenario.file import Scenario, load_scenario, list_scenarios, resolve_scenario
 
 
 def run(scenario, overrides: dict | None = None, algorithm: str | None = None, reference: bool = False,

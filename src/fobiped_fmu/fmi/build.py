@@ -268,3 +268,49 @@ def build_and_validate(names: list[str], dest: Path | str | None, stale, build_o
     if check and bad:
         raise BuildError("invalid FMU(s):\n" + "\n".join(f"  {r.name}: {p}" for r in bad for p in r.problems))
     return reports
+
+
+def ensure_fmus(names, fmu_dir: str | Path | None = None, force: bool = False, echo=None) -> Path:
+    """The one build entry point, CS and ME alike: build the named FMUs into fmu_dir when missing
+    or stale (all of them when force); BuildFailed naming them when the build fails.
+
+    Names of the FMI 2.0 co-simulation FMUs (fobiped_fmu.fmi.FMU_NAMES) and of the FMI 3.0 Model
+    Exchange plants (fobiped_fmu.fmi.fmi3.ME_FMUS) may be mixed. The build runs in a subprocess
+    (pythonfmu's builder imports the FMU scripts by module name, which the host process that later
+    instantiates the FMUs must not have done). Returns fmu_dir.
+    """
+    from fobiped_fmu.fmi.fmi3 import ME_FMUS
+    from fobiped_fmu.fmi.fmi3.build import stale_me_fmus
+
+    dest = Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()
+    names = list(dict.fromkeys(names))
+    if force:
+        todo = names
+    else:
+        cs, me = [n for n in names if n not in ME_FMUS], [n for n in names if n in ME_FMUS]
+        stale = set(stale_fmus(dest, cs) if cs else ()) | set(stale_me_fmus(dest, me) if me else ())
+        todo = [n for n in names if n in stale]
+    if not todo:
+        return dest
+    dest.mkdir(parents=True, exist_ok=True)
+    code = ("import sys; from fobiped_fmu.fmi.build import build_fmus, BuildError\n"
+            "from fobiped_fmu.fmi.fmi3 import ME_FMUS; from fobiped_fmu.fmi.fmi3.build import build_me_fmus\n"
+            "cs = [n for n in sys.argv[2:] if n not in ME_FMUS]; me = [n for n in sys.argv[2:] if n in ME_FMUS]\n"
+            "try:\n"
+            "    if cs:\n"
+            "        build_fmus(sys.argv[1], cs, echo=print)\n"
+            "    if me:\n"
+            "        build_me_fmus(sys.argv[1], me, echo=print)\n"
+            "except BuildError as exc:\n"
+            "    print(exc, file=sys.stderr); sys.exit(1)\n")
+    if echo is not None:
+        echo(f"building {len(todo)} FMU(s) into {dest}: {', '.join(todo)}")
+    proc = subprocess.run([sys.executable, "-c", code, str(dest), *todo], capture_output=True, text=True)
+    if echo is not None and proc.stdout:
+        for line in proc.stdout.splitlines():
+            echo(line)
+    if proc.returncode != 0:
+        msg = (proc.stderr.strip().splitlines() or ["(no message)"])
+        from fobiped_fmu.errors import BuildFailed
+        raise BuildFailed(f"building {', '.join(todo)} failed: " + " | ".join(msg[-6:]))
+    return dest

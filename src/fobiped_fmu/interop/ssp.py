@@ -82,7 +82,8 @@ def closed_system(scenario, fmu_dir: str | Path | None = None, algorithm: str = 
     algorithm: the stepping the package is meant for; it sets the FSMC's default prediction horizon
     (Scenario.fsmc_horizon). Default "jacobi": every engine we know of (libcosim, ecos, containers)
     steps the blocks in parallel."""
-    from fobiped_fmu.app.api import ensure_fmus, resolve_scenario
+    from fobiped_fmu.fmi.build import ensure_fmus
+    from fobiped_fmu.scenario.file import resolve_scenario
     from fobiped_fmu.fmi.table import fmu_for
     from fobiped_fmu.fmi.disturbance import disturbance_parameters
     from fobiped_fmu.loop.fmu_system import JointDisturbance, check_scenario, fmu_names, robot_layout, system_from_scenario
@@ -270,7 +271,8 @@ def export_ssp(scenario, out_path: str | Path, fmu_dir: str | Path | None = None
         e.g. {"fopid": {"Kd": 0.2}}.
     overrides: dotted scenario overrides ({"time.stop": 3.0}), as ``fobiped run --set``.
     """
-    from fobiped_fmu.app.api import ensure_fmus, resolve_scenario
+    from fobiped_fmu.fmi.build import ensure_fmus
+    from fobiped_fmu.scenario.file import resolve_scenario
 
     from fobiped_fmu.scenario.file import SECTIONS
 

@@ -179,7 +179,7 @@ def export_controller(scenario, out_path: str | Path, overrides: dict | None = N
     and rebuilt inside the FMU with the same cores as our master's FMUs, so every parameter is the
     scenario's. The FMU is validated like the others (fobiped_fmu.fmi.build.validate).
     """
-    from fobiped_fmu.app.api import resolve_scenario
+    from fobiped_fmu.scenario.file import resolve_scenario
     from fobiped_fmu.fmi.build import BuildError, build_fmu, validate
     from fobiped_fmu.loop.fmu_system import check_scenario
 

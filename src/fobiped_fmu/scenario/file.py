@@ -568,7 +568,7 @@ def _closed_loop(P: _Problems, d: dict, robot: str, estimator: str, start: float
             P.add("plant", f"{exc}")
     if model is None:
         model = get_robot(robot)          # the blocks are checked against the robot's dimensions
-    m, perm = model.m, tuple(model.channel_perm)
+    m = model.m
     for role in ("gait", "fopid", "fsmc", "estimator"):   # each block section, by the catalogue
         if role == "estimator" and estimator == "none":
             if est:
