@@ -156,6 +156,8 @@ class BlockSpec:
     reads_torque: bool = False     # reads the torque the plant applies (fsmc.tau or delay.y)
     #: parameters that default to an attribute of the nominal robot model: (parameter, attribute)
     robot_defaults: tuple[tuple[str, str], ...] = ()
+    #: parameters that default to the same key of another scenario section: (section, keys)
+    section_defaults: tuple[tuple[str, tuple[str, ...]], ...] = ()
     implementations: tuple[str, ...] = ("python",)
     factory: str | None = None     # "module:function" building the FMU factory, when not the generic one
     params: str | None = None      # the parameter dataclass's name when it is not "<Core>Params"
@@ -267,7 +269,8 @@ BLOCKS: dict[str, BlockSpec] = {spec.kind: spec for spec in (
               _fmus(two_link=("FractionalEstimator2", "Fractional-calculus disturbance estimator (docs/equations.md "
                                                       "§4), 2 channels (two-link)."),
                     rabbit=("FractionalEstimator4", "Fractional-calculus disturbance estimator (docs/equations.md "
-                                                    "§4), 4 channels (RABBIT)."))),
+                                                    "§4), 4 channels (RABBIT).")),
+              section_defaults=(("fsmc", ("sigma", "mu", "Ks3", "Ks4", "method")),)),
     BlockSpec("adaptive_estimator", "fobiped_fmu.blocks.estimators.adaptive:AdaptiveEstimator", "robot",
               "estimator", "estimator_params",
               _fmus(two_link=("AdaptiveEstimatorTwoLink", "Adaptive disturbance estimator (docs/equations.md §4) "

@@ -40,6 +40,7 @@ from scipy.optimize import brentq
 from fobiped_fmu.blocks.core import Port, check_step, check_vector, require_positive, to_jsonable
 from fobiped_fmu.errors import InputError, ParameterError, StateError
 from fobiped_fmu.blocks.robots import RobotModel
+from fobiped_fmu.blocks.robots.descriptions import DEFAULT_Q0  # the robots' default initial coordinates
 
 
 #: Guard height (m) below which a swing foot coming down counts as touching the ground. A master
@@ -48,13 +49,6 @@ from fobiped_fmu.blocks.robots import RobotModel
 #: far inside the 1e-9 s event-time requirement.
 GUARD_TOL = 1e-12
 
-# Default initial states per robot (data, not code): two-link just after an impact of the paper's
-# gait (q1 = 12.5 deg, q2 = -27.5 deg); RABBIT standing on a straight stance leg, swing foot lifted
-# behind.
-DEFAULT_Q0 = {
-    "two_link": (math.radians(12.5), math.radians(-27.5)),
-    "rabbit": (math.pi, math.pi - 0.1, 0.0, -0.3, 0.0),
-}
 
 
 @dataclass(frozen=True)

@@ -237,12 +237,16 @@ class Scenario:
         return {**self.fsmc, "horizon": self.fsmc_horizon(algorithm)}
 
     def estimator_defaults(self) -> dict:
-        """[estimator_params] completed with the FSMC values the fractional estimator relies on."""
+        """[estimator_params] completed with the values the estimator takes from other sections (the
+        catalogue's ``section_defaults``: the fractional estimator's sigma, mu, Ks3, Ks4, method from [fsmc])."""
         out = dict(self.estimator_params)
-        if self.estimator == "fractional":
-            for k in ("sigma", "mu", "Ks3", "Ks4", "method"):
-                if k not in out and k in self.fsmc:
-                    out[k] = self.fsmc[k]
+        if self.estimator != "none":
+            from fobiped_fmu.blocks.catalogue import block_for
+            for section, keys in block_for("estimator", self.robot, self.estimator).section_defaults:
+                table = getattr(self, section)
+                for k in keys:
+                    if k not in out and k in table:
+                        out[k] = table[k]
         return out
 
 

@@ -150,3 +150,11 @@ RABBIT = RobotDescription(
 )
 
 DESCRIPTIONS = {"two_link": (TWO_LINK, TwoLinkParams), "rabbit": (RABBIT, RabbitParams)}
+
+#: the plant's default initial coordinates per robot: two-link just after an impact of the paper's
+#: gait (q1 = 12.5 deg, q2 = -27.5 deg); RABBIT standing on a straight stance leg, swing foot
+#: lifted behind
+DEFAULT_Q0 = {
+    "two_link": (math.radians(12.5), math.radians(-27.5)),
+    "rabbit": (math.pi, math.pi - 0.1, 0.0, -0.3, 0.0),
+}
