@@ -323,3 +323,15 @@ def test_the_layer_check_can_fail(importer, imported):
     imports = {k: set(v) for k, v in ANY_IMPORTS.items()}
     imports[importer].add(imported)
     assert any(v.startswith(f"{importer} (") for v in layer_violations(imports))
+
+
+def test_the_old_public_paths_still_import():
+    """The README named fobiped_fmu.systems.system_from_scenario and fobiped_fmu.fractional.*; the
+    one-release shims hand out the same objects as their new homes."""
+    from fobiped_fmu import fractional, systems
+    from fobiped_fmu.blocks import fractional as new_fractional
+    from fobiped_fmu.loop import fmu_system
+
+    assert systems.system_from_scenario is fmu_system.system_from_scenario
+    assert fractional.CaputoDerivative is new_fractional.CaputoDerivative
+    assert set(new_fractional.__all__) <= set(dir(fractional))
