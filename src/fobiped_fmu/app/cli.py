@@ -13,7 +13,7 @@
     fobiped export-ssp SCENARIO OUT.ssp [--fmu-dir DIR] [--set K=V] [--swap fopid=Pid2] [--param fopid.Kd=0.2]
                                                   SSP 1.0 package of the closed system (fobiped_fmu.interop.ssp)
     fobiped sweep STUDY [--out DIR] [--workers N] [--scheduler ADDRESS] [--resume] [--keep-runs]
-                                                  a parameter study on Dask (fobiped_fmu.app.sweep, docs/sweep.md)
+                                                  a parameter study on Dask (fobiped_fmu.app.study, docs/sweep.md)
 
 Errors in what the user gave (a missing scenario, an unknown key, a value of the wrong type or out
 of range) end with exit status 2 and one line on stderr, no traceback. ``--set`` values are TOML
