@@ -35,14 +35,17 @@ enum { FOB_OK = 0, FOB_DISCARD = 1, FOB_ERROR = 2 };
 #define FOB_MSG_LEN 512
 typedef struct fob_msg { char text[FOB_MSG_LEN]; } fob_msg;
 
-/* formats into msg->text (printf-style) and returns status */
+/* formats into msg->text (printf-style) and returns status (fob_common.c) */
 int fob_fail(fob_msg *msg, int status, const char *fmt, ...)
 #if defined(__GNUC__)
     __attribute__((format(printf, 3, 4)))
 #endif
     ;
 
+struct fob_robot;                   /* the generated robot model (fob_robot.h), for kernels that bind one */
+
 typedef struct fob_dims {
+    const struct fob_robot *robot;  /* the FMU's robot (plant, FSMC, adaptive estimator, gaits), else NULL */
     int n_preal, n_pint, n_pstr;    /* parameter counts */
     int n_ureal, n_uint;             /* input counts */
     int n_yreal, n_yint;             /* output counts */
@@ -80,4 +83,16 @@ typedef struct fob_kernel {
 #ifdef __cplusplus
 }
 #endif
+/* state blobs: a little writer/reader over a byte buffer (fob_common.c). Every blob starts with
+   fob_blob_header(block, version) so restore can refuse a blob of another block. */
+typedef struct fob_writer { unsigned char *p; size_t n; } fob_writer;
+typedef struct fob_reader { const unsigned char *p; size_t left; int bad; } fob_reader;
+void fob_put(fob_writer *w, const void *src, size_t n);        /* w->p == NULL: only counts n */
+int fob_get(fob_reader *r, void *dst, size_t n);               /* 0 and r->bad = 1 when short */
+#define FOB_PUT(w, x) fob_put((w), &(x), sizeof(x))
+#define FOB_GET(r, x) fob_get((r), &(x), sizeof(x))
+
+/* 1 when every x[0..n) is finite; else 0 and *bad = the first non-finite index */
+int fob_all_finite(const double *x, int n, int *bad);
+
 #endif /* FOB_KERNEL_H */
