@@ -62,8 +62,17 @@ void fob_frac_reset(fob_frac *op);
    on any error. */
 int fob_frac_step(fob_frac *op, const double *x, double h, double *out, fob_msg *msg);
 
-/* The value step(x, h) would give, the state untouched (Python's peek). Never allocates. */
-int fob_frac_peek(const fob_frac *op, const double *x, double h, double *out, fob_msg *msg);
+/* The value step(x, h) would give, the state untouched (Python's peek). Never allocates (it
+   writes only the operator's scratch and coefficient cache, hence the non-const op). */
+int fob_frac_peek(fob_frac *op, const double *x, double h, double *out, fob_msg *msg);
+
+/* step = prepare + commit. prepare computes the value (into out, same checks and errors as step)
+   and keeps the result pending; commit makes it the state (cannot fail: prepare did any
+   allocation). A kernel prepares all its operators, checks its outputs, then commits them all,
+   so a non-finite output leaves every memory untouched. Any other call on the operator (step,
+   peek, reset, permute, restore) drops a pending result; commit without one does nothing. */
+int fob_frac_prepare(fob_frac *op, const double *x, double h, double *out, fob_msg *msg);
+void fob_frac_commit(fob_frac *op);
 
 /* New channel i takes the history of old channel perm[i] (numpy x[perm]): the "relabel" memory
    policy. perm must be a permutation of 0..channels-1 (checked: FOB_ERROR, nothing changed). */
@@ -76,6 +85,7 @@ double fob_frac_alpha(const fob_frac *op);
 long fob_frac_samples(const fob_frac *op);      /* samples since create/reset (Python `samples`) */
 double fob_frac_elapsed(const fob_frac *op);    /* time since t0 (Python `elapsed`) */
 int fob_frac_terms(const fob_frac *op);         /* SOE modes K (0 for full / alpha = 1) */
+const char *fob_frac_engine(const fob_frac *op); /* the Python engine name ("l1_soe", ...) */
 
 /* the SOE nodes s[0..K) (ascending) and weights w[0..K) of u^-beta (_soe.soe_kernel(beta)), as the
    engines use them (beta = alpha for Caputo, 1 - alpha for RL); for tests. Returns K, 0 (and
