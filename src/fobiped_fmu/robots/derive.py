@@ -18,7 +18,11 @@ coordinates; the swing-foot Jacobian J_e = [d r_swing/dq, I_2] gives the impact 
 
 from __future__ import annotations
 
+import math
+import re
+
 import sympy as sp
+from sympy.printing.c import C99CodePrinter
 from sympy.printing.pycode import PythonCodePrinter
 
 from .description import RobotDescription, description_hash
@@ -27,6 +31,58 @@ from .description import RobotDescription, description_hash
 class _Printer(PythonCodePrinter):
     def __init__(self):
         super().__init__({"fully_qualified_modules": False, "standard": "python3"})
+
+
+class _CPrinter(C99CodePrinter):
+    """sympy's C99 printer, but x**k (integer k >= 2) as py_pow(x, k): Python's x**2 is libm's
+    pow(x, 2.0), which rounds differently from x*x in about one case in a thousand, and a C
+    compiler folds pow(x, 2) into x*x; py_pow (in the generated file) passes the exponent through a
+    volatile so the library pow runs, as in Python."""
+
+    def _print_Pow(self, expr):
+        if expr.exp.is_Integer and expr.exp >= 2:
+            return f"py_pow({self._print(expr.base)}, {self._print(expr.exp)})"
+        return super()._print_Pow(expr)
+
+
+class _CSpec:
+    """The C99 twin of one generated function: the same cse'd expressions printed by sympy's C99
+    printer (derive.generate_c collects them).
+
+    sig: the C parameter list; unpack: [(local name, C initialiser)] (declared only when used);
+    targets: C lvalue(s) per assigned expression (``_emit``); ret: printed second expressions ->
+    C statements (``_emit_split``; for ``_emit`` a "return" of a double when ret is True);
+    zero: statements run first (zero-filling an output array)."""
+
+    def __init__(self, name, sig, unpack, targets=None, ret=None, zero=(), rtype="void"):
+        self.name = name
+        self.sig, self.unpack, self.targets, self.ret = sig, list(unpack), targets, ret
+        self.zero, self.rtype = list(zero), rtype
+        self.text = None
+
+
+_IDENT = re.compile(r"[A-Za-z_][A-Za-z_0-9]*")
+
+
+def _c_function(name, spec, body):
+    """Assemble a static C function: spec.unpack entries used by ``body`` (a list of statements,
+    ``double x = e;`` declarations included) become const locals in front of it."""
+    used = set()
+    for line in body:
+        used.update(_IDENT.findall(line))
+    decl = [f"    const double {v} = {init};" for v, init in spec.unpack if v in used]
+    lines = [f"static {spec.rtype} {name}({spec.sig})", "{"] + decl + ["    " + ln for ln in spec.zero]
+    lines += ["    " + ln for ln in body]
+    return "\n".join(lines + ["}"]) + "\n"
+
+
+def _c_assign(line, declared):
+    """A Python straight-line assignment ``name = expr`` (the LDL^T lines) as a C statement."""
+    target, expr = (part.strip() for part in line.split("=", 1))
+    if target in declared:
+        return f"{target} = {expr};"
+    declared.add(target)
+    return f"double {target} = {expr};"
 
 
 def _vec_terms(desc, params_syms, qs):
@@ -138,8 +194,8 @@ def derive(desc: RobotDescription) -> dict:
                 points=pts, coms=com_pos, swing=sw, Jsw=Jsw, point_names=names)
 
 
-def _emit(name, args, prologue, assigns, ret=None, header=""):
-    """One function body with cse over all assigned expressions."""
+def _emit(name, args, prologue, assigns, ret=None, header="", c=None):
+    """One function body with cse over all assigned expressions (and its C twin into ``c``)."""
     printer = _Printer()
     exprs = [e for _, e in assigns] + ([ret] if ret is not None else [])
     repl, red = sp.cse(exprs, symbols=sp.numbered_symbols("x"), optimizations="basic")
@@ -153,6 +209,14 @@ def _emit(name, args, prologue, assigns, ret=None, header=""):
         lines.append(f"    {target} = {printer.doprint(e)}")
     if ret is not None:
         lines.append(f"    return {printer.doprint(red[-1])}")
+    if c is not None:
+        cp = _CPrinter()
+        body = [f"double {sym} = {cp.doprint(e)};" for sym, e in repl]
+        for target, e in zip(c.targets or [], red[: len(assigns)]):
+            body.append(f"{target} = {cp.doprint(e)};")
+        if ret is not None:
+            body.append(f"return {cp.doprint(red[-1])};")
+        c.text = _c_function(c.name, c, body)
     return "\n".join(lines) + "\n"
 
 
@@ -196,28 +260,40 @@ def _ldl_solve(n, entry, rhs, out):
     return lines
 
 
-def _emit_split(name, args, prologue, first, second, middle, ret, header, late):
+def _emit_split(name, args, prologue, first, second, middle, ret, header, late, c=None):
     """One function body with cse over ``first`` (assigned before ``middle``) and ``second`` (used in
     ``ret`` after it): replacements that depend on a symbol of ``late`` (assigned by ``middle``) are
-    emitted after ``middle``. first: [(target, expr)]; second: [expr]; ret(list of printed second)."""
+    emitted after ``middle``. first: [(target, expr)]; second: [expr]; ret(list of printed second).
+    c: a _CSpec whose ``ret`` maps the C-printed second expressions to C statements (its text set)."""
     printer = _Printer()
     exprs = [e for _, e in first] + list(second)
     repl, red = sp.cse(exprs, symbols=sp.numbered_symbols("x"), optimizations="basic")
     late = set(late)
     before, after = [], []
+    cbefore, cafter = [], []
+    cp = _CPrinter()
     for sym, e in repl:
         if e.free_symbols & late:
             late.add(sym)
             after.append(f"    {sym} = {printer.doprint(e)}")
+            cafter.append(f"double {sym} = {cp.doprint(e)};")
         else:
             before.append(f"    {sym} = {printer.doprint(e)}")
+            cbefore.append(f"double {sym} = {cp.doprint(e)};")
     lines = [f"def {name}({args}):", f'    """{header}"""'] + ["    " + s for s in prologue] + before
+    cbody = list(cbefore)
     for (target, _), e in zip(first, red[: len(first)]):
         if e.free_symbols & late:
             raise ValueError(f"{name}: {target} depends on a late symbol")
         lines.append(f"    {target} = {printer.doprint(e)}")
+        cbody.append(f"double {target} = {cp.doprint(e)};")
     lines += ["    " + s for s in middle] + after
     lines.append(f"    return {ret([printer.doprint(e) for e in red[len(first):]])}")
+    if c is not None:
+        declared = set()
+        cbody += [_c_assign(ln, declared) for ln in middle] + cafter
+        cbody += c.ret([cp.doprint(e) for e in red[len(first):]])
+        c.text = _c_function(c.name, c, cbody)
     return "\n".join(lines) + "\n"
 
 
@@ -266,7 +342,7 @@ class _Hoist:
         return e
 
 
-def _hot_functions(desc: RobotDescription, d: dict) -> list[str]:
+def _hot_functions(desc: RobotDescription, d: dict, cf: list | None = None) -> list[str]:
     """The run-time hot path: plain floats in, tuples/lists out (no numpy call, no array writes).
 
     K = constants(P): the parameters followed by the parameter-only subexpressions (_Hoist);
@@ -277,6 +353,7 @@ def _hot_functions(desc: RobotDescription, d: dict) -> list[str]:
     mdot_qd(q, qd, K) = (sum_k dM/dq_k qd_k) qd;
     nominal_terms(q, p, v, K) = (qdot = M^-1 p, grad_qH, M rows, Mdot qdot, M^-1 v) in one pass (a
     controller's model terms: one set of sines and cosines, one LDL^T, one cse).
+    cf: a list that receives the C twins (_CSpec, texts set) of these functions, in the same order.
     """
     n = desc.n
     qs, qds = d["qs"], d["qds"]
@@ -307,16 +384,31 @@ def _hot_functions(desc: RobotDescription, d: dict) -> list[str]:
     uq = f"{', '.join(str(q) for q in qs)}{',' if n == 1 else ''} = q"
     uk = f"{kn} = K"
     tup = lambda r: "(" + ", ".join(("0.0" if e == "0" else e) for e in r) + ("," if len(r) == 1 else "") + ")"
+    # the C twins: locals unpacked from the argument arrays, outputs written element by element
+    cname = lambda f: f"{desc.name}_{f}"
+    ck = [(nm, f"K[{i}]") for i, nm in enumerate(list(desc.params) + names)]
+    cq = [(str(q), f"q[{i}]") for i, q in enumerate(qs)]
+    cx = [(str(q), f"x[{i}]") for i, q in enumerate(qs)] + [(f"_p{i}", f"x[{n + i}]") for i in range(n)]
+    cvec = lambda arr, prefix: [(f"{prefix}{i}", f"{arr}[{i}]") for i in range(n)]
+    cqd = [(str(v), f"qd[{i}]") for i, v in enumerate(qds)]
+    cput = lambda arr, vals: [f"{arr}[{i}] = {'0.0' if e == '0' else e};" for i, e in enumerate(vals)]
+    cadd = (lambda spec: (cf.append(spec), spec)[1]) if cf is not None else (lambda spec: None)
     out = [_emit_split("constants", "P", [f"{pn}{',' if len(desc.params) == 1 else ''} = P"], [], consts, [],
                        lambda r: "(" + ", ".join(list(desc.params) + [f"float({e})" for e in r]) + ")",
                        "K: the parameters P followed by the parameter-only subexpressions of the hot functions.",
-                       [])]
+                       [], c=cadd(_CSpec(cname("constants"), "const double *phys, double *K",
+                                         [(nm, f"phys[{cname('P_index')}[{i}]]") for i, nm in enumerate(desc.params)],
+                                         ret=lambda r: [f"K[{i}] = {nm};" for i, nm in enumerate(desc.params)]
+                                         + [f"K[{len(desc.params) + i}] = {e};" for i, e in enumerate(r)])))]
     vn = [f"_v{i}" for i in range(n)]
     solve = _ldl_solve(n, entry, vn, [f"_x{i}" for i in range(n)])
     out.append(_emit_split("mass_solve", "q, v, K", [uq, f"{', '.join(vn)}{',' if n == 1 else ''} = v", uk],
                            first, [], solve, lambda _: tup([f"_x{i}" for i in range(n)]),
                            "M(q)^-1 v as a tuple: generated LDL^T of the symmetric positive-definite M(q), "
-                           "no pivoting.", []))
+                           "no pivoting.", [],
+                           c=cadd(_CSpec(cname("mass_solve"), "const double *q, const double *v, const double *K, double *out",
+                                         cq + cvec("v", "_v") + ck,
+                                         ret=lambda _: cput("out", [f"_x{i}" for i in range(n)])))))
     pnames = [f"_p{i}" for i in range(n)]
     fnames = [f"_f{i}" for i in range(n)]
     solve = _ldl_solve(n, entry, pnames, [str(v) for v in qds])
@@ -327,11 +419,17 @@ def _hot_functions(desc: RobotDescription, d: dict) -> list[str]:
     out.append(_emit_split("state_terms", "x, K", [f"{', '.join(str(q) for q in qs)}, {', '.join(pnames)} = x", uk],
                            first, grad + [energy] + flat, solve,
                            lambda r: "(" + ", ".join([str(v) for v in qds] + [("0.0" if e == "0" else e) for e in r]) + ")",
-                           "(qdot = M^-1 p, grad_qH, V, points_flat) at x = (q, p) as one flat tuple.", qds))
+                           "(qdot = M^-1 p, grad_qH, V, points_flat) at x = (q, p) as one flat tuple.", qds,
+                           c=cadd(_CSpec(cname("state_terms"), "const double *x, const double *K, double *out",
+                                         cx + ck, ret=lambda r: cput("out", [str(v) for v in qds] + list(r))))))
     out.append(_emit_split("rhs", "x, f, K, gs", [f"{', '.join(str(q) for q in qs)}, {', '.join(pnames)} = x",
                                                   f"{', '.join(fnames)}{',' if n == 1 else ''} = f", uk],
                            first, grad, solve, rhs_ret,
-                           "dx/dt for x = (q, p) as a list: (M^-1 p, f - gs grad_qH(q, M^-1 p)).", qds))
+                           "dx/dt for x = (q, p) as a list: (M^-1 p, f - gs grad_qH(q, M^-1 p)).", qds,
+                           c=cadd(_CSpec(cname("rhs"), "const double *x, const double *f, const double *K, double gs, "
+                                         "double *out", cx + cvec("f", "_f") + ck,
+                                         ret=lambda g: cput("out", [str(v) for v in qds]
+                                                            + [f"{f} - gs*({e})" for f, e in zip(fnames, g)])))))
 
     def rows_ret(r):
         r = [("0.0" if e == "0" else e) for e in r]
@@ -339,12 +437,18 @@ def _hot_functions(desc: RobotDescription, d: dict) -> list[str]:
                                for i in range(n)) + ("," if n == 1 else "") + ")"
 
     out.append(_emit_split("mass_rows", "q, K", [uq, uk], [], rows, [], rows_ret,
-                           "M(q) as a tuple of its rows (tuples).", []))
+                           "M(q) as a tuple of its rows (tuples).", [],
+                           c=cadd(_CSpec(cname("mass_rows"), "const double *q, const double *K, double *out", cq + ck,
+                                         ret=lambda r: cput("out", r)))))
     out.append(_emit_split("points_flat", "q, K", [uq, uk], [], flat, [], tup,
-                           "Positions of POINTS flattened (x0, y0, x1, y1, ...), stance foot at the origin.", []))
+                           "Positions of POINTS flattened (x0, y0, x1, y1, ...), stance foot at the origin.", [],
+                           c=cadd(_CSpec(cname("points_flat"), "const double *q, const double *K, double *out", cq + ck,
+                                         ret=lambda r: cput("out", r)))))
     out.append(_emit_split("mdot_qd", "q, qd, K",
                            [uq, f"{', '.join(str(v) for v in qds)}{',' if n == 1 else ''} = qd", uk], [], mq, [], tup,
-                           "Mdot qd = (sum_k dM/dq_k qd_k) qd as a tuple.", []))
+                           "Mdot qd = (sum_k dM/dq_k qd_k) qd as a tuple.", [],
+                           c=cadd(_CSpec(cname("mdot_qd"), "const double *q, const double *qd, const double *K, double *out",
+                                         cq + cqd + ck, ret=lambda r: cput("out", r)))))
 
     def nominal_ret(r):
         z = [("0.0" if e == "0" else e) for e in r]
@@ -358,13 +462,36 @@ def _hot_functions(desc: RobotDescription, d: dict) -> list[str]:
                             f"{', '.join(vn)}{',' if n == 1 else ''} = v", uk],
                            first, grad + rows + mq, solve + solve_v, nominal_ret,
                            "(qdot = M^-1 p, grad_qH, M(q) rows, Mdot qdot, M^-1 v) at (q, p): a controller's "
-                           "model terms in one pass (one LDL^T of M).", qds))
+                           "model terms in one pass (one LDL^T of M).", qds,
+                           c=cadd(_CSpec(cname("nominal_terms"), "const double *q, const double *p, const double *v, "
+                                         "const double *K, double *o_qd, double *o_grad, double *o_rows, double *o_mdq, "
+                                         "double *o_w", cq + cvec("p", "_p") + cvec("v", "_v") + ck,
+                                         ret=lambda r: cput("o_qd", [str(v) for v in qds]) + cput("o_grad", r[:n])
+                                         + cput("o_rows", r[n:n + n * n]) + cput("o_mdq", r[n + n * n:])
+                                         + cput("o_w", [f"_x{i}" for i in range(n)])))))
     return out
 
 
 def generate(desc: RobotDescription) -> str:
     """Source of the plain-Python module for a description (math.sin/cos on floats only)."""
-    d = derive(desc)
+    return _generate(desc)[0]
+
+
+def _c_targets(target: str, shape: tuple) -> str:
+    """``out[i, j] = out[j, i]`` (a Python target of _emit) as flat C lvalues for an array of shape."""
+    def flat(m):
+        idx = [int(v) for v in m.group(1).split(",")]
+        k = 0
+        for i, dim in zip(idx, shape):
+            k = k * dim + i
+        return f"out[{k}]"
+    return re.sub(r"out\[([0-9, ]+)\]", flat, target)
+
+
+def _generate(desc: RobotDescription, d: dict | None = None):
+    """(Python module source, [_CSpec of every generated function, texts set, in module order])."""
+    d = derive(desc) if d is None else d
+    cf = []
     n = desc.n
     qn = ", ".join(str(q) for q in d["qs"])
     qdn = ", ".join(str(q) for q in d["qds"])
@@ -400,9 +527,25 @@ def generate(desc: RobotDescription) -> str:
         return res
 
     u0 = unpack(False)
-    out.append(_emit("mass", "q, P, out", u0, mat_assigns(d["M"], sym=True), header="M(q) (n, n)."))
+    cunpack = [(str(q), f"q[{i}]") for i, q in enumerate(d["qs"])] + [(nm, f"K[{i}]") for i, nm in enumerate(desc.params)]
+
+    def cspec(fname, assigns, shape, qd=False):
+        """The C twin of an _emit function: K in place of P (K starts with P), every element written."""
+        unp = cunpack[:n] + [(str(v), f"qd[{i}]") for i, v in enumerate(d["qds"])] * qd + cunpack[n:]
+        size = math.prod(shape) if shape else 0
+        spec = _CSpec(f"{desc.name}_{fname}",
+                      "const double *q, " + ("const double *qd, " if qd else "") + "const double *K"
+                      + (", double *out" if shape else ""), unp,
+                      targets=[_c_targets(t, shape) for t, _ in assigns],
+                      zero=[f"for (int i = 0; i < {size}; i++) out[i] = 0.0;"] if shape else [],
+                      rtype="void" if shape else "double")
+        cf.append(spec)
+        return spec
+    out.append(_emit("mass", "q, P, out", u0, mat_assigns(d["M"], sym=True), header="M(q) (n, n).",
+                     c=cspec("mass", mat_assigns(d["M"], sym=True), (n, n))))
     out.append(_emit("mass_ext", "q, P, out", u0, mat_assigns(d["Me"], sym=True),
-                     header="Floating-base mass matrix M_e(q) (n+2, n+2), last two coordinates the stance-foot x, y."))
+                     header="Floating-base mass matrix M_e(q) (n+2, n+2), last two coordinates the stance-foot x, y.",
+                     c=cspec("mass_ext", mat_assigns(d["Me"], sym=True), (n + 2, n + 2))))
     dm_assigns = []
     for k in range(n):
         for i in range(n):
@@ -411,21 +554,121 @@ def generate(desc: RobotDescription) -> str:
                 if e != 0:
                     t = f"out[{k}, {i}, {j}]" + (f" = out[{k}, {j}, {i}]" if i != j else "")
                     dm_assigns.append((t, e))
-    out.append(_emit("dmass", "q, P, out", u0, dm_assigns, header="dM[k] = dM/dq_k, shape (n, n, n)."))
-    out.append(_emit("potential", "q, P", u0, [], ret=d["V"], header="V(q) (J)."))
-    out.append(_emit("gravity", "q, P, out", u0, [(f"out[{k}]", e) for k, e in enumerate(d["G"]) if e != 0],
-                     header="G(q) = dV/dq."))
-    out.append(_emit("points", "q, P, out", u0,
-                     [(f"out[{i}, {c}]", e) for i, pt in enumerate(d["points"]) for c, e in enumerate(pt) if e != 0],
-                     header="Positions (k, 2) of POINTS, stance foot at the origin."))
-    out.append(_emit("coms", "q, P, out", u0,
-                     [(f"out[{i}, {c}]", e) for i, pt in enumerate(d["coms"]) for c, e in enumerate(pt) if e != 0],
-                     header="Link centre-of-mass positions (links, 2)."))
-    out.append(_emit("swing_foot", "q, P, out", u0, [(f"out[{c}]", e) for c, e in enumerate(d["swing"]) if e != 0],
-                     header="Swing-foot position (2,)."))
-    out.append(_emit("swing_jacobian", "q, P, out", u0, mat_assigns(d["Jsw"]), header="d(swing foot)/dq (2, n)."))
+    out.append(_emit("dmass", "q, P, out", u0, dm_assigns, header="dM[k] = dM/dq_k, shape (n, n, n).",
+                     c=cspec("dmass", dm_assigns, (n, n, n))))
+    out.append(_emit("potential", "q, P", u0, [], ret=d["V"], header="V(q) (J).",
+                     c=cspec("potential", [], None)))
+    grav = [(f"out[{k}]", e) for k, e in enumerate(d["G"]) if e != 0]
+    out.append(_emit("gravity", "q, P, out", u0, grav, header="G(q) = dV/dq.", c=cspec("gravity", grav, (n,))))
+    pts = [(f"out[{i}, {c}]", e) for i, pt in enumerate(d["points"]) for c, e in enumerate(pt) if e != 0]
+    out.append(_emit("points", "q, P, out", u0, pts, header="Positions (k, 2) of POINTS, stance foot at the origin.",
+                     c=cspec("points", pts, (len(d["points"]), 2))))
+    cms = [(f"out[{i}, {c}]", e) for i, pt in enumerate(d["coms"]) for c, e in enumerate(pt) if e != 0]
+    out.append(_emit("coms", "q, P, out", u0, cms, header="Link centre-of-mass positions (links, 2).",
+                     c=cspec("coms", cms, (len(d["coms"]), 2))))
+    sw = [(f"out[{c}]", e) for c, e in enumerate(d["swing"]) if e != 0]
+    out.append(_emit("swing_foot", "q, P, out", u0, sw, header="Swing-foot position (2,).",
+                     c=cspec("swing_foot", sw, (2,))))
+    out.append(_emit("swing_jacobian", "q, P, out", u0, mat_assigns(d["Jsw"]), header="d(swing foot)/dq (2, n).",
+                     c=cspec("swing_jacobian", mat_assigns(d["Jsw"]), (2, n))))
     u1 = unpack(True)
-    out.append(_emit("grad_qH", "q, qd, P, out", u1, [(f"out[{k}]", e) for k, e in enumerate(d["gradH"]) if e != 0],
-                     header="dH/dq at fixed p = -1/2 qd^T dM[k] qd + G_k, with qd = M^-1 p."))
-    out += _hot_functions(desc, d)
-    return "\n\n".join(out)
+    gh = [(f"out[{k}]", e) for k, e in enumerate(d["gradH"]) if e != 0]
+    out.append(_emit("grad_qH", "q, qd, P, out", u1, gh,
+                     header="dH/dq at fixed p = -1/2 qd^T dM[k] qd + G_k, with qd = M^-1 p.",
+                     c=cspec("grad_qH", gh, (n,), qd=True)))
+    out += _hot_functions(desc, d, cf)
+    return "\n\n".join(out), cf
+
+
+def _c_float(v: float) -> str:
+    """A double as C source that parses back to the same bits (Python's shortest repr)."""
+    r = repr(float(v))
+    if not math.isfinite(float(v)):
+        raise ValueError(f"non-finite constant {v!r}")
+    return r
+
+
+def _c_str(s: str) -> str:
+    return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def generate_c(desc: RobotDescription, params_cls) -> str:
+    """Source of the C99 twin of the generated module (generated/<name>.c, the fob_robot.h API).
+
+    The same derivation and cse as :func:`generate`, printed by sympy's C99 printer; ``params_cls``
+    (the robot's parameter dataclass) gives the physical parameters in ParamSpec order with their
+    defaults and bounds."""
+    return generate_sources(desc, params_cls)[1]
+
+
+def generate_sources(desc: RobotDescription, params_cls) -> tuple[str, str]:
+    """(Python module, C file) of a description from one derivation (scripts/derive_robots.py)."""
+    import dataclasses
+
+    py, cf = _generate(desc)
+    n, m = desc.n, desc.m
+    name = desc.name
+    fields = dataclasses.fields(params_cls)
+    fnames = [f.name for f in fields]
+    bound = {"positive": "FOB_BOUND_POSITIVE", "nonneg": "FOB_BOUND_NONNEG", "slope": "FOB_BOUND_SLOPE"}
+    defaults = [f.default for f in fields]
+    p_index = [fnames.index(p) for p in desc.params]
+    const = next(s for s in cf if s.name == f"{name}_constants")
+    n_k = len(re.findall(r"^\s*K\[\d+\] =", const.text, re.M))
+    act = [j for j in desc.joints if j.actuated]
+    B = [[float(j.angle[i]) for j in act] for i in range(n)]
+    if list(desc.controlled) == list(range(n)):
+        S = [[1.0 if i == j else 0.0 for j in range(n)] for i in range(n)]
+    else:
+        S = [[B[j][i] for j in range(n)] for i in range(m)]
+    perm = [max(range(n), key=lambda j, row=row: row[j]) for row in desc.delta_n]
+    pts = list(desc.point_names())
+    body = [i for i, k in enumerate(pts) if k not in ("stance_foot", desc.swing_foot)]
+    uncontrolled = [i for i in range(n) if i not in set(desc.controlled)]
+
+    def arr(ctype, suffix, vals, fmt):
+        vals = list(vals)
+        if not vals:
+            return f"#define {name}_{suffix} NULL\n"
+        return f"static const {ctype} {name}_{suffix}[{len(vals)}] = {{{', '.join(fmt(v) for v in vals)}}};\n"
+
+    out = [f"/* Generated by scripts/derive_robots.py from the \"{name}\" description (the C twin of\n"
+           f"   robots/_generated/{name}.py, see fob_robot.h). Do not edit. */\n"
+           "#include \"fob_robot.h\"\n\n#include <math.h>\n#include <stddef.h>\n",
+           "/* Python's x**k: libm pow (a compiler would fold pow(x, 2) into x*x, which rounds differently\n"
+           "   from glibc's pow in about one case in a thousand) */\n"
+           "static double py_pow(double x, double k)\n{\n    volatile double kk = k;\n    return pow(x, kk);\n}\n"]
+    data = arr("int", "P_index", p_index, str)
+    data += arr("char *const", "phys_names", fnames, _c_str)
+    data += arr("double", "phys_defaults", defaults, _c_float)
+    data += arr("int", "phys_bounds", [bound[f.metadata.get("bound", "positive")] for f in fields], str)
+    data += arr("char *const", "phys_docs", [f.metadata.get("doc", "") for f in fields], _c_str)
+    data += arr("double", "B", [v for row in B for v in row], _c_float)
+    data += arr("double", "S", [v for row in S for v in row], _c_float)
+    data += arr("int", "controlled", desc.controlled, str)
+    data += arr("int", "uncontrolled", uncontrolled, str)
+    data += arr("int", "channel_perm", desc.channel_perm, str)
+    data += arr("int", "perm", perm, str)
+    data += arr("double", "phase", desc.phase, _c_float)
+    data += arr("char *const", "point_names", pts, _c_str)
+    data += arr("int", "body_points", body, str)
+    out.append(data)
+    out += [s.text for s in cf]
+    fn = lambda f: f"{name}_{f}"
+    members = [
+        ("name", _c_str(name)), ("description_hash", _c_str(description_hash(desc))), ("n", n), ("m", m),
+        ("n_phys", len(fields)), ("phys_names", fn("phys_names")), ("phys_defaults", fn("phys_defaults")),
+        ("phys_bounds", fn("phys_bounds")), ("phys_docs", fn("phys_docs")),
+        ("i_g", fnames.index(desc.gravity)), ("i_slope", fnames.index(desc.slope)), ("i_mu", fnames.index("mu")),
+        ("n_P", len(desc.params)), ("P_index", fn("P_index")), ("n_K", n_k),
+        ("B", fn("B")), ("S", fn("S")), ("n_controlled", len(desc.controlled)), ("controlled", fn("controlled")),
+        ("n_uncontrolled", len(uncontrolled)), ("uncontrolled", fn("uncontrolled")),
+        ("channel_perm", fn("channel_perm")), ("perm", fn("perm")), ("phase", fn("phase")),
+        ("phase_offset", _c_float(desc.phase_offset)), ("n_points", len(pts)), ("point_names", fn("point_names")),
+        ("hip_point", pts.index(desc.hip)), ("swing_point", pts.index(desc.swing_foot)), ("n_body", len(body)),
+        ("body_points", fn("body_points")), ("n_links", len(desc.links)), ("n_state_terms", 2 * n + 1 + 2 * len(pts)),
+    ] + [(f, fn(f)) for f in ("constants", "mass", "mass_ext", "dmass", "potential", "gravity", "points", "coms",
+                              "swing_foot", "swing_jacobian", "grad_qH", "mass_solve", "state_terms", "rhs",
+                              "mass_rows", "points_flat", "mdot_qd", "nominal_terms")]
+    out.append(f"const fob_robot fob_robot_{name} = {{\n" + "".join(f"    .{k} = {v},\n" for k, v in members) + "};\n")
+    return py, "\n".join(out)

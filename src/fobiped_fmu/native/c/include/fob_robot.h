@@ -128,10 +128,11 @@ void fob_robot_ground(const fob_robot *r, const double *phys, fob_ground *gr);
 void fob_robot_contact(const fob_robot *r, const double *K, const fob_ground *gr, const double *q,
                        double *guard, double *ahead);
 
-/* RobotModel.impact (rigid, non-slipping impact of the swing foot, floating-base map):
+/* RobotModel.impact (rigid, non-slipping impact of the swing foot, floating-base map), LU with
+   partial pivoting where the Python calls np.linalg.solve (a few ulps apart, not bit for bit):
    q_plus, qdot_plus, p_plus (n), impulse[2] = (tangential, normal), impulse_xy[2],
    qe_dot_plus (n + 2), in_friction_cone. Returns FOB_OK, or FOB_DISCARD (msg) when the map is
-   singular / not finite (the Python raises InputError). Any output pointer may be NULL. */
+   singular / not finite (the Python raises InputError). */
 typedef struct fob_impact {
     double q_plus[FOB_ROBOT_MAX_N], qdot_plus[FOB_ROBOT_MAX_N], p_plus[FOB_ROBOT_MAX_N];
     double impulse[2], impulse_xy[2], qe_dot_plus[FOB_ROBOT_MAX_N + 2];
