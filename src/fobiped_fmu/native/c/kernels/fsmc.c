@@ -25,9 +25,10 @@
  * Outputs: yreal tau (m), s (m), e_v (m), V_s
  * Tunable: Ks1..Ks4, use_estimate.
  *
- * Discard safety: the inputs are checked first; the fractional operators are peeked, every output
- * checked finite, and only then is anything committed (an impact crossing's change of the
- * operators, which must happen before the peek, is undone from a saved copy on a Discard).
+ * Discard safety: the inputs are checked first; the fractional operators are prepared
+ * (fob_frac_prepare), every output is checked finite, and only then is anything committed (an
+ * impact crossing's change of the operators, which must come before the prepare, is undone from a
+ * saved copy on a Discard).
  */
 #include "fob_kernel.h"
 #include "fob_fractional.h"
@@ -645,9 +646,11 @@ static int fsmc_step(void *self, double t, double h, const double *u, const int 
         t_seg = t;
     }
     for (i = 0; i < m; i++) xs[i] = e_v[i] - ev0[i];
-    if (fob_frac_peek(c->I, xs, hs, I_e, msg) != FOB_OK || fob_frac_peek(c->J, f, hs, Jv, msg) != FOB_OK ||
-        fob_frac_peek(c->D, f, hs, Dv, msg) != FOB_OK) {
+    if ((rc = fob_frac_prepare(c->I, xs, hs, I_e, msg)) != FOB_OK ||
+        (rc = fob_frac_prepare(c->J, f, hs, Jv, msg)) != FOB_OK ||
+        (rc = fob_frac_prepare(c->D, f, hs, Dv, msg)) != FOB_OK) {
         char big[96];
+        if (rc == FOB_ERROR) goto undo;   /* a full-memory table that cannot grow: its message */
         largest_input(u, n, m, big, sizeof big);
         rc = fob_fail(msg, FOB_DISCARD, "non-finite result at t = %.17g: the sliding terms overflow (largest input: %s)",
                       t, big);
@@ -709,10 +712,9 @@ static int fsmc_step(void *self, double t, double h, const double *u, const int 
         }
     }
     /* commit */
-    if ((rc = fob_frac_step(c->I, xs, hs, I_e, msg)) != FOB_OK ||
-        (rc = fob_frac_step(c->J, f, hs, Jv, msg)) != FOB_OK ||
-        (rc = fob_frac_step(c->D, f, hs, Dv, msg)) != FOB_OK)
-        return rc;                     /* only a full-memory table that cannot grow */
+    fob_frac_commit(c->I);
+    fob_frac_commit(c->J);
+    fob_frac_commit(c->D);
     c->has_count = 1;
     c->count = ic;
     c->has_ev0 = 1;
