@@ -301,8 +301,8 @@ def build_all_native(dest: Path | str | None = None, names: Iterable[str] | None
             if r.skipped:
                 echo(f"{name:26s} native skipped: {r.skipped}")
             else:
-                echo(f"{name:26s} native built in {r.seconds:.2f} s; "
-                     + ("valid" if not r.problems else "PROBLEMS: " + "; ".join(r.problems)))
+                state = ("PROBLEMS: " + "; ".join(r.problems)) if r.problems else ("valid" if check else "not validated")
+                echo(f"{name:26s} native built in {r.seconds:.2f} s; {state}")
     return reports
 
 
