@@ -55,13 +55,26 @@ typedef struct aest_mem {
     double p0[MAXN], g0[MAXN], Bt0[MAXN], h_prev, d_hat[MAXN];
 } aest_mem;
 
+/* the shortest of %.15g, %.16g, %.17g that reads back as x (Python's repr for messages) */
+static const char *num(double x, char *buf, size_t len)
+{
+    int prec;
+    for (prec = 15; prec < 17; prec++) {
+        snprintf(buf, len, "%.*g", prec, x);
+        if (strtod(buf, NULL) == x) return buf;
+    }
+    snprintf(buf, len, "%.17g", x);
+    return buf;
+}
+#define G(x) num((x), (char[32]){0}, 32)   /* a fresh buffer per use (C99 compound literal) */
+
 static int check_params(const double *pr, const int *pi, fob_msg *msg)
 {
     static const char *const gains[] = {"Ke1", "Ke2"};
     int i;
     for (i = 0; i < 2; i++) {
-        if (!isfinite(pr[i])) return fob_fail(msg, FOB_ERROR, "%s = %.17g is not finite", gains[i], pr[i]);
-        if (!(pr[i] > 0.0)) return fob_fail(msg, FOB_ERROR, "%s = %.17g is not positive definite", gains[i], pr[i]);
+        if (!isfinite(pr[i])) return fob_fail(msg, FOB_ERROR, "%s = %s is not finite", gains[i], G(pr[i]));
+        if (!(pr[i] > 0.0)) return fob_fail(msg, FOB_ERROR, "%s = %s is not positive definite", gains[i], G(pr[i]));
     }
     if (pi[0] < 0 || pi[0] > 2)
         return fob_fail(msg, FOB_ERROR, "memory_policy = %d is not a valid code (0 = keep, 1 = relabel, 2 = reset)", pi[0]);
@@ -159,9 +172,9 @@ static int aest_tune(void *self, const double *preal, const int *pint, fob_msg *
     int rc;
     if ((rc = check_params(preal, pint, msg)) != FOB_OK) return rc;   /* nothing is tunable */
     if (memcmp(&preal[0], &e->Ke1, sizeof(double)) != 0)
-        return fob_fail(msg, FOB_ERROR, "Ke1 is not tunable (%.17g -> %.17g)", e->Ke1, preal[0]);
+        return fob_fail(msg, FOB_ERROR, "Ke1 is not tunable (%s -> %s)", G(e->Ke1), G(preal[0]));
     if (memcmp(&preal[1], &e->Ke2, sizeof(double)) != 0)
-        return fob_fail(msg, FOB_ERROR, "Ke2 is not tunable (%.17g -> %.17g)", e->Ke2, preal[1]);
+        return fob_fail(msg, FOB_ERROR, "Ke2 is not tunable (%s -> %s)", G(e->Ke2), G(preal[1]));
     if (pint[0] != e->policy)
         return fob_fail(msg, FOB_ERROR, "memory_policy is not tunable (%d -> %d)", e->policy, pint[0]);
     if (pint[1] != e->target)
@@ -188,11 +201,11 @@ static int aest_step(void *self, double t, double h, const double *u, const int 
     static const char *const in_names[] = {"q", "p", "tau", "s"};
     const int in_off[] = {0, n, 2 * n, 2 * n + m}, in_len[] = {n, n, m, m};
 
-    if (!isfinite(t)) return fob_fail(msg, FOB_DISCARD, "t = %.17g is not a finite number", t);
-    if (!(isfinite(h) && h > 0.0)) return fob_fail(msg, FOB_DISCARD, "h = %.17g must be a finite number > 0", h);
+    if (!isfinite(t)) return fob_fail(msg, FOB_DISCARD, "t = %s is not a finite number", G(t));
+    if (!(isfinite(h) && h > 0.0)) return fob_fail(msg, FOB_DISCARD, "h = %s must be a finite number > 0", G(h));
     for (i = 0; i < 4; i++)
         if (!fob_all_finite(u + in_off[i], in_len[i], &bad))
-            return fob_fail(msg, FOB_DISCARD, "non-finite input: %s[%d] = %.17g", in_names[i], bad + 1, u[in_off[i] + bad]);
+            return fob_fail(msg, FOB_DISCARD, "non-finite input: %s[%d] = %s", in_names[i], bad + 1, G(u[in_off[i] + bad]));
     ic = ui[0];
     crossed = e->has_count && ic != e->count;
     has_prev = e->has_prev;
@@ -234,8 +247,8 @@ static int aest_step(void *self, double t, double h, const double *u, const int 
         for (k = 0; k < 4; k++)
             for (i = 0; i < in_len[k]; i++)
                 if (fabs(u[in_off[k] + i]) > fabs(u[in_off[bk] + bi])) { bk = k; bi = i; }
-        return fob_fail(msg, FOB_DISCARD, "non-finite output at t = %.17g: d_hat[%d] = %.17g (largest input: %s[%d] = %.17g)",
-                        t, bad + 1, out[bad], in_names[bk], bi + 1, u[in_off[bk] + bi]);
+        return fob_fail(msg, FOB_DISCARD, "non-finite output at t = %s: d_hat[%d] = %s (largest input: %s[%d] = %s)",
+                        G(t), bad + 1, G(out[bad]), in_names[bk], bi + 1, G(u[in_off[bk] + bi]));
     }
     /* commit */
     e->has_count = 1;

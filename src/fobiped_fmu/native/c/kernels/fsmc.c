@@ -48,6 +48,19 @@
 
 enum { KEEP = 0, RELABEL = 1, RESET = 2 };
 
+/* the shortest of %.15g, %.16g, %.17g that reads back as x (Python's repr for messages) */
+static const char *num(double x, char *buf, size_t len)
+{
+    int prec;
+    for (prec = 15; prec < 17; prec++) {
+        snprintf(buf, len, "%.*g", prec, x);
+        if (strtod(buf, NULL) == x) return buf;
+    }
+    snprintf(buf, len, "%.17g", x);
+    return buf;
+}
+#define G(x) num((x), (char[32]){0}, 32)   /* a fresh buffer per use (C99 compound literal) */
+
 /* ------------------------------------------------------------------ CPython's math.gamma */
 /* Lanczos approximation as in CPython's Modules/mathmodule.c (m_tgamma), for the arguments used
    here: 1 < x < 2 (Γ(1+σ), σ in (0, 1)); bit for bit math.gamma (checked on 2000 values). */
@@ -154,17 +167,17 @@ static int check_params(const double *pr, const int *pi, fob_msg *msg)
     for (i = 0; i < 4; i++) {
         if (!open_unit[i]) continue;
         if (!(isfinite(pr[i]) && pr[i] > 0.0 && pr[i] < 1.0))
-            return fob_fail(msg, FOB_ERROR, "%s = %.17g is outside (0, 1)", open_unit[i], pr[i]);
+            return fob_fail(msg, FOB_ERROR, "%s = %s is outside (0, 1)", open_unit[i], G(pr[i]));
     }
     if (!(isfinite(pr[1]) && pr[1] > 0.0))
-        return fob_fail(msg, FOB_ERROR, "beta = %.17g must be > 0", pr[1]);
+        return fob_fail(msg, FOB_ERROR, "beta = %s must be > 0", G(pr[1]));
     for (i = 0; i < 4; i++) {
         double k = pr[4 + i];
-        if (!isfinite(k)) return fob_fail(msg, FOB_ERROR, "%s = %.17g is not finite", gains[i], k);
-        if (!(k > 0.0)) return fob_fail(msg, FOB_ERROR, "%s = %.17g is not positive definite", gains[i], k);
+        if (!isfinite(k)) return fob_fail(msg, FOB_ERROR, "%s = %s is not finite", gains[i], G(k));
+        if (!(k > 0.0)) return fob_fail(msg, FOB_ERROR, "%s = %s is not positive definite", gains[i], G(k));
     }
     if (!(isfinite(pr[8]) && pr[8] >= 0.0))
-        return fob_fail(msg, FOB_ERROR, "Phi = %.17g must be a finite number >= 0", pr[8]);
+        return fob_fail(msg, FOB_ERROR, "Phi = %s must be a finite number >= 0", G(pr[8]));
     if (pi[0] != 0 && pi[0] != 1)
         return fob_fail(msg, FOB_ERROR, "use_estimate = %d is not a boolean", pi[0]);
     if (pi[1] < 0 || pi[1] > 2)
@@ -362,7 +375,7 @@ static int fsmc_tune(void *self, const double *preal, const int *pint, fob_msg *
     if ((rc = check_params(preal, pint, msg)) != FOB_OK) return rc;
     for (i = 0; i < N_PREAL; i++)
         if ((i < 4 || i > 7) && memcmp(&preal[i], &cur_r[i], sizeof(double)) != 0)
-            return fob_fail(msg, FOB_ERROR, "%s is not tunable (%.17g -> %.17g)", rname[i], cur_r[i], preal[i]);
+            return fob_fail(msg, FOB_ERROR, "%s is not tunable (%s -> %s)", rname[i], G(cur_r[i]), G(preal[i]));
     for (i = 1; i < N_PINT; i++)
         if (pint[i] != cur_i[i])
             return fob_fail(msg, FOB_ERROR, "%s is not tunable (%d -> %d)", iname[i], cur_i[i], pint[i]);
@@ -535,7 +548,7 @@ static void largest_input(const double *u, int n, int m, char *out, size_t len)
     for (k = 0; k < 4; k++)
         for (i = 0; i < cnt[k]; i++)
             if (fabs(u[off[k] + i]) > fabs(u[off[bk] + bi])) { bk = k; bi = i; }
-    snprintf(out, len, "%s[%d] = %.17g", names[bk], bi + 1, u[off[bk] + bi]);
+    snprintf(out, len, "%s[%d] = %s", names[bk], bi + 1, G(u[off[bk] + bi]));
 }
 
 /* ------------------------------------------------------------------ step */
@@ -556,11 +569,11 @@ static int fsmc_step(void *self, double t, double h, const double *u, const int 
     static const char *const in_names[] = {"q", "p", "qdot_r", "d_hat"};
     const int in_off[] = {0, n, 2 * n, 2 * n + m}, in_len[] = {n, n, m, m};
 
-    if (!isfinite(t)) return fob_fail(msg, FOB_DISCARD, "t = %.17g is not a finite number", t);
-    if (!(isfinite(h) && h > 0.0)) return fob_fail(msg, FOB_DISCARD, "h = %.17g must be a finite number > 0", h);
+    if (!isfinite(t)) return fob_fail(msg, FOB_DISCARD, "t = %s is not a finite number", G(t));
+    if (!(isfinite(h) && h > 0.0)) return fob_fail(msg, FOB_DISCARD, "h = %s must be a finite number > 0", G(h));
     for (i = 0; i < 4; i++)
         if (!fob_all_finite(u + in_off[i], in_len[i], &bad))
-            return fob_fail(msg, FOB_DISCARD, "non-finite input: %s[%d] = %.17g", in_names[i], bad + 1, u[in_off[i] + bad]);
+            return fob_fail(msg, FOB_DISCARD, "non-finite input: %s[%d] = %s", in_names[i], bad + 1, G(u[in_off[i] + bad]));
     ic = ui[0];
     seg_r = ui[1];
     seg_e = ui[2];
@@ -585,7 +598,7 @@ static int fsmc_step(void *self, double t, double h, const double *u, const int 
             undo_len = ops_size(c);
             if (undo_len > c->undo_cap) {
                 unsigned char *nb = realloc(c->undo, undo_len);
-                if (!nb) return fob_fail(msg, FOB_ERROR, "fsmc: out of memory (impact at t = %.17g)", t);
+                if (!nb) return fob_fail(msg, FOB_ERROR, "fsmc: out of memory (impact at t = %s)", G(t));
                 c->undo = nb;
                 c->undo_cap = undo_len;
             }
@@ -652,8 +665,8 @@ static int fsmc_step(void *self, double t, double h, const double *u, const int 
         char big[96];
         if (rc == FOB_ERROR) goto undo;   /* a full-memory table that cannot grow: its message */
         largest_input(u, n, m, big, sizeof big);
-        rc = fob_fail(msg, FOB_DISCARD, "non-finite result at t = %.17g: the sliding terms overflow (largest input: %s)",
-                      t, big);
+        rc = fob_fail(msg, FOB_DISCARD, "non-finite result at t = %s: the sliding terms overflow (largest input: %s)",
+                      G(t), big);
         goto undo;
     }
     for (i = 0; i < m; i++) s[i] = I_e[i] + Jv[i];
@@ -701,13 +714,13 @@ static int fsmc_step(void *self, double t, double h, const double *u, const int 
         for (k = 0; k < 3; k++)
             if (!fob_all_finite(outs[k], m, &bad)) {
                 largest_input(u, n, m, big, sizeof big);
-                rc = fob_fail(msg, FOB_DISCARD, "non-finite output at t = %.17g: %s[%d] = %.17g (largest input: %s)", t,
-                              OUT_NAMES[k], bad + 1, outs[k][bad], big);
+                rc = fob_fail(msg, FOB_DISCARD, "non-finite output at t = %s: %s[%d] = %s (largest input: %s)", G(t),
+                              OUT_NAMES[k], bad + 1, G(outs[k][bad]), big);
                 goto undo;
             }
         if (!isfinite(V_s)) {
             largest_input(u, n, m, big, sizeof big);
-            rc = fob_fail(msg, FOB_DISCARD, "non-finite output at t = %.17g: V_s = %.17g (largest input: %s)", t, V_s, big);
+            rc = fob_fail(msg, FOB_DISCARD, "non-finite output at t = %s: V_s = %s (largest input: %s)", G(t), G(V_s), big);
             goto undo;
         }
     }
