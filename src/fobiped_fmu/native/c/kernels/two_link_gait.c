@@ -14,6 +14,8 @@
  * Outputs: yreal = q_d[2], qdot_d[2], phase, t_sample; yint = {segment}.
  *
  * Construction, against the Python (numpy) one:
+ *   - qdot_start: fob_robot_impact (kernels/robot.c, LU in C) instead of RobotModel.impact
+ *     (np.linalg.solve): 1.3e-15 relative apart on the default end state;
  *   - the Hermite coefficients: np.linalg.solve (LAPACK dgesv) replaced by Gaussian elimination
  *     with partial pivoting, right-looking, no FMA (the same bits as numpy on the default gait and
  *     on 2999 of 3000 random parameter sets; the other differed by 6 ulp);
@@ -23,8 +25,9 @@
  *   - sigma's coefficients: numpy.poly1d products (np.convolve, dot products in index order) and
  *     sums, bit-identical;
  *   - the grid test of u' < 0: np.linspace(0, T, 2001) and np.polyval (Horner), bit-identical.
- * So every output differs from the Python by the effect of ~1 ulp in t_p (measured in
- * tests/native/test_gaits_native.py). The run-time evaluation (Horner, the same order) is exact.
+ * Given the same qdot_start and t_p the outputs are the Python's bit for bit; with the kernel's
+ * own they differ by ~2e-15 relative (tests/native/test_gaits_native.py). The run-time evaluation
+ * (Horner, the same order) is the Python's.
  *
  * Blob: "fob:two_link_gait" tag (24 bytes), version, then the outputs.
  */
