@@ -2,8 +2,8 @@
 
 Paper cases: the (t, h, inputs) sequences the FOPID saw in the reference run of each of the six
 paper scenarios (tests/native/recording.py: 10 s, through every impact) replayed into
-NativeCore and a fresh Python core. Measured: max |diff| / max |output| <= 1e-16 for qdot_r
-(1.1e-16 absolute on two_link_fractional, 2.2e-16 on rabbit_fractional), e_x and segment bit for
+NativeCore and a fresh Python core. Measured: max |diff| / max |output| <= 1.9e-16 for qdot_r
+(1.1e-16 .. 4.4e-16 absolute over the six cases), e_x and segment bit for
 bit. The residue is the fractional operators' (test_fractional_native.py: BLAS summation order,
 Gamma by the C library instead of scipy).
 """
@@ -35,7 +35,7 @@ def test_paper_case_matches_python(scenario):
     assert rec.impacts >= 5 and not rec.fallen
     native = replay(NativeCore(rec.model, **rec.params), rec.steps)
     ref = replay(python_core(rec.model, **rec.params), rec.steps)
-    assert ref == rec.outputs or max_difference(rec.outputs, ref)["qdot_r"][0] == 0.0   # replay is the run
+    assert max_difference(rec.outputs, ref)["qdot_r"][0] == 0.0   # the replay is the reference run
     diff = max_difference(ref, native)
     print(scenario, {k: f"{v[0]:.2e} abs, {v[2]:.2e} rel" for k, v in diff.items()})
     for name, (d, scale, rel) in diff.items():
