@@ -17,7 +17,8 @@
  *  - outputs in Initialization Mode: an integrating block's kernel outputs after create; a sampled
  *    block's step at t0 with h = init_step (1 ms) from the inputs set so far, state saved and
  *    restored (core.evaluate).
- *  - fmi2DoStep: kernel->step; FOB_DISCARD -> fmi2Discard with the kernel's message logged (the
+ *  - fmi2DoStep: every Real input is checked first (a non-finite one, used by this step or not, is
+ *    fmi2Discard naming each, as the pythonfmu base does); then kernel->step; FOB_DISCARD -> fmi2Discard with the kernel's message logged (the
  *    kernel left its state unchanged: fix the input and step again); FOB_ERROR -> fmi2Error, steps
  *    refused until fmi2Reset or fmi2SetFMUstate.
  *  - FMU state: every array, the mode and the kernel's bytes; serialised as a header (magic, format
@@ -758,6 +759,23 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
             return fmi2Error;
         }
         copy_params(&I->kp, &I->p, I->m);
+    }
+    /* every Real input finite (as the pythonfmu base checks them all, used by the step or not) */
+    int bad;
+    if (!fob_all_finite(I->ureal, I->m->n_ureal, &bad)) {
+        char list[FOB_MSG_LEN] = "";
+        size_t len = 0;
+        for (int i = 0; i < I->m->n_vars && len + 64 < sizeof list; i++) {
+            const fob_var *v = &I->m->vars[i];
+            if (v->store != FOB_S_UREAL || isfinite(I->ureal[v->index])) continue;
+            double x = I->ureal[v->index];
+            int n = snprintf(list + len, sizeof list - len, "%s%s = %s", len ? ", " : "", v->name,
+                             x != x ? "nan" : (x > 0 ? "inf" : "-inf"));
+            if (n > 0) len += (size_t)n;
+        }
+        log_msg(I, fmi2Discard, "fmi2DoStep(t = %s, h = %s): non-finite input: %s (step not taken)", fmt(t).s,
+                fmt(h).s, list);
+        return fmi2Discard;
     }
     int st = K->step(I->k, t, h, I->ureal, I->uint_, &I->msg);
     if (st == FOB_DISCARD) {
