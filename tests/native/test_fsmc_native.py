@@ -126,6 +126,8 @@ def test_paper_case_replay(scenario):
     # end to end: the Python core as it is (it is also the recorded reference run's block)
     ref = replay(python_core(model, **params), rec.steps)
     diff = max_difference(ref, out_c)
+    print(f"\n{scenario} fsmc end to end: " + ", ".join(f"{k} {d:.3g} ({rel:.3g} of {s:.3g})"
+                                                        for k, (d, s, rel) in diff.items()))
     for name, (d, scale, rel) in diff.items():
         assert rel <= END_TO_END_REL, (name, d, scale, rel)
     # the recorded reference outputs are the fresh Python core's (the replay is faithful)
