@@ -477,7 +477,7 @@ static int lu_solve(double *A, int m, double *y)
 static void rank_one_solve(const fsmc *c, const double *a, const double *b, const double *rhs, double cc, double *tau)
 {
     int m = c->m, i;
-    double y[MAXN], z[MAXN], v[MAXN], den;
+    double y[MAXN], z[MAXN] = {0.0}, v[MAXN] = {0.0}, den;
     for (i = 0; i < m; i++) y[i] = rhs[i] - a[i] * cc;
     if (c->Ba_inv_identity) {
         memcpy(z, y, sizeof(double) * (size_t)m);
