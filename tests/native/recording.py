@@ -26,8 +26,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-_SUFFIX = {"two_link": "2", "rabbit": "4"}
-_ROBOT_NAME = {"two_link": "TwoLink", "rabbit": "Rabbit"}
 
 
 def _copy(value):
@@ -58,22 +56,14 @@ def _load(scenario):
 
 
 def fmu_model(scenario: str, block: str) -> str | None:
-    """FMU model identifier of ``block`` in ``scenario`` (Fopid2, FractionalEstimator4, ...)."""
+    """FMU model identifier of loop instance ``block`` in ``scenario`` (Fopid2, FractionalEstimator4,
+    ...), from the catalogue; None for an instance the scenario does not have."""
+    from fobiped_fmu.blocks.catalogue import block_for
     sc = _load(scenario)
-    suf = _SUFFIX[sc.robot]
-    if block == "fopid":
-        return f"Fopid{suf}"
-    if block == "fsmc":
-        return f"Fsmc{suf}"
-    if block == "delay":
-        return f"Delay{suf}"
-    if block == "estimator":
-        return {"fractional": f"FractionalEstimator{suf}", "adaptive": f"AdaptiveEstimator{suf}"}.get(sc.estimator)
-    if block == "plant":
-        return f"{_ROBOT_NAME[sc.robot]}Walker" if sc.robot == "two_link" else "RabbitPlant"
-    if block == "gait":
-        return f"{_ROBOT_NAME[sc.robot]}Gait"
-    return None
+    try:
+        return block_for(block, sc.robot, sc.estimator).fmu(sc.robot)
+    except KeyError:
+        return None
 
 
 def block_params(scenario: str, block: str, algorithm: str = "gauss-seidel") -> dict:
