@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from fobiped_fmu.app.cli import main as cli_main
-from fobiped_fmu.blocks.control.fopid import Fopid
-from fobiped_fmu.blocks.control.pid import Pid
+from fobiped_fmu.blocks.toolkit.control.fopid import Fopid
+from fobiped_fmu.blocks.toolkit.control.pid import Pid
 from fobiped_fmu.errors import ParameterError, ScenarioError, SystemError_
-from fobiped_fmu.scenario.file import load_scenario
+from fobiped_fmu.scenario.file.file import load_scenario
 from fobiped_fmu.fmi.disturbance import disturbance_parameters
-from fobiped_fmu.blocks.disturbance import DisturbanceSource
+from fobiped_fmu.blocks.toolkit.disturbance import DisturbanceSource
 from fobiped_fmu.interop.ssp import NS, closed_system, export_ssp, read_ssd, swap_component, system_from_ssp, validate_ssp
 
 SCHEMAS = Path(__file__).parent / "fixtures" / "ssp"
@@ -75,7 +75,7 @@ def test_package_contents(two_link_ssp, fmu_dir):
 
 def test_parameters_round_trip(two_link_ssp, fmu_dir, tmp_path):
     """Reading the package back gives every parameter of the closed system, values exact."""
-    system = closed_system("two_link_fractional", fmu_dir)
+    system = closed_system(load_scenario("two_link_fractional"), fmu_dir)
     back = system_from_ssp(two_link_ssp, tmp_path)
     assert [c.name for c in back.components] == [c.name for c in system.components]
     for a, b in zip(system.components, back.components):
@@ -91,7 +91,7 @@ def test_parameters_round_trip(two_link_ssp, fmu_dir, tmp_path):
 
 
 def test_swap_fopid_for_pid(fmu_dir):
-    system = closed_system("two_link_fractional", fmu_dir)
+    system = closed_system(load_scenario("two_link_fractional"), fmu_dir)
     swapped, dropped = swap_component(system, "fopid", fmu_dir / "Pid2.fmu")
     assert sorted(dropped) == ["Tf", "alpha", "method"]   # Pid2 has no fractional order, no filter
     assert swapped.component("fopid").parameters == {"Kp": 40.0, "Kd": 5.0, "Ki": 15.0}
@@ -101,10 +101,10 @@ def test_swap_fopid_for_pid(fmu_dir):
 
 def test_export_refuses_what_it_cannot_write(fmu_dir, tmp_path):
     from fobiped_fmu.interop.ssp import export_system_ssp
-    from fobiped_fmu.loop.fmu_system import system_from_scenario
+    from fobiped_fmu.loop.table.fmu_system import system_from_scenario
 
     with pytest.raises(SystemError_, match="system boundary"):
-        export_system_ssp(system_from_scenario("two_link_fractional", fmu_dir), tmp_path / "x.ssp")
+        export_system_ssp(system_from_scenario(load_scenario("two_link_fractional"), fmu_dir), tmp_path / "x.ssp")
     with pytest.raises(ScenarioError, match="experiment"):
         export_ssp("fopid_alpha_sweep", tmp_path / "x.ssp", fmu_dir=fmu_dir)
 

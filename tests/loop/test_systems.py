@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from fobiped_fmu.errors import ScenarioError
-from fobiped_fmu.scenario.file import load_scenario
-from fobiped_fmu.loop.fmu_system import JointDisturbance, disturbance_inputs, fmu_names, scenario_parameters, system_from_scenario
+from fobiped_fmu.scenario.file.file import load_scenario
+from fobiped_fmu.loop.table.fmu_system import JointDisturbance, disturbance_inputs, fmu_names, scenario_parameters, system_from_scenario
 
 
 def _sources(system):
@@ -64,7 +64,7 @@ def test_rabbit_adaptive_wiring(fmu_dir):
 
 
 def test_no_estimator_leaves_d_hat_at_its_start(fmu_dir):
-    system = system_from_scenario("two_link_no_estimate", fmu_dir)
+    system = system_from_scenario(load_scenario("two_link_no_estimate"), fmu_dir)
     assert [c.name for c in system.components] == ["plant", "gait", "fopid", "fsmc"]
     assert system.component("fsmc").parameters["use_estimate"] is False
     warnings = system.validate()
@@ -94,9 +94,11 @@ def test_refusals(fmu_dir):
     with pytest.raises(ScenarioError, match=r"m = 6\.0 cannot be co-simulated"):
         system_from_scenario(sc, fmu_dir)
     with pytest.raises(ScenarioError, match="not a closed loop"):
-        system_from_scenario("fopid_alpha_sweep", fmu_dir)
+        system_from_scenario(load_scenario("fopid_alpha_sweep"), fmu_dir)
     with pytest.raises(ScenarioError, match="algorithm = 'rk4'"):
-        system_from_scenario("two_link_fractional", fmu_dir, algorithm="rk4")
+        system_from_scenario(load_scenario("two_link_fractional"), fmu_dir, algorithm="rk4")
+    with pytest.raises(TypeError, match="expected a Scenario.*got str 'two_link_fractional'"):
+        system_from_scenario("two_link_fractional", fmu_dir)   # resolved once, by the caller
     # the default slope (7.5 deg) written out in the scenario is not an override
     assert "slope" in load_scenario("two_link_fractional").plant
     assert scenario_parameters(load_scenario("two_link_fractional", {"plant.stance_leg": 2}))["plant"]["stance_leg0"] == 2

@@ -44,51 +44,56 @@ from fobiped_fmu.errors import BuildFailed, FobipedError, ParameterError, Scenar
 from fobiped_fmu.files import new_staging_folder, publish
 from fobiped_fmu.resources import default_fmu_dir  # $FOBIPED_FMU_DIR, fmus/ of a checkout, else a user cache
 from fobiped_fmu.fmi.build import ensure_fmus  # noqa: F401  (the API's build entry point)
-from fobiped_fmu.scenario.file import Scenario, load_scenario, list_scenarios, resolve_scenario
+from fobiped_fmu.algorithm import Algorithm, as_algorithm
+from fobiped_fmu.scenario.file.file import Scenario, list_scenarios, require_closed_loop, resolve_scenario
 
 
 def run(scenario, overrides: dict | None = None, algorithm: str | None = None, reference: bool = False,
         out_dir: str | Path | None = None, progress: bool = False, fmu_dir: str | Path | None = None,
         variant: str | None = None, animation: bool = True) -> Result:
-    """Run a closed-loop scenario; see the module docstring."""
+    """Run a closed-loop scenario; see the module docstring. The boundary: the scenario is
+    resolved, checked and the algorithm validated here, once; what follows takes them as they are."""
     sc = resolve_scenario(scenario, overrides, variant)
-    if sc.experiment != "closed_loop":
-        raise ScenarioError(f"scenario {sc.name!r} is a {sc.experiment!r} experiment; "
-                            "run it with fobiped_fmu.loop.reference.run_fopid_sweep")
+    if reference:
+        require_closed_loop(sc)
+        alg = as_algorithm(algorithm, ScenarioError) if algorithm is not None else Algorithm.GAUSS_SEIDEL
+    else:
+        from fobiped_fmu.loop.table.fmu_system import check_scenario
+
+        alg = as_algorithm(algorithm or sc.cosim["algorithm"], ScenarioError)
+        check_scenario(sc)  # the closed loop and the FMUs' robot, before any build
     guard = OutputDir(out_dir) if out_dir is not None else None  # checked and locked before any work
     try:
-        return _run(sc, algorithm, reference, guard, progress, fmu_dir, animation)
+        return _run(sc, alg, reference, guard, progress, fmu_dir, animation)
     finally:
         if guard is not None:
             guard.close()
 
 
-def _run(sc: Scenario, algorithm, reference: bool, guard: OutputDir | None, progress: bool, fmu_dir,
+def _run(sc: Scenario, algorithm: Algorithm, reference: bool, guard: OutputDir | None, progress: bool, fmu_dir,
          animation: bool = True) -> Result:
+    """The run of a Scenario and Algorithm that :func:`run` resolved and checked."""
     from fobiped_fmu.results.metrics import summarize
 
     if reference:
-        from fobiped_fmu.loop.reference import run_reference
-        ref_alg = "jacobi" if algorithm == "jacobi" else "gauss-seidel"   # the parallel stepping emulated
-        res = run_reference(sc, progress=progress, summarize=False, algorithm=ref_alg)
-        alg = "reference" if ref_alg == "gauss-seidel" else "reference-jacobi"
+        from fobiped_fmu.loop.table.reference import run_reference_loop
+        # the parallel stepping emulated under Jacobi; Gauss-Seidel (the reference semantics) else
+        ref_alg = Algorithm.JACOBI if algorithm == Algorithm.JACOBI else Algorithm.GAUSS_SEIDEL
+        res = run_reference_loop(sc, ref_alg, progress=progress, summarize=False)
+        alg = "reference" if ref_alg == Algorithm.GAUSS_SEIDEL else "reference-jacobi"
         extra: dict = {}
     else:
         from fobiped_fmu.cosim import Master
-        from fobiped_fmu.cosim import ALGORITHMS
-        from fobiped_fmu.loop.fmu_system import check_scenario, fmu_names, system_from_scenario
+        from fobiped_fmu.loop.table.fmu_system import fmu_names, wire_system
 
-        alg = algorithm or sc.cosim.get("algorithm", "gauss-seidel")
-        if alg not in ALGORITHMS:
-            raise ScenarioError(f"algorithm = {alg!r} is not one of {ALGORITHMS}")
-        check_scenario(sc, alg)  # before any build
         names = fmu_names(sc)  # with plant_form = "me" the plant is the robot's Model Exchange FMU
         d = ensure_fmus(names.values(), fmu_dir)
-        system = system_from_scenario(sc, d, alg)
+        system = wire_system(sc, d, algorithm)
         # Ctrl-C: deferred while FMU code runs, raised as interrupts.RunInterrupted between steps
-        with interrupts.deferred_sigint(), Master(system, step=sc.step, t0=sc.start, algorithm=alg) as master:
+        with interrupts.deferred_sigint(), Master(system, step=sc.step, t0=sc.start, algorithm=algorithm) as master:
             res = master.run(sc.stop, record_every=int(sc.cosim.get("record_every", 1)), progress=progress)
         extra = dict(res.summary)
+        alg = algorithm.value   # the summary's and the Result's plain name ("jacobi")
     res.scenario = sc
     res.algorithm = alg
     summary = summarize(res, sc)
@@ -230,10 +235,9 @@ def write_outputs(res: Result, sc: Scenario, out_dir: str | Path, guard: OutputD
 
 def _write_into(res: Result, sc: Scenario, out: Path, animation: bool = True) -> dict[str, Path]:
     from fobiped_fmu.results import plots
-    from fobiped_fmu.blocks.robots import get_robot
 
     files: dict[str, Path] = {"csv": res.to_csv(out / "results.csv")}
-    model = get_robot(sc.robot, **sc.robot_params())
+    model = sc.robot_model()
     pngs = plots.plot_all(res, out, controlled=[int(c) for c in model.controlled], selection=model.S,
                           windows=sc.disturbance_windows(), impacts=res.summary.get("impacts", ()),
                           robot=model, title=sc.name, animation=animation)

@@ -7,8 +7,8 @@
     fobiped validate [--dir DIR]                  fmpy validation of every FMU (exit 1 on a problem)
     fobiped list                                  scenarios with a one-line description
     fobiped report [--out FILE] [--quick] [--reference]   Markdown comparison with the paper
-    fobiped export-controller SCENARIO OUT.fmu [--set K=V] [--variant NAME]
-                                                  gait + FOPID + FSMC + estimator as one FMU (fobiped_fmu.loop.controller)
+    fobiped export-controller SCENARIO OUT.fmu [--set K=V] [--variant NAME] [--native]
+                                                  gait + FOPID + FSMC + estimator as one FMU (fobiped_fmu.loop.table.controller)
     fobiped demo                                  fractional relaxation demo (fobiped_fmu.app.demo)
     fobiped export-ssp SCENARIO OUT.ssp [--fmu-dir DIR] [--set K=V] [--swap fopid=Pid2] [--param fopid.Kd=0.2]
                                                   SSP 1.0 package of the closed system (fobiped_fmu.interop.ssp)
@@ -187,7 +187,7 @@ def cmd_validate(args) -> int:
 
 
 def cmd_list(args) -> int:
-    from fobiped_fmu.scenario.file import list_scenarios, load_scenario, scenarios_dir
+    from fobiped_fmu.scenario.file.file import list_scenarios, load_scenario, scenarios_dir
 
     names = list_scenarios()
     if not names:
@@ -197,6 +197,8 @@ def cmd_list(args) -> int:
     for name in names:
         try:
             sc = load_scenario(name)
+            for v in sc.variants:   # a variant is validated when applied: the listing applies each
+                sc.variant(v.name)
             desc = _first_line(sc.description) or "(no description)"
             extra = f" [variants: {', '.join(v.name for v in sc.variants)}]" if sc.variants else ""
         except FobipedError as exc:   # every problem of the file, on the one line of its name
@@ -247,9 +249,10 @@ def cmd_export_ssp(args) -> int:
 
 
 def cmd_export_controller(args) -> int:
-    from fobiped_fmu.loop.controller import export_controller
+    from fobiped_fmu.loop.table.controller import export_controller
 
-    export_controller(args.scenario, args.out, overrides=parse_set(args.set), variant=args.variant, echo=print)
+    export_controller(args.scenario, args.out, overrides=parse_set(args.set), variant=args.variant, echo=print,
+                      native=args.native)
     return 0
 
 
@@ -280,7 +283,7 @@ def cmd_demo(args) -> int:
 
 # ------------------------------------------------------------------------------------ parser
 def build_parser() -> argparse.ArgumentParser:
-    from fobiped_fmu.cosim import ALGORITHMS
+    from fobiped_fmu.algorithm import ALGORITHMS   # the names; the master (fmpy) is not imported
 
     ap = argparse.ArgumentParser(prog="fobiped", description="Fractional-order robust control of walking "
                                  "robots as FMI co-simulation (scenarios -> FMUs -> fmpy master -> results).")
@@ -338,6 +341,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("out", help="the .fmu file to write (its stem is the model identifier when valid)")
     p.add_argument("--variant", help="one of the scenario's [[variants]]")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scenario override (repeatable)")
+    p.add_argument("--native", action="store_true", help="a native (C99) FMU: the blocks' C kernels composed "
+                   "in one, no Python in the host (needs a C compiler)")
     p.set_defaults(func=cmd_export_controller)
 
     p = sub.add_parser("sweep", help="run a parameter study (studies/*.toml) on Dask, write sweep.csv, plots")

@@ -123,8 +123,11 @@ def build_report(quick: bool = False, reference: bool = False, fmu_dir=None, pro
                  echo=None, tables=TABLES, algorithm: str | None = None) -> str:
     """Run every case and return the Markdown report (see the module docstring); ``algorithm``
     overrides the scenarios' (e.g. "jacobi", the stepping of every other engine)."""
+    from fobiped_fmu.algorithm import as_algorithm
     from fobiped_fmu.app.api import run
+    from fobiped_fmu.errors import ScenarioError
 
+    algorithm = as_algorithm(algorithm, ScenarioError) if algorithm else None   # before the first run
     overrides = {"time.stop": QUICK_STOP, "metrics.window": [0.5, QUICK_STOP]} if quick else None
     out = ["# fobiped_fmu: comparison with the paper", ""]
     how = "reference loop (monolithic)" if reference else "co-simulation of the FMUs (fmpy master)"

@@ -21,7 +21,9 @@ import math
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
+from fobiped_fmu import algorithm as names   # the algorithms' names (names.Algorithm), defined once
 from fobiped_fmu.cosim.adapter import Block
+from fobiped_fmu.cosim.compiled import compile_plan
 
 
 @dataclass
@@ -41,17 +43,25 @@ class StepPlan:
 
 
 class Algorithm:
-    """Base: ``plan(sampled, integrating)`` orders the calls; ``macro`` runs macro step k."""
+    """Base: ``plan(sampled, integrating)`` orders the calls; ``macro`` runs macro step k; ``name``
+    is the fobiped_fmu.algorithm.Algorithm it steps."""
 
-    name = ""
+    name: names.Algorithm
 
     def plan(self, sampled: Sequence[Block], integrating: Sequence[Block]) -> StepPlan:
         raise NotImplementedError
 
-    def bind(self, master, sampled: Sequence[Block], integrating: Sequence[Block]) -> None:
+    def bind(self, master, sampled: Sequence[Block], integrating: Sequence[Block], compiled: bool = True) -> None:
+        """The two plans; with ``compiled``, run in C where they can be (fobiped_fmu.cosim.compiled:
+        the same calls in the same order; both plans or neither, they share the blocks' state)."""
         self.master = master
         self.step_plan = self.plan(sampled, integrating)
         self.last_plan = self.plan(sampled, [])  # the row at the stop time (see the module docstring)
+        self.compiled = False
+        if compiled:
+            step_c, last_c = compile_plan(self.step_plan), compile_plan(self.last_plan)
+            if step_c is not None and last_c is not None:
+                self.step_plan, self.last_plan, self.compiled = step_c, last_c, True
 
     def step(self, t: float, h: float, record_row) -> None:
         """One (sub-)step from t of size h; record_row() at the point of the row of t (or None)."""
@@ -76,7 +86,7 @@ def _ops(blocks: Sequence[Block], what: str) -> list[Callable]:
 
 
 class GaussSeidel(Algorithm):
-    name = "gauss-seidel"
+    name = names.Algorithm.GAUSS_SEIDEL
 
     def plan(self, sampled, integrating):
         before: list[Callable] = []
@@ -88,7 +98,7 @@ class GaussSeidel(Algorithm):
 
 
 class Jacobi(Algorithm):
-    name = "jacobi"
+    name = names.Algorithm.JACOBI
 
     def plan(self, sampled, integrating):
         blocks = list(sampled) + list(integrating)
@@ -104,7 +114,7 @@ class EventSync(GaussSeidel):
     split) and ``event_counters``/``event_instant`` (the watched event outputs).
     """
 
-    name = "event-sync"
+    name = names.Algorithm.EVENT_SYNC
 
     def macro(self, k: int, record_row) -> None:
         m = self.master
@@ -143,4 +153,5 @@ class EventSync(GaussSeidel):
             m.drop_checkpoint()  # the next step saves afresh: a replay never crosses a split
 
 
-ALGORITHMS = {a.name: a for a in (Jacobi, GaussSeidel, EventSync)}
+#: fobiped_fmu.algorithm.Algorithm -> the class that steps it
+ALGORITHMS: dict = {a.name: a for a in (Jacobi, GaussSeidel, EventSync)}

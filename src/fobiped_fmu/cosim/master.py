@@ -56,6 +56,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from fobiped_fmu.algorithm import ALGORITHMS, Algorithm, as_algorithm
 from fobiped_fmu.cosim import interrupts
 from fobiped_fmu.errors import ParameterError, SystemError_
 from fobiped_fmu.cosim.adapter import NP_TYPES as _NP_TYPES
@@ -65,7 +66,6 @@ from fobiped_fmu.results.recorder import Recorder
 from fobiped_fmu.results.result import Result
 from fobiped_fmu.cosim.system import System, suggest, split_name
 
-ALGORITHMS = tuple(_ALGORITHM_CLASSES)  # ("jacobi", "gauss-seidel", "event-sync")
 
 __all__ = ["Master", "Checkpoint", "FmuStepError", "ALGORITHMS"]
 
@@ -99,12 +99,11 @@ class Master:
     ``run(stop_time, record=None, record_every=1, progress=False) -> Result``.
     """
 
-    def __init__(self, system: System, step: float, t0: float = 0.0, algorithm: str = "gauss-seidel",
+    def __init__(self, system: System, step: float, t0: float = 0.0, algorithm: str | Algorithm = Algorithm.GAUSS_SEIDEL,
                  event_outputs: Sequence[str] | None = None, event_time_variable: str = "last_impact_time",
                  event_tolerance: float = 1e-12, max_event_splits: int = 8, log_capacity: int = 200,
                  checkpoint_every: int = 50):
-        if algorithm not in ALGORITHMS:
-            raise ParameterError(f"algorithm = {algorithm!r} is not one of {ALGORITHMS}")
+        algorithm = as_algorithm(algorithm, ParameterError)   # the master's own boundary (a name or an Algorithm)
         if not (isinstance(step, (int, float)) and math.isfinite(step) and step > 0):
             raise ParameterError(f"step = {step!r} must be a finite number > 0")
         if not (isinstance(t0, (int, float)) and math.isfinite(t0)):
@@ -215,7 +214,7 @@ class Master:
                                       slots[f"{comp.name}.{outs[0].name}"][1])
         # ---- event watch list
         self._events: list[tuple[str, int, int, str]] = []  # (store type, slot, time slot, instance)
-        if self.algorithm == "event-sync":
+        if self.algorithm == Algorithm.EVENT_SYNC:
             names = list(event_outputs) if event_outputs is not None else [
                 f"{c.name}.{v.name}" for c in system.components for v in system.info(c.name).outputs
                 if v.name == "impact_count" and v.type == "Integer"]
@@ -260,6 +259,8 @@ class Master:
         self._sampled = [b for b in blocks if b.feedthrough]
         self._integrating = [b for b in blocks if not b.feedthrough]
         self._algo.bind(self, self._sampled, self._integrating)
+        #: "c" when the step plan runs in C (fobiped_fmu.cosim.compiled), else "python"
+        self.plan_kind = "c" if self._algo.compiled else "python"
         self._forget_sent()
 
     # ------------------------------------------------------------------ helpers
@@ -502,12 +503,12 @@ class Master:
         recorded = rec.columns
         columns = {n: recorded[n] for n in names}
         times = np.array([self.time_at(k) for k in ks])
-        summary = {"event_times": list(self.event_times)} if self.algorithm == "event-sync" else {}
+        summary = {"event_times": list(self.event_times)} if self.algorithm == Algorithm.EVENT_SYNC else {}
         if stopped:
             summary["stopped_on"] = stopped
             summary["stop_time"] = self.time_at(self.k)
         return Result(time=times, columns=columns, summary=summary, wall_time_s=wall,
-                      algorithm=self.algorithm, steps=self.k - k_start)
+                      algorithm=self.algorithm.value, steps=self.k - k_start)
 
     # ------------------------------------------------------------------ teardown
     def close(self) -> None:

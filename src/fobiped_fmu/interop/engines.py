@@ -40,6 +40,7 @@ from typing import Sequence
 
 import numpy as np
 
+from fobiped_fmu.algorithm import Algorithm
 from fobiped_fmu.errors import EngineError
 
 ENGINES = ("libcosim", "ecos")  # external engines; RUNNERS adds our master
@@ -242,7 +243,7 @@ def run_ecos(ssp_path: str | Path, step: float, stop: float, record: Sequence[st
 
 # ------------------------------------------------------------------------------------------- ours
 def run_fobiped(ssp_path: str | Path, step: float, stop: float, record: Sequence[str], start: float = 0.0,
-                algorithm: str = "jacobi") -> EngineResult:
+                algorithm: str | Algorithm = Algorithm.JACOBI) -> EngineResult:
     """Our fmpy master on the same package (read back with ssp.system_from_ssp), ``algorithm``
     "jacobi" (what libcosim and ecos do) or "gauss-seidel"/"event-sync"; runs to ``stop`` even
     after a fall (no stop_on), as the engines do."""
@@ -264,7 +265,7 @@ def run_fobiped(ssp_path: str | Path, step: float, stop: float, record: Sequence
 
 
 RUNNERS = {"libcosim": run_libcosim, "ecos": run_ecos, "fobiped-jacobi": run_fobiped,
-           "fobiped-gauss-seidel": lambda *a, **k: run_fobiped(*a, algorithm="gauss-seidel", **k)}
+           "fobiped-gauss-seidel": lambda *a, **k: run_fobiped(*a, algorithm=Algorithm.GAUSS_SEIDEL, **k)}
 
 
 def run_engine(engine: str, ssp_path, step: float, stop: float, record: Sequence[str], **kw) -> EngineResult:

@@ -20,9 +20,9 @@ Real as Python's shortest round-trip repr (exact), Integer, Boolean ``true``/``f
 The system is *closed*: no connector on the system boundary (libcosim and ecos reject them). The
 disturbances that our master feeds as ExternalInput functions (``plant.d_ext[j]``) become one more
 component, ``disturbance`` (FMU ``Disturbance2`` / ``Disturbance5``, core
-:class:`fobiped_fmu.blocks.disturbance.DisturbanceSource`, the same ``Disturbance.value`` code), connected
+:class:`fobiped_fmu.blocks.toolkit.disturbance.DisturbanceSource`, the same ``Disturbance.value`` code), connected
 ``disturbance.d[j] -> plant.d_ext[j]``; it adds no delay (its output at t_k is d(t_k), see
-fobiped_fmu.blocks.disturbance). :func:`closed_system` returns that system for our own master, so the engines'
+fobiped_fmu.blocks.toolkit.disturbance). :func:`closed_system` returns that system for our own master, so the engines'
 runs and ours are of the very same components.
 
 ``DefaultExperiment`` carries start and stop time, and the step as libcosim's annotation
@@ -52,6 +52,7 @@ from pathlib import Path
 from typing import Any, Iterable
 from xml.etree import ElementTree as ET
 
+from fobiped_fmu.algorithm import Algorithm, as_algorithm
 from fobiped_fmu.cosim.system import Component, Connection, System, read_fmu_info, split_name
 from fobiped_fmu.errors import ScenarioError, SystemError_
 from fobiped_fmu.files import atomic_path
@@ -75,24 +76,33 @@ def _q(prefix: str, tag: str) -> str:
 
 
 # ---------------------------------------------------------------------------------------- systems
-def closed_system(scenario, fmu_dir: str | Path | None = None, algorithm: str = "jacobi") -> System:
-    """The scenario's system (systems.system_from_scenario) with its disturbance inputs replaced by
-    the ``disturbance`` source component: no external input left. Builds missing/stale FMUs.
+def closed_system(scenario, fmu_dir: str | Path | None = None, algorithm: str | Algorithm = Algorithm.JACOBI) -> System:
+    """The system of a closed-loop Scenario (loop.fmu_system.system_from_scenario; a name, path or
+    dict is a TypeError: resolve it with load_scenario) with its disturbance inputs replaced by the
+    ``disturbance`` source component: no external input left. Builds missing/stale FMUs.
 
     algorithm: the stepping the package is meant for; it sets the FSMC's default prediction horizon
     (Scenario.fsmc_horizon). Default "jacobi": every engine we know of (libcosim, ecos, containers)
     steps the blocks in parallel."""
+    from fobiped_fmu.loop.table.fmu_system import check_scenario
+    from fobiped_fmu.scenario.file.file import require_scenario
+
+    sc = require_scenario(scenario, "closed_system")
+    alg = as_algorithm(algorithm, ScenarioError)
+    check_scenario(sc)
+    return _closed(sc, fmu_dir, alg)
+
+
+def _closed(sc, fmu_dir: str | Path | None, algorithm: Algorithm) -> System:
+    """closed_system of a Scenario its entry point checked (closed_system, export_ssp)."""
     from fobiped_fmu.fmi.build import ensure_fmus
-    from fobiped_fmu.scenario.file import resolve_scenario
     from fobiped_fmu.fmi.table import fmu_for
     from fobiped_fmu.fmi.disturbance import disturbance_parameters
-    from fobiped_fmu.loop.fmu_system import JointDisturbance, check_scenario, fmu_names, robot_layout, system_from_scenario
+    from fobiped_fmu.loop.table.fmu_system import JointDisturbance, fmu_names, robot_layout, wire_system
 
-    sc = resolve_scenario(scenario)
-    check_scenario(sc)
     source = fmu_for("disturbance", sc.robot)
     d = ensure_fmus([*fmu_names(sc).values(), source], fmu_dir)
-    system = system_from_scenario(sc, d, algorithm)
+    system = wire_system(sc, d, algorithm)
     n = robot_layout(sc.robot).n
     cons = list(system.connections)
     for ext in system.inputs:
@@ -272,20 +282,18 @@ def export_ssp(scenario, out_path: str | Path, fmu_dir: str | Path | None = None
     overrides: dotted scenario overrides ({"time.stop": 3.0}), as ``fobiped run --set``.
     """
     from fobiped_fmu.fmi.build import ensure_fmus
-    from fobiped_fmu.scenario.file import resolve_scenario
+    from fobiped_fmu.loop.table.fmu_system import check_scenario
+    from fobiped_fmu.scenario.file.file import SECTIONS, resolve_scenario
 
-    from fobiped_fmu.scenario.file import SECTIONS
-
-    sc = resolve_scenario(scenario, overrides)
-    if sc.experiment != "closed_loop":
-        raise ScenarioError(f"scenario {sc.name!r} is a {sc.experiment!r} experiment, not a closed loop")
+    sc = resolve_scenario(scenario, overrides)   # the boundary: resolved and checked once
+    check_scenario(sc)
     # parameters of blocks that stay the scenario's are validated as `fobiped run --set` does
     section = {"estimator": "estimator_params"}
     checked = {f"{section.get(i, i)}.{k}": v for i, kv in (parameters or {}).items()
                if i not in (swap or {}) and section.get(i, i) in SECTIONS for k, v in kv.items()}
     if checked:
         sc.apply_overrides(checked)
-    system = closed_system(sc, fmu_dir)
+    system = _closed(sc, fmu_dir, Algorithm.JACOBI)
     for inst, fmu in (swap or {}).items():
         path = Path(fmu)
         if path.suffix != ".fmu":

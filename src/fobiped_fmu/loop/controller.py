@@ -9,7 +9,7 @@
 model in Modelica, Simulink or another FMU.
 
 Semantics: one ``step(t_k, h, u_k)`` runs the blocks in the Gauss-Seidel order of
-docs/architecture.md (and of fobiped_fmu.loop.reference):
+docs/architecture.md (and of fobiped_fmu.loop.table.reference):
 
     1. gait      (impact_count, last_impact_time[, q, qdot] at t_k) -> q_d, qdot_d
     2. fopid     (q_c, q_d, qdot_d at t_k)                          -> qdot_r
@@ -19,7 +19,7 @@ docs/architecture.md (and of fobiped_fmu.loop.reference):
 so the block is sampled with direct feedthrough (tau_k depends on the inputs at t_k), and a host
 that steps it and then the plant over [t_k, t_k + h] with tau_k held runs exactly our
 Gauss-Seidel co-simulation (tests/loop/test_controller.py: <= 1e-9 rad, measured bit-identical).
-The cores are the project's own (built by fobiped_fmu.loop.reference.build_blocks from the scenario),
+The cores are the project's own (built by fobiped_fmu.loop.table.reference.build_blocks from the scenario),
 so no parameter is lost or re-typed: the FMU carries the scenario itself.
 """
 
@@ -34,7 +34,8 @@ from typing import Any
 
 import numpy as np
 
-from fobiped_fmu.blocks.core import Port
+from fobiped_fmu.algorithm import Algorithm
+from fobiped_fmu.blocks.toolkit.core import Port
 from fobiped_fmu.errors import ParameterError, ScenarioError
 from fobiped_fmu.files import atomic_copy
 
@@ -43,25 +44,25 @@ class ControllerStack:
     """Gait, FOPID, FSMC and estimator of one closed-loop scenario as a single core."""
 
     def __init__(self, scenario):
-        from fobiped_fmu.loop.table import CoreLoop, gait_inputs, loop_links
-        from fobiped_fmu.loop.reference import build_blocks
-        from fobiped_fmu.scenario.file import Scenario, load_scenario
+        """``scenario``: a closed-loop Scenario (a name, path or dict is a TypeError: resolve it
+        once with load_scenario; StackFactory does so inside the exported FMU)."""
+        from fobiped_fmu.loop.table.table import CoreLoop, gait_inputs, loop_links
+        from fobiped_fmu.loop.table.reference import build_blocks
+        from fobiped_fmu.scenario.file.file import require_closed_loop
 
-        sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-        if sc.experiment != "closed_loop":
-            raise ScenarioError(f"scenario {sc.name!r} is a {sc.experiment!r} experiment, not a closed loop")
+        sc = require_closed_loop(scenario, "controller")
         if sc.latency:
             raise ScenarioError(f"export-controller: scenario {sc.name!r} has cosim.latency = "
                                 f"{sc.cosim['latency']!r}; the actuator delay sits between controller and plant "
                                 "and is not part of the exported controller (use --set cosim.latency=0)")
         self.scenario = sc
-        blocks = build_blocks(sc, "gauss-seidel")  # the FSMC's horizon of a Gauss-Seidel host
+        blocks = build_blocks(sc, Algorithm.GAUSS_SEIDEL)  # the FSMC's horizon of a Gauss-Seidel host
         self.gait, self.fopid, self.fsmc, self.estimator = (blocks[k] for k in ("gait", "fopid", "fsmc", "estimator"))
         model = blocks["plant"].model
         self.n, self.m = model.n, model.m
         # the controller part of the loop's connection table; the plant's outputs are the inputs
         ctrl = {k: blocks[k] for k in ("gait", "fopid", "fsmc", "estimator")}
-        self._loop = CoreLoop(ctrl, loop_links(sc.robot, sc.estimator), algorithm="gauss-seidel")
+        self._loop = CoreLoop(ctrl, loop_links(sc.robot, sc.estimator), algorithm=Algorithm.GAUSS_SEIDEL)
         self._plant = self._loop.sources["plant"]
         wants = set(gait_inputs(sc.robot)) | {p.name for p in self.gait.input_ports()}
         n, m = self.n, self.m
@@ -137,7 +138,8 @@ class StackFactory:
         if overrides:
             raise ParameterError(f"the exported controller has no FMI parameters (got {sorted(overrides)}); "
                                  "export again with other scenario values")
-        return ControllerStack(self.scenario)
+        from fobiped_fmu.scenario.file.file import load_scenario
+        return ControllerStack(load_scenario(self.scenario))   # the FMU's boundary: the bound dict, resolved once
 
     def parameters(self, core) -> list:
         return []
@@ -152,7 +154,7 @@ from fobiped_fmu.fmi.boot import ensure_fresh_package
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
 import json
 
-from fobiped_fmu.loop.controller import StackFactory
+from fobiped_fmu.loop.table.controller import StackFactory
 from fobiped_fmu.fmi import base
 
 base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_fmu.fmi.base
@@ -171,21 +173,30 @@ def model_identifier(out: str | Path) -> str:
     return stem if stem.isidentifier() and not keyword.iskeyword(stem) else "FobipedController"
 
 
+#: the native stack's outputs: ControllerStack.step's, as "instance.port" (a child input: what it read at t_k)
+NATIVE_OUTPUTS = {"tau": "fsmc.tau", "q_d": "gait.q_d", "qdot_r": "fopid.qdot_r", "s": "fsmc.s",
+                  "d_hat": "fsmc.d_hat", "V_s": "fsmc.V_s"}
+
+
 def export_controller(scenario, out_path: str | Path, overrides: dict | None = None,
-                      variant: str | None = None, echo=None) -> Path:
+                      variant: str | None = None, echo=None, native: bool = False) -> Path:
     """Build the controller of ``scenario`` as one FMI 2.0 CS FMU at ``out_path``; returns the path.
 
     The scenario (with ``variant`` and ``overrides`` applied) is embedded in the FMU script as JSON
     and rebuilt inside the FMU with the same cores as our master's FMUs, so every parameter is the
     scenario's. The FMU is validated like the others (fobiped_fmu.fmi.build.validate).
-    """
-    from fobiped_fmu.scenario.file import resolve_scenario
-    from fobiped_fmu.fmi.build import BuildError, build_fmu, validate
-    from fobiped_fmu.loop.fmu_system import check_scenario
 
-    sc = resolve_scenario(scenario, overrides, variant)
-    check_scenario(sc)
-    ControllerStack(sc)  # the cores build: parameter errors surface here, before pythonfmu
+    native: a native (C99) FMU with the same variables, its kernel the native kernels of the blocks
+    composed in the loop table's order and wiring, the scenario's parameters bound as the FMU system
+    sets them on the block FMUs (fobiped_fmu.native.controller); no Python in the host.
+    """
+    from fobiped_fmu.scenario.file.file import resolve_scenario
+    from fobiped_fmu.fmi.build import BuildError, build_fmu, validate
+    from fobiped_fmu.loop.table.fmu_system import check_fmu_robot
+
+    sc = resolve_scenario(scenario, overrides, variant)   # the boundary: resolved once
+    check_fmu_robot(sc)
+    ControllerStack(sc)  # the closed-loop check, and the cores build: errors surface here, before pythonfmu
     out = Path(out_path)
     if out.suffix != ".fmu":
         raise ScenarioError(f"export-controller: {os.fspath(out)!r} must end in .fmu")
@@ -195,13 +206,22 @@ def export_controller(scenario, out_path: str | Path, overrides: dict | None = N
         tmp = Path(tmp)
         (tmp / f"{name}.py").write_text(SCRIPT.format(name=name, scenario=sc.name,
                                                       scenario_json=json.dumps(sc.to_dict())))
-        built = build_fmu(name, tmp / "out", tmp)
-        problems = validate(built)
+        if native:
+            from fobiped_fmu.loop.table.fmu_system import fmu_names, scenario_parameters
+            from fobiped_fmu.loop.table.table import loop_links
+            from fobiped_fmu.native.controller import build_native_controller
+            names, params = fmu_names(sc), scenario_parameters(sc, Algorithm.GAUSS_SEIDEL)
+            blocks = {k: (names[k], params[k]) for k in ("gait", "fopid", "fsmc", "estimator") if k in names}
+            built = build_native_controller(tmp / f"{name}.py", name, tmp / "out", sc.robot, blocks,
+                                            loop_links(sc.robot, sc.estimator), NATIVE_OUTPUTS)
+        else:
+            built = build_fmu(name, tmp / "out", tmp)
+        problems = validate(built, "native" if native else "python")
         if problems:
             raise BuildError(f"exported controller {name}: " + "; ".join(problems))
         atomic_copy(built, out)   # the temporary folder may be on another file system
     if echo is not None:
-        echo(f"wrote {out} (model identifier {name}, scenario {sc.name})")
+        echo(f"wrote {out} (model identifier {name}, scenario {sc.name}{', native' if native else ''})")
     return out
 
 

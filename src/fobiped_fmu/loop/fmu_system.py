@@ -1,7 +1,7 @@
 """Scenario -> co-simulation system: the project's FMUs wired as the closed loop of docs/architecture.md.
 
-    from fobiped_fmu.scenario.file import load_scenario
-    from fobiped_fmu.loop.fmu_system import system_from_scenario
+    from fobiped_fmu.scenario.file.file import load_scenario
+    from fobiped_fmu.loop.table.fmu_system import system_from_scenario
     sc = load_scenario("two_link_fractional")
     system = system_from_scenario(sc, "fmus")          # cosim.System
     print(system.connection_table())
@@ -11,15 +11,15 @@ reference loop): ``plant``, ``gait``, ``fopid``, ``fsmc``, ``estimator`` (left o
 scenario's estimator is "none": ``fsmc.d_hat`` then stays at its start value 0 and
 ``fsmc.use_estimate`` is set false, so tau = tau_eq exactly as in the reference loop).
 
-The FMU of each instance comes from the catalogue (``fobiped_fmu.blocks.catalogue.block_for(instance, robot, estimator).fmu(robot)``);
-the connections are the loop's connection table (:func:`fobiped_fmu.loop.table.loop_links`, the same
+The FMU of each instance comes from the catalogue (``fobiped_fmu.blocks.toolkit.catalogue.block_for(instance, robot, estimator).fmu(robot)``);
+the connections are the loop's connection table (:func:`fobiped_fmu.loop.table.table.loop_links`, the same
 table the reference loop runs in process), expanded element by element (``plant.q[3] ->
 fopid.q[2]``); what differs between robots is data there (the plant outputs the gait reads, the
 controlled coordinates, the dimensions).
 
 Disturbances: one :class:`~fobiped_fmu.cosim.ExternalInput` per plant coordinate on
 ``plant.d_ext[j]``; a coordinate without a disturbance gets the constant 0.0, the others a callable
-that sums :meth:`fobiped_fmu.scenario.file.Disturbance.value` in file order from 0.0 - the same function
+that sums :meth:`fobiped_fmu.scenario.file.file.Disturbance.value` in file order from 0.0 - the same function
 and the same floating-point operations as :meth:`Scenario.d_ext`, which the reference loop uses.
 
 Parameters are ``loop.block_parameters`` (the scenario's sections with the completions the
@@ -34,14 +34,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from fobiped_fmu.algorithm import as_algorithm
+from fobiped_fmu.algorithm import Algorithm, as_algorithm
 from fobiped_fmu.cosim.system import Component, Connection, ExternalInput, System
 from fobiped_fmu.errors import ScenarioError
 from fobiped_fmu.fmi.params import encode_parameters
-from fobiped_fmu.blocks.catalogue import block_for, robot_entry
-from fobiped_fmu.loop.table import INSTANCES, RobotLayout, block_parameters, loop_instances, loop_links, robot_layout
-from fobiped_fmu.scenario.file import Scenario, load_scenario
-from fobiped_fmu.blocks.disturbance import joint_disturbance
+from fobiped_fmu.blocks.toolkit.catalogue import block_for, robot_entry
+from fobiped_fmu.loop.table.table import INSTANCES, RobotLayout, block_parameters, loop_instances, loop_links, robot_layout
+from fobiped_fmu.scenario.file.file import Scenario, require_closed_loop, require_scenario
+from fobiped_fmu.blocks.toolkit.disturbance import joint_disturbance
 
 def fmu_names(scenario: Scenario) -> dict[str, str]:
     """Instance -> FMU model identifier for a closed-loop scenario (the plant: the robot's Model
@@ -87,7 +87,7 @@ def disturbance_inputs(sc: Scenario, n: int) -> list[ExternalInput]:
     return out
 
 
-def scenario_parameters(sc: Scenario, algorithm: str | None = None) -> dict[str, dict]:
+def scenario_parameters(sc: Scenario, algorithm: Algorithm | None = None) -> dict[str, dict]:
     """Instance -> FMU parameters ({name: value}; lists expand to name[1..n]): the shared
     ``loop.block_parameters`` with the plant's FMU names (RobotEntry.plant_rename); ``algorithm``
     (default: the scenario's) sets the FSMC's default prediction horizon."""
@@ -97,12 +97,17 @@ def scenario_parameters(sc: Scenario, algorithm: str | None = None) -> dict[str,
     return params
 
 
-def check_scenario(sc: Scenario, algorithm: str | None = None) -> None:
-    """ScenarioError when ``sc`` cannot be co-simulated with the project's FMUs (see module docstring)."""
-    if sc.experiment != "closed_loop":
-        raise ScenarioError(f"scenario {sc.name!r} is a {sc.experiment!r} experiment, not a closed loop")
-    if algorithm is not None:
-        as_algorithm(algorithm, ScenarioError)
+def check_scenario(sc: Scenario) -> None:
+    """ScenarioError when the Scenario ``sc`` cannot be co-simulated with the project's FMUs: not a
+    closed loop (scenario.require_closed_loop), or robot parameters the controller FMUs do not
+    have (see the module docstring). Called once per FMU path, by its entry point."""
+    require_closed_loop(sc, "co-simulation")
+    check_fmu_robot(sc)
+
+
+def check_fmu_robot(sc: Scenario) -> None:
+    """ScenarioError when [plant] overrides a robot parameter: the controller FMUs build their
+    nominal model from the robot defaults."""
     bad = _non_default_robot_params(sc)
     if bad:
         raise ScenarioError(
@@ -111,15 +116,24 @@ def check_scenario(sc: Scenario, algorithm: str | None = None) -> None:
               "defaults (they expose no robot parameters); use kappa for model error, or the reference loop")
 
 
-def system_from_scenario(scenario, fmu_dir: str | Path, algorithm: str | None = None) -> System:
-    """The co-simulation system of a closed-loop scenario (Scenario, name, path or dict).
+def system_from_scenario(scenario: Scenario, fmu_dir: str | Path, algorithm: str | Algorithm | None = None) -> System:
+    """The co-simulation system of a closed-loop Scenario (load_scenario / resolve_scenario resolve
+    a name, path or dict; anything else is a TypeError): check_scenario, then :func:`wire_system`.
 
     fmu_dir: folder holding ``<ModelIdentifier>.fmu`` (see ``fobiped build``).
-    algorithm: only checked here (``jacobi`` | ``gauss-seidel`` | ``event-sync``); the system is the
-        same for every algorithm, the Master applies it.
+    algorithm: ``jacobi`` | ``gauss-seidel`` | ``event-sync`` (validated here; default the
+        scenario's): the system is the same for every algorithm (the Master applies it) except the
+        FSMC's default prediction horizon (Scenario.fsmc_horizon).
     """
-    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-    check_scenario(sc, algorithm)
+    sc = require_scenario(scenario, "system_from_scenario")
+    alg = as_algorithm(algorithm, ScenarioError) if algorithm is not None else None
+    check_scenario(sc)
+    return wire_system(sc, fmu_dir, alg)
+
+
+def wire_system(sc: Scenario, fmu_dir: str | Path, algorithm: Algorithm | None = None) -> System:
+    """The FMU system of a Scenario its entry point checked (check_scenario: fobiped_fmu.run,
+    system_from_scenario, the SSP export) and an Algorithm (None: the scenario's)."""
     n = robot_layout(sc.robot).n
     fmu_dir = Path(fmu_dir)
     names = fmu_names(sc)
@@ -147,5 +161,5 @@ def me_plant_component(sc: Scenario, fmu_dir: str | Path, plant_params: dict) ->
     return Component("plant", Path(fmu_dir) / f"{block_for('plant', sc.robot).fmu(sc.robot, 'me')}.fmu", params)
 
 
-__all__ = ["system_from_scenario", "me_plant_component", "check_scenario", "scenario_parameters", "fmu_names", "disturbance_inputs",
+__all__ = ["system_from_scenario", "wire_system", "me_plant_component", "check_scenario", "check_fmu_robot", "scenario_parameters", "fmu_names", "disturbance_inputs",
            "robot_layout", "RobotLayout", "JointDisturbance", "INSTANCES"]

@@ -31,26 +31,26 @@ from operator import itemgetter
 
 import numpy as np
 
+from fobiped_fmu.algorithm import Algorithm
 from fobiped_fmu.errors import ScenarioError
-from fobiped_fmu.blocks.catalogue import block_for, robot_entry
-from fobiped_fmu.loop.table import INSTANCES, CoreLoop, block_parameters, loop_instances, loop_links
-from fobiped_fmu.scenario.file import Scenario, load_scenario
-from fobiped_fmu.blocks.disturbance import joint_disturbances, terms_by_joint
+from fobiped_fmu.blocks.toolkit.catalogue import block_for
+from fobiped_fmu.loop.table.table import INSTANCES, CoreLoop, block_parameters, loop_instances, loop_links
+from fobiped_fmu.scenario.file.file import Scenario, require_closed_loop, require_scenario, resolve_scenario
+from fobiped_fmu.blocks.toolkit.disturbance import joint_disturbances, terms_by_joint
 
 
-def build_blocks(scenario: Scenario, algorithm: str | None = None) -> dict:
-    """The cores of a closed-loop scenario: {"plant", "gait", "fopid", "fsmc", "estimator" (or None),
-    "delay" (or None: cosim.latency = 0)}, each built by the catalogue's one rule
-    (:meth:`fobiped_fmu.blocks.catalogue.BlockSpec.build`) with the parameters of
-    ``loop.block_parameters`` (the ones the FMU system gets); ``algorithm`` sets the FSMC's default
-    horizon. The controllers' nominal model has the scenario's robot parameters (kappa = 0 by
-    construction); the FMUs' is the default robot, which fmu_system.check_scenario enforces."""
-    sc = scenario
-    if sc.experiment != "closed_loop":
-        raise ScenarioError(f"scenario {sc.name!r} is a {sc.experiment!r} experiment, not a closed loop")
+def build_blocks(scenario: Scenario, algorithm: Algorithm | None = None) -> dict:
+    """The cores of a closed-loop Scenario (its caller's check: scenario.require_closed_loop):
+    {"plant", "gait", "fopid", "fsmc", "estimator" (or None), "delay" (or None: cosim.latency = 0)},
+    each built by the catalogue's one rule (:meth:`fobiped_fmu.blocks.toolkit.catalogue.BlockSpec.build`)
+    with the parameters of ``loop.block_parameters`` (the ones the FMU system gets); ``algorithm``
+    sets the FSMC's default horizon. The controllers' nominal model is the Scenario's robot model
+    (its robot parameters, kappa = 0 by construction; Scenario.robot_model, shared); the FMUs' is
+    the default robot, which fmu_system.check_scenario enforces."""
+    sc = require_scenario(scenario, "build_blocks")
     params = block_parameters(sc, algorithm)
     rp = sc.robot_params()
-    nominal = robot_entry(sc.robot).model(**rp)
+    nominal = sc.robot_model()
     blocks = {inst: None for inst in INSTANCES}
     for inst in loop_instances(sc.estimator, sc.latency):
         spec = block_for(inst, sc.robot, sc.estimator)
@@ -58,10 +58,11 @@ def build_blocks(scenario: Scenario, algorithm: str | None = None) -> dict:
     return blocks
 
 
-def core_loop(scenario: Scenario, blocks: dict | None = None, algorithm: str = "gauss-seidel") -> CoreLoop:
-    """The in-process loop of a closed-loop scenario over the connection table of fobiped_fmu.loop.table
+def core_loop(scenario: Scenario, blocks: dict | None = None,
+              algorithm: Algorithm = Algorithm.GAUSS_SEIDEL) -> CoreLoop:
+    """The in-process loop of a closed-loop Scenario over the connection table of fobiped_fmu.loop.table.table
     (``blocks``: from build_blocks, built when None); ``plant.d_ext`` is Scenario.d_ext."""
-    sc = scenario
+    sc = require_scenario(scenario, "core_loop")
     if blocks is None:
         blocks = build_blocks(sc, algorithm)
     n = blocks["plant"].model.n
@@ -89,7 +90,7 @@ class _Recorder:
 
     A row is taken by reference: ``record`` keeps each block's outputs dict of that sample (cores
     hand out a fresh dict of fresh values each step and never write into one they handed out:
-    fobiped_fmu.loop.table.CoreLoop) and every ``CHUNK`` rows the pending rows are copied into the
+    fobiped_fmu.loop.table.table.CoreLoop) and every ``CHUNK`` rows the pending rows are copied into the
     columns, one slice assignment per port (``flush``; ``finish`` copies the rest). Writing each
     value of a row one by one cost about 10 % of the two-link loop's step.
     """
@@ -145,8 +146,12 @@ class _Recorder:
 
 
 def run_reference(scenario, progress: bool = False, overrides: dict | None = None, summarize: bool = True,
-                  algorithm: str = "gauss-seidel"):
+                  algorithm: str | Algorithm = Algorithm.GAUSS_SEIDEL):
     """Run a closed-loop scenario (Scenario, name, path or dict) monolithically; returns a Result.
+
+    The entry point of the reference loop for scripts and tests: it resolves the scenario once
+    (resolve_scenario, a Scenario without overrides as it is), checks it is a closed loop and the
+    algorithm, and runs :func:`run_reference_loop`.
 
     algorithm: "gauss-seidel" (the reference semantics above) or "jacobi": the parallel stepping of
     a Jacobi master emulated on the cores (each sampled block reads the other sampled blocks'
@@ -154,12 +159,20 @@ def run_reference(scenario, progress: bool = False, overrides: dict | None = Non
     the sampled blocks in Gauss-Seidel order, as a master that propagates initial values sees them).
     It reproduces the FMU Jacobi run of the same scenario (tests/loop/test_latency.py).
     ``[cosim] latency = L`` puts a Delay of L samples between fsmc.tau and plant.tau in both.
-    Both run :class:`fobiped_fmu.loop.table.CoreLoop` over the connection table the FMU system is built from.
+    Both run :class:`fobiped_fmu.loop.table.table.CoreLoop` over the connection table the FMU system is built from.
     """
+    if algorithm not in (Algorithm.GAUSS_SEIDEL, Algorithm.JACOBI):
+        raise ScenarioError(f"reference loop: algorithm = {str(algorithm)!r} is not 'gauss-seidel' or 'jacobi'")
+    sc = require_closed_loop(resolve_scenario(scenario, overrides), "reference loop")
+    return run_reference_loop(sc, Algorithm(algorithm), progress=progress, summarize=summarize)
+
+
+def run_reference_loop(sc: Scenario, algorithm: Algorithm = Algorithm.GAUSS_SEIDEL, progress: bool = False,
+                       summarize: bool = True):
+    """The reference loop of a resolved closed-loop Scenario (checked by the caller: run_reference,
+    fobiped_fmu.run) with ``algorithm`` Algorithm.GAUSS_SEIDEL or Algorithm.JACOBI; see run_reference."""
     from fobiped_fmu.results.result import Result
-    if algorithm not in ("gauss-seidel", "jacobi"):
-        raise ScenarioError(f"reference loop: algorithm = {algorithm!r} is not 'gauss-seidel' or 'jacobi'")
-    sc = scenario if isinstance(scenario, Scenario) and not overrides else load_scenario(scenario, overrides)
+    sc = require_scenario(sc, "run_reference_loop")
     blocks = build_blocks(sc, algorithm)
     plant = blocks["plant"]
     n = plant.model.n
@@ -201,7 +214,7 @@ def run_reference(scenario, progress: bool = False, overrides: dict | None = Non
     if bar is not None:
         bar.close()
     res = Result(time=rec.rec.time, columns=rec.rec.columns, summary={}, scenario=sc, wall_time_s=wall,
-                 algorithm="reference" if algorithm == "gauss-seidel" else "reference-jacobi", steps=steps)
+                 algorithm="reference" if algorithm == Algorithm.GAUSS_SEIDEL else "reference-jacobi", steps=steps)
     if summarize:
         from fobiped_fmu.results.metrics import summarize as _summarize
         res.summary = _summarize(res, sc)
@@ -220,8 +233,8 @@ def run_fopid_sweep(scenario="fopid_alpha_sweep", alphas=None, overrides: dict |
     undershoot: max(0, -min e / e0) (fraction of e0); steady_error: mean |e| over the last 10 %
     of the run; final_error: e at the stop time.
     """
-    from fobiped_fmu.blocks.control import Fopid
-    sc = scenario if isinstance(scenario, Scenario) and not overrides else load_scenario(scenario, overrides)
+    from fobiped_fmu.blocks.toolkit.control import Fopid
+    sc = resolve_scenario(scenario, overrides)   # the entry point: resolved once (a Scenario as it is)
     if sc.experiment != "fopid_sweep":
         raise ScenarioError(f"scenario {sc.name!r} is not a fopid_sweep experiment")
     sw = sc.sweep
@@ -267,4 +280,4 @@ def run_fopid_sweep(scenario="fopid_alpha_sweep", alphas=None, overrides: dict |
     return {"rows": rows, "time": time_grid, "traces": traces}
 
 
-__all__ = ["run_reference", "run_fopid_sweep", "build_blocks", "core_loop", "INSTANCES"]
+__all__ = ["run_reference", "run_reference_loop", "run_fopid_sweep", "build_blocks", "core_loop", "INSTANCES"]

@@ -2,11 +2,11 @@
 
 Everything that runs the loop reads it from here, so the yardstick cannot drift from what it checks:
 
-* :func:`fobiped_fmu.loop.fmu_system.system_from_scenario` expands the table into FMI connections
+* :func:`fobiped_fmu.loop.table.fmu_system.system_from_scenario` expands the table into FMI connections
   (``plant.q[3] -> fopid.q[2]``) between the project's FMUs;
-* :func:`fobiped_fmu.loop.reference.run_reference` runs the cores in process over the same table
+* :func:`fobiped_fmu.loop.table.reference.run_reference` runs the cores in process over the same table
   (:class:`CoreLoop`, the same step order as the master's Gauss-Seidel and Jacobi algorithms);
-* :class:`fobiped_fmu.loop.controller.ControllerStack` runs the controller part of the table, the plant
+* :class:`fobiped_fmu.loop.table.controller.ControllerStack` runs the controller part of the table, the plant
   outputs being its inputs.
 
 The table (:func:`loop_links`) for a robot, an estimator kind and an actuator latency::
@@ -38,6 +38,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from fobiped_fmu.algorithm import Algorithm
+
 import numpy as np
 
 #: every instance of the loop, in the column order of a recorded Result
@@ -52,7 +54,7 @@ INTEGRATING = ("estimator", "delay", "plant")
 def gait_inputs(robot: str) -> tuple[str, ...]:
     """The plant outputs the gait of ``robot`` reads (same names on both sides; the catalogue's
     ``plant_inputs`` of the robot's gait, after impact_count)."""
-    from fobiped_fmu.blocks.catalogue import block_for
+    from fobiped_fmu.blocks.toolkit.catalogue import block_for
     return ("impact_count",) + block_for("gait", robot).plant_inputs
 
 #: inputs that come from outside the loop (the scenario's disturbances)
@@ -70,7 +72,7 @@ class RobotLayout:
 
 
 def robot_layout(robot: str) -> RobotLayout:
-    from fobiped_fmu.blocks.catalogue import robot_entry
+    from fobiped_fmu.blocks.toolkit.catalogue import robot_entry
 
     r = robot_entry(robot)
     return RobotLayout(robot, r.n, r.m, r.controlled)
@@ -112,7 +114,7 @@ def loop_instances(estimator: str, latency: int) -> tuple[str, ...]:
 def loop_links(robot: str, estimator: str, latency: int = 0) -> tuple[Link, ...]:
     """The connection table of the closed loop (module docstring) for one robot, estimator kind and
     actuator latency (samples; 0: fsmc.tau drives the plant directly)."""
-    from fobiped_fmu.blocks.catalogue import ESTIMATOR_KINDS, ROBOTS, block_for
+    from fobiped_fmu.blocks.toolkit.catalogue import ESTIMATOR_KINDS, ROBOTS, block_for
     if robot not in ROBOTS:
         raise ValueError(f"robot = {robot!r} has no loop (known: {tuple(ROBOTS)})")
     if estimator not in ESTIMATOR_KINDS:
@@ -141,7 +143,7 @@ def loop_links(robot: str, estimator: str, latency: int = 0) -> tuple[Link, ...]
     return tuple(L)
 
 
-def block_parameters(sc, algorithm: str | None = None) -> dict[str, dict]:
+def block_parameters(sc, algorithm: Algorithm | None = None) -> dict[str, dict]:
     """Instance -> parameters ({core field: value}) of a closed-loop scenario, the completions of
     the scenario's sections that the FMU system and the in-process loop share:
 
@@ -152,7 +154,7 @@ def block_parameters(sc, algorithm: str | None = None) -> dict[str, dict]:
     * estimator: [estimator_params] completed from [fsmc] (Scenario.estimator_defaults);
     * delay: ``samples`` = cosim.latency (only with a latency).
     """
-    from fobiped_fmu.blocks.catalogue import block_for, robot_entry
+    from fobiped_fmu.blocks.toolkit.catalogue import block_for
 
     def plain(section):
         return {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in section.items()}
@@ -162,7 +164,7 @@ def block_parameters(sc, algorithm: str | None = None) -> dict[str, dict]:
     gait = plain(sc.gait)
     defaults = block_for("gait", sc.robot).robot_defaults   # e.g. the two-link gait's slope
     if defaults:
-        model = robot_entry(sc.robot).model(**sc.robot_params())
+        model = sc.robot_model()
         for name, attr in defaults:
             gait.setdefault(name, float(getattr(model, attr)))
     fsmc = sc.fsmc_parameters(algorithm)
@@ -194,8 +196,8 @@ class CoreLoop:
         :attr:`sources` (``loop.sources["plant"].outputs = {...}``).
     links: the connection table (:func:`loop_links`); inputs no link feeds keep the start value of
         their port; ``external``: input port -> callable t -> value (``plant.d_ext``).
-    algorithm: "gauss-seidel" - each sampled block reads the ones before it at the same sample;
-        "jacobi" - every block reads what the others output at the previous communication point
+    algorithm: Algorithm.GAUSS_SEIDEL - each sampled block reads the ones before it at the same
+        sample; Algorithm.JACOBI - every block reads what the others output at the previous communication point
         (the initial outputs: the step-0 evaluations of the sampled blocks in Gauss-Seidel order,
         nothing committed, as a master that propagates initial values sees them; :meth:`start`).
 
@@ -203,11 +205,12 @@ class CoreLoop:
     output array they have handed out), so holding the previous outputs is holding the dicts.
     """
 
-    def __init__(self, blocks: dict, links, external: dict | None = None, algorithm: str = "gauss-seidel"):
-        if algorithm not in ("gauss-seidel", "jacobi"):
-            raise ValueError(f"algorithm = {algorithm!r} is not 'gauss-seidel' or 'jacobi'")
+    def __init__(self, blocks: dict, links, external: dict | None = None,
+                 algorithm: Algorithm = Algorithm.GAUSS_SEIDEL):
+        if algorithm not in (Algorithm.GAUSS_SEIDEL, Algorithm.JACOBI):
+            raise ValueError(f"algorithm = {str(algorithm)!r} is not 'gauss-seidel' or 'jacobi'")
         self.blocks = {k: v for k, v in blocks.items() if v is not None}
-        self.algorithm = algorithm
+        self.algorithm = Algorithm(algorithm)
         self.sources: dict[str, _Source] = {}
         links = tuple(links)
         for ln in links:
@@ -273,9 +276,9 @@ class CoreLoop:
     # -- stepping ------------------------------------------------------------------------------
     def start(self, t0: float, h: float) -> None:
         """Initial outputs of the sampled blocks for Jacobi (no-op under Gauss-Seidel)."""
-        if self.algorithm != "jacobi":
+        if self.algorithm != Algorithm.JACOBI:
             return
-        from fobiped_fmu.blocks.core import evaluate
+        from fobiped_fmu.blocks.toolkit.core import evaluate
         view: dict = {}
         for inst in self.sampled:
             view[inst] = evaluate(self.blocks[inst], t0, h, self.inputs(inst, t0, view))
@@ -284,7 +287,7 @@ class CoreLoop:
     def step_sampled(self, t: float, h: float) -> dict:
         """Step the sampled blocks at t; returns the view the integrating blocks read (instance ->
         outputs at t_k under Gauss-Seidel; the previous point's sampled outputs under Jacobi)."""
-        if self.algorithm == "jacobi":
+        if self.algorithm == Algorithm.JACOBI:
             prev = self._prev if self._prev is not None else {i: self.blocks[i].outputs for i in self.sampled}
             new = {inst: self.blocks[inst].step(t, h, self.inputs(inst, t, prev)) for inst in self.sampled}
             self._prev = new

@@ -1,7 +1,7 @@
 """Scenario files (TOML) -> validated :class:`Scenario` objects.
 
 A scenario names the robot, the blocks' parameters, disturbances, model error, step, stop time and
-metrics; the monolithic reference loop (``fobiped_fmu.loop.reference``) and the co-simulation master read
+metrics; the monolithic reference loop (``fobiped_fmu.loop.table.reference``) and the co-simulation master read
 the same files. Format (every section optional except where noted; units SI, angles in rad)::
 
     name = "two_link_fractional"            # required; the file stem by convention
@@ -37,6 +37,8 @@ the same files. Format (every section optional except where noted; units SI, ang
                      # so every consumer of Scenario.disturbances sees plain cos/sin terms)
     [metrics]   window = [0.5, 10.0] (s), exclude_after_impact = 0.05 (s)
     [[variants]] name = "kappa_minus", description = "...", overrides = { "plant.kappa" = -0.1 }
+                # checked at load for their form (name, keys, override sections); validated in full
+                # when applied (Scenario.variant, "name:variant", run(..., variant=))
     [sweep]     (experiment = "fopid_sweep") alpha = [0.25, 0.6, 0.9, 1.0], Kp, Kd, Ki, e0 = 1.0,
                 method = "soe", settle_band = 0.02 (fraction of |e0|)
 
@@ -61,10 +63,10 @@ from pathlib import Path
 
 import numpy as np
 
-from fobiped_fmu.algorithm import ALGORITHMS
-from fobiped_fmu.blocks.catalogue import ESTIMATOR_KINDS, ROBOTS as CATALOGUE_ROBOTS, robot_entry
+from fobiped_fmu.algorithm import ALGORITHMS, Algorithm
+from fobiped_fmu.blocks.toolkit.catalogue import ESTIMATOR_KINDS, ROBOTS as CATALOGUE_ROBOTS, robot_entry
 from fobiped_fmu.errors import ParameterError, ScenarioError
-from fobiped_fmu.blocks.disturbance import DISTURBANCE_KINDS, Disturbance, disturbance_vector
+from fobiped_fmu.blocks.toolkit.disturbance import DISTURBANCE_KINDS, Disturbance, disturbance_vector
 
 ROBOTS = tuple(CATALOGUE_ROBOTS)              # the catalogue's robots and estimator kinds
 ESTIMATORS = tuple(ESTIMATOR_KINDS)
@@ -173,6 +175,11 @@ class Scenario:
     raw: dict = field(repr=False)
     source: str | None = None
     plant_form: str = "cs"
+    #: the robot model of [plant]'s physical parameters, built once by the validation (robot_model())
+    _robot: object = field(default=None, init=False, repr=False, compare=False)
+
+    def __getstate__(self) -> dict:   # pickled (a study's runs) without the model: it is rebuilt on demand
+        return {k: v for k, v in self.__dict__.items() if k != "_robot"}
 
     # --------------------------------------------------------------- time grid (t_k = t0 + k h)
     @property
@@ -187,6 +194,13 @@ class Scenario:
     def robot_params(self) -> dict:
         """The robot's physical parameter overrides from [plant]."""
         return robot_entry(self.robot).split(self.plant)[0]
+
+    def robot_model(self):
+        """The RobotModel of the robot with [plant]'s physical parameters (the controllers' nominal
+        model), built once per Scenario: the one the validation built, shared by its users."""
+        if self._robot is None:
+            object.__setattr__(self, "_robot", robot_entry(self.robot).model(**self.robot_params()))
+        return self._robot
 
     def plant_options(self) -> dict:
         return robot_entry(self.robot).split(self.plant)[1]
@@ -204,17 +218,38 @@ class Scenario:
 
     def apply_overrides(self, overrides: dict | None) -> "Scenario":
         """A new Scenario with dotted-key overrides, e.g. {"plant.kappa": -0.1, "fopid.alpha": 0.6,
-        "estimator": "adaptive", "time.stop": 5.0}; re-validated."""
-        return _from_dict(overridden(self.raw, overrides or {}), self.source)
+        "estimator": "adaptive", "time.stop": 5.0}; re-validated (once)."""
+        return self.derived(None, overrides)
 
     def variant(self, name: str) -> "Scenario":
-        for v in self.variants:
+        """The scenario with its [[variants]] ``name`` applied (named "<name>:<variant>", no
+        variants of its own), validated here: a variant is validated when it is applied."""
+        return self.derived(name)
+
+    def derived(self, variant: str | None = None, overrides: dict | None = None) -> "Scenario":
+        """The scenario with ``variant`` applied, then ``overrides``: one validation (none when both
+        are empty: the scenario itself). A variant's own problems are named ``variants[i] (name)``."""
+        if not variant and not overrides:
+            return self
+        raw, where = self.raw, ""
+        if variant:
+            i, v = self._variant(variant)
+            raw = overridden({k: x for k, x in raw.items() if k != "variants"}, v.overrides)
+            raw["name"] = f"{self.name}:{variant}"
+            where = f"variants[{i}] ({variant})"
+        if not overrides:
+            return _from_dict(raw, self.source, where)
+        try:
+            return _from_dict(overridden(raw, overrides), self.source)
+        except ScenarioError:
+            if variant:
+                self.derived(variant)   # error path only: a problem of the variant itself is named as such
+            raise
+
+    def _variant(self, name: str) -> tuple[int, Variant]:
+        for i, v in enumerate(self.variants):
             if v.name == name:
-                s = self.apply_overrides(v.overrides)
-                raw = s.to_dict()
-                raw["name"] = f"{self.name}:{name}"
-                raw.pop("variants", None)
-                return _from_dict(raw, self.source)
+                return i, v
         raise ScenarioError(f"scenario {self.name!r} has no variant {name!r} "
                             f"(variants: {', '.join(v.name for v in self.variants) or 'none'})")
 
@@ -230,7 +265,7 @@ class Scenario:
         if "horizon" in self.fsmc:
             return int(self.fsmc["horizon"])
         algorithm = algorithm or self.cosim["algorithm"]
-        return self.latency + (1 if algorithm == "jacobi" else 0)
+        return self.latency + (1 if algorithm == Algorithm.JACOBI else 0)
 
     def fsmc_parameters(self, algorithm: str | None = None) -> dict:
         """[fsmc] completed with the prediction horizon for ``algorithm`` (see fsmc_horizon)."""
@@ -241,7 +276,7 @@ class Scenario:
         catalogue's ``section_defaults``: the fractional estimator's sigma, mu, Ks3, Ks4, method from [fsmc])."""
         out = dict(self.estimator_params)
         if self.estimator != "none":
-            from fobiped_fmu.blocks.catalogue import block_for
+            from fobiped_fmu.blocks.toolkit.catalogue import block_for
             for section, keys in block_for("estimator", self.robot, self.estimator).section_defaults:
                 table = getattr(self, section)
                 for k in keys:
@@ -340,7 +375,7 @@ def _check_gain(where: str, k: str, v, m: int) -> None:
     """The one rule for gains in a scenario: a positive number (times the identity). The cores
     also take vectors and matrices, but the FMUs carry one value per gain, and the reference loop
     and the co-simulation must run the same scenario."""
-    from fobiped_fmu.blocks.core import gain_matrix
+    from fobiped_fmu.blocks.toolkit.core import gain_matrix
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise _err(f"{where}.{k}", f"{v!r}: a gain is one positive number (times the identity) "
                    "on every path (reference loop and FMUs)")
@@ -394,14 +429,18 @@ def _scaled_and_phased(disturbances: list, d: dict) -> list:
     return out
 
 
-def _from_dict(d: dict, source: str | None = None) -> Scenario:
-    """_validated with the file's name in front of every problem (problems name the file and the key)."""
+def _from_dict(d: dict, source: str | None = None, where: str = "") -> Scenario:
+    """_validated with the file's name (and ``where``, e.g. "variants[0] (fast)") in front of every
+    problem (problems name the file and the key)."""
     try:
         return _validated(d, source)
     except ScenarioError as exc:
+        problems = getattr(exc, "problems", None) or [str(exc)]
+        if where:
+            problems = _scenario_error(problems, where).problems
         name = Path(source).name if source else ""
-        if name:
-            raise _scenario_error(getattr(exc, "problems", None) or [str(exc)], name) from None
+        if name or where:
+            raise _scenario_error(problems, name) from None
         raise
 
 
@@ -467,11 +506,12 @@ def _validated(d: dict, source: str | None = None) -> Scenario:
     start, stop, step = grid or (0.0, 10.0, 1e-3)
     cosim = dict(P.value(_table, "cosim", d.get("cosim"), default={}))
     P.value(check_keys, "cosim", cosim, ("algorithm", "record_every", "latency"))
-    cosim.setdefault("algorithm", "gauss-seidel")
+    cosim.setdefault("algorithm", Algorithm.GAUSS_SEIDEL.value)
     cosim.setdefault("record_every", 1)
     cosim.setdefault("latency", 0)
     cosim["latency"] = P.value(_number, "cosim.latency", cosim["latency"], lo=0, hi=50, integer=True, default=0)
-    P.value(_choice, "cosim.algorithm", cosim["algorithm"], ALGORITHMS)
+    if P.value(_choice, "cosim.algorithm", cosim["algorithm"], ALGORITHMS) is not None:
+        cosim["algorithm"] = Algorithm(cosim["algorithm"])   # validated here, an Algorithm inside
     P.value(_number, "cosim.record_every", cosim["record_every"], lo=1, integer=True)
     metrics = dict(P.value(_table, "metrics", d.get("metrics"), default={}))
     P.value(check_keys, "metrics", metrics, ("window", "exclude_after_impact"))
@@ -491,10 +531,11 @@ def _validated(d: dict, source: str | None = None) -> Scenario:
         sections[sec] = dict(P.value(_table, sec, d.get(sec), default={}))
     plant, gait, fopid, fsmc, est, sweep = sections.values()
     disturbances: list[Disturbance] = []
+    model = None
 
     if experiment == "closed_loop" and robot is not None:
-        disturbances = _closed_loop(P, d, robot, estimator, start, step if grid else None, plant, gait, fopid,
-                                    fsmc, est)
+        disturbances, model = _closed_loop(P, d, robot, estimator, start, step if grid else None, plant, gait,
+                                           fopid, fsmc, est)
         if sweep:
             P.add("sweep", "only for experiment = 'fopid_sweep'")
     elif experiment == "fopid_sweep":
@@ -510,29 +551,31 @@ def _validated(d: dict, source: str | None = None) -> Scenario:
             if not isinstance(vname, str) or not vname:
                 raise _err(f"{where}.name", f"a non-empty string is required, got {vname!r}")
             ov = _table(f"{where}.overrides", vv.get("overrides", {}))
-            if not P.items:   # a variant of a valid scenario (else its problems are the scenario's)
-                try:
-                    _from_dict(overridden({k: v for k, v in raw.items() if k != "variants"}, ov))
-                except ScenarioError as exc:
-                    raise _scenario_error(getattr(exc, "problems", None) or [str(exc)],
-                                          f"variants[{i}] ({vname})") from None
+            try:   # the form of its overrides (known sections); the values are validated when it is applied
+                overridden({}, ov)
+            except ScenarioError as exc:
+                raise _scenario_error([str(exc)], f"variants[{i}] ({vname})") from None
             variants.append(Variant(name=vname, overrides=dict(ov), description=str(vv.get("description", ""))))
 
     if P.items:
         raise _scenario_error(P.items)
-    return Scenario(name=name, description=desc, experiment=experiment, robot=robot, estimator=estimator,
-                    start=start, stop=stop, step=step, cosim=cosim, plant=plant, gait=gait, fopid=fopid,
-                    fsmc=fsmc, estimator_params=est, disturbances=tuple(disturbances), metrics=metrics,
-                    variants=tuple(variants), sweep=sweep, raw=raw, source=source, plant_form=plant_form)
+    sc = Scenario(name=name, description=desc, experiment=experiment, robot=robot, estimator=estimator,
+                  start=start, stop=stop, step=step, cosim=cosim, plant=plant, gait=gait, fopid=fopid,
+                  fsmc=fsmc, estimator_params=est, disturbances=tuple(disturbances), metrics=metrics,
+                  variants=tuple(variants), sweep=sweep, raw=raw, source=source, plant_form=plant_form)
+    if model is not None:   # the robot model the validation built (Scenario.robot_model)
+        object.__setattr__(sc, "_robot", model)
+    return sc
 
 
 def _closed_loop(P: _Problems, d: dict, robot: str, estimator: str, start: float, step: float | None,
-                 plant: dict, gait: dict, fopid: dict, fsmc: dict, est: dict) -> list[Disturbance]:
-    """The closed loop's sections (plant, blocks, disturbances); returns the disturbances.
-    ``step`` is None when [time] is invalid (then the checks against it are skipped)."""
-    from fobiped_fmu.blocks.catalogue import block_for
-    from fobiped_fmu.blocks.plant import HybridPlant
-    from fobiped_fmu.blocks.robots import get_robot
+                 plant: dict, gait: dict, fopid: dict, fsmc: dict, est: dict) -> tuple[list[Disturbance], object]:
+    """The closed loop's sections (plant, blocks, disturbances); returns the disturbances and the
+    robot model of [plant]'s parameters (None when they have a problem). ``step`` is None when
+    [time] is invalid (then the checks against it are skipped)."""
+    from fobiped_fmu.blocks.toolkit.catalogue import block_for
+    from fobiped_fmu.blocks.toolkit.plant import HybridPlant
+    from fobiped_fmu.blocks.toolkit.robots import get_robot
     entry = robot_entry(robot)
     n = entry.n
     robot_keys = entry.param_fields
@@ -570,6 +613,7 @@ def _closed_loop(P: _Problems, d: dict, robot: str, estimator: str, start: float
             P.add("plant", str(exc))
         except (TypeError, ValueError) as exc:
             P.add("plant", f"{exc}")
+    own = model
     if model is None:
         model = get_robot(robot)          # the blocks are checked against the robot's dimensions
     m = model.m
@@ -591,12 +635,12 @@ def _closed_loop(P: _Problems, d: dict, robot: str, estimator: str, start: float
         dist = P.value(_disturbance, f"disturbance[{i}]", dd, n, start)
         if dist is not None:
             disturbances.append(dist)
-    return P.value(_scaled_and_phased, disturbances, d, default=disturbances)
+    return P.value(_scaled_and_phased, disturbances, d, default=disturbances), own
 
 
 def _fopid_sweep(P: _Problems, sweep: dict, unused: dict) -> None:
     """[sweep] of experiment = "fopid_sweep" (completed in place with its defaults)."""
-    from fobiped_fmu.blocks.fractional import METHODS
+    from fobiped_fmu.blocks.toolkit.fractional import METHODS
     P.value(check_keys, "sweep", sweep, SWEEP_KEYS)
     with P.group():
         alphas = sweep.setdefault("alpha", [0.25, 0.6, 0.9, 1.0])
@@ -616,52 +660,96 @@ def _fopid_sweep(P: _Problems, sweep: dict, unused: dict) -> None:
             P.add(sec, "not used by experiment = 'fopid_sweep'")
 
 
-def load_scenario(spec: "str | os.PathLike | dict | Scenario", overrides: dict | None = None) -> Scenario:
+def load_scenario(spec: "str | os.PathLike | dict | Scenario", overrides: dict | None = None,
+                  variant: str | None = None) -> Scenario:
     """Load and validate a scenario from a path, a name in :func:`scenarios_dir` or a dict.
 
-    ``overrides``: dotted keys applied after loading ({"plant.kappa": -0.1, ...}). A name may carry
-    a variant after a colon: "two_link_fractional:kappa_minus".
+    ``variant``: one of its [[variants]], applied first; a name may carry it after a colon:
+    "two_link_fractional:kappa_minus". ``overrides``: dotted keys applied then ({"plant.kappa":
+    -0.1, ...}). The result is validated once (the file alone is validated again only to report a
+    problem); a Scenario given is returned as it is, or derived with one validation.
     """
     if isinstance(spec, Scenario):
-        sc = spec
-    elif isinstance(spec, dict):
-        sc = _from_dict(spec)
-    else:
-        text = os.fspath(spec)
-        variant = None
-        path = Path(text)
-        if not path.suffix == ".toml" and ":" in text and not path.exists():
-            text, variant = text.split(":", 1)
-            path = Path(text)
-        from fobiped_fmu.resources import named_file
-        path = named_file(text, scenarios_dir(), list_scenarios, "scenario", ScenarioError)
-        if path.is_dir():
-            raise ScenarioError(f"{path}: is a folder, not a scenario file (.toml)")
-        try:
-            with path.open("rb") as fh:
-                data = tomllib.load(fh)
-        except tomllib.TOMLDecodeError as exc:
-            raise ScenarioError(f"{path.name}: invalid TOML: {exc}") from None
-        except UnicodeDecodeError as exc:
-            raise ScenarioError(f"{path.name}: not UTF-8 text (byte {exc.start}: {exc.reason})") from None
-        except OSError as exc:
-            raise ScenarioError(f"{path}: cannot be read: {exc.strerror or exc}") from None
-        sc = _from_dict(data, str(path))
-        if variant:
-            sc = sc.variant(variant)
-    if overrides:
-        sc = sc.apply_overrides(overrides)
-    return sc
+        return spec.derived(variant, overrides)
+    if isinstance(spec, dict):
+        return _resolved(spec, None, variant, overrides)
+    text = os.fspath(spec)
+    path = Path(text)
+    if not path.suffix == ".toml" and ":" in text and not path.exists():
+        text, named = text.split(":", 1)
+        if variant and named != variant:
+            raise ScenarioError(f"scenario {spec!r}: variant {named!r} in the name and variant = {variant!r}")
+        variant = named
+    from fobiped_fmu.resources import named_file
+    path = named_file(text, scenarios_dir(), list_scenarios, "scenario", ScenarioError)
+    if path.is_dir():
+        raise ScenarioError(f"{path}: is a folder, not a scenario file (.toml)")
+    try:
+        with path.open("rb") as fh:
+            data = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path.name}: invalid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path.name}: not UTF-8 text (byte {exc.start}: {exc.reason})") from None
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot be read: {exc.strerror or exc}") from None
+    return _resolved(data, str(path), variant, overrides)
+
+
+def _resolved(data: dict, source: str | None, variant: str | None, overrides: dict | None) -> Scenario:
+    """The Scenario of the source dict ``data`` with ``variant``, then ``overrides``, applied, as
+    Scenario.derived gives it, with one validation: of the result. Only when that fails (or the
+    variant cannot be read off ``data``) is ``data`` validated alone, so that a problem of the file,
+    of the variant or of the overrides is reported as such."""
+    if not variant and not overrides:
+        return _from_dict(data, source)
+    raw, where = data, ""
+    if variant:
+        found = [v for v in data.get("variants", ()) if isinstance(v, dict) and v.get("name") == variant] \
+            if isinstance(data, dict) and isinstance(data.get("variants"), list) else []
+        ov = found[0].get("overrides", {}) if len(found) == 1 else None
+        if not isinstance(ov, dict) or not isinstance(data.get("name"), str) or not data["name"]:
+            return _from_dict(data, source).derived(variant, overrides)   # reports what is wrong
+        raw = overridden({k: x for k, x in data.items() if k != "variants"}, ov)
+        raw["name"] = f"{data['name']}:{variant}"
+    try:
+        return _from_dict(overridden(raw, overrides or {}), source)
+    except ScenarioError:
+        _from_dict(data, source).derived(variant, overrides)   # error path: names the file's, the variant's problem
+        raise
 
 
 def resolve_scenario(scenario, overrides: dict | None = None, variant: str | None = None) -> Scenario:
-    """Scenario object from a name/path/dict/Scenario, with a variant and overrides applied."""
-    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-    if variant:
-        sc = sc.variant(variant)
-    if overrides:
-        sc = sc.apply_overrides(overrides)
+    """Scenario object from a name/path/dict/Scenario, with a variant and overrides applied: the
+    one resolution of a public entry point (validated once, see load_scenario)."""
+    return load_scenario(scenario, overrides, variant)
+
+
+def require_scenario(value, where: str) -> Scenario:
+    """``value`` when it is a Scenario, else a TypeError naming what was passed: the functions
+    inside the package take a resolved Scenario (names, paths and dicts are resolved once, by the
+    public entry points, with :func:`resolve_scenario`)."""
+    if not isinstance(value, Scenario):
+        raise TypeError(f"{where}: expected a Scenario (resolve a name, path or dict once with "
+                        f"fobiped_fmu.scenario.file.resolve_scenario), got {type(value).__name__} {_short(value)}")
+    return value
+
+
+def require_closed_loop(value, where: str = "") -> Scenario:
+    """``value`` (a Scenario, see :func:`require_scenario`) when it is a closed-loop experiment,
+    else a ScenarioError: the one closed-loop check of every closed-loop path."""
+    sc = require_scenario(value, where or "closed loop")
+    if sc.experiment != "closed_loop":
+        hint = "; run it with fobiped_fmu.loop.table.reference.run_fopid_sweep" if sc.experiment == "fopid_sweep" else ""
+        raise ScenarioError(f"{where + ': ' if where else ''}scenario {sc.name!r} is a {sc.experiment!r} "
+                            f"experiment, not a closed loop{hint}")
     return sc
 
 
-__all__ = ["Scenario", "Disturbance", "Variant", "load_scenario", "resolve_scenario", "list_scenarios", "scenarios_dir"]
+def _short(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+__all__ = ["Scenario", "Disturbance", "Variant", "load_scenario", "resolve_scenario", "require_scenario",
+           "require_closed_loop", "list_scenarios", "scenarios_dir"]
