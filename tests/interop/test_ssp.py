@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from fobiped_fmu.app.cli import main as cli_main
-from fobiped_fmu.blocks.toolkit.control.fopid import Fopid
-from fobiped_fmu.blocks.toolkit.control.pid import Pid
+from fobiped_fmu.blocks.control.fopid import Fopid
+from fobiped_fmu.blocks.control.pid import Pid
 from fobiped_fmu.errors import ParameterError, ScenarioError, SystemError_
-from fobiped_fmu.scenario.file.file import load_scenario
+from fobiped_fmu.scenario.file import load_scenario
 from fobiped_fmu.fmi.disturbance import disturbance_parameters
-from fobiped_fmu.blocks.toolkit.disturbance import DisturbanceSource
+from fobiped_fmu.blocks.disturbance import DisturbanceSource
 from fobiped_fmu.interop.ssp import NS, closed_system, export_ssp, read_ssd, swap_component, system_from_ssp, validate_ssp
 
 SCHEMAS = Path(__file__).parent / "fixtures" / "ssp"
@@ -101,7 +101,7 @@ def test_swap_fopid_for_pid(fmu_dir):
 
 def test_export_refuses_what_it_cannot_write(fmu_dir, tmp_path):
     from fobiped_fmu.interop.ssp import export_system_ssp
-    from fobiped_fmu.loop.table.fmu_system import system_from_scenario
+    from fobiped_fmu.loop.fmu_system import system_from_scenario
 
     with pytest.raises(SystemError_, match="system boundary"):
         export_system_ssp(system_from_scenario(load_scenario("two_link_fractional"), fmu_dir), tmp_path / "x.ssp")

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from fobiped_fmu.errors import ScenarioError
-from fobiped_fmu.scenario.file.file import load_scenario
-from fobiped_fmu.loop.table.fmu_system import JointDisturbance, disturbance_inputs, fmu_names, scenario_parameters, system_from_scenario
+from fobiped_fmu.scenario.file import load_scenario
+from fobiped_fmu.loop.fmu_system import JointDisturbance, disturbance_inputs, fmu_names, scenario_parameters, system_from_scenario
 
 
 def _sources(system):

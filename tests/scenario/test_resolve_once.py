@@ -17,11 +17,11 @@ from unittest import mock
 import pytest
 
 import fobiped_fmu
-import fobiped_fmu.blocks.toolkit.robots as robots
-import fobiped_fmu.loop.table.fmu_system as fmu_system
-import fobiped_fmu.scenario.file.file as scenario_file
+import fobiped_fmu.blocks.robots as robots
+import fobiped_fmu.loop.fmu_system as fmu_system
+import fobiped_fmu.scenario.file as scenario_file
 from fobiped_fmu.errors import ScenarioError
-from fobiped_fmu.scenario.file.file import list_scenarios, load_scenario, require_scenario, resolve_scenario
+from fobiped_fmu.scenario.file import list_scenarios, load_scenario, require_scenario, resolve_scenario
 
 OVERRIDES = {"time.stop": 0.2}
 
@@ -116,8 +116,8 @@ def test_every_shipped_variant_is_valid(name):
 
 
 def test_internal_functions_take_a_scenario():
-    from fobiped_fmu.loop.table.controller import ControllerStack
-    from fobiped_fmu.loop.table.reference import build_blocks, core_loop, run_reference_loop
+    from fobiped_fmu.loop.controller import ControllerStack
+    from fobiped_fmu.loop.reference import build_blocks, core_loop, run_reference_loop
 
     for fn in (build_blocks, core_loop, run_reference_loop, ControllerStack):
         with pytest.raises(TypeError, match="expected a Scenario.*got str 'two_link_fractional'"):
@@ -129,10 +129,10 @@ def test_internal_functions_take_a_scenario():
 def test_one_closed_loop_check():
     sweep = load_scenario("fopid_alpha_sweep")
     for call in (lambda: fobiped_fmu.run(sweep, reference=True), lambda: fobiped_fmu.run(sweep),
-                 lambda: fobiped_fmu.loop.table.reference.run_reference(sweep),
-                 lambda: fobiped_fmu.loop.table.fmu_system.check_scenario(sweep)):
+                 lambda: fobiped_fmu.loop.reference.run_reference(sweep),
+                 lambda: fobiped_fmu.loop.fmu_system.check_scenario(sweep)):
         with pytest.raises(ScenarioError, match="'fopid_alpha_sweep' is a 'fopid_sweep' experiment, not a "
-                                                "closed loop; run it with fobiped_fmu.loop.table.reference.run_fopid_sweep"):
+                                                "closed loop; run it with fobiped_fmu.loop.reference.run_fopid_sweep"):
             call()
 
 

@@ -45,7 +45,7 @@ from fobiped_fmu.files import new_staging_folder, publish
 from fobiped_fmu.resources import default_fmu_dir  # $FOBIPED_FMU_DIR, fmus/ of a checkout, else a user cache
 from fobiped_fmu.fmi.build import ensure_fmus  # noqa: F401  (the API's build entry point)
 from fobiped_fmu.algorithm import Algorithm, as_algorithm
-from fobiped_fmu.scenario.file.file import Scenario, list_scenarios, require_closed_loop, resolve_scenario
+from fobiped_fmu.scenario.file import Scenario, list_scenarios, require_closed_loop, resolve_scenario
 
 
 def run(scenario, overrides: dict | None = None, algorithm: str | None = None, reference: bool = False,
@@ -58,7 +58,7 @@ def run(scenario, overrides: dict | None = None, algorithm: str | None = None, r
         require_closed_loop(sc)
         alg = as_algorithm(algorithm, ScenarioError) if algorithm is not None else Algorithm.GAUSS_SEIDEL
     else:
-        from fobiped_fmu.loop.table.fmu_system import check_scenario
+        from fobiped_fmu.loop.fmu_system import check_scenario
 
         alg = as_algorithm(algorithm or sc.cosim["algorithm"], ScenarioError)
         check_scenario(sc)  # the closed loop and the FMUs' robot, before any build
@@ -76,7 +76,7 @@ def _run(sc: Scenario, algorithm: Algorithm, reference: bool, guard: OutputDir |
     from fobiped_fmu.results.metrics import summarize
 
     if reference:
-        from fobiped_fmu.loop.table.reference import run_reference_loop
+        from fobiped_fmu.loop.reference import run_reference_loop
         # the parallel stepping emulated under Jacobi; Gauss-Seidel (the reference semantics) else
         ref_alg = Algorithm.JACOBI if algorithm == Algorithm.JACOBI else Algorithm.GAUSS_SEIDEL
         res = run_reference_loop(sc, ref_alg, progress=progress, summarize=False)
@@ -84,7 +84,7 @@ def _run(sc: Scenario, algorithm: Algorithm, reference: bool, guard: OutputDir |
         extra: dict = {}
     else:
         from fobiped_fmu.cosim import Master
-        from fobiped_fmu.loop.table.fmu_system import fmu_names, wire_system
+        from fobiped_fmu.loop.fmu_system import fmu_names, wire_system
 
         names = fmu_names(sc)  # with plant_form = "me" the plant is the robot's Model Exchange FMU
         d = ensure_fmus(names.values(), fmu_dir)

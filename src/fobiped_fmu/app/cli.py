@@ -8,7 +8,7 @@
     fobiped list                                  scenarios with a one-line description
     fobiped report [--out FILE] [--quick] [--reference]   Markdown comparison with the paper
     fobiped export-controller SCENARIO OUT.fmu [--set K=V] [--variant NAME] [--native]
-                                                  gait + FOPID + FSMC + estimator as one FMU (fobiped_fmu.loop.table.controller)
+                                                  gait + FOPID + FSMC + estimator as one FMU (fobiped_fmu.loop.controller)
     fobiped demo                                  fractional relaxation demo (fobiped_fmu.app.demo)
     fobiped export-ssp SCENARIO OUT.ssp [--fmu-dir DIR] [--set K=V] [--swap fopid=Pid2] [--param fopid.Kd=0.2]
                                                   SSP 1.0 package of the closed system (fobiped_fmu.interop.ssp)
@@ -187,7 +187,7 @@ def cmd_validate(args) -> int:
 
 
 def cmd_list(args) -> int:
-    from fobiped_fmu.scenario.file.file import list_scenarios, load_scenario, scenarios_dir
+    from fobiped_fmu.scenario.file import list_scenarios, load_scenario, scenarios_dir
 
     names = list_scenarios()
     if not names:
@@ -249,7 +249,7 @@ def cmd_export_ssp(args) -> int:
 
 
 def cmd_export_controller(args) -> int:
-    from fobiped_fmu.loop.table.controller import export_controller
+    from fobiped_fmu.loop.controller import export_controller
 
     export_controller(args.scenario, args.out, overrides=parse_set(args.set), variant=args.variant, echo=print,
                       native=args.native)

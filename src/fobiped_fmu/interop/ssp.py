@@ -20,9 +20,9 @@ Real as Python's shortest round-trip repr (exact), Integer, Boolean ``true``/``f
 The system is *closed*: no connector on the system boundary (libcosim and ecos reject them). The
 disturbances that our master feeds as ExternalInput functions (``plant.d_ext[j]``) become one more
 component, ``disturbance`` (FMU ``Disturbance2`` / ``Disturbance5``, core
-:class:`fobiped_fmu.blocks.toolkit.disturbance.DisturbanceSource`, the same ``Disturbance.value`` code), connected
+:class:`fobiped_fmu.blocks.disturbance.DisturbanceSource`, the same ``Disturbance.value`` code), connected
 ``disturbance.d[j] -> plant.d_ext[j]``; it adds no delay (its output at t_k is d(t_k), see
-fobiped_fmu.blocks.toolkit.disturbance). :func:`closed_system` returns that system for our own master, so the engines'
+fobiped_fmu.blocks.disturbance). :func:`closed_system` returns that system for our own master, so the engines'
 runs and ours are of the very same components.
 
 ``DefaultExperiment`` carries start and stop time, and the step as libcosim's annotation
@@ -84,8 +84,8 @@ def closed_system(scenario, fmu_dir: str | Path | None = None, algorithm: str | 
     algorithm: the stepping the package is meant for; it sets the FSMC's default prediction horizon
     (Scenario.fsmc_horizon). Default "jacobi": every engine we know of (libcosim, ecos, containers)
     steps the blocks in parallel."""
-    from fobiped_fmu.loop.table.fmu_system import check_scenario
-    from fobiped_fmu.scenario.file.file import require_scenario
+    from fobiped_fmu.loop.fmu_system import check_scenario
+    from fobiped_fmu.scenario.file import require_scenario
 
     sc = require_scenario(scenario, "closed_system")
     alg = as_algorithm(algorithm, ScenarioError)
@@ -98,7 +98,7 @@ def _closed(sc, fmu_dir: str | Path | None, algorithm: Algorithm) -> System:
     from fobiped_fmu.fmi.build import ensure_fmus
     from fobiped_fmu.fmi.table import fmu_for
     from fobiped_fmu.fmi.disturbance import disturbance_parameters
-    from fobiped_fmu.loop.table.fmu_system import JointDisturbance, fmu_names, robot_layout, wire_system
+    from fobiped_fmu.loop.fmu_system import JointDisturbance, fmu_names, robot_layout, wire_system
 
     source = fmu_for("disturbance", sc.robot)
     d = ensure_fmus([*fmu_names(sc).values(), source], fmu_dir)
@@ -282,8 +282,8 @@ def export_ssp(scenario, out_path: str | Path, fmu_dir: str | Path | None = None
     overrides: dotted scenario overrides ({"time.stop": 3.0}), as ``fobiped run --set``.
     """
     from fobiped_fmu.fmi.build import ensure_fmus
-    from fobiped_fmu.loop.table.fmu_system import check_scenario
-    from fobiped_fmu.scenario.file.file import SECTIONS, resolve_scenario
+    from fobiped_fmu.loop.fmu_system import check_scenario
+    from fobiped_fmu.scenario.file import SECTIONS, resolve_scenario
 
     sc = resolve_scenario(scenario, overrides)   # the boundary: resolved and checked once
     check_scenario(sc)

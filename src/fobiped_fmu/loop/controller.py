@@ -9,7 +9,7 @@
 model in Modelica, Simulink or another FMU.
 
 Semantics: one ``step(t_k, h, u_k)`` runs the blocks in the Gauss-Seidel order of
-docs/architecture.md (and of fobiped_fmu.loop.table.reference):
+docs/architecture.md (and of fobiped_fmu.loop.reference):
 
     1. gait      (impact_count, last_impact_time[, q, qdot] at t_k) -> q_d, qdot_d
     2. fopid     (q_c, q_d, qdot_d at t_k)                          -> qdot_r
@@ -19,7 +19,7 @@ docs/architecture.md (and of fobiped_fmu.loop.table.reference):
 so the block is sampled with direct feedthrough (tau_k depends on the inputs at t_k), and a host
 that steps it and then the plant over [t_k, t_k + h] with tau_k held runs exactly our
 Gauss-Seidel co-simulation (tests/loop/test_controller.py: <= 1e-9 rad, measured bit-identical).
-The cores are the project's own (built by fobiped_fmu.loop.table.reference.build_blocks from the scenario),
+The cores are the project's own (built by fobiped_fmu.loop.reference.build_blocks from the scenario),
 so no parameter is lost or re-typed: the FMU carries the scenario itself.
 """
 
@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from fobiped_fmu.algorithm import Algorithm
-from fobiped_fmu.blocks.toolkit.core import Port
+from fobiped_fmu.blocks.core import Port
 from fobiped_fmu.errors import ParameterError, ScenarioError
 from fobiped_fmu.files import atomic_copy
 
@@ -46,9 +46,9 @@ class ControllerStack:
     def __init__(self, scenario):
         """``scenario``: a closed-loop Scenario (a name, path or dict is a TypeError: resolve it
         once with load_scenario; StackFactory does so inside the exported FMU)."""
-        from fobiped_fmu.loop.table.table import CoreLoop, gait_inputs, loop_links
-        from fobiped_fmu.loop.table.reference import build_blocks
-        from fobiped_fmu.scenario.file.file import require_closed_loop
+        from fobiped_fmu.loop.table import CoreLoop, gait_inputs, loop_links
+        from fobiped_fmu.loop.reference import build_blocks
+        from fobiped_fmu.scenario.file import require_closed_loop
 
         sc = require_closed_loop(scenario, "controller")
         if sc.latency:
@@ -138,7 +138,7 @@ class StackFactory:
         if overrides:
             raise ParameterError(f"the exported controller has no FMI parameters (got {sorted(overrides)}); "
                                  "export again with other scenario values")
-        from fobiped_fmu.scenario.file.file import load_scenario
+        from fobiped_fmu.scenario.file import load_scenario
         return ControllerStack(load_scenario(self.scenario))   # the FMU's boundary: the bound dict, resolved once
 
     def parameters(self, core) -> list:
@@ -154,7 +154,7 @@ from fobiped_fmu.fmi.boot import ensure_fresh_package
 ensure_fresh_package()  # before any other package import, see fobiped_fmu.fmi.boot
 import json
 
-from fobiped_fmu.loop.table.controller import StackFactory
+from fobiped_fmu.loop.controller import StackFactory
 from fobiped_fmu.fmi import base
 
 base.pin_script_globals(globals())  # pythonfmu 0.7.0 refcount bug, see fobiped_fmu.fmi.base
@@ -190,9 +190,9 @@ def export_controller(scenario, out_path: str | Path, overrides: dict | None = N
     composed in the loop table's order and wiring, the scenario's parameters bound as the FMU system
     sets them on the block FMUs (fobiped_fmu.native.controller); no Python in the host.
     """
-    from fobiped_fmu.scenario.file.file import resolve_scenario
+    from fobiped_fmu.scenario.file import resolve_scenario
     from fobiped_fmu.fmi.build import BuildError, build_fmu, validate
-    from fobiped_fmu.loop.table.fmu_system import check_fmu_robot
+    from fobiped_fmu.loop.fmu_system import check_fmu_robot
 
     sc = resolve_scenario(scenario, overrides, variant)   # the boundary: resolved once
     check_fmu_robot(sc)
@@ -207,8 +207,8 @@ def export_controller(scenario, out_path: str | Path, overrides: dict | None = N
         (tmp / f"{name}.py").write_text(SCRIPT.format(name=name, scenario=sc.name,
                                                       scenario_json=json.dumps(sc.to_dict())))
         if native:
-            from fobiped_fmu.loop.table.fmu_system import fmu_names, scenario_parameters
-            from fobiped_fmu.loop.table.table import loop_links
+            from fobiped_fmu.loop.fmu_system import fmu_names, scenario_parameters
+            from fobiped_fmu.loop.table import loop_links
             from fobiped_fmu.native.controller import build_native_controller
             names, params = fmu_names(sc), scenario_parameters(sc, Algorithm.GAUSS_SEIDEL)
             blocks = {k: (names[k], params[k]) for k in ("gait", "fopid", "fsmc", "estimator") if k in names}

@@ -1,7 +1,7 @@
 """Scenario -> co-simulation system: the project's FMUs wired as the closed loop of docs/architecture.md.
 
-    from fobiped_fmu.scenario.file.file import load_scenario
-    from fobiped_fmu.loop.table.fmu_system import system_from_scenario
+    from fobiped_fmu.scenario.file import load_scenario
+    from fobiped_fmu.loop.fmu_system import system_from_scenario
     sc = load_scenario("two_link_fractional")
     system = system_from_scenario(sc, "fmus")          # cosim.System
     print(system.connection_table())
@@ -11,15 +11,15 @@ reference loop): ``plant``, ``gait``, ``fopid``, ``fsmc``, ``estimator`` (left o
 scenario's estimator is "none": ``fsmc.d_hat`` then stays at its start value 0 and
 ``fsmc.use_estimate`` is set false, so tau = tau_eq exactly as in the reference loop).
 
-The FMU of each instance comes from the catalogue (``fobiped_fmu.blocks.toolkit.catalogue.block_for(instance, robot, estimator).fmu(robot)``);
-the connections are the loop's connection table (:func:`fobiped_fmu.loop.table.table.loop_links`, the same
+The FMU of each instance comes from the catalogue (``fobiped_fmu.blocks.catalogue.block_for(instance, robot, estimator).fmu(robot)``);
+the connections are the loop's connection table (:func:`fobiped_fmu.loop.table.loop_links`, the same
 table the reference loop runs in process), expanded element by element (``plant.q[3] ->
 fopid.q[2]``); what differs between robots is data there (the plant outputs the gait reads, the
 controlled coordinates, the dimensions).
 
 Disturbances: one :class:`~fobiped_fmu.cosim.ExternalInput` per plant coordinate on
 ``plant.d_ext[j]``; a coordinate without a disturbance gets the constant 0.0, the others a callable
-that sums :meth:`fobiped_fmu.scenario.file.file.Disturbance.value` in file order from 0.0 - the same function
+that sums :meth:`fobiped_fmu.scenario.file.Disturbance.value` in file order from 0.0 - the same function
 and the same floating-point operations as :meth:`Scenario.d_ext`, which the reference loop uses.
 
 Parameters are ``loop.block_parameters`` (the scenario's sections with the completions the
@@ -38,10 +38,10 @@ from fobiped_fmu.algorithm import Algorithm, as_algorithm
 from fobiped_fmu.cosim.system import Component, Connection, ExternalInput, System
 from fobiped_fmu.errors import ScenarioError
 from fobiped_fmu.fmi.params import encode_parameters
-from fobiped_fmu.blocks.toolkit.catalogue import block_for, robot_entry
-from fobiped_fmu.loop.table.table import INSTANCES, RobotLayout, block_parameters, loop_instances, loop_links, robot_layout
-from fobiped_fmu.scenario.file.file import Scenario, require_closed_loop, require_scenario
-from fobiped_fmu.blocks.toolkit.disturbance import joint_disturbance
+from fobiped_fmu.blocks.catalogue import block_for, robot_entry
+from fobiped_fmu.loop.table import INSTANCES, RobotLayout, block_parameters, loop_instances, loop_links, robot_layout
+from fobiped_fmu.scenario.file import Scenario, require_closed_loop, require_scenario
+from fobiped_fmu.blocks.disturbance import joint_disturbance
 
 def fmu_names(scenario: Scenario) -> dict[str, str]:
     """Instance -> FMU model identifier for a closed-loop scenario (the plant: the robot's Model

@@ -33,16 +33,16 @@ import numpy as np
 
 from fobiped_fmu.algorithm import Algorithm
 from fobiped_fmu.errors import ScenarioError
-from fobiped_fmu.blocks.toolkit.catalogue import block_for
-from fobiped_fmu.loop.table.table import INSTANCES, CoreLoop, block_parameters, loop_instances, loop_links
-from fobiped_fmu.scenario.file.file import Scenario, require_closed_loop, require_scenario, resolve_scenario
-from fobiped_fmu.blocks.toolkit.disturbance import joint_disturbances, terms_by_joint
+from fobiped_fmu.blocks.catalogue import block_for
+from fobiped_fmu.loop.table import INSTANCES, CoreLoop, block_parameters, loop_instances, loop_links
+from fobiped_fmu.scenario.file import Scenario, require_closed_loop, require_scenario, resolve_scenario
+from fobiped_fmu.blocks.disturbance import joint_disturbances, terms_by_joint
 
 
 def build_blocks(scenario: Scenario, algorithm: Algorithm | None = None) -> dict:
     """The cores of a closed-loop Scenario (its caller's check: scenario.require_closed_loop):
     {"plant", "gait", "fopid", "fsmc", "estimator" (or None), "delay" (or None: cosim.latency = 0)},
-    each built by the catalogue's one rule (:meth:`fobiped_fmu.blocks.toolkit.catalogue.BlockSpec.build`)
+    each built by the catalogue's one rule (:meth:`fobiped_fmu.blocks.catalogue.BlockSpec.build`)
     with the parameters of ``loop.block_parameters`` (the ones the FMU system gets); ``algorithm``
     sets the FSMC's default horizon. The controllers' nominal model is the Scenario's robot model
     (its robot parameters, kappa = 0 by construction; Scenario.robot_model, shared); the FMUs' is
@@ -60,7 +60,7 @@ def build_blocks(scenario: Scenario, algorithm: Algorithm | None = None) -> dict
 
 def core_loop(scenario: Scenario, blocks: dict | None = None,
               algorithm: Algorithm = Algorithm.GAUSS_SEIDEL) -> CoreLoop:
-    """The in-process loop of a closed-loop Scenario over the connection table of fobiped_fmu.loop.table.table
+    """The in-process loop of a closed-loop Scenario over the connection table of fobiped_fmu.loop.table
     (``blocks``: from build_blocks, built when None); ``plant.d_ext`` is Scenario.d_ext."""
     sc = require_scenario(scenario, "core_loop")
     if blocks is None:
@@ -90,7 +90,7 @@ class _Recorder:
 
     A row is taken by reference: ``record`` keeps each block's outputs dict of that sample (cores
     hand out a fresh dict of fresh values each step and never write into one they handed out:
-    fobiped_fmu.loop.table.table.CoreLoop) and every ``CHUNK`` rows the pending rows are copied into the
+    fobiped_fmu.loop.table.CoreLoop) and every ``CHUNK`` rows the pending rows are copied into the
     columns, one slice assignment per port (``flush``; ``finish`` copies the rest). Writing each
     value of a row one by one cost about 10 % of the two-link loop's step.
     """
@@ -159,7 +159,7 @@ def run_reference(scenario, progress: bool = False, overrides: dict | None = Non
     the sampled blocks in Gauss-Seidel order, as a master that propagates initial values sees them).
     It reproduces the FMU Jacobi run of the same scenario (tests/loop/test_latency.py).
     ``[cosim] latency = L`` puts a Delay of L samples between fsmc.tau and plant.tau in both.
-    Both run :class:`fobiped_fmu.loop.table.table.CoreLoop` over the connection table the FMU system is built from.
+    Both run :class:`fobiped_fmu.loop.table.CoreLoop` over the connection table the FMU system is built from.
     """
     if algorithm not in (Algorithm.GAUSS_SEIDEL, Algorithm.JACOBI):
         raise ScenarioError(f"reference loop: algorithm = {str(algorithm)!r} is not 'gauss-seidel' or 'jacobi'")
@@ -233,7 +233,7 @@ def run_fopid_sweep(scenario="fopid_alpha_sweep", alphas=None, overrides: dict |
     undershoot: max(0, -min e / e0) (fraction of e0); steady_error: mean |e| over the last 10 %
     of the run; final_error: e at the stop time.
     """
-    from fobiped_fmu.blocks.toolkit.control import Fopid
+    from fobiped_fmu.blocks.control import Fopid
     sc = resolve_scenario(scenario, overrides)   # the entry point: resolved once (a Scenario as it is)
     if sc.experiment != "fopid_sweep":
         raise ScenarioError(f"scenario {sc.name!r} is not a fopid_sweep experiment")

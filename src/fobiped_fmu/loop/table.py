@@ -2,11 +2,11 @@
 
 Everything that runs the loop reads it from here, so the yardstick cannot drift from what it checks:
 
-* :func:`fobiped_fmu.loop.table.fmu_system.system_from_scenario` expands the table into FMI connections
+* :func:`fobiped_fmu.loop.fmu_system.system_from_scenario` expands the table into FMI connections
   (``plant.q[3] -> fopid.q[2]``) between the project's FMUs;
-* :func:`fobiped_fmu.loop.table.reference.run_reference` runs the cores in process over the same table
+* :func:`fobiped_fmu.loop.reference.run_reference` runs the cores in process over the same table
   (:class:`CoreLoop`, the same step order as the master's Gauss-Seidel and Jacobi algorithms);
-* :class:`fobiped_fmu.loop.table.controller.ControllerStack` runs the controller part of the table, the plant
+* :class:`fobiped_fmu.loop.controller.ControllerStack` runs the controller part of the table, the plant
   outputs being its inputs.
 
 The table (:func:`loop_links`) for a robot, an estimator kind and an actuator latency::
@@ -54,7 +54,7 @@ INTEGRATING = ("estimator", "delay", "plant")
 def gait_inputs(robot: str) -> tuple[str, ...]:
     """The plant outputs the gait of ``robot`` reads (same names on both sides; the catalogue's
     ``plant_inputs`` of the robot's gait, after impact_count)."""
-    from fobiped_fmu.blocks.toolkit.catalogue import block_for
+    from fobiped_fmu.blocks.catalogue import block_for
     return ("impact_count",) + block_for("gait", robot).plant_inputs
 
 #: inputs that come from outside the loop (the scenario's disturbances)
@@ -72,7 +72,7 @@ class RobotLayout:
 
 
 def robot_layout(robot: str) -> RobotLayout:
-    from fobiped_fmu.blocks.toolkit.catalogue import robot_entry
+    from fobiped_fmu.blocks.catalogue import robot_entry
 
     r = robot_entry(robot)
     return RobotLayout(robot, r.n, r.m, r.controlled)
@@ -114,7 +114,7 @@ def loop_instances(estimator: str, latency: int) -> tuple[str, ...]:
 def loop_links(robot: str, estimator: str, latency: int = 0) -> tuple[Link, ...]:
     """The connection table of the closed loop (module docstring) for one robot, estimator kind and
     actuator latency (samples; 0: fsmc.tau drives the plant directly)."""
-    from fobiped_fmu.blocks.toolkit.catalogue import ESTIMATOR_KINDS, ROBOTS, block_for
+    from fobiped_fmu.blocks.catalogue import ESTIMATOR_KINDS, ROBOTS, block_for
     if robot not in ROBOTS:
         raise ValueError(f"robot = {robot!r} has no loop (known: {tuple(ROBOTS)})")
     if estimator not in ESTIMATOR_KINDS:
@@ -154,7 +154,7 @@ def block_parameters(sc, algorithm: Algorithm | None = None) -> dict[str, dict]:
     * estimator: [estimator_params] completed from [fsmc] (Scenario.estimator_defaults);
     * delay: ``samples`` = cosim.latency (only with a latency).
     """
-    from fobiped_fmu.blocks.toolkit.catalogue import block_for
+    from fobiped_fmu.blocks.catalogue import block_for
 
     def plain(section):
         return {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in section.items()}
@@ -278,7 +278,7 @@ class CoreLoop:
         """Initial outputs of the sampled blocks for Jacobi (no-op under Gauss-Seidel)."""
         if self.algorithm != Algorithm.JACOBI:
             return
-        from fobiped_fmu.blocks.toolkit.core import evaluate
+        from fobiped_fmu.blocks.core import evaluate
         view: dict = {}
         for inst in self.sampled:
             view[inst] = evaluate(self.blocks[inst], t0, h, self.inputs(inst, t0, view))

@@ -106,7 +106,7 @@ def reconstruction_times(t, err, keep, windows, band: float = RECONSTRUCTION_BAN
 def estimator_rate(scenario) -> float:
     """The rate (1/s) of the first-order lag the scenario's estimator is (each estimator core's
     ``lag_rate``: K_e1 adaptive, 1/rho fractional; docs/equations.md §4, §4a)."""
-    from fobiped_fmu.blocks.toolkit.catalogue import block_for
+    from fobiped_fmu.blocks.catalogue import block_for
 
     if scenario.estimator == "none":
         raise ValueError(f"estimator_rate: scenario {scenario.name!r} has no estimator ({scenario.estimator!r})")

@@ -1,7 +1,7 @@
 """Scenario files (TOML) -> validated :class:`Scenario` objects.
 
 A scenario names the robot, the blocks' parameters, disturbances, model error, step, stop time and
-metrics; the monolithic reference loop (``fobiped_fmu.loop.table.reference``) and the co-simulation master read
+metrics; the monolithic reference loop (``fobiped_fmu.loop.reference``) and the co-simulation master read
 the same files. Format (every section optional except where noted; units SI, angles in rad)::
 
     name = "two_link_fractional"            # required; the file stem by convention
@@ -64,9 +64,9 @@ from pathlib import Path
 import numpy as np
 
 from fobiped_fmu.algorithm import ALGORITHMS, Algorithm
-from fobiped_fmu.blocks.toolkit.catalogue import ESTIMATOR_KINDS, ROBOTS as CATALOGUE_ROBOTS, robot_entry
+from fobiped_fmu.blocks.catalogue import ESTIMATOR_KINDS, ROBOTS as CATALOGUE_ROBOTS, robot_entry
 from fobiped_fmu.errors import ParameterError, ScenarioError
-from fobiped_fmu.blocks.toolkit.disturbance import DISTURBANCE_KINDS, Disturbance, disturbance_vector
+from fobiped_fmu.blocks.disturbance import DISTURBANCE_KINDS, Disturbance, disturbance_vector
 
 ROBOTS = tuple(CATALOGUE_ROBOTS)              # the catalogue's robots and estimator kinds
 ESTIMATORS = tuple(ESTIMATOR_KINDS)
@@ -276,7 +276,7 @@ class Scenario:
         catalogue's ``section_defaults``: the fractional estimator's sigma, mu, Ks3, Ks4, method from [fsmc])."""
         out = dict(self.estimator_params)
         if self.estimator != "none":
-            from fobiped_fmu.blocks.toolkit.catalogue import block_for
+            from fobiped_fmu.blocks.catalogue import block_for
             for section, keys in block_for("estimator", self.robot, self.estimator).section_defaults:
                 table = getattr(self, section)
                 for k in keys:
@@ -375,7 +375,7 @@ def _check_gain(where: str, k: str, v, m: int) -> None:
     """The one rule for gains in a scenario: a positive number (times the identity). The cores
     also take vectors and matrices, but the FMUs carry one value per gain, and the reference loop
     and the co-simulation must run the same scenario."""
-    from fobiped_fmu.blocks.toolkit.core import gain_matrix
+    from fobiped_fmu.blocks.core import gain_matrix
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise _err(f"{where}.{k}", f"{v!r}: a gain is one positive number (times the identity) "
                    "on every path (reference loop and FMUs)")
@@ -573,9 +573,9 @@ def _closed_loop(P: _Problems, d: dict, robot: str, estimator: str, start: float
     """The closed loop's sections (plant, blocks, disturbances); returns the disturbances and the
     robot model of [plant]'s parameters (None when they have a problem). ``step`` is None when
     [time] is invalid (then the checks against it are skipped)."""
-    from fobiped_fmu.blocks.toolkit.catalogue import block_for
-    from fobiped_fmu.blocks.toolkit.plant import HybridPlant
-    from fobiped_fmu.blocks.toolkit.robots import get_robot
+    from fobiped_fmu.blocks.catalogue import block_for
+    from fobiped_fmu.blocks.plant import HybridPlant
+    from fobiped_fmu.blocks.robots import get_robot
     entry = robot_entry(robot)
     n = entry.n
     robot_keys = entry.param_fields
@@ -640,7 +640,7 @@ def _closed_loop(P: _Problems, d: dict, robot: str, estimator: str, start: float
 
 def _fopid_sweep(P: _Problems, sweep: dict, unused: dict) -> None:
     """[sweep] of experiment = "fopid_sweep" (completed in place with its defaults)."""
-    from fobiped_fmu.blocks.toolkit.fractional import METHODS
+    from fobiped_fmu.blocks.fractional import METHODS
     P.value(check_keys, "sweep", sweep, SWEEP_KEYS)
     with P.group():
         alphas = sweep.setdefault("alpha", [0.25, 0.6, 0.9, 1.0])
@@ -731,7 +731,7 @@ def require_scenario(value, where: str) -> Scenario:
     public entry points, with :func:`resolve_scenario`)."""
     if not isinstance(value, Scenario):
         raise TypeError(f"{where}: expected a Scenario (resolve a name, path or dict once with "
-                        f"fobiped_fmu.scenario.file.resolve_scenario), got {type(value).__name__} {_short(value)}")
+                        f"fobiped_fmu.scenario.resolve_scenario), got {type(value).__name__} {_short(value)}")
     return value
 
 
@@ -740,7 +740,7 @@ def require_closed_loop(value, where: str = "") -> Scenario:
     else a ScenarioError: the one closed-loop check of every closed-loop path."""
     sc = require_scenario(value, where or "closed loop")
     if sc.experiment != "closed_loop":
-        hint = "; run it with fobiped_fmu.loop.table.reference.run_fopid_sweep" if sc.experiment == "fopid_sweep" else ""
+        hint = "; run it with fobiped_fmu.loop.reference.run_fopid_sweep" if sc.experiment == "fopid_sweep" else ""
         raise ScenarioError(f"{where + ': ' if where else ''}scenario {sc.name!r} is a {sc.experiment!r} "
                             f"experiment, not a closed loop{hint}")
     return sc
