@@ -303,3 +303,22 @@ def test_tune_gains_mid_run_is_the_rebuilt_core():
         nat.tune(sigma=0.7)
     with pytest.raises(ParameterError, match="Ks2 = -1 is not positive definite"):
         nat.tune(Ks2=-1.0)
+
+
+@pytest.mark.parametrize("policy", ["keep", "relabel", "reset"])
+def test_discard_at_an_impact_sample_undoes_the_policy(policy):
+    """A Discard at the impact sample, after the policy changed the operators (relabel: permuted,
+    reset: restarted), puts them back: the state is the one before the step."""
+    steps, model, params = _short("rabbit_adaptive", 1200)
+    params["memory_policy"] = policy
+    k = next(i for i, s in enumerate(steps) if s[2]["impact_count"] >= 1)
+    nat = NativeCore(model, **params)
+    replay(nat, steps[:k])
+    blob = nat.get_state()
+    t, h, ins = steps[k]
+    with pytest.raises(InputError, match=r"p\[2\] = 1e\+300"):
+        nat.step(t, h, dict(ins, p=np.array([0.0, 1e300, 0.0, 0.0, 0.0])))
+    assert nat.get_state() == blob
+    ref = NativeCore(model, **params)
+    replay(ref, steps[:k])
+    assert _exact(replay(nat, steps[k:k + 300]), replay(ref, steps[k:k + 300])) is None

@@ -25,6 +25,11 @@
  * Outputs: yreal tau (m), s (m), e_v (m), V_s
  * Tunable: Ks1..Ks4, use_estimate.
  *
+ * Scope (checked at create, FOB_ERROR otherwise): S a selection matrix and at most one uncontrolled
+ * coordinate (both robots). Where the Python falls back to np.linalg.solve (Sherman-Morrison
+ * denominator |1 - bᵀB_a⁻¹a| <= 1e-9, never reached on the paper cases) this kernel solves by its
+ * own LU with partial pivoting: same algorithm as LAPACK's, rounding order not guaranteed equal.
+ *
  * Discard safety: the inputs are checked first; the fractional operators are prepared
  * (fob_frac_prepare), every output is checked finite, and only then is anything committed (an
  * impact crossing's change of the operators, which must come before the prepare, is undone from a
