@@ -19,7 +19,7 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from fobiped_fmu.blocks.robots import DESCRIPTIONS, get_robot
+from fobiped_fmu.blocks.catalogue import ROBOTS
 
 from fobiped_fmu.app.study.expand import RunSpec
 from fobiped_fmu.app.study.format import FOPID_METRICS, STATUSES, TAIL_COLUMNS, Study
@@ -30,7 +30,7 @@ def _channels(runs: list[RunSpec]) -> int:
     for r in runs:
         sc = r.scenario
         if sc is not None and sc.experiment == "closed_loop":
-            m = max(m, get_robot(sc.robot).m) if sc.robot in DESCRIPTIONS else m
+            m = max(m, ROBOTS[sc.robot].m) if sc.robot in ROBOTS else m
     return m
 
 

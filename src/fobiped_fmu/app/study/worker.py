@@ -24,12 +24,8 @@ from fobiped_fmu.app.study.format import FOPID_METRICS
 
 def fmus_of(sc) -> list[str]:
     """The FMU names a closed-loop scenario runs on (as api.run builds them)."""
-    from fobiped_fmu.loop.fmu_system import fmu_names
-    nm = fmu_names(sc)
-    if sc.plant_form == "me":
-        from fobiped_fmu.fmi.fmi3 import me_fmu_for
-        nm["plant"] = me_fmu_for(sc.robot)
-    return list(nm.values())
+    from fobiped_fmu.loop.fmu_system import fmu_names   # the ME plant too, for plant_form = "me"
+    return list(fmu_names(sc).values())
 
 
 def ensure_fmus_locked(names: list[str], fmu_dir, echo=None) -> None:
