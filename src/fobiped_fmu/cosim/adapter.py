@@ -31,6 +31,37 @@ _C_TYPES = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.
 NP_TYPES = {"Real": np.float64, "Integer": np.int32, "Boolean": np.int32}
 TYPES = ("Real", "Integer", "Boolean")
 _STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
+_OP_SET, _OP_SET_DISCRETE, _OP_STEP, _OP_GET = 0, 1, 2, 3   # fobiped_fmu.cosim.compiled's op kinds
+
+
+def _c_address(fn) -> int | None:
+    """The address of a ctypes foreign function (an FMU's fmi2* entry), else None (a Python
+    callable: an ME driver's or an instrumented dll's)."""
+    if isinstance(fn, ctypes._CFuncPtr):
+        return ctypes.cast(fn, ctypes.c_void_p).value
+    return None
+
+
+class OpSpec:
+    """What an op closure does, for fobiped_fmu.cosim.compiled: ``fields`` (the C op's fields:
+    kind, function address, instance, value references, buffers) and ``fail(status, t)``, which
+    raises as the closure does. ``keep`` holds the arrays the addresses point into."""
+
+    __slots__ = ("fields", "fail", "keep")
+
+    def __init__(self, fields: dict, fail: Callable, keep: tuple = ()):
+        self.fields, self.fail, self.keep = fields, fail, keep
+
+
+def _spec(kind: int, fn, handle, call: str, check, keep: tuple = (), **fields) -> OpSpec | None:
+    address = _c_address(fn)
+    if address is None:
+        return None
+
+    def fail(status, t):
+        check(status, call, t)
+
+    return OpSpec(dict(kind=kind, fn=address, comp=handle, **fields), fail, keep)
 
 
 class Slave(Protocol):  # pragma: no cover - documentation of the adapter protocol
@@ -87,6 +118,7 @@ class Block:
         # Integer/Boolean inputs: their type's whole store as last sent (bytes); a discrete input
         # group is sent again only when that store has changed since (cleared when states are set)
         self.sent: dict[str, bytes] = {}
+        self._valid: list[np.ndarray] = []  # the compiled plan's "sent" flags (compiled.py), cleared with sent
         self.set_ops: list[Callable] = []   # one per input type
         self.get_ops: list[Callable] = []   # one per output type
 
@@ -122,6 +154,7 @@ class Block:
         cvrs = (ctypes.c_uint * n)(*vrs)
         setter, handle, check = self._setters[typ], self.handle, self.check
         call = f"fmi2Set{typ}"
+        idx = np.ascontiguousarray(idx, dtype=np.intp)
         if np.array_equal(idx, np.arange(idx[0], idx[0] + n)):
             # contiguous sources (e.g. plant.q[1..n] -> fsmc.q[1..n]): no gather
             take = buf = None
@@ -130,6 +163,17 @@ class Block:
             buf = np.zeros(n, dtype=NP_TYPES[typ])
             take = store.take
             ptr = buf.ctypes.data_as(ctypes.POINTER(_C_TYPES[typ]))
+        # the same call for the compiled plan (fobiped_fmu.cosim.compiled): the same buffers
+        last, valid = np.zeros(store.nbytes, dtype=np.uint8), np.zeros(1, dtype=np.int32)
+        discrete = typ != "Real"
+        if discrete:
+            self._valid.append(valid)
+        spec = _spec(_OP_SET_DISCRETE if discrete else _OP_SET, setter, handle, call, check,
+                     (cvrs, store, idx, buf, last, valid), elem=store.itemsize,
+                     vrs=ctypes.addressof(cvrs), n=n, store=store.ctypes.data,
+                     idx=None if take is None else idx.ctypes.data,
+                     buf=ctypes.cast(ptr, ctypes.c_void_p).value,
+                     last=last.ctypes.data, store_bytes=store.nbytes, valid=valid.ctypes.data)
         if typ == "Real":
             if take is None:
                 def op(t, h):
@@ -155,6 +199,7 @@ class Block:
                 if st > 1:
                     check(st, call, t)
                 sent[typ] = now
+        op.spec = spec
         self.set_ops.append(op)
 
     def add_outputs(self, typ: str, vrs: list[int], store: np.ndarray, first: int) -> None:
@@ -170,6 +215,8 @@ class Block:
             if st > 1:
                 check(st, call, t)
 
+        op.spec = _spec(_OP_GET, getter, handle, call, check, (cvrs, store), elem=store.itemsize,
+                        vrs=ctypes.addressof(cvrs), n=n, buf=ctypes.cast(ptr, ctypes.c_void_p).value)
         self.get_ops.append(op)
 
     def step_op(self) -> Callable:
@@ -180,6 +227,7 @@ class Block:
             if st > 1:
                 check(st, "fmi2DoStep", t)
 
+        op.spec = _spec(_OP_STEP, do_step, handle, "fmi2DoStep", check)
         return op
 
     def set_inputs(self, t: float, h: float = 0.0) -> None:
@@ -193,6 +241,8 @@ class Block:
     def forget_sent(self) -> None:
         """After the FMU state is set (its inputs too): send every discrete input again."""
         self.sent.clear()
+        for valid in self._valid:
+            valid[0] = 0
 
     # ------------------------------------------------------------------ setup, state, teardown
     def set_values(self, variables: dict, values: dict[str, Any], what: str) -> None:
