@@ -18,12 +18,13 @@ def pytest_collection_modifyitems(config, items):
 
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory):
-    """All FMUs of fobiped_fmu.fmi.table, built by ``build_fmus.py --dest`` (the CLI itself).
+    """All pythonfmu FMUs of fobiped_fmu.fmi.table, built by ``build_fmus.py --dest DIR --fmus python``
+    (the CLI itself; the native FMUs are tests/native's and tests/loop/test_native_loop.py's).
 
     Built in a subprocess so that the test process imports none of the FMU script modules (a
     pythonfmu FMU imports its script by module name at instantiation)."""
     dest = tmp_path_factory.mktemp("fmus")
-    proc = subprocess.run([sys.executable, str(REPO / "build_fmus.py"), "--dest", str(dest)],
+    proc = subprocess.run([sys.executable, str(REPO / "build_fmus.py"), "--dest", str(dest), "--fmus", "python"],
                           capture_output=True, text=True, cwd=REPO, timeout=300)
     if proc.returncode != 0:
         pytest.fail(f"build_fmus.py failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")

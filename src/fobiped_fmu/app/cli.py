@@ -1,10 +1,13 @@
 """The ``fobiped`` command line: a thin layer over :mod:`fobiped_fmu.app.api`.
 
-    fobiped build [--dest DIR] [--force]          build the FMUs (co-simulation and Model Exchange)
-                                                  that are missing or stale
+    fobiped build [--dest DIR] [--force] [--fmus all|python|native]
+                                                  build the FMUs (co-simulation and Model Exchange;
+                                                  native ones into DIR/native where a C compiler
+                                                  is found) that are missing or stale
     fobiped run SCENARIO [--out DIR] [--algorithm jacobi|gauss-seidel|event-sync] [--reference]
                 [--variant NAME] [--set KEY=VALUE ...] [--stop T] [--no-progress] [--no-animation]
-    fobiped validate [--dir DIR]                  fmpy validation of every FMU (exit 1 on a problem)
+    fobiped validate [--dir DIR] [--fmus all|python|native]
+                                                  fmpy validation of every FMU (exit 1 on a problem)
     fobiped list                                  scenarios with a one-line description
     fobiped report [--out FILE] [--quick] [--reference]   Markdown comparison with the paper
     fobiped export-controller SCENARIO OUT.fmu [--set K=V] [--variant NAME] [--native]
@@ -35,6 +38,7 @@ from fobiped_fmu.errors import FobipedError, ParameterError, ScenarioError, Syst
 from fobiped_fmu.files import atomic_write_text
 
 USER_ERRORS = (ScenarioError, ParameterError, SystemError_)
+FMU_KINDS = ("python", "native")   # = fobiped_fmu.fmi.build.FMU_KINDS (not imported: no fmpy at parse time)
 FMU_DIR_HELP = "FMU folder (default $FOBIPED_FMU_DIR, else fmus/ of a source checkout, else the user cache)"
 
 
@@ -95,20 +99,32 @@ def _check_target(flag: str, path, folder: bool) -> Path:
 
 # ------------------------------------------------------------------------------------ commands
 def cmd_build(args) -> int:
-    from fobiped_fmu.fmi.build import BuildError, build_fmus
+    from fobiped_fmu.fmi.build import BuildError, build_fmus, build_native_fmus, kind_dir, native_unavailable
     from fobiped_fmu.fmi.fmi3.build import build_me_fmus
     from fobiped_fmu.app.api import default_fmu_dir
 
     dest = _check_target("--dest", args.dest, folder=True) if args.dest else default_fmu_dir()
     dest.mkdir(parents=True, exist_ok=True)
-    try:  # the FMI 2.0 co-simulation FMUs, then the FMI 3.0 Model Exchange plants
-        reports = build_fmus(dest, only_stale=not args.force, echo=print)
-        reports += build_me_fmus(dest, only_stale=not args.force, echo=print)
+    reports, native = [], ""
+    try:
+        if args.fmus in ("all", "python"):  # the FMI 2.0 co-simulation FMUs, then the FMI 3.0 ME plants
+            reports += build_fmus(dest, only_stale=not args.force, echo=print)
+            reports += build_me_fmus(dest, only_stale=not args.force, echo=print)
+        if args.fmus in ("all", "native"):  # the C99 FMUs into DEST/native, where a compiler is found
+            why = native_unavailable()
+            if why and args.fmus == "native":
+                print(f"fobiped build: {why}", file=sys.stderr)
+                return 1
+            if why:
+                print(f"native: {why}")
+            else:
+                reports += build_native_fmus(dest, only_stale=not args.force, echo=print)
+                native = f" (native in {kind_dir(dest, 'native')})"
     except BuildError as exc:
         print(f"fobiped build: {exc}", file=sys.stderr)
         return 1
     built = sum(r.built for r in reports)
-    print(f"{built} FMU(s) built, {len(reports) - built} up to date, all valid, in {dest}")
+    print(f"{built} FMU(s) built, {len(reports) - built} up to date, all valid, in {dest}{native}")
     return 0
 
 
@@ -160,29 +176,58 @@ def cmd_run(args) -> int:
 
 def cmd_validate(args) -> int:
     from fobiped_fmu.app.api import default_fmu_dir
-    from fobiped_fmu.fmi.build import stale_fmus, validate
+    from fobiped_fmu.fmi.build import kind_dir, native_unavailable, stale_fmus, validate
     from fobiped_fmu.fmi.table import FMU_NAMES
     from fobiped_fmu.fmi.fmi3 import ME_FMU_NAMES
     from fobiped_fmu.fmi.fmi3.build import stale_me_fmus, validate_me
 
     d = Path(args.dir) if args.dir else default_fmu_dir()
-    bad = 0
-    stale = (set(stale_fmus(d)) | set(stale_me_fmus(d))) if d.is_dir() else set(FMU_NAMES + ME_FMU_NAMES)
-    names = FMU_NAMES + ME_FMU_NAMES
-    for name in names:
-        path = d / f"{name}.fmu"
-        if not path.is_file():
-            print(f"{name:26s} MISSING ({path}); run `fobiped build`")
-            bad += 1
-            continue
-        problems = validate_me(path) if name in ME_FMU_NAMES else validate(path)
-        note = " (stale: built from other sources; `fobiped build` rebuilds it)" if name in stale else ""
-        if problems:
-            bad += 1
-            print(f"{name:26s} PROBLEMS: " + "; ".join(problems))
-        else:
-            print(f"{name:26s} valid{note}")
-    print(f"{len(names) - bad} of {len(names)} FMUs valid in {d}")
+    bad = total = 0
+    rebuild = " (stale: built from other sources; `fobiped build` rebuilds it)"
+    if args.fmus in ("all", "python"):
+        stale = (set(stale_fmus(d)) | set(stale_me_fmus(d))) if d.is_dir() else set(FMU_NAMES + ME_FMU_NAMES)
+        names = FMU_NAMES + ME_FMU_NAMES
+        total += len(names)
+        for name in names:
+            path = d / f"{name}.fmu"
+            if not path.is_file():
+                print(f"{name:26s} MISSING ({path}); run `fobiped build`")
+                bad += 1
+                continue
+            problems = validate_me(path) if name in ME_FMU_NAMES else validate(path)
+            note = rebuild if name in stale else ""
+            if problems:
+                bad += 1
+                print(f"{name:26s} PROBLEMS: " + "; ".join(problems))
+            else:
+                print(f"{name:26s} valid{note}")
+    if args.fmus in ("all", "native"):  # fmpy validation and the CoSimulation flags (fmi.build.validate)
+        from fobiped_fmu.native.build import buildable_models, native_staleness
+
+        nd = kind_dir(d, "native")
+        why = native_unavailable()
+        names = buildable_models()
+        if why and not any(nd.glob("*.fmu")):   # none built here, none buildable: one line, no failure
+            print(f"native: {why}")
+            if args.fmus == "native":
+                return 1
+            names = []
+        total += len(names)
+        for name in names:
+            path = nd / f"{name}.fmu"
+            if not path.is_file():
+                print(f"{name:26s} native MISSING ({path}); run `fobiped build`")
+                bad += 1
+                continue
+            problems = validate(path, "native")
+            why = native_staleness(name, nd)
+            note = f" (stale: {why}; `fobiped build` rebuilds it)" if why else ""
+            if problems:
+                bad += 1
+                print(f"{name:26s} native PROBLEMS: " + "; ".join(problems))
+            else:
+                print(f"{name:26s} native valid{note}")
+    print(f"{total - bad} of {total} FMUs valid in {d}")
     return 1 if bad else 0
 
 
@@ -292,6 +337,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("build", help="build the FMUs that are missing or stale")
     p.add_argument("--dest", help="destination folder" + FMU_DIR_HELP[len("FMU folder"):])
     p.add_argument("--force", action="store_true", help="rebuild every FMU")
+    p.add_argument("--fmus", choices=("all",) + FMU_KINDS, default="all",
+                   help="which kind: pythonfmu, native (C99, into DEST/native; needs a C compiler, cc or $CC), "
+                        "or all (default: native too where a compiler is found)")
     p.set_defaults(func=cmd_build)
 
     p = sub.add_parser("run", help="run a scenario, write results.csv, summary.json and plots")
@@ -310,6 +358,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("validate", help="fmpy validation of every FMU")
     p.add_argument("--dir", help=FMU_DIR_HELP)
+    p.add_argument("--fmus", choices=("all",) + FMU_KINDS, default="all",
+                   help="which kind (default all: the native ones in DIR/native too)")
     p.set_defaults(func=cmd_validate)
 
     p = sub.add_parser("list", help="list the scenarios")

@@ -158,7 +158,9 @@ class BlockSpec:
     robot_defaults: tuple[tuple[str, str], ...] = ()
     #: parameters that default to the same key of another scenario section: (section, keys)
     section_defaults: tuple[tuple[str, tuple[str, ...]], ...] = ()
-    implementations: tuple[str, ...] = ("python",)
+    #: every block kind has both (a C kernel native/c/kernels/<snake case of the core class>.c,
+    #: built into fmus/native/ under the same model identifiers); one without a kernel: ("python",)
+    implementations: tuple[str, ...] = IMPLEMENTATIONS
     factory: str | None = None     # "module:function" building the FMU factory, when not the generic one
     params: str | None = None      # the parameter dataclass's name when it is not "<Core>Params"
 

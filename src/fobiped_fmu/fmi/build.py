@@ -2,6 +2,14 @@
 
     build_fmus(dest=None, names=None, only_stale=False) -> list[BuildReport]
     stale_fmus(dest=None, names=None) -> list[str]        # missing or built from other sources
+    ensure_fmus(names, fmu_dir=None, kind="python") -> Path   # build what is missing or stale
+    validate(path, kind="python") -> list[str]            # fmpy validation + capability flags
+    native_unavailable() -> str | None                    # why native FMUs cannot be built here
+    default_kind() -> "native" | "python"                 # native where a C compiler is found
+
+Two kinds of FMU share the model identifiers (FMU_KINDS): ``python`` (pythonfmu, in ``fmu_dir``)
+and ``native`` (C99 kernels, fobiped_fmu.native.build, in ``fmu_dir/native``; needs a C compiler,
+``cc`` or ``$CC``). :func:`kind_dir` gives the folder of a kind.
 
 Each FMU carries src/fobiped_fmu in its resources (pythonfmu project files; resources/ goes to the
 front of sys.path when the FMU loads), so it runs in any host Python with numpy and scipy. The
@@ -49,6 +57,12 @@ FMU_OPTIONS = {
     "canSerializeFMUstate": True,
     "canBeInstantiatedOnlyOncePerProcess": False,
 }
+
+
+#: the kinds of FMU: pythonfmu scripts (the readable reference) and the C99 kernels
+FMU_KINDS = ("python", "native")
+#: the sub-folder of an FMU folder holding the native FMUs (same model identifiers)
+NATIVE_SUBDIR = "native"
 
 
 @dataclass
@@ -129,19 +143,74 @@ def binary_problems(path: Path | str) -> list[str]:
     return [] if fmpy.platform in fmpy.supported_platforms(str(path)) else [f"no binary for {fmpy.platform}"]
 
 
-def validate(path: Path | str) -> list[str]:
-    """fmpy's validation, a binary for this platform and the capabilities of FMU_OPTIONS; returns
-    the problems found."""
+def validate(path: Path | str, kind: str = "python") -> list[str]:
+    """fmpy's validation, a binary for this platform and the declared CoSimulation capabilities
+    (python: FMU_OPTIONS; native: every flag of fobiped_fmu.native.build.CS_OPTIONS); returns the
+    problems found."""
     from fmpy import read_model_description
     from fmpy.validation import validate_fmu
 
-    problems = list(validate_fmu(str(path))) or binary_problems(path)
-    if not problems:
-        cs = read_model_description(str(path)).coSimulation
-        for option, value in FMU_OPTIONS.items():
-            if bool(getattr(cs, option)) != value:
-                problems.append(f"CoSimulation {option} is {getattr(cs, option)!r}, expected {value!r}")
+    check_kind(kind)
+    return list(validate_fmu(str(path))) or binary_problems(path) or capability_problems(path, kind)
+
+
+def capability_problems(path: Path | str, kind: str = "python") -> list[str]:
+    """The CoSimulation flags of the FMU at ``path`` that differ from what ``kind`` declares."""
+    from fmpy import read_model_description
+
+    cs = read_model_description(str(path)).coSimulation
+    if cs is None:
+        return ["no CoSimulation interface"]
+    problems = []
+    for option, value in _cs_flags(check_kind(kind)).items():
+        got = getattr(cs, option)
+        if (int(got) if isinstance(value, int) and not isinstance(value, bool) else bool(got)) != value:
+            problems.append(f"CoSimulation {option} is {got!r}, expected {value!r}")
     return problems
+
+
+def _cs_flags(kind: str) -> dict:
+    """The CoSimulation flags an FMU of ``kind`` declares (values as fmpy reads them)."""
+    if kind == "python":
+        return FMU_OPTIONS
+    from fobiped_fmu.native.build import CS_OPTIONS
+
+    return {k: (v == "true") if v in ("true", "false") else int(v) for k, v in CS_OPTIONS.items()}
+
+
+def check_kind(kind: str) -> str:
+    """``kind`` when it is one of FMU_KINDS, else BuildError naming them."""
+    if kind not in FMU_KINDS:
+        raise BuildError(f"FMU kind {kind!r} is not one of {FMU_KINDS}")
+    return kind
+
+
+def kind_dir(fmu_dir: str | Path | None, kind: str) -> Path:
+    """The folder holding the FMUs of ``kind``: ``fmu_dir`` (default resources.default_fmu_dir())
+    for python, its ``native/`` sub-folder for native."""
+    base = Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()
+    return base / NATIVE_SUBDIR if check_kind(kind) == "native" else base
+
+
+def native_unavailable() -> str | None:
+    """None when native FMUs can be built here: a C compiler is found (``$CC``, else cc/gcc/clang)
+    and the package holds the C sources (fobiped_fmu/native/c/kernels); else the one line saying
+    why native FMUs are not built (the pythonfmu kind still is)."""
+    from fobiped_fmu.native.toolchain import C_DIR, NoCompilerError, find_compiler
+
+    try:
+        find_compiler()
+    except NoCompilerError as exc:
+        why = str(exc).split("; native FMUs not built")[0]
+        return f"{why}; native FMUs not built (the pythonfmu FMUs are)"
+    if not any((C_DIR / "kernels").glob("*.c")):
+        return "no C sources of the native kernels in this installation; native FMUs not built (the pythonfmu FMUs are)"
+    return None
+
+
+def default_kind() -> str:
+    """``native`` where a C compiler is found (native FMUs can be built), else ``python``."""
+    return "python" if native_unavailable() else "native"
 
 
 def _builder_has_binaries(package: str) -> bool:
@@ -270,15 +339,23 @@ def build_and_validate(names: list[str], dest: Path | str | None, stale, build_o
     return reports
 
 
-def ensure_fmus(names, fmu_dir: str | Path | None = None, force: bool = False, echo=None) -> Path:
-    """The one build entry point, CS and ME alike: build the named FMUs into fmu_dir when missing
-    or stale (all of them when force); BuildFailed naming them when the build fails.
+def ensure_fmus(names, fmu_dir: str | Path | None = None, force: bool = False, echo=None,
+                kind: str = "python") -> Path:
+    """The one build entry point, CS and ME, pythonfmu and native alike: build the named FMUs of
+    ``kind`` when missing or stale (all of them when force); BuildFailed naming them when the
+    build fails. Returns the folder holding them (:func:`kind_dir`: fmu_dir, or fmu_dir/native).
 
-    Names of the FMI 2.0 co-simulation FMUs (fobiped_fmu.fmi.FMU_NAMES) and of the FMI 3.0 Model
-    Exchange plants (fobiped_fmu.fmi.fmi3.ME_FMUS) may be mixed. The build runs in a subprocess
-    (pythonfmu's builder imports the FMU scripts by module name, which the host process that later
-    instantiates the FMUs must not have done). Returns fmu_dir.
+    python: names of the FMI 2.0 co-simulation FMUs (fobiped_fmu.fmi.FMU_NAMES) and of the FMI 3.0
+    Model Exchange plants (fobiped_fmu.fmi.fmi3.ME_FMUS) may be mixed. The build runs in a
+    subprocess (pythonfmu's builder imports the FMU scripts by module name, which the host process
+    that later instantiates the FMUs must not have done).
+    native: co-simulation names with a C kernel (fobiped_fmu.native.build.buildable_models); stale
+    means native.build.native_staleness (GUID of the sources and variable table, flags, model
+    description); built in this process (the variable tables are read from the FMU scripts under
+    private module names). BuildFailed (one line) without a C compiler.
     """
+    if check_kind(kind) == "native":
+        return _ensure_native(list(dict.fromkeys(names)), fmu_dir, force, echo)
     from fobiped_fmu.fmi.fmi3 import ME_FMUS
     from fobiped_fmu.fmi.fmi3.build import stale_me_fmus
 
@@ -313,4 +390,58 @@ def ensure_fmus(names, fmu_dir: str | Path | None = None, force: bool = False, e
         msg = (proc.stderr.strip().splitlines() or ["(no message)"])
         from fobiped_fmu.errors import BuildFailed
         raise BuildFailed(f"building {', '.join(todo)} failed: " + " | ".join(msg[-6:]))
+    return dest
+
+
+def build_native_fmus(dest: Path | str | None = None, names: Iterable[str] | None = None, *,
+                      only_stale: bool = True, check: bool = True, echo=None) -> list[BuildReport]:
+    """Build the native FMUs (of ``names``, default every co-simulation FMU with a C kernel; names
+    without one are left out) into ``kind_dir(dest, "native")`` and validate each
+    (:func:`validate` with kind native: fmpy, binary, CoSimulation flags). only_stale: keep the
+    ones that are up to date (native.build.native_staleness). check: BuildError listing every FMU
+    with a problem. The caller checks for a compiler (:func:`native_unavailable`); without one the
+    native builder's NoCompilerError (a BuildError's sibling, one line) is raised."""
+    from fobiped_fmu.native.build import build_all_native, buildable_models
+
+    folder = kind_dir(dest, "native")
+    cs = [n for n in names if n in FMU_NAMES] if names else list(FMU_NAMES)
+    todo = buildable_models(cs) if cs else []
+    reports = []
+    for r in build_all_native(folder, todo, only_stale=only_stale, check=False):
+        path = r.path if r.path is not None else folder / f"{r.name}.fmu"
+        problems = list(r.problems) or ([r.skipped] if r.skipped else []) or validate(path, "native")
+        reports.append(BuildReport(r.name, path, r.seconds, problems, built=r.built))
+        if echo is not None:
+            state = f"built in {r.seconds:.2f} s" if r.built else "up to date"
+            echo(f"{r.name:26s} native {state}; " + ("valid" if not problems else "PROBLEMS: " + "; ".join(problems)))
+    bad = [r for r in reports if r.problems]
+    if check and bad:
+        raise BuildError("invalid native FMU(s):\n" + "\n".join(f"  {r.name}: {p}" for r in bad for p in r.problems))
+    return reports
+
+
+def _ensure_native(names: list[str], fmu_dir: str | Path | None, force: bool, echo) -> Path:
+    """ensure_fmus(kind="native"): into ``kind_dir(fmu_dir, "native")``, returned."""
+    from fobiped_fmu.errors import BuildFailed
+    from fobiped_fmu.native.build import buildable_models, native_staleness
+    from fobiped_fmu.native.toolchain import NativeBuildError
+
+    cs = [n for n in names if n in FMU_NAMES]
+    no_kernel = sorted(set(names) - set(buildable_models(cs) if cs else ()))
+    if no_kernel:
+        raise BuildFailed(f"no native FMU of {', '.join(no_kernel)} (no C kernel, or not a co-simulation "
+                          "FMU of fobiped_fmu.fmi.table); run them with the pythonfmu FMUs (fmus=\"python\")")
+    why = native_unavailable()
+    if why:
+        raise BuildFailed(why)
+    dest = kind_dir(fmu_dir, "native")
+    todo = names if force else [n for n in names if native_staleness(n, dest) is not None]
+    if not todo:
+        return dest
+    if echo is not None:
+        echo(f"building {len(todo)} native FMU(s) into {dest}: {', '.join(todo)}")
+    try:
+        build_native_fmus(fmu_dir, todo, only_stale=False, echo=echo)
+    except (BuildError, NativeBuildError) as exc:
+        raise BuildFailed(f"building native {', '.join(todo)} failed: {' | '.join(str(exc).split(chr(10)))}"[:2000]) from exc
     return dest

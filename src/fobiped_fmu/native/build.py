@@ -28,6 +28,7 @@ import hashlib
 import math
 import os
 import platform
+import re
 import shutil
 import sys
 import tempfile
@@ -75,6 +76,7 @@ class NativeReport:
     seconds: float = 0.0
     problems: list[str] = dataclasses.field(default_factory=list)
     skipped: str = ""   # why it was not built (no kernel yet)
+    built: bool = True  # False when skipped as up to date (build_all_native(only_stale=True))
 
 
 def default_native_dir() -> Path:
@@ -258,6 +260,58 @@ def build_native(model_identifier: str, dest_dir: Path | str | None = None) -> P
     return target
 
 
+# -- staleness -----------------------------------------------------------------------------------
+_DATE_RE = re.compile(rb'\s+generationDateAndTime="[^"]*"')
+
+
+def expected_guid(model_identifier: str) -> str:
+    """The GUID :func:`build_native` gives ``model_identifier`` from the current C sources and
+    variable table (MissingKernelError without a kernel)."""
+    itf = interface(model_identifier)
+    cfiles, hdrs = fmu_sources(itf)
+    init_step = float(getattr(type(itf.slave), "INIT_STEP", 1e-3))
+    return _guid(itf, cfiles + hdrs, model_c(itf, "{GUID}", robot_symbol(itf, cfiles), init_step))
+
+
+def native_staleness(model_identifier: str, dest_dir: Path | str | None = None) -> str | None:
+    """Why the native FMU ``model_identifier`` in ``dest_dir`` (default fmus/native/) must be
+    (re)built, or None when it is up to date: missing or unreadable, no binary of this platform,
+    built with other flags (documentation/build.txt), another GUID (a C source, header or the
+    variable table changed) or another model description (its writer changed; the generation date
+    aside). MissingKernelError when the model has no kernel."""
+    guid = expected_guid(model_identifier)
+    path = Path(dest_dir if dest_dir is not None else default_native_dir()) / f"{model_identifier}.fmu"
+    if not path.is_file():
+        return "missing"
+    plat, suffix = platform_dir()
+    try:
+        with zipfile.ZipFile(path) as zf:
+            md = zf.read("modelDescription.xml")
+            names = set(zf.namelist())
+            build_txt = zf.read("documentation/build.txt").decode("utf-8", "replace")
+    except (OSError, KeyError, zipfile.BadZipFile) as exc:
+        return f"unreadable ({type(exc).__name__}: {exc})"
+    if f"binaries/{plat}/{model_identifier}{suffix}" not in names:
+        return f"no binary for {plat}"
+    flags = f"flags: {' '.join(FMU_FLAGS)} {' '.join(toolchain.LIBS)}"
+    if flags not in build_txt.splitlines():
+        return "built with other compiler flags"
+    m = re.search(rb'guid="([^"]*)"', md)
+    if m is None or m.group(1).decode() != guid:
+        return "built from other sources (GUID differs)"
+    itf = interface(model_identifier)
+    c_names = [p.name for p in fmu_sources(itf)[0]] + ["model.c"]
+    if _DATE_RE.sub(b"", md) != _DATE_RE.sub(b"", model_description(itf, guid, c_names)):
+        return "another model description"
+    return None
+
+
+def stale_native(dest: Path | str | None = None, names: Iterable[str] | None = None) -> list[str]:
+    """The model identifiers (of ``names``, default every one with a kernel) whose native FMU in
+    ``dest`` (default fmus/native/) is missing or stale (:func:`native_staleness`)."""
+    return [n for n in buildable_models(names) if native_staleness(n, dest) is not None]
+
+
 def buildable_models(names: Iterable[str] | None = None) -> list[str]:
     """The model identifiers (of ``names``, default all) whose C kernel file exists."""
     out = []
@@ -277,19 +331,24 @@ def validate_native(path: Path | str) -> list[str]:
 
 
 def build_all_native(dest: Path | str | None = None, names: Iterable[str] | None = None, echo=None,
-                     check: bool = True) -> list[NativeReport]:
+                     check: bool = True, only_stale: bool = False) -> list[NativeReport]:
     """Build every model identifier (or ``names``) whose kernel exists into ``dest`` (default
     fmus/native/); the others are skipped with a one-line reason. ``echo``: called with one line per
-    FMU. check: fmpy's validation of each built FMU (problems in the report). NoCompilerError
-    (before anything is built) when there is no C compiler."""
+    FMU. check: fmpy's validation of each built FMU (problems in the report). only_stale: an FMU
+    that is up to date (:func:`native_staleness` None) is kept (``built`` False, still validated
+    with check). NoCompilerError (before anything is built) when there is no C compiler."""
     toolchain.find_compiler()
     dest = Path(dest) if dest is not None else default_native_dir()
     reports = []
     for name in (list(names) if names else list(FMU_NAMES)):
         t0 = time.perf_counter()
         try:
-            path = build_native(name, dest)
-            r = NativeReport(name, path, time.perf_counter() - t0)
+            if only_stale and native_staleness(name, dest) is None:
+                path = dest / f"{name}.fmu"
+                r = NativeReport(name, path, 0.0, built=False)
+            else:
+                path = build_native(name, dest)
+                r = NativeReport(name, path, time.perf_counter() - t0)
             if check:
                 r.problems = validate_native(path)
         except MissingKernelError as exc:
@@ -302,9 +361,11 @@ def build_all_native(dest: Path | str | None = None, names: Iterable[str] | None
                 echo(f"{name:26s} native skipped: {r.skipped}")
             else:
                 state = ("PROBLEMS: " + "; ".join(r.problems)) if r.problems else ("valid" if check else "not validated")
-                echo(f"{name:26s} native built in {r.seconds:.2f} s; {state}")
+                done = f"built in {r.seconds:.2f} s" if r.built else "up to date"
+                echo(f"{name:26s} native {done}; {state}")
     return reports
 
 
 __all__ = ["build_native", "build_all_native", "buildable_models", "default_native_dir", "NativeReport",
-           "model_c", "model_description", "validate_native", "FMU_FLAGS", "CS_OPTIONS"]
+           "model_c", "model_description", "validate_native", "FMU_FLAGS", "CS_OPTIONS",
+           "expected_guid", "native_staleness", "stale_native"]
