@@ -25,7 +25,9 @@ import ctypes
 import hashlib
 import os
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Sequence
+
+import numpy as np
 
 SOURCE = r"""
 #include <stddef.h>
@@ -36,7 +38,7 @@ typedef int (*fob_set_fn)(void *c, const unsigned int *vr, size_t n, const void 
 typedef int (*fob_get_fn)(void *c, const unsigned int *vr, size_t n, void *v);
 typedef int (*fob_step_fn)(void *c, double t, double h, int no_set_prior);
 
-enum { FOB_SET = 0, FOB_SET_DISCRETE = 1, FOB_STEP = 2, FOB_GET = 3 };
+enum { FOB_SET = 0, FOB_SET_DISCRETE = 1, FOB_STEP = 2, FOB_GET = 3, FOB_RECORD = 4 };
 
 typedef struct {
     int kind;
@@ -45,31 +47,32 @@ typedef struct {
     void *comp;               /* its fmi2Component */
     const unsigned int *vrs;
     size_t n;
-    const char *store;        /* SET*: the type's value store */
-    const intptr_t *idx;      /* SET*: gather buf[i] = store[idx[i]]; NULL: buf points into the store */
-    char *buf;                /* the values passed to the call */
+    const char *store;        /* SET*, RECORD: the type's value store */
+    const intptr_t *idx;      /* SET*, RECORD: gather buf[i] = store[idx[i]]; NULL: buf points into the store */
+    char *buf;                /* the values passed to the call; RECORD: row 0 of the recorder's block */
     char *last;               /* SET_DISCRETE: the whole store as last sent */
-    size_t store_bytes;
+    size_t store_bytes;       /* SET_DISCRETE: bytes of the store; RECORD: bytes of one row of the block */
     int32_t *valid;           /* SET_DISCRETE: nonzero when last holds a sent store */
 } fob_op;
 
-static void gather(const fob_op *op)
+static void gather(const fob_op *op, char *dest)
 {
     size_t i;
     if (op->elem == 8) {
         const uint64_t *s = (const uint64_t *)op->store;
-        uint64_t *d = (uint64_t *)op->buf;
+        uint64_t *d = (uint64_t *)dest;
         for (i = 0; i < op->n; i++) d[i] = s[op->idx[i]];
     } else {
         const uint32_t *s = (const uint32_t *)op->store;
-        uint32_t *d = (uint32_t *)op->buf;
+        uint32_t *d = (uint32_t *)dest;
         for (i = 0; i < op->n; i++) d[i] = s[op->idx[i]];
     }
 }
 
-/* Run ops[0..n_ops) at (t, h). Returns 0, or i + 1 when ops[i] returned a status > fmi2Warning
-   (stored in *status); the ops after it are not run. */
-int fob_plan_run(const fob_op *ops, int n_ops, double t, double h, int *status)
+/* Run ops[0..n_ops) at (t, h); RECORD ops write row ``row`` of their block (none when row < 0).
+   Returns 0, or i + 1 when ops[i] returned a status > fmi2Warning (stored in *status); the ops
+   after it are not run. */
+int fob_plan_run(const fob_op *ops, int n_ops, double t, double h, long row, int *status)
 {
     int i, st = 0;
     for (i = 0; i < n_ops; i++) {
@@ -77,19 +80,22 @@ int fob_plan_run(const fob_op *ops, int n_ops, double t, double h, int *status)
         switch (op->kind) {
         case FOB_SET_DISCRETE:
             if (*op->valid && memcmp(op->store, op->last, op->store_bytes) == 0) continue;
-            if (op->idx) gather(op);
+            if (op->idx) gather(op, op->buf);
             st = ((fob_set_fn)op->fn)(op->comp, op->vrs, op->n, op->buf);
             if (st > 1) break;
             memcpy(op->last, op->store, op->store_bytes);
             *op->valid = 1;
             continue;
         case FOB_SET:
-            if (op->idx) gather(op);
+            if (op->idx) gather(op, op->buf);
             st = ((fob_set_fn)op->fn)(op->comp, op->vrs, op->n, op->buf);
             break;
         case FOB_STEP:
             st = ((fob_step_fn)op->fn)(op->comp, t, h, 1);
             break;
+        case FOB_RECORD:
+            if (row >= 0) gather(op, op->buf + (size_t)row * op->store_bytes);
+            continue;
         default:
             st = ((fob_get_fn)op->fn)(op->comp, op->vrs, op->n, op->buf);
             break;
@@ -103,7 +109,7 @@ int fob_plan_run(const fob_op *ops, int n_ops, double t, double h, int *status)
 }
 """
 
-SET, SET_DISCRETE, STEP, GET = 0, 1, 2, 3
+SET, SET_DISCRETE, STEP, GET, RECORD = 0, 1, 2, 3, 4
 
 
 class _Op(ctypes.Structure):
@@ -145,7 +151,7 @@ def library():
             os.replace(tmp, src)
             toolchain.compile_shared([src], out, flags=flags, include_dirs=(), cc=cc)
         fn = ctypes.CDLL(str(out)).fob_plan_run
-        fn.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_double, ctypes.c_double,
+        fn.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_double, ctypes.c_double, ctypes.c_long,
                        ctypes.POINTER(ctypes.c_int)]
         fn.restype = ctypes.c_int
     except Exception:   # no compiler, no writable cache, a failed compile: the Python closures run
@@ -155,40 +161,76 @@ def library():
 
 
 class _Half:
-    """One half of a plan (before or after the row) as a C array of ops."""
+    """A list of ops (a plan's half, or a whole step with the recorder's row) as a C array."""
 
-    def __init__(self, ops: Sequence[Callable], run):
-        specs = [op.spec for op in ops]
-        self.n = len(specs)
+    def __init__(self, specs: Sequence, run):
+        self.specs = list(specs)
+        self.n = len(self.specs)
         self.array = (_Op * max(self.n, 1))()
-        for slot, s in zip(self.array, specs):
+        for slot, s in zip(self.array, self.specs):
             for name, value in s.fields.items():
                 setattr(slot, name, value)
-        self.specs = specs
         self.ptr = ctypes.cast(self.array, ctypes.c_void_p)
         self.status = ctypes.c_int(0)
         self.status_ref = ctypes.byref(self.status)
         self.run_c = run
 
-    def run(self, t: float, h: float) -> None:
+    def run(self, t: float, h: float, row: int = -1) -> None:
         if self.n:
-            failed = self.run_c(self.ptr, self.n, t, h, self.status_ref)
+            failed = self.run_c(self.ptr, self.n, t, h, row, self.status_ref)
             if failed:
                 self.specs[failed - 1].fail(self.status.value, t)
 
 
+class _RecordSpec:
+    """A row of the recorder as a C op: ``block[row] = store[idx]`` (block: (rows, n), C order)."""
+
+    def __init__(self, store, idx, block):
+        self.keep = (store, idx, block)
+        self.fields = dict(kind=RECORD, elem=store.itemsize, n=len(idx), store=store.ctypes.data,
+                           idx=idx.ctypes.data, buf=block.ctypes.data, store_bytes=block.strides[0])
+
+    def fail(self, status, t):  # pragma: no cover - a record op makes no FMI call
+        raise AssertionError("a record op cannot fail")
+
+
 class CompiledPlan:
-    """A StepPlan run in C: ``run(t, h, record_row=None)`` as StepPlan.run."""
+    """A StepPlan run in C: ``run(t, h, record_row=None)`` as StepPlan.run.
+
+    :meth:`attach_record` (the master's run) adds the recorder's row to the C ops: a step with that
+    ``record_row`` is then one C call (its ops, the row ``record_row.row[0]`` written between the
+    halves as the Python record_row does); any other record_row is called from Python."""
 
     def __init__(self, plan, run):
-        self.before = _Half(plan.before, run)
-        self.after = _Half(plan.after, run)
+        self._run = run
+        self._before_specs = [op.spec for op in plan.before]
+        self._after_specs = [op.spec for op in plan.after]
+        self.before = _Half(self._before_specs, run)
+        self.after = _Half(self._after_specs, run)
+        self.whole = _Half(self._before_specs + self._after_specs, run)
+        self._record_fn = None
+        self._recorded = None
+
+    def attach_record(self, record_row, takes, row: list) -> None:
+        """``takes``: [(store, idx, block)] that ``record_row()`` copies into row ``row[0]``."""
+        if any(not (b.flags.c_contiguous and b.dtype == s.dtype and len(i) == b.shape[1]) for s, i, b in takes):
+            return   # not the layout the C gather writes: record_row runs in Python
+        recs = [_RecordSpec(s, np.ascontiguousarray(i, dtype=np.intp), b) for s, i, b in takes]
+        self._recorded = _Half(self._before_specs + recs + self._after_specs, self._run)
+        self._record_fn, self._row = record_row, row
+
+    def detach_record(self) -> None:
+        self._record_fn = self._recorded = None
 
     def run(self, t: float, h: float, record_row=None) -> None:
-        self.before.run(t, h)
-        if record_row is not None:
+        if record_row is None:
+            self.whole.run(t, h)
+        elif record_row is self._record_fn:
+            self._recorded.run(t, h, self._row[0])
+        else:
+            self.before.run(t, h)
             record_row()
-        self.after.run(t, h)
+            self.after.run(t, h)
 
 
 def compile_plan(plan):

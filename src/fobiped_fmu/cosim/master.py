@@ -456,18 +456,25 @@ class Master:
         rec = Recorder(len(ks))
         store = self._store
         unique = list(dict.fromkeys(names))
-        takes = []
+        takes, gathers = [], []
         for typ in TYPES:
             cols = [n for n in unique if self._slots[self._source_of.get(n, n)][0] == typ]
             if cols:
                 idx = np.array([self._slots[self._source_of.get(n, n)][1] for n in cols], dtype=np.intp)
-                takes.append((store[typ].take, idx, rec.add(cols, typ)))
+                block = rec.add(cols, typ)
+                takes.append((store[typ].take, idx, block))
+                gathers.append((store[typ], idx, block))
         row = [0]
 
         def record_row():  # may run twice for one row (event-sync rollback): writes row[0]
             r = row[0]
             for take, idx, block in takes:
                 take(idx, out=block[r])
+
+        # a compiled step plan writes the same row itself (fobiped_fmu.cosim.compiled): one C call a step
+        attach = getattr(self._algo.step_plan, "attach_record", None)
+        if attach is not None:
+            attach(record_row, gathers, row)
 
         bar = None
         if progress:
@@ -478,22 +485,26 @@ class Master:
         wall0 = _time.perf_counter()
         macro = self._algo.macro
         stopped = None
-        for k in interrupts.steps(range(k_start, n_total), self.time_at, bar):  # Ctrl-C between steps
-            if (k - k_start) % record_every == 0:
-                macro(k, record_row)
-                row[0] += 1
-            else:
-                macro(k, None)
-            self.k = k + 1
-            if bar is not None and (k + 1 - k_start) % tick == 0:
-                bar.update(tick)
-            for store_, slot, name in stops:
-                if store_[slot]:
-                    stopped = name
-            if stopped:
-                ks = ks[:row[0]] + [k + 1]
-                break
-        self._last_row(self.time_at(self.k), record_row)
+        try:
+            for k in interrupts.steps(range(k_start, n_total), self.time_at, bar):  # Ctrl-C between steps
+                if (k - k_start) % record_every == 0:
+                    macro(k, record_row)
+                    row[0] += 1
+                else:
+                    macro(k, None)
+                self.k = k + 1
+                if bar is not None and (k + 1 - k_start) % tick == 0:
+                    bar.update(tick)
+                for store_, slot, name in stops:
+                    if store_[slot]:
+                        stopped = name
+                if stopped:
+                    ks = ks[:row[0]] + [k + 1]
+                    break
+            self._last_row(self.time_at(self.k), record_row)
+        finally:
+            if attach is not None:
+                self._algo.step_plan.detach_record()
         row[0] += 1
         wall = _time.perf_counter() - wall0
         if bar is not None:
