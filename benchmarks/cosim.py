@@ -14,6 +14,16 @@ the median over the repetitions and the spread (min - max). A run that stops ear
 reported per simulated second of what it ran. Goals: Gauss-Seidel within 1.3x of the reference
 and faster than real time (< 1 s/s).
 
+``--fmus python,native`` runs each co-simulation with each kind of FMU (pythonfmu FMUs from
+``--fmu-dir``, default fmus/; native C FMUs from ``--native-dir``, default fmus/native/, built when
+missing), interleaved within each repetition (reference, then every algorithm with every kind),
+so that the native / python ratio and every ratio to the reference come from the same moments of
+the machine. ``--plans c,python`` also runs each co-simulation with the master's step plan in C
+(fobiped_fmu.cosim.compiled, the default where a compiler is found) and as Python closures
+(``FOBIPED_COMPILED_PLAN=0``): the master's own cost. Besides wall time per simulated second the
+table gives the real-time factor and the process CPU time per macro step (on a shared machine
+the CPU time is the steadier figure: it leaves out the time this process waited for a core).
+
 ``--baseline REV`` (benchmarks/_baseline.py): the same measurements for the git revision REV (in a
 temporary worktree, its FMUs built there by its own build_fmus.py) and for the working tree,
 interleaved, each measurement a child process with that tree's sources and FMUs; prints per robot
@@ -40,16 +50,47 @@ import _baseline
 CASES = {"two_link": "two_link_fractional", "rabbit": "rabbit_adaptive"}
 ALGS = ("gauss-seidel", "jacobi", "event-sync")
 GOALS = {"two_link": 8.0, "rabbit": 4.0}  # real-time factor of Gauss-Seidel on the working tree
+NATIVE_GOALS = {"two_link": 25.0, "rabbit": 15.0}  # issue 24: Gauss-Seidel with the native FMUs
 
 
-def _cosim(sc, fmu_dir, alg):
+def _cosim(sc, fmu_dir, alg, with_cpu=False):
     from fobiped_fmu.cosim import Master
     from fobiped_fmu.loop.fmu_system import system_from_scenario
 
     with Master(system_from_scenario(sc, fmu_dir), step=sc.step, t0=sc.start, algorithm=alg) as m:
+        c0 = time.process_time()
         res = m.run(sc.stop)
+        cpu = time.process_time() - c0
+        kind = getattr(m, "plan_kind", "python")
     gc.collect()
+    if with_cpu:
+        return res.wall_time_s, float(res.time[-1] - res.time[0]), cpu / max(res.steps, 1), kind
     return res.wall_time_s, float(res.time[-1] - res.time[0])
+
+
+def _fmu_folder(names, kind, fmu_dir, native_dir):
+    """The folder of the FMUs ``names`` of ``kind`` ("python" or "native"), built when missing."""
+    from pathlib import Path
+
+    from fobiped_fmu.app.api import ensure_fmus
+
+    if kind == "python":
+        return ensure_fmus(names, fmu_dir)
+    d = Path(native_dir) if native_dir else _baseline.ROOT / "fmus" / "native"
+    missing = [n for n in names if not (d / f"{n}.fmu").exists()]
+    if missing:
+        from fobiped_fmu.native.build import build_native
+
+        for n in missing:
+            build_native(n, d)
+    return d
+
+
+def _plan_env(plan):
+    """FOBIPED_COMPILED_PLAN for the master's step plan ``plan`` ("c" or "python")."""
+    import os
+
+    os.environ["FOBIPED_COMPILED_PLAN"] = "0" if plan == "python" else "1"
 
 
 def _spread(values, fmt):
@@ -218,6 +259,10 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3, help="repetitions (default 3)")
     ap.add_argument("--fmu-dir", default=None)
     ap.add_argument("--robots", default="two_link,rabbit")
+    ap.add_argument("--fmus", default="python", help="FMU kinds, comma-separated: python, native (default python)")
+    ap.add_argument("--native-dir", default=None, help="folder of the native FMUs (default fmus/native)")
+    ap.add_argument("--plans", default="c", help="master step plans, comma-separated: c, python (default c; "
+                    "c falls back to python where no compiler is found)")
     ap.add_argument("--algorithms", default=",".join(ALGS))
     ap.add_argument("--baseline", metavar="REV", default=None,
                     help="also measure git revision REV (temporary worktree, its own FMUs), interleaved")
@@ -227,35 +272,72 @@ def main(argv=None) -> int:
         if args.fmu_dir:
             ap.error("--fmu-dir does not go with --baseline (each tree uses its own fmus/)")
         return compare(args, algs)
-    from fobiped_fmu.app.api import ensure_fmus
+    return interleaved_kinds(args, algs)
+
+
+def interleaved_kinds(args, algs) -> int:
+    """The table of the working tree: reference, then every algorithm x FMU kind x plan, per repetition."""
+    from fobiped_fmu.loop.fmu_system import fmu_names
     from fobiped_fmu.loop.reference import run_reference
     from fobiped_fmu.scenario.file import load_scenario
-    from fobiped_fmu.loop.fmu_system import fmu_names
 
+    kinds = args.fmus.split(",")
+    plans = args.plans.split(",")
+    runs = [(a, k, p) for a in algs for k in kinds for p in plans]
     rows = []
     for robot in args.robots.split(","):
         sc = load_scenario(CASES[robot], {"time.stop": args.stop})
-        d = ensure_fmus(fmu_names(sc).values(), args.fmu_dir)
-        per = {a: [] for a in ("reference", *algs)}
-        ratio = {a: [] for a in algs}
-        t_sim = {}
+        names = list(fmu_names(sc).values())
+        dirs = {k: _fmu_folder(names, k, args.fmu_dir, args.native_dir) for k in kinds}
+        per = {r: [] for r in [("reference", "", ""), *runs]}
+        cpu = {r: [] for r in per}
+        ratio = {r: [] for r in runs}
+        t_sim, plan_seen = {}, {}
         for _ in range(args.repeat):
+            c0 = time.process_time()
             ref = run_reference(sc)
-            t_sim["reference"] = float(ref.time[-1] - ref.time[0])
-            per_ref = ref.wall_time_s / t_sim["reference"]
-            per["reference"].append(per_ref)
+            ref_key = ("reference", "", "")
+            t_sim[ref_key] = float(ref.time[-1] - ref.time[0])
+            per_ref = ref.wall_time_s / t_sim[ref_key]
+            per[ref_key].append(per_ref)
+            cpu[ref_key].append((time.process_time() - c0) / max(len(ref.time) - 1, 1))  # (includes setup)
+            for r in runs:
+                alg, kind, plan = r
+                _plan_env(plan)
+                wall, t_sim[r], c, plan_seen[r] = _cosim(sc, dirs[kind], alg, with_cpu=True)
+                per[r].append(wall / t_sim[r])
+                cpu[r].append(c)
+                ratio[r].append(per[r][-1] / per_ref)
+        _plan_env("c")
+        for r in per:
+            rat = ratio.get(r, [1.0])
+            rows.append((robot, r, statistics.median(per[r]), _spread(per[r], "{:.4f}"), statistics.median(cpu[r]) * 1e6,
+                         statistics.median(rat), _spread(rat, "{:.2f}"), t_sim[r], plan_seen.get(r, "")))
+        # native / python in the same repetitions
+        if "native" in kinds and "python" in kinds:
             for alg in algs:
-                wall, t_sim[alg] = _cosim(sc, d, alg)
-                per[alg].append(wall / t_sim[alg])
-                ratio[alg].append(per[alg][-1] / per_ref)
-        for a in ("reference", *algs):
-            r = ratio.get(a, [1.0])
-            rows.append((robot, a, statistics.median(per[a]), _spread(per[a], "{:.3f}"),
-                         statistics.median(r), _spread(r, "{:.2f}"), t_sim[a]))
-    print(f"{'robot':9s} {'run':13s} {'wall s / sim s':>15s} {'(min-max)':>13s} {'x reference':>12s} "
-          f"{'(min-max)':>11s} {'simulated s':>12s}   median of {args.repeat}")
-    for robot, alg, p, ps, r, rs, t in rows:
-        print(f"{robot:9s} {alg:13s} {p:15.3f} {ps:>13s} {r:12.2f} {rs:>11s} {t:12.3f}")
+                for plan in plans:
+                    sp = [p / n for p, n in zip(per[(alg, "python", plan)], per[(alg, "native", plan)])]
+                    rows.append((robot, ("python/native", alg, plan), statistics.median(sp), _spread(sp, "{:.1f}"),
+                                 None, None, None, None, ""))
+    print(f"stop {args.stop} s, median of {args.repeat} interleaved repetitions (min-max)")
+    print(f"{'robot':9s} {'run':13s} {'fmus':7s} {'plan':6s} {'wall s / sim s':>15s} {'(min-max)':>15s} "
+          f"{'x realtime':>10s} {'cpu us/step':>11s} {'x reference':>11s} {'(min-max)':>11s} {'sim s':>7s}")
+    for robot, r, p, ps, c, rat, rs, t, seen in rows:
+        if r[0] == "python/native":
+            print(f"{robot:9s} {r[1]:13s} {'speed-up python -> native, plan ' + r[2]:30s} {p:8.1f}x {ps:>15s}")
+            continue
+        print(f"{robot:9s} {r[0]:13s} {r[1]:7s} {(seen or r[2]):6s} {p:15.4f} {ps:>15s} {1 / p:10.1f} {c:11.1f} "
+              f"{rat:11.2f} {rs:>11s} {t:7.3f}")
+    print("(the reference loop's cpu us/step includes building its blocks; its wall time is the stepping loop only)")
+    if "gauss-seidel" in algs and "native" in kinds:
+        print("\ngoals of issue 24 (native FMUs, Gauss-Seidel, real-time factor = simulated s / wall s, median):")
+        for robot in args.robots.split(","):
+            goal = NATIVE_GOALS[robot]
+            for rb, r, p, *_ in rows:
+                if rb == robot and r[:2] == ("gauss-seidel", "native"):
+                    print(f"  {robot:9s} plan {r[2]:6s} {1 / p:6.1f}x real time (goal >= {goal:.0f}x): "
+                          f"{'met' if 1 / p >= goal else 'NOT met'}")
     return 0
 
 
