@@ -68,9 +68,16 @@ def test_delay2_builds(native_reports):
     assert not r.skipped and not r.problems and r.path.is_file()
 
 
-def _var_rows(md):
+def _var_rows(md, skip=frozenset()):
     return [(v.name, v.valueReference, v.causality, v.variability, v.initial, v.type, v.unit, v.start,
-             v.description, v.declaredType) for v in md.modelVariables]
+             v.description, v.declaredType) for v in md.modelVariables if v.name not in skip]
+
+
+def _me_only(md):
+    """The variables only the Model Exchange interface has: a native plant is an FMI 2.0 ME FMU too,
+    whose state derivatives der(q[i]), der(p[i]) follow every CS variable with new value references
+    (docs/model-exchange.md); the co-simulation interface is everything else."""
+    return frozenset(u.variable.name for u in md.derivatives)
 
 
 @pytest.mark.parametrize("model", MODELS)
@@ -78,10 +85,12 @@ def test_same_variables_as_pythonfmu(native_reports, python_fmu_dir, model):
     from fmpy import read_model_description
     nat = read_model_description(str(built_fmu(native_reports, model)))
     py = read_model_description(str(python_fmu_dir / f"{model}.fmu"))
-    assert _var_rows(nat) == _var_rows(py)
+    me_only = _me_only(nat)   # compare the CS variables (the ME-only ones come after them all)
+    assert _var_rows(nat, me_only) == _var_rows(py)
     assert [(u.variable.name, [d.name for d in (u.dependencies or [])]) for u in nat.outputs] == \
         [(u.variable.name, [d.name for d in (u.dependencies or [])]) for u in py.outputs]
-    assert [(u.variable.name, [d.name for d in (u.dependencies or [])]) for u in nat.initialUnknowns] == \
+    assert [(u.variable.name, [d.name for d in (u.dependencies or [])]) for u in nat.initialUnknowns
+            if u.variable.name not in me_only] == \
         [(u.variable.name, [d.name for d in (u.dependencies or [])]) for u in py.initialUnknowns]
     de_n, de_p = nat.defaultExperiment, py.defaultExperiment
     assert (de_n.startTime, de_n.stopTime, de_n.stepSize) == (de_p.startTime, de_p.stopTime, de_p.stepSize) \

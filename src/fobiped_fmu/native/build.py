@@ -14,6 +14,10 @@ value), the kernel and robot symbols and the GUID. Everything comes from
 description (pythonfmu's ``to_xml`` plus fmi.description's units and ModelStructure) with the
 native CoSimulation element (needsExecutionTool = false, the capabilities, ``<SourceFiles>``) and
 its own GUID (a UUID derived from the sources and the table, so the same sources give the same GUID).
+The plants (kernels with a fob_me.h extension, modeldesc.me_interface) are FMI 2.0 Model Exchange
+FMUs as well: a <ModelExchange> element beside <CoSimulation> (same modelIdentifier and binary),
+numberOfEventIndicators, the state derivatives der(q[i]), der(p[i]) as local variables after every
+CS variable (new value references) and ModelStructure/Derivatives (docs/model-exchange.md).
 
 The FMU holds ``sources/`` (every C file and header it was compiled from, flat, listed in
 ``<SourceFiles>``: fmpy's ``build_platform_binary`` and other tools rebuild it),
@@ -43,7 +47,7 @@ from xml.etree.ElementTree import Element, SubElement, indent, tostring
 from fobiped_fmu.fmi.table import FMU_NAMES
 from fobiped_fmu.resources import default_fmu_dir
 from fobiped_fmu.native import toolchain
-from fobiped_fmu.native.modeldesc import Interface, interface
+from fobiped_fmu.native.modeldesc import Interface, interface, me_interface
 from fobiped_fmu.native.toolchain import C_DIR, MissingKernelError, NativeBuildError
 
 SHELL = "fmi2/fob_fmi2.c"
@@ -62,11 +66,25 @@ CS_OPTIONS = {
     "canSerializeFMUstate": "true",
     "providesDirectionalDerivative": "false",
 }
+#: the ModelExchange capabilities of the native FMUs that have one (the plants, fob_me.h);
+#: fmi2CompletedIntegratorStep is needed: it asks for an event when a body point is under the ground
+ME_OPTIONS = {
+    "needsExecutionTool": "false",
+    "completedIntegratorStepNotNeeded": "false",
+    "canBeInstantiatedOnlyOncePerProcess": "false",
+    "canNotUseMemoryManagementFunctions": "true",
+    "canGetAndSetFMUstate": "true",
+    "canSerializeFMUstate": "true",
+    "providesDirectionalDerivative": "false",
+}
+#: DefaultExperiment tolerance of an FMU with Model Exchange (the pythonfmu3 ME plant declares 1e-6;
+#: fmpy's CVode takes it as rtol, a co-simulation master may ignore it)
+ME_TOLERANCE = "1e-06"
 _T = {"Real": "FOB_T_REAL", "Integer": "FOB_T_INTEGER", "Boolean": "FOB_T_BOOLEAN", "String": "FOB_T_STRING"}
-_C = {"input": "FOB_C_INPUT", "output": "FOB_C_OUTPUT", "parameter": "FOB_C_PARAMETER"}
+_C = {"input": "FOB_C_INPUT", "output": "FOB_C_OUTPUT", "parameter": "FOB_C_PARAMETER", "local": "FOB_C_LOCAL"}
 _V = {"continuous": "FOB_V_CONTINUOUS", "discrete": "FOB_V_DISCRETE", "fixed": "FOB_V_FIXED", "tunable": "FOB_V_TUNABLE"}
 _S = {"preal": "FOB_S_PREAL", "pint": "FOB_S_PINT", "pstr": "FOB_S_PSTR", "ureal": "FOB_S_UREAL",
-      "uint": "FOB_S_UINT", "yreal": "FOB_S_YREAL", "yint": "FOB_S_YINT"}
+      "uint": "FOB_S_UINT", "yreal": "FOB_S_YREAL", "yint": "FOB_S_YINT", "der": "FOB_S_DER"}
 
 
 @dataclasses.dataclass
@@ -138,6 +156,12 @@ def model_c(itf: Interface, guid: str, robot_sym: str | None, init_step: float) 
             sr, si, ss = "0.0", str(int(v.start)), "NULL"
         rows.append(f"    {{{c_string(v.name)}, {_T[v.kind]}, {_C[v.causality]}, {_V[v.variability]}, "
                     f"{_S[v.store]}, {v.index}, {sr}, {si}, {ss}}}, /* vr {v.vr} */")
+    me = me_interface(itf)   # Model Exchange: der(x) after the CS variables, the kernel's extension
+    for v in (me.derivatives if me else ()):
+        rows.append(f"    {{{c_string(v.name)}, {_T[v.kind]}, {_C[v.causality]}, {_V[v.variability]}, "
+                    f"{_S[v.store]}, {v.index}, 0.0, 0, NULL}}, /* vr {v.vr} */")
+    me_decl = f"extern const fob_me_kernel {me.kernel_symbol};\n" if me else ""
+    me_init = f"&{me.kernel_symbol}, {len(me.states)}, {me.n_event_indicators}," if me else "NULL, 0, 0,"
     c = itf.counts
     fallen = next((v.index for v in itf.variables if v.name == "fallen" and v.store == "yint"), -1)
     robot_decl = f"extern const struct fob_robot {robot_sym};\n" if robot_sym else ""
@@ -149,7 +173,7 @@ def model_c(itf: Interface, guid: str, robot_sym: str | None, init_step: float) 
 #include "fob_model.h"
 
 extern const fob_kernel fob_kernel_{itf.kernel};
-{robot_decl}
+{me_decl}{robot_decl}
 static const fob_var VARS[{max(len(rows), 1)}] = {{
 {chr(10).join(rows)}
 }};
@@ -159,6 +183,7 @@ const fob_model fob_model_this = {{
     {len(rows)}, VARS,
     {c['preal']}, {c['pint']}, {c['pstr']}, {c['ureal']}, {c['uint']}, {c['yreal']}, {c['yint']},
     {fallen}, {c_double(init_step)},
+    {me_init}
 }};
 """
 
@@ -181,8 +206,48 @@ def model_description(itf: Interface, guid: str, source_files: list[str]) -> byt
     files = SubElement(cs, "SourceFiles")
     for name in source_files:
         SubElement(files, "File", attrib={"name": name})
+    me = me_interface(itf)
+    if me is not None:
+        _add_model_exchange(root, itf, me, source_files)
     indent(root)
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + tostring(root, encoding="utf-8") + b"\n"
+
+
+def _add_model_exchange(root: Element, itf: Interface, me, source_files: list[str]) -> None:
+    """The <ModelExchange> element (before <CoSimulation>, same modelIdentifier and binary),
+    numberOfEventIndicators, the der(x) variables after the CS ones, ModelStructure/Derivatives and
+    their InitialUnknowns (FMI 2.0: derivatives with initial="calculated" are initial unknowns)."""
+    root.set("numberOfEventIndicators", str(me.n_event_indicators))
+    de = root.find("DefaultExperiment")
+    if de is not None and de.get("tolerance") is None:
+        de.set("tolerance", ME_TOLERANCE)   # the importer's solver tolerance, as the pythonfmu3 ME plant's
+    me_el = Element("ModelExchange", attrib={"modelIdentifier": itf.model, **ME_OPTIONS})
+    files = SubElement(me_el, "SourceFiles")
+    for name in source_files:
+        SubElement(files, "File", attrib={"name": name})
+    root.insert(list(root).index(root.find("CoSimulation")), me_el)
+    mv = root.find("ModelVariables")
+    index = {sv.get("name"): i + 1 for i, sv in enumerate(mv.findall("ScalarVariable"))}
+    n_cs = len(index)
+    for k, (x, d) in enumerate(zip(me.states, me.derivatives)):
+        sv = SubElement(mv, "ScalarVariable", attrib={
+            "name": d.name, "valueReference": str(d.vr), "description": d.description, "causality": "local",
+            "variability": "continuous", "initial": "calculated"})
+        SubElement(sv, "Real", attrib={"derivative": str(index[x.name]), "unit": d.unit})
+    der_index = [n_cs + k + 1 for k in range(len(me.derivatives))]
+    ms = root.find("ModelStructure")
+    if ms is None:
+        ms = SubElement(root, "ModelStructure")
+    der_el = Element("Derivatives")
+    for i in der_index:
+        SubElement(der_el, "Unknown", attrib={"index": str(i)})
+    outputs = ms.find("Outputs")
+    ms.insert(list(ms).index(outputs) + 1 if outputs is not None else 0, der_el)
+    init = ms.find("InitialUnknowns")
+    if init is None:
+        init = SubElement(ms, "InitialUnknowns")
+    for i in der_index:
+        SubElement(init, "Unknown", attrib={"index": str(i)})
 
 
 # -- building ------------------------------------------------------------------------------------
@@ -367,5 +432,5 @@ def build_all_native(dest: Path | str | None = None, names: Iterable[str] | None
 
 
 __all__ = ["build_native", "build_all_native", "buildable_models", "default_native_dir", "NativeReport",
-           "model_c", "model_description", "validate_native", "FMU_FLAGS", "CS_OPTIONS",
+           "model_c", "model_description", "validate_native", "FMU_FLAGS", "CS_OPTIONS", "ME_OPTIONS",
            "expected_guid", "native_staleness", "stale_native"]

@@ -12,6 +12,12 @@ native side only adds where each variable lives in the kernel's flat arrays (fob
     input  Real -> ureal[i]     Integer/Boolean -> uint[i]      (port order, elements in order)
     output Real -> yreal[i]     Integer/Boolean -> yint[i]
     parameter Real -> preal[i]  Integer/Boolean -> pint[i]      String -> pstr[i]   (ParamSpec order)
+
+The plants are also FMI 2.0 Model Exchange FMUs (c/include/fob_me.h, docs/model-exchange.md):
+:func:`me_interface` gives their continuous states (the CS outputs ``q[i]``, ``p[i]``, x = (q, p))
+and the variables Model Exchange needs besides the CS ones, the state derivatives ``der(q[i])``,
+``der(p[i])`` (causality local, value references after every CS variable, store ``der``: computed by
+the kernel when read), as the pythonfmu3 ME plant (fmi/fmi3/model.py) names them.
 """
 
 from __future__ import annotations
@@ -106,6 +112,38 @@ def _enum_name(x) -> str | None:
     return None if x is None else getattr(x, "name", str(x))
 
 
+#: kernels with a Model Exchange extension (fob_me.h): the output ports that are the continuous
+#: states (x in this order), the units of their derivatives, the number of event indicators
+ME_KERNELS = {"hybrid_plant": (("q", "p"), {"q": "rad/s", "p": "N.m"}, 2)}
+
+
+@dataclasses.dataclass(frozen=True)
+class MeInterface:
+    states: tuple        # Variable: the CS output variables that are x, in order
+    derivatives: tuple   # Variable: der(x[k]), value references after the CS ones, store "der", index k
+    n_event_indicators: int
+    kernel_symbol: str   # fob_me_kernel_<kernel>
+
+
+def me_interface(itf: Interface) -> MeInterface | None:
+    """The Model Exchange part of the native FMU of ``itf`` (:func:`interface`), or None when its
+    kernel has none."""
+    if itf.kernel not in ME_KERNELS:
+        return None
+    ports, der_units, n_z = ME_KERNELS[itf.kernel]
+    by_name = {v.name: v for v in itf.variables}
+    out = {p.name: p for p in itf.outputs}
+    states = tuple(by_name[name] for port in ports for name in out[port].element_names())
+    vr0 = max(v.vr for v in itf.variables) + 1
+    port_of = [port for port in ports for _ in out[port].element_names()]
+    ders = tuple(Variable(name=f"der({x.name})", vr=vr0 + k, kind="Real", causality="local",
+                          variability="continuous", initial="calculated", unit=der_units[port_of[k]],
+                          description=f"time derivative of {x.name}", start=None, store="der", index=k)
+                 for k, x in enumerate(states))
+    return MeInterface(states=states, derivatives=ders, n_event_indicators=n_z,
+                       kernel_symbol=f"fob_me_kernel_{itf.kernel}")
+
+
 @lru_cache(maxsize=None)
 def interface(model: str) -> Interface:
     """The native interface of ``model`` (see the module docstring)."""
@@ -131,4 +169,4 @@ def interface(model: str) -> Interface:
                      variables=variables, description=slave.description, slave=slave)
 
 
-__all__ = ["Interface", "Variable", "interface", "load_slave_class", "snake_case", "entry", "STORES"]
+__all__ = ["Interface", "Variable", "interface", "MeInterface", "me_interface", "ME_KERNELS", "load_slave_class", "snake_case", "entry", "STORES"]

@@ -27,6 +27,19 @@
  *  - every entry point checks the instance's magic (cleared at fmi2FreeInstance): a call on a NULL,
  *    foreign or freed instance is reported on stderr and returns fmi2Error (where detectable).
  *
+ * Model Exchange (FMUs whose model.c names a fob_me_kernel, fob_me.h: the plants): an instance made
+ * with fmi2ModelExchange goes Instantiated -> Initialization Mode -> (fmi2ExitInitializationMode)
+ * Event Mode <-> Continuous-Time Mode (fmi2EnterContinuousTimeMode, fmi2EnterEventMode) ->
+ * Terminated. fmi2SetTime / fmi2SetContinuousStates give the kernel t and x (x only in
+ * Continuous-Time Mode; a non-finite x is fmi2Error naming the element, x kept); fmi2GetDerivatives,
+ * fmi2GetEventIndicators, fmi2GetContinuousStates, fmi2GetNominalsOfContinuousStates read it
+ * (a non-finite input at fmi2GetDerivatives: fmi2Discard naming it, as fmi2DoStep does);
+ * fmi2NewDiscreteStates is the kernel's event update (the plant's impact map and fall test; a fall
+ * is a warning naming the reason and terminateSimulation). Outputs and der(x) variables are
+ * functions of (x, inputs) read when the host asks; discrete states change only in
+ * fmi2NewDiscreteStates. last_time holds the ME instance's current time. Co-simulation calls on an
+ * ME instance and ME calls on a co-simulation instance are fmi2Error.
+ *
  * Memory: all allocation happens in fmi2Instantiate, parameter changes, the FMU-state functions and
  * the Initialization-Mode evaluation of a sampled block; fmi2DoStep and the get/set calls allocate
  * nothing. No globals: many instances per process.
@@ -47,8 +60,11 @@
 #define BLOB_MAGIC "FOBFMU2"     /* 8 bytes with the NUL */
 #define BLOB_VERSION 1u
 
-enum { ST_INSTANTIATED = 0, ST_INIT = 1, ST_STEP = 2, ST_TERMINATED = 3 };
-static const char *const MODE_NAME[] = {"Instantiated", "Initialization Mode", "Step Mode", "Terminated"};
+enum { ST_INSTANTIATED = 0, ST_INIT = 1, ST_STEP = 2, ST_TERMINATED = 3, ST_EVENT = 4, ST_CONT = 5 };
+static const char *const MODE_NAME[] = {"Instantiated", "Initialization Mode", "Step Mode", "Terminated",
+                                        "Event Mode", "Continuous-Time Mode"};
+/* initialised: Step Mode (co-simulation), Event or Continuous-Time Mode (Model Exchange) */
+#define RUNNING(mode) ((mode) == ST_STEP || (mode) == ST_EVENT || (mode) == ST_CONT)
 
 typedef struct arrays {
     double *preal;
@@ -68,8 +84,11 @@ typedef struct inst {
     int params_dirty;    /* a tunable parameter changed in Step Mode: tune before the next step */
     int init_dirty;      /* Initialization Mode: outputs to be recomputed before the next get */
     int fallen_logged;
+    int me;              /* instantiated as fmi2ModelExchange */
+    int y_dirty;         /* Model Exchange: x or the state changed, outputs to be read from the kernel */
+    double *dx;          /* Model Exchange scratch: n_x derivatives */
     double start_time;
-    double last_time;    /* end of the last successful step */
+    double last_time;    /* end of the last successful step (Model Exchange: the time set) */
     params_t p;          /* the parameters as set */
     params_t kp;         /* the parameters the kernel was created / tuned with */
     double *ureal, *yreal;
@@ -165,7 +184,8 @@ static int in_mode(inst *I, const char *call, int ok_mask)
 {
     if (ok_mask & (1 << I->mode)) return 1;
     const char *hint = "";
-    if ((ok_mask & (1 << ST_INIT)) && I->mode == ST_INSTANTIATED) hint = " (call fmi2EnterInitializationMode first)";
+    if (I->me && ok_mask == (1 << ST_STEP)) hint = " (a Model Exchange instance: co-simulation calls are refused)";
+    else if ((ok_mask & (1 << ST_INIT)) && I->mode == ST_INSTANTIATED) hint = " (call fmi2EnterInitializationMode first)";
     else if ((ok_mask & (1 << ST_STEP)) && I->mode < ST_STEP) hint = " (call fmi2ExitInitializationMode first)";
     else if (I->mode == ST_TERMINATED) hint = " (fmi2Reset or fmi2FreeInstance only)";
     log_msg(I, fmi2Error, "%s: not allowed in %s%s", call, MODE_NAME[I->mode], hint);
@@ -175,7 +195,9 @@ static int in_mode(inst *I, const char *call, int ok_mask)
 #define M_INIT (1 << ST_INIT)
 #define M_STEP (1 << ST_STEP)
 #define M_TERM (1 << ST_TERMINATED)
-#define M_ANY (M_INST | M_INIT | M_STEP | M_TERM)
+#define M_EVENT (1 << ST_EVENT)
+#define M_CONT (1 << ST_CONT)
+#define M_ANY (M_INST | M_INIT | M_STEP | M_TERM | M_EVENT | M_CONT)
 
 static void free_params(params_t *p, int n_pstr)
 {
@@ -356,6 +378,7 @@ static void free_inst(inst *I)
     free(I->uint_);
     free(I->yreal);
     free(I->yint);
+    free(I->dx);
     free(I->name);
     I->magic = 0;
     free(I);
@@ -398,7 +421,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     tmp.name = (char *)(instanceName ? instanceName : "?");
     tmp.logger = functions ? functions->logger : NULL;
     tmp.env = functions ? functions->componentEnvironment : NULL;
-    if (fmuType != fmi2CoSimulation) {
+    if (fmuType != fmi2CoSimulation && !(fmuType == fmi2ModelExchange && m->me)) {
         log_msg(&tmp, fmi2Error, "fmi2Instantiate: only co-simulation (fmi2CoSimulation) is provided");
         return NULL;
     }
@@ -421,8 +444,10 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     I->uint_ = alloc0((size_t)m->n_uint, sizeof(int));
     I->yreal = alloc0((size_t)m->n_yreal, sizeof(double));
     I->yint = alloc0((size_t)m->n_yint, sizeof(int));
+    I->me = fmuType == fmi2ModelExchange;
+    I->dx = alloc0((size_t)(m->me ? m->n_x : 0), sizeof(double));
     I->magic = INST_MAGIC;
-    if (!I->name || !I->ureal || !I->uint_ || !I->yreal || !I->yint || !alloc_params(&I->p, m) ||
+    if (!I->name || !I->ureal || !I->uint_ || !I->yreal || !I->yint || !I->dx || !alloc_params(&I->p, m) ||
         !alloc_params(&I->kp, m) || !load_start_strings(I)) {
         log_msg(&tmp, fmi2Error, "fmi2Instantiate: out of memory");
         free_inst(I);
@@ -431,6 +456,12 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     load_starts(I);
     if (ensure_kernel(I, 0) != FOB_OK) {
         log_msg(&tmp, fmi2Error, "fmi2Instantiate: the default parameters were refused: %s", I->msg.text);
+        free_inst(I);
+        return NULL;
+    }
+    if (m->me && (m->me->n_states(I->k) != m->n_x || m->me->n_event_indicators != m->n_z)) {
+        log_msg(&tmp, fmi2Error, "fmi2Instantiate: the kernel has %d states and %d event indicators, the model "
+                "description %d and %d", m->me->n_states(I->k), m->me->n_event_indicators, m->n_x, m->n_z);
         free_inst(I);
         return NULL;
     }
@@ -480,7 +511,8 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
     INSTANCE(c, "fmi2ExitInitializationMode", fmi2Error);
     if (!in_mode(I, "fmi2ExitInitializationMode", M_INIT)) return fmi2Error;
     if (initial_outputs(I, "fmi2ExitInitializationMode", 1) != FOB_OK) return fmi2Error;
-    I->mode = ST_STEP;
+    I->mode = I->me ? ST_EVENT : ST_STEP;
+    I->y_dirty = 0;
     I->failed = 0;
     I->params_dirty = 0;
     I->fallen_logged = 0;
@@ -491,7 +523,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 fmi2Status fmi2Terminate(fmi2Component c)
 {
     INSTANCE(c, "fmi2Terminate", fmi2Error);
-    if (!in_mode(I, "fmi2Terminate", M_STEP)) return fmi2Error;
+    if (!in_mode(I, "fmi2Terminate", M_STEP | M_EVENT | M_CONT)) return fmi2Error;
     I->mode = ST_TERMINATED;
     return fmi2OK;
 }
@@ -509,7 +541,7 @@ fmi2Status fmi2Reset(fmi2Component c)
         return fmi2Error;
     }
     I->mode = ST_INSTANTIATED;
-    I->failed = I->params_dirty = I->init_dirty = I->fallen_logged = 0;
+    I->failed = I->params_dirty = I->init_dirty = I->fallen_logged = I->y_dirty = 0;
     I->start_time = I->last_time = 0.0;
     return fmi2OK;
 }
@@ -534,6 +566,28 @@ static const fob_var *var_of(inst *I, const char *call, fmi2ValueReference vr, i
     return v;
 }
 
+/* Model Exchange: pending tunable parameters handed to the kernel (they are set in Event Mode
+   only); refused: fmi2Error, the previous values restored. Then the outputs of the current x. */
+static int me_sync(inst *I, const char *call)
+{
+    if (I->params_dirty && RUNNING(I->mode)) {
+        I->params_dirty = 0;
+        if (I->m->kernel->tune(I->k, I->p.preal, I->p.pint, &I->msg) != FOB_OK) {
+            log_msg(I, fmi2Error, "%s: tunable parameters refused: %s; their previous values are restored", call,
+                    I->msg.text);
+            copy_params(&I->p, &I->kp, I->m);
+            return 0;
+        }
+        copy_params(&I->kp, &I->p, I->m);
+        I->y_dirty = 1;
+    }
+    if (I->y_dirty) {
+        read_outputs(I);
+        I->y_dirty = 0;
+    }
+    return 1;
+}
+
 static int get_prepare(inst *I, const char *call, const fmi2ValueReference vr[], size_t nvr, int acc)
 {
     if (nvr && !vr) {
@@ -543,7 +597,24 @@ static int get_prepare(inst *I, const char *call, const fmi2ValueReference vr[],
     for (size_t i = 0; i < nvr; i++)
         if (!var_of(I, call, vr[i], acc)) return 0;
     if (I->mode == ST_INIT && I->init_dirty) initial_outputs(I, call, 0);
+    if (I->me && !me_sync(I, call)) return 0;
     return 1;
+}
+
+/* der(x) variables among vr: the derivatives at the current state and inputs into I->dx (NaN
+   where the kernel cannot give them: a non-finite input, logged as a warning) */
+static void der_prepare(inst *I, const char *call, const fmi2ValueReference vr[], size_t nvr)
+{
+    const fob_model *m = I->m;
+    if (!m->me) return;
+    for (size_t i = 0; i < nvr; i++)
+        if (m->vars[vr[i]].store == FOB_S_DER) {
+            if (m->me->derivatives(I->k, I->ureal, I->dx, &I->msg) != FOB_OK) {
+                log_msg(I, fmi2Warning, "%s: derivatives not computed: %s (NaN returned)", call, I->msg.text);
+                for (int k = 0; k < m->n_x; k++) I->dx[k] = NAN;
+            }
+            return;
+        }
 }
 
 static double num_value(const inst *I, const fob_var *v)
@@ -555,6 +626,7 @@ static double num_value(const inst *I, const fob_var *v)
     case FOB_S_UINT: return I->uint_[v->index];
     case FOB_S_YREAL: return I->yreal[v->index];
     case FOB_S_YINT: return I->yint[v->index];
+    case FOB_S_DER: return I->dx[v->index];
     default: return 0.0;
     }
 }
@@ -573,6 +645,7 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 {
     INSTANCE(c, "fmi2GetReal", fmi2Error);
     if (!get_prepare(I, "fmi2GetReal", vr, nvr, ACC_REAL)) return fmi2Error;
+    der_prepare(I, "fmi2GetReal", vr, nvr);
     for (size_t i = 0; i < nvr; i++) value[i] = num_value(I, &I->m->vars[vr[i]]);
     return fmi2OK;
 }
@@ -606,19 +679,24 @@ fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 static fmi2Status set_values(inst *I, const char *call, const fmi2ValueReference vr[], size_t nvr, int acc,
                              const fmi2Real *real, const fmi2Integer *ints, const fmi2String *strs)
 {
-    if (!in_mode(I, call, M_INST | M_INIT | M_STEP)) return fmi2Error;
+    if (!in_mode(I, call, M_INST | M_INIT | M_STEP | M_EVENT | M_CONT)) return fmi2Error;
     if (nvr && (!vr || (!real && !ints && !strs))) {
         log_msg(I, fmi2Error, "%s: vr or value is NULL", call);
         return fmi2Error;
     }
-    int initialized = I->mode == ST_STEP;
+    int initialized = RUNNING(I->mode);
     /* pass 1: check */
     for (size_t i = 0; i < nvr; i++) {
         const fob_var *v = var_of(I, call, vr[i], acc);
         if (!v) return fmi2Error;
-        if (v->causality == FOB_C_OUTPUT) {
-            log_msg(I, fmi2Error, "%s: %s (value reference %u) is an output: it cannot be set", call, v->name,
-                    (unsigned)vr[i]);
+        if (v->causality == FOB_C_OUTPUT || v->causality == FOB_C_LOCAL) {
+            log_msg(I, fmi2Error, "%s: %s (value reference %u) is %s: it cannot be set", call, v->name,
+                    (unsigned)vr[i], v->causality == FOB_C_OUTPUT ? "an output" : "a local variable");
+            return fmi2Error;
+        }
+        if (I->mode == ST_CONT && v->causality == FOB_C_PARAMETER) {
+            log_msg(I, fmi2Error, "%s: parameter %s (value reference %u) can be set in Event Mode only, not in "
+                    "Continuous-Time Mode", call, v->name, (unsigned)vr[i]);
             return fmi2Error;
         }
         if (acc == ACC_REAL && v->type == FOB_T_INTEGER) {
@@ -937,6 +1015,10 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
         return fmi2Error;
     }
     const fob_model *m = I->m;
+    if (I->y_dirty) {   /* Model Exchange: the outputs of the current x go into the state */
+        read_outputs(I);
+        I->y_dirty = 0;
+    }
     size_t kn = m->kernel->state_size(I->k);
     fstate *S = new_fstate(m, kn);
     if (!S || !copy_params(&S->p, &I->p, m) || !copy_params(&S->kp, &I->kp, m)) {
@@ -974,6 +1056,12 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
     const fstate *S = FMUstate;
     const fob_model *m = I->m;
     const fob_kernel *K = m->kernel;
+    if (I->me ? S->mode == ST_STEP : (S->mode == ST_EVENT || S->mode == ST_CONT)) {
+        log_msg(I, fmi2Error, "fmi2SetFMUstate: the state is of a %s instance (%s), this one is %s (state kept)",
+                I->me ? "co-simulation" : "Model Exchange", MODE_NAME[S->mode],
+                I->me ? "Model Exchange" : "co-simulation");
+        return fmi2Error;
+    }
     /* the kernel first: a refused blob leaves everything as it was */
     if (same_params(&S->kp, &I->kp, m)) {
         if (K->restore(I->k, S->kblob, S->kn, &I->msg) != FOB_OK) {
@@ -1018,8 +1106,9 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
     I->fallen_logged = S->fallen_logged;
     I->start_time = S->start_time;
     I->last_time = S->last_time;
-    I->params_dirty = I->mode == ST_STEP && !same_params(&I->p, &I->kp, m);
+    I->params_dirty = RUNNING(I->mode) && !same_params(&I->p, &I->kp, m);
     I->init_dirty = I->mode == ST_INIT;
+    I->y_dirty = I->me;
     return fmi2OK;
 }
 
@@ -1149,7 +1238,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     FOB_GET(&r, tl);
     fob_get(&r, counts, sizeof counts);
     int32_t want[7] = {m->n_preal, m->n_pint, m->n_pstr, m->n_ureal, m->n_uint, m->n_yreal, m->n_yint};
-    if (r.bad || memcmp(counts, want, sizeof want) != 0 || head[0] < ST_INSTANTIATED || head[0] > ST_TERMINATED) {
+    if (r.bad || memcmp(counts, want, sizeof want) != 0 || head[0] < ST_INSTANTIATED || head[0] > ST_CONT) {
         log_msg(I, fmi2Error, "fmi2DeSerializeFMUstate: malformed state (header, %zu bytes)", size);
         return fmi2Error;
     }
@@ -1207,5 +1296,160 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     if (*FMUstate && ((fstate *)*FMUstate)->magic == STATE_MAGIC && ((fstate *)*FMUstate)->m == m)
         free_fstate((fstate *)*FMUstate);   /* a state of ours given back: replaced */
     *FMUstate = S;
+    return fmi2OK;
+}
+
+/* ------------------------------------------------------------------------- Model Exchange -- */
+/* the calls below serve an instance made with fmi2ModelExchange (see the header); on a
+   co-simulation instance, or in another mode, they are fmi2Error naming the call */
+static int me_call(inst *I, const char *call, int ok_mask)
+{
+    if (!I->me) {
+        log_msg(I, fmi2Error, "%s: a co-simulation instance (fmi2Instantiate with fmi2ModelExchange for Model "
+                "Exchange%s)", call, I->m->me ? "" : "; this FMU provides co-simulation only");
+        return 0;
+    }
+    if (!in_mode(I, call, ok_mask)) return 0;
+    if (I->mode == ST_INIT && I->init_dirty) initial_outputs(I, call, 0);
+    return me_sync(I, call);
+}
+
+static int me_size(inst *I, const char *call, const void *array, size_t n, int want, const char *what)
+{
+    if ((size_t)want != n || (want && !array)) {
+        log_msg(I, fmi2Error, "%s: %s of %zu elements%s, the FMU has %d", call, what, n, array ? "" : " (NULL)", want);
+        return 0;
+    }
+    return 1;
+}
+
+#define M_ME_READ (M_INIT | M_EVENT | M_CONT | M_TERM)
+
+fmi2Status fmi2EnterEventMode(fmi2Component c)
+{
+    INSTANCE(c, "fmi2EnterEventMode", fmi2Error);
+    if (!me_call(I, "fmi2EnterEventMode", M_CONT)) return fmi2Error;
+    I->mode = ST_EVENT;
+    return fmi2OK;
+}
+
+fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info)
+{
+    INSTANCE(c, "fmi2NewDiscreteStates", fmi2Error);
+    if (!me_call(I, "fmi2NewDiscreteStates", M_EVENT)) return fmi2Error;
+    if (!info) {
+        log_msg(I, fmi2Error, "fmi2NewDiscreteStates: fmi2eventInfo is NULL");
+        return fmi2Error;
+    }
+    int changed = 0, terminate = 0;
+    I->msg.text[0] = '\0';
+    if (I->m->me->event_update(I->k, I->last_time, &changed, &terminate, &I->msg) != FOB_OK) {
+        log_msg(I, fmi2Error, "fmi2NewDiscreteStates(t = %s): %s (state kept)", fmt(I->last_time).s, I->msg.text);
+        return fmi2Error;
+    }
+    read_outputs(I);
+    I->y_dirty = 0;
+    if (terminate && !I->fallen_logged) {
+        I->fallen_logged = 1;
+        log_msg(I, fmi2Warning, "fmi2NewDiscreteStates(t = %s): %s; terminateSimulation", fmt(I->last_time).s,
+                I->msg.text);
+    }
+    info->newDiscreteStatesNeeded = fmi2False;
+    info->terminateSimulation = terminate ? fmi2True : fmi2False;
+    info->nominalsOfContinuousStatesChanged = fmi2False;
+    info->valuesOfContinuousStatesChanged = changed ? fmi2True : fmi2False;
+    info->nextEventTimeDefined = fmi2False;
+    info->nextEventTime = 0.0;
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c)
+{
+    INSTANCE(c, "fmi2EnterContinuousTimeMode", fmi2Error);
+    if (!me_call(I, "fmi2EnterContinuousTimeMode", M_EVENT)) return fmi2Error;
+    I->mode = ST_CONT;
+    return fmi2OK;
+}
+
+fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi2Boolean *enterEventMode, fmi2Boolean *terminateSimulation)
+{
+    INSTANCE(c, "fmi2CompletedIntegratorStep", fmi2Error);
+    (void)noSetFMUStatePriorToCurrentPoint;
+    if (!me_call(I, "fmi2CompletedIntegratorStep", M_CONT)) return fmi2Error;
+    if (!enterEventMode || !terminateSimulation) {
+        log_msg(I, fmi2Error, "fmi2CompletedIntegratorStep: enterEventMode or terminateSimulation is NULL");
+        return fmi2Error;
+    }
+    int enter = 0;
+    I->m->me->completed(I->k, &enter);
+    *enterEventMode = enter ? fmi2True : fmi2False;
+    *terminateSimulation = fmi2False;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time)
+{
+    INSTANCE(c, "fmi2SetTime", fmi2Error);
+    if (!me_call(I, "fmi2SetTime", M_EVENT | M_CONT)) return fmi2Error;
+    if (!isfinite(time)) {
+        log_msg(I, fmi2Error, "fmi2SetTime: time = %s is not finite", fmt(time).s);
+        return fmi2Error;
+    }
+    I->last_time = time;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx)
+{
+    INSTANCE(c, "fmi2SetContinuousStates", fmi2Error);
+    if (!me_call(I, "fmi2SetContinuousStates", M_CONT)) return fmi2Error;
+    if (!me_size(I, "fmi2SetContinuousStates", x, nx, I->m->n_x, "x")) return fmi2Error;
+    if (I->m->me->set_states(I->k, x, &I->msg) != FOB_OK) {
+        log_msg(I, fmi2Error, "fmi2SetContinuousStates(t = %s): %s", fmt(I->last_time).s, I->msg.text);
+        return fmi2Error;
+    }
+    I->y_dirty = 1;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx)
+{
+    INSTANCE(c, "fmi2GetDerivatives", fmi2Error);
+    if (!me_call(I, "fmi2GetDerivatives", M_ME_READ)) return fmi2Error;
+    if (!me_size(I, "fmi2GetDerivatives", derivatives, nx, I->m->n_x, "derivatives")) return fmi2Error;
+    int st = I->m->me->derivatives(I->k, I->ureal, derivatives, &I->msg);
+    if (st != FOB_OK) {
+        log_msg(I, st == FOB_DISCARD ? fmi2Discard : fmi2Error, "fmi2GetDerivatives(t = %s): %s", fmt(I->last_time).s,
+                I->msg.text);
+        return st == FOB_DISCARD ? fmi2Discard : fmi2Error;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni)
+{
+    INSTANCE(c, "fmi2GetEventIndicators", fmi2Error);
+    if (!me_call(I, "fmi2GetEventIndicators", M_ME_READ)) return fmi2Error;
+    if (!me_size(I, "fmi2GetEventIndicators", eventIndicators, ni, I->m->n_z, "event indicators")) return fmi2Error;
+    I->m->me->indicators(I->k, eventIndicators);
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx)
+{
+    INSTANCE(c, "fmi2GetContinuousStates", fmi2Error);
+    if (!me_call(I, "fmi2GetContinuousStates", M_ME_READ)) return fmi2Error;
+    if (!me_size(I, "fmi2GetContinuousStates", x, nx, I->m->n_x, "x")) return fmi2Error;
+    I->m->me->get_states(I->k, x);
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx)
+{
+    INSTANCE(c, "fmi2GetNominalsOfContinuousStates", fmi2Error);
+    if (!me_call(I, "fmi2GetNominalsOfContinuousStates", M_INST | M_ME_READ)) return fmi2Error;
+    if (!me_size(I, "fmi2GetNominalsOfContinuousStates", x_nominal, nx, I->m->n_x, "nominals")) return fmi2Error;
+    I->m->me->nominals(I->k, x_nominal);
     return fmi2OK;
 }

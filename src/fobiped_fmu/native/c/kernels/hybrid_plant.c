@@ -24,6 +24,7 @@
  * with the state as before the step (the Python raises and may have counted an earlier impact).
  */
 #include "fob_hybrid_plant.h"
+#include "fob_me.h"
 
 #include <float.h>
 #include <math.h>
@@ -317,6 +318,28 @@ static void refresh(plant *P)
     P->r->state_terms(P->s.x, P->K, P->terms);
 }
 
+/* the index of the first non-finite Real output (its name into name[], its value into *value), or -1:
+   the plant never reports fmi2OK with one (create and restore refuse, a step is discarded) */
+static void plant_outputs(const void *self, double *y, int *yi);
+static int bad_output(const plant *P, char *name, size_t len, double *value)
+{
+    static const char *const mid[] = {"H", "guard", "last_impact_time", "hip_x", "hip_y", "foot_x", "foot_y"};
+    const int n = P->n;
+    double y[4 * NMAX + 9];
+    int yi[4];
+    plant_outputs(P, y, yi);
+    for (int i = 0; i < 4 * n + 9; i++) {
+        if (isfinite(y[i])) continue;
+        if (i < 3 * n) snprintf(name, len, "%s[%d]", i < n ? "q" : i < 2 * n ? "qdot" : "p", i % n + 1);
+        else if (i < 3 * n + 7) snprintf(name, len, "%s", mid[i - 3 * n]);
+        else if (i < 4 * n + 7) snprintf(name, len, "d_model[%d]", i - 3 * n - 6);
+        else snprintf(name, len, "%s", i == 4 * n + 7 ? "impulse_n" : "impulse_t");
+        *value = y[i];
+        return i;
+    }
+    return -1;
+}
+
 static void plant_reset(void *self)
 {
     plant *P = self;
@@ -457,6 +480,14 @@ static int plant_create(void **self, const fob_dims *dims, const double *preal, 
     P->i_hip = base + 2 * r->hip_point;
     P->i_swing = base + 2 * r->swing_point;
     plant_reset(P);
+    char nm[24], v[40];
+    double bad;
+    if (bad_output(P, nm, sizeof nm, &bad) >= 0) {   /* e.g. a length of 1e300: M(q0) overflows */
+        repr_d(bad, v, sizeof v);
+        plant_destroy(P);
+        return fob_fail(msg, FOB_ERROR, "hybrid_plant: the parameters give a non-finite initial output %s = %s",
+                        nm, v);
+    }
     *self = P;
     return FOB_OK;
 }
@@ -532,6 +563,14 @@ static int plant_step(void *self, double t, double h, const double *ureal, const
     }
     if (!P->s.fallen) memcpy(P->s.x, x, sizeof(double) * nx);
     refresh(P);
+    double bad;
+    if (bad_output(P, v, sizeof v, &bad) >= 0) {   /* e.g. H = inf from a huge but finite state */
+        char val[40];
+        repr_d(bad, val, sizeof val);
+        P->s = saved;
+        refresh(P);
+        return fob_fail(msg, FOB_DISCARD, "non-finite output: %s = %s (step not taken)", v, val);
+    }
     return FOB_OK;
 }
 
@@ -624,8 +663,16 @@ static int plant_restore(void *self, const unsigned char *buf, size_t len, fob_m
     if ((s.fallen != 0 && s.fallen != 1) || (s.friction_violation != 0 && s.friction_violation != 1) || s.count < 0)
         return fob_fail(msg, FOB_ERROR, "hybrid_plant: malformed state blob (flags or impact count)");
     s.reason[REASON_LEN - 1] = '\0';
+    plant_state old = P->s;
     P->s = s;
     refresh(P);
+    char nm[24];
+    double bad;
+    if (bad_output(P, nm, sizeof nm, &bad) >= 0) {
+        P->s = old;
+        refresh(P);
+        return fob_fail(msg, FOB_ERROR, "hybrid_plant: malformed state blob (non-finite output %s)", nm);
+    }
     return FOB_OK;
 }
 
@@ -646,4 +693,149 @@ const char *fob_hybrid_plant_fall_reason(const void *self)
 const fob_kernel fob_kernel_hybrid_plant = {
     "plant", 0, plant_create, plant_destroy, plant_tune, plant_reset, plant_step, plant_outputs,
     plant_state_size, plant_save, plant_restore,
+};
+
+/* ---- Model Exchange (fob_me.h): the pythonfmu3 ME plant's semantics (fmi/fmi3/model.py) ---------
+ *
+ * x = (q, p) is s.x; set_states takes it without the fall check (outputs as pure functions of x,
+ * a fallen plant keeps its state and ignores x), derivatives = rhs(x, B tau + d_ext, 1 - kappa)
+ * (zero once fallen), indicators
+ *
+ *     impact_indicator = max(h(q), min_swing_ahead - ahead(q))     fall_indicator = hip_margin(x)
+ *
+ * and event_update does what update_discrete_states does: the fall check of x (latches fallen), then
+ * the impact map iff the event is on the guard branch of impact_indicator (h >= min_swing_ahead -
+ * ahead, indicator <= ME_EVENT_TOL) and is_impact(x) holds, then the fall check of x+. */
+#define ME_EVENT_TOL 1e-9   /* fmi3.model.EVENT_TOLERANCE (m) */
+
+static int me_n_states(const void *self)
+{
+    return 2 * ((const plant *)self)->n;
+}
+
+static void me_get_states(const void *self, double *x)
+{
+    const plant *P = self;
+    memcpy(x, P->s.x, sizeof(double) * 2 * (size_t)P->n);
+}
+
+static void me_state_name(const plant *P, int i, char *buf, size_t len)
+{
+    snprintf(buf, len, "%s[%d]", i < P->n ? "q" : "p", (i < P->n ? i : i - P->n) + 1);
+}
+
+static int me_set_states(void *self, const double *x, fob_msg *msg)
+{
+    plant *P = self;
+    const int nx = 2 * P->n;
+    for (int i = 0; i < nx; i++)
+        if (!isfinite(x[i])) {
+            char nm[16], v[40];
+            me_state_name(P, i, nm, sizeof nm);
+            repr_d(x[i], v, sizeof v);
+            return fob_fail(msg, FOB_ERROR, "non-finite continuous state: %s = %s (x[%d]; state not taken)", nm,
+                            v, i + 1);
+        }
+    if (!P->s.fallen) {
+        memcpy(P->s.x, x, sizeof(double) * (size_t)nx);
+        refresh(P);
+    }
+    return FOB_OK;
+}
+
+static void me_nominals(const void *self, double *nom)
+{
+    const plant *P = self;
+    for (int i = 0; i < 2 * P->n; i++) nom[i] = 1.0;   /* as the pythonfmu3 ME plant */
+}
+
+static int me_derivatives(const void *self, const double *ureal, double *dx, fob_msg *msg)
+{
+    const plant *P = self;
+    const fob_robot *r = P->r;
+    const int n = P->n, m = P->m, nx = 2 * n;
+    double f[NMAX];
+    char v[40];
+    for (int i = 0; i < m + n; i++)
+        if (!isfinite(ureal[i])) {
+            repr_d(ureal[i], v, sizeof v);
+            return fob_fail(msg, FOB_DISCARD, "non-finite input: %s[%d] = %s", i < m ? "tau" : "d_ext",
+                            (i < m ? i : i - m) + 1, v);
+        }
+    if (P->s.fallen) {
+        for (int i = 0; i < nx; i++) dx[i] = 0.0;
+        return FOB_OK;
+    }
+    for (int i = 0; i < n; i++) {                 /* B tau + d_ext, in the order of the sums */
+        double acc = 0.0;
+        for (int j = 0; j < m; j++) acc += r->B[i * m + j] * ureal[j];
+        f[i] = acc + ureal[m + i];
+    }
+    r->rhs(P->s.x, f, P->K, P->gs, dx);
+    for (int i = 0; i < nx; i++)
+        if (!isfinite(dx[i])) {
+            char nm[16];
+            me_state_name(P, i, nm, sizeof nm);
+            repr_d(dx[i], v, sizeof v);
+            return fob_fail(msg, FOB_DISCARD, "non-finite derivative: der(%s) = %s", nm, v);
+        }
+    return FOB_OK;
+}
+
+static void me_indicators(const void *self, double *z)
+{
+    const plant *P = self;
+    double h, ahead;
+    fob_robot_contact(P->r, P->K, &P->gr, P->s.x, &h, &ahead);
+    double c = P->min_ahead - ahead;
+    z[0] = h >= c ? h : c;                         /* Python's max(h, c): the first when equal */
+    z[1] = fob_hybrid_plant_hip_margin(P, P->s.x);
+}
+
+static void me_completed(void *self, int *enter_event)
+{
+    plant *P = self;
+    *enter_event = 0;
+    if (P->s.fallen) return;
+    plant_state saved = P->s;                      /* the fall test only asks: nothing latched */
+    if (check_fall(P, P->s.x)) *enter_event = 1;
+    P->s = saved;
+}
+
+static int me_event_update(void *self, double t, int *x_changed, int *terminate, fob_msg *msg)
+{
+    plant *P = self;
+    const int nx = 2 * P->n;
+    *x_changed = 0;
+    *terminate = 0;
+    plant_state saved = P->s;
+    if (!check_fall(P, P->s.x)) {
+        double h, ahead;
+        fob_robot_contact(P->r, P->K, &P->gr, P->s.x, &h, &ahead);
+        double c = P->min_ahead - ahead;
+        int on_guard = h >= c && (h >= c ? h : c) <= ME_EVENT_TOL;
+        if (on_guard && is_impact(P, P->s.x)) {
+            double x_plus[XMAX];
+            P->err = 0;
+            P->msg = msg;
+            if (!apply_impact(P, P->s.x, t, x_plus)) {
+                P->s = saved;
+                refresh(P);
+                return FOB_ERROR;
+            }
+            if (!check_fall(P, x_plus)) memcpy(P->s.x, x_plus, sizeof(double) * (size_t)nx);
+            *x_changed = 1;
+        }
+    }
+    refresh(P);
+    if (P->s.fallen) {
+        *terminate = 1;
+        fob_fail(msg, FOB_OK, "the robot has fallen: %s", P->s.reason);
+    }
+    return FOB_OK;
+}
+
+const fob_me_kernel fob_me_kernel_hybrid_plant = {
+    "plant", 2, me_n_states, me_get_states, me_set_states, me_nominals, me_derivatives, me_indicators,
+    me_completed, me_event_update,
 };
