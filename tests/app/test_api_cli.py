@@ -162,6 +162,7 @@ def test_report_table_rows():
     assert "0.0106" not in row      # the paper's figure is for the default law only
 
 
+@pytest.mark.slow
 def test_run_model_exchange_plant_from_an_empty_fmu_dir(fmu_dir, tmp_path):
     """plant_form = "me": run() builds the ME plant (and the other FMUs) into an empty folder, finds
     them up to date the second time, and walks like the co-simulation plant (to 1e-6 rad)."""

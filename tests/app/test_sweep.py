@@ -198,6 +198,7 @@ def _spawn(args, env, log):
                             stdin=subprocess.DEVNULL)
 
 
+@pytest.mark.slow
 def test_external_scheduler_two_workers(tmp_path, fmu_dir):
     """`dask scheduler` + two `dask worker` processes on 127.0.0.1, a tiny study through
     `fobiped sweep --scheduler`, then everything shut down (bounded waits)."""

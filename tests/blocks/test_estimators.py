@@ -230,6 +230,7 @@ def _error_pct(summary) -> list[float]:
     return [100.0 * e[k] / r[k] for k in r]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", ["rabbit_robustness_adaptive", "rabbit_robustness_fractional"])
 def test_rabbit_error_goal_is_met_by_the_fast_estimator_variant_not_at_the_paper_rate(case):
     """Goal: error against P d <= 20 % of its RMS on every channel. At the paper's rates (K_e1 =

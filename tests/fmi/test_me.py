@@ -381,6 +381,7 @@ def _compare(fmu_dir, stop, algorithm="gauss-seidel"):
     assert dt < 1e-6 and dq < (1e-6 if stop <= 3.0 and algorithm == "gauss-seidel" else 1e-5)
 
 
+@pytest.mark.slow
 def test_closed_loop_me_matches_cs(fmu_dir):
     _compare(fmu_dir, 3.0)
 

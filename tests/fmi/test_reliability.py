@@ -217,6 +217,7 @@ def _env(fmu_dir):
     return {**os.environ, "FOBIPED_FMU_DIR": str(fmu_dir)}
 
 
+@pytest.mark.slow
 def test_sigint_during_stepping_exits_130_without_crash(fmu_dir, tmp_path):
     """10 tries: SIGINT 0.3 s after the progress bar shows stepping -> 10 x exit 130, one line."""
     import os
@@ -263,6 +264,7 @@ print("second run", res.steps)
 """
 
 
+@pytest.mark.slow
 def test_sigint_through_the_api_raises_keyboardinterrupt_and_process_lives(fmu_dir):
     proc = subprocess.run([sys.executable, "-c", API_INTERRUPT, "2.5", str(fmu_dir)], capture_output=True,
                           text=True, timeout=120)
@@ -272,6 +274,7 @@ def test_sigint_through_the_api_raises_keyboardinterrupt_and_process_lives(fmu_d
     assert out[-2:] == ["run", "50"], proc.stdout
 
 
+@pytest.mark.slow
 def test_1000_instantiate_step_free_cycles_report_memory_growth(fmu_dir):
     """1000 cycles in one process (the script's top level reruns each time: pinned globals).
     Measured: 3.8 kB per cycle, the same before and after issue 13 (the binary's own leaks in
@@ -291,6 +294,7 @@ def _folder(d: Path) -> dict:
     return {p.name: p.read_bytes() for p in sorted(d.iterdir())}
 
 
+@pytest.mark.slow
 def test_interrupted_write_leaves_the_previous_folder_intact(tmp_path, monkeypatch):
     import fobiped_fmu
     from fobiped_fmu.results import plots
@@ -315,6 +319,7 @@ def test_interrupted_write_leaves_the_previous_folder_intact(tmp_path, monkeypat
 CONCURRENT = [sys.executable, "-m", "fobiped_fmu", "run", "two_link_fractional", "--reference", "--no-progress"]
 
 
+@pytest.mark.slow
 def test_two_runs_into_one_folder_one_refused_or_both_complete(tmp_path):
     import json
 
@@ -332,6 +337,7 @@ def test_two_runs_into_one_folder_one_refused_or_both_complete(tmp_path):
     assert sorted(summary["files"]) == sorted(p.name for p in out.iterdir())
 
 
+@pytest.mark.slow
 def test_concurrent_builds_into_one_folder_both_succeed(tmp_path):
     from fobiped_fmu.fmi.build import validate
 

@@ -82,6 +82,7 @@ def rmse(res, i: int, shift: int, t_from: float = 0.5) -> float:
     return float(np.sqrt(np.mean(e[res.time[:len(e)] >= t_from] ** 2)))
 
 
+@pytest.mark.slow
 def test_paper_case_10s_walks_in_every_engine(paper_runs):
     ours = paper_runs["fobiped-jacobi"]
     assert not ours.columns["plant.fallen"].any()
@@ -101,6 +102,7 @@ def test_paper_case_10s_walks_in_every_engine(paper_runs):
     assert d1[1999] == 0.0 and d1[2000] == 25.0 * math.cos(4.0) and d1[4000] == 0.0
 
 
+@pytest.mark.slow
 def test_early_disturbances_before_the_fall(fmu_dir, tmp_path):
     """The disturbance FMU acting while the walker walks; and = the master's external input."""
     sc = early_disturbances()
@@ -134,6 +136,7 @@ np.save(sys.argv[3], np.column_stack([r.columns[c] for c in {Q!r}]))
     assert np.array_equal(ext, np.column_stack([ours.columns[c] for c in Q]))
 
 
+@pytest.mark.slow
 def test_swap_fopid_for_pid_runs_in_libcosim(fmu_dir, tmp_path, paper_runs):
     """Pid2 in place of Fopid2 (same ports, Kd = 0.2): the system still runs in libcosim, walks
     the 10 s under Jacobi (9 impacts), and agrees with our master's Jacobi run of the package."""

@@ -216,6 +216,7 @@ def test_pid_is_the_fopid_at_alpha_one_and_rolls_back():
 
 
 # ---- the ME-plant variant -------------------------------------------------------------------------
+@pytest.mark.slow
 def test_export_me_plant_variant(fmu_dir, tmp_path):
     """plant_form = "me": the package holds the FMI 3.0 ME plant; read back (an MeSystem), our master
     runs it and reproduces the scenario's own ME run under Jacobi (same components; the disturbance

@@ -135,6 +135,7 @@ def test_controller_fmu_ports(controller_fmu):
     assert deps["tau[1]"] == inputs  # sampled with direct feedthrough (Gauss-Seidel orders it first)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("form", ["cs", "me"])
 def test_controller_plus_plant_in_fmpy_reproduce_gauss_seidel(controller_fmu, fmu_dir, tmp_path, form):
     """cs: TwoLinkWalker.fmu (FMI 2.0 CS); me: TwoLinkWalkerME.fmu (FMI 3.0 ME) integrated by

@@ -119,6 +119,7 @@ def test_event_sync_rollback_restores_every_fmu_exactly(fmu_dir):
         m.free_snapshot(snap)
 
 
+@pytest.mark.slow
 def test_event_sync_checkpoints_give_the_same_run_as_saving_every_step(fmu_dir):
     """The rollback replays from a checkpoint up to checkpoint_every steps old: the same run, bit
     for bit, as saving every FMU's state before every step (checkpoint_every=1)."""

@@ -48,6 +48,7 @@ def test_paper_case_replay_bit_for_bit(scenario):
     assert [o["segment"] for o in out] == [s[2]["impact_count"] for s in rec.steps]   # the stamp
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("target", ["sliding", "Sd"])
 @pytest.mark.parametrize("policy", ["keep", "relabel", "reset"])
 @pytest.mark.parametrize("scenario", ["two_link_adaptive", "rabbit_adaptive"])

@@ -127,6 +127,7 @@ def test_standalone_host_no_python_same_outputs(native_reports, host, tmp_path, 
         assert rows[k + 1][1:] == out, (model, k)
 
 
+@pytest.mark.slow
 def test_host_rss_per_cycle(native_reports, host, tmp_path):
     """10 000 instantiate / init / 10 steps / free cycles in the C host (no Python): RSS growth
     per cycle. Goal <= 0.1 kB; asserted < 0.1 kB here (no interpreter noise in this process)."""

@@ -127,6 +127,7 @@ def same_bits(a, b):
 
 
 # ---- regeneration --------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_regeneration_is_byte_identical(tmp_path):
     """scripts/derive_robots.py (about 10 s of sympy, under the 20 s of a slow mark) writes the committed .py and .c files."""
     proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "derive_robots.py"), "--out-dir", str(tmp_path)],
