@@ -1,5 +1,6 @@
 """Shared fixtures: the FMUs are built once per test session into a temporary directory."""
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -7,6 +8,9 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+# the tests written for the pythonfmu FMUs keep running them where native FMUs are the default (a C
+# compiler is found); the native ones say so (fmus="native", tests/native, tests/loop/test_native_loop.py)
+os.environ.setdefault("FOBIPED_FMUS", "python")
 
 
 def pytest_collection_modifyitems(config, items):

@@ -165,6 +165,7 @@ def test_validate_native_checks_the_cosimulation_flags(small_native, tmp_path):
 
 def test_no_compiler_is_said_in_one_line(monkeypatch, tmp_path):
     monkeypatch.setenv("CC", "no-such-cc")
+    monkeypatch.delenv("FOBIPED_FMUS", raising=False)
     why = native_unavailable()
     assert why == "no C compiler: $CC = 'no-such-cc' is not on PATH; native FMUs not built (the pythonfmu FMUs are)"
     assert default_kind() == "python"
@@ -179,7 +180,25 @@ def test_no_compiler_is_said_in_one_line(monkeypatch, tmp_path):
 
 def test_native_default_only_with_a_compiler(monkeypatch):
     monkeypatch.delenv("CC", raising=False)
+    monkeypatch.delenv("FOBIPED_FMUS", raising=False)
     assert default_kind() == ("native" if native_unavailable() is None else "python")
+    monkeypatch.setenv("FOBIPED_FMUS", "python")     # the tests' conftest sets it so
+    assert default_kind() == "python"
+    monkeypatch.setenv("FOBIPED_FMUS", "c")
+    with pytest.raises(Exception, match=r"\$FOBIPED_FMUS = 'c' is not one of"):
+        default_kind()
+
+
+def test_run_kind():
+    from fobiped_fmu.errors import ParameterError
+    from fobiped_fmu.fmi.build import run_kind
+
+    assert run_kind("native") == "native" and run_kind("python") == "python"
+    assert run_kind(None, "me") == "python"             # the FMI 3.0 ME plant is a pythonfmu3 FMU
+    with pytest.raises(ParameterError, match='plant_form = "me" runs the FMI 3.0 Model Exchange plant'):
+        run_kind("native", "me")
+    with pytest.raises(ParameterError, match="fmus = 'c' is not one of"):
+        run_kind("c")
 
 
 def test_ensure_fmus_native_refuses_names_without_a_kernel(tmp_path):
@@ -209,3 +228,55 @@ def test_build_fmus_py_builds_both_kinds(tmp_path):
     said = [ln for ln in third.stdout.splitlines() if "native" in ln]
     assert said == ["build_fmus.py: no C compiler: $CC = 'no-such-cc' is not on PATH; native FMUs not built "
                     "(the pythonfmu FMUs are)"], third.stdout
+
+
+# ---------------------------------------------------------------- choosing the kind: API, CLI, SSP, sweep
+@needs_cc
+def test_run_says_which_kind_ran(tmp_path, monkeypatch, capsys):
+    """fobiped_fmu.run(fmus=...) and fobiped run --fmus: summary.json's ``fmus`` and the result
+    line name the kind; without a choice (and no $FOBIPED_FMUS) native is the default here."""
+    import json
+
+    import fobiped_fmu
+    from fobiped_fmu.app.cli import main
+
+    assert fobiped_fmu.run("two_link_fractional", overrides={"time.stop": 0.1}, fmus="native").summary["fmus"] == "native"
+    monkeypatch.delenv("FOBIPED_FMUS", raising=False)
+    assert fobiped_fmu.run("two_link_fractional", overrides={"time.stop": 0.1}).summary["fmus"] == "native"
+    assert fobiped_fmu.run("two_link_fractional", overrides={"time.stop": 0.1}, reference=True).summary["fmus"] is None
+    assert main(["run", "two_link_fractional", "--stop", "0.6", "--fmus", "native", "--out", str(tmp_path / "b"),
+                 "--no-progress", "--no-animation"]) == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    assert first.startswith("scenario two_link_fractional (two_link, estimator fractional), gauss-seidel, native FMUs, ")
+    assert json.loads((tmp_path / "b" / "summary.json").read_text())["fmus"] == "native"
+
+
+def test_run_refuses_native_with_the_me_plant():
+    import fobiped_fmu
+    from fobiped_fmu.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="no native FMU"):
+        fobiped_fmu.run("two_link_fractional", overrides={"time.stop": 0.1, "plant_form": "me"}, fmus="native")
+
+
+@needs_cc
+def test_export_ssp_packages_the_native_fmus(tmp_path):
+    from fobiped_fmu.interop.ssp import export_ssp
+
+    out = export_ssp("two_link_fractional", tmp_path / "tl.ssp", fmus="native")
+    with zipfile.ZipFile(out) as zf:
+        fmus = [n for n in zf.namelist() if n.endswith(".fmu")]
+        assert len(fmus) == 6           # plant, gait, fopid, fsmc, estimator, disturbance source
+        for n in fmus:
+            (tmp_path / "x.fmu").write_bytes(zf.read(n))
+            with zipfile.ZipFile(tmp_path / "x.fmu") as f:
+                assert b"fobiped_fmu native" in f.read("modelDescription.xml"), n
+
+
+def test_sweep_passes_the_kind_to_every_run():
+    from fobiped_fmu.app.study import Dispatch, expand, load_study
+
+    runs = expand(load_study("two_link_robustness"))[:2]
+    assert [Dispatch(fmus="native").task(r)["fmus"] for r in runs] == ["native", "native"]
+    assert Dispatch(fmus="python").task(runs[0])["fmus"] == "python"
+    assert Dispatch(fmus="native", reference=True).task(runs[0])["fmus"] is None

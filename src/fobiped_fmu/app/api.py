@@ -5,7 +5,7 @@
     res.summary["rmse"]          # {"1": ..., "2": ...} (rad)
 
 ``run(scenario, overrides=None, algorithm=None, reference=False, out_dir=None, progress=False,
-fmu_dir=None, variant=None) -> Result``:
+fmu_dir=None, variant=None, animation=True, fmus=None) -> Result``:
 
 * scenario: a name in scenarios/, a path to a TOML file, a dict or a Scenario; ``variant`` applies
   one of its [[variants]] (also ``"name:variant"``), then ``overrides`` (dotted keys,
@@ -16,9 +16,13 @@ fmu_dir=None, variant=None) -> Result``:
   plant of ``plant_form = "me"``; in a subprocess: the test/host process must not import the FMU
   scripts), then runs the fmpy master with ``algorithm`` (default the scenario's
   [cosim] algorithm); ``reference=True`` runs the monolithic loop instead (no FMUs).
+* ``fmus``: the kind of FMU, ``"native"`` (the C99 FMUs, in ``fmu_dir/native``) or ``"python"``
+  (pythonfmu, in ``fmu_dir``); default ``$FOBIPED_FMUS``, else native where a C compiler is found
+  (fobiped_fmu.fmi.build.run_kind; ``plant_form = "me"`` runs the pythonfmu3 plant: python).
 * ``result.summary`` = metrics.summarize (rmse, impacts, fallen, estimator_error_rms, ...) plus
-  ``wall_time_s`` (stepping loop), ``algorithm``, ``steps``, ``scenario`` (name) and, from the
-  master, ``event_times`` (event-sync) / ``stopped_on``.
+  ``wall_time_s`` (stepping loop), ``algorithm``, ``fmus`` (the kind that ran; None with
+  reference), ``steps``, ``scenario`` (name) and, from the master, ``event_times`` (event-sync) /
+  ``stopped_on``.
 * with ``out_dir``: results.csv (``time``, then ``<instance>.<variable>``: the reference loop
   writes the same names for the same quantities, in the same order), summary.json and the PNG
   plots of :func:`fobiped_fmu.results.plots.plot_all` and the animated walk ``walk.gif`` (unless
@@ -50,29 +54,33 @@ from fobiped_fmu.scenario.file import Scenario, list_scenarios, require_closed_l
 
 def run(scenario, overrides: dict | None = None, algorithm: str | None = None, reference: bool = False,
         out_dir: str | Path | None = None, progress: bool = False, fmu_dir: str | Path | None = None,
-        variant: str | None = None, animation: bool = True) -> Result:
+        variant: str | None = None, animation: bool = True, fmus: str | None = None) -> Result:
     """Run a closed-loop scenario; see the module docstring. The boundary: the scenario is
     resolved, checked and the algorithm validated here, once; what follows takes them as they are."""
     sc = resolve_scenario(scenario, overrides, variant)
+    kind = None
     if reference:
         require_closed_loop(sc)
         alg = as_algorithm(algorithm, ScenarioError) if algorithm is not None else Algorithm.GAUSS_SEIDEL
     else:
+        from fobiped_fmu.fmi.build import run_kind
         from fobiped_fmu.loop.fmu_system import check_scenario
 
         alg = as_algorithm(algorithm or sc.cosim["algorithm"], ScenarioError)
         check_scenario(sc)  # the closed loop and the FMUs' robot, before any build
+        kind = run_kind(fmus, sc.plant_form)
     guard = OutputDir(out_dir) if out_dir is not None else None  # checked and locked before any work
     try:
-        return _run(sc, alg, reference, guard, progress, fmu_dir, animation)
+        return _run(sc, alg, reference, guard, progress, fmu_dir, animation, kind)
     finally:
         if guard is not None:
             guard.close()
 
 
 def _run(sc: Scenario, algorithm: Algorithm, reference: bool, guard: OutputDir | None, progress: bool, fmu_dir,
-         animation: bool = True) -> Result:
-    """The run of a Scenario and Algorithm that :func:`run` resolved and checked."""
+         animation: bool = True, kind: str | None = "python") -> Result:
+    """The run of a Scenario and Algorithm that :func:`run` resolved and checked, on the FMUs of
+    ``kind`` (python | native; None with reference)."""
     from fobiped_fmu.results.metrics import summarize
 
     if reference:
@@ -87,7 +95,7 @@ def _run(sc: Scenario, algorithm: Algorithm, reference: bool, guard: OutputDir |
         from fobiped_fmu.loop.fmu_system import fmu_names, wire_system
 
         names = fmu_names(sc)  # with plant_form = "me" the plant is the robot's Model Exchange FMU
-        d = ensure_fmus(names.values(), fmu_dir)
+        d = ensure_fmus(names.values(), fmu_dir, kind=kind)   # native: the folder's native/
         system = wire_system(sc, d, algorithm)
         # Ctrl-C: deferred while FMU code runs, raised as interrupts.RunInterrupted between steps
         with interrupts.deferred_sigint(), Master(system, step=sc.step, t0=sc.start, algorithm=algorithm) as master:
@@ -99,6 +107,7 @@ def _run(sc: Scenario, algorithm: Algorithm, reference: bool, guard: OutputDir |
     summary = summarize(res, sc)
     summary.update(extra)
     summary.update({"scenario": sc.name, "robot": sc.robot, "estimator": sc.estimator, "algorithm": alg,
+                    "fmus": None if reference else kind,
                     "steps": int(res.steps), "wall_time_s": float(res.wall_time_s),
                     "step": sc.step, "stop": sc.stop})
     res.summary = summary

@@ -6,6 +6,7 @@
                                                   is found) that are missing or stale
     fobiped run SCENARIO [--out DIR] [--algorithm jacobi|gauss-seidel|event-sync] [--reference]
                 [--variant NAME] [--set KEY=VALUE ...] [--stop T] [--no-progress] [--no-animation]
+                [--fmus native|python]
     fobiped validate [--dir DIR] [--fmus all|python|native]
                                                   fmpy validation of every FMU (exit 1 on a problem)
     fobiped list                                  scenarios with a one-line description
@@ -14,8 +15,10 @@
                                                   gait + FOPID + FSMC + estimator as one FMU (fobiped_fmu.loop.controller)
     fobiped demo                                  fractional relaxation demo (fobiped_fmu.app.demo)
     fobiped export-ssp SCENARIO OUT.ssp [--fmu-dir DIR] [--set K=V] [--swap fopid=Pid2] [--param fopid.Kd=0.2]
+                [--fmus native|python]
                                                   SSP 1.0 package of the closed system (fobiped_fmu.interop.ssp)
     fobiped sweep STUDY [--out DIR] [--workers N] [--scheduler ADDRESS] [--resume] [--keep-runs]
+                [--fmus native|python]
                                                   a parameter study on Dask (fobiped_fmu.app.study, docs/sweep.md)
 
 Errors in what the user gave (a missing scenario, an unknown key, a value of the wrong type or out
@@ -39,6 +42,8 @@ from fobiped_fmu.files import atomic_write_text
 
 USER_ERRORS = (ScenarioError, ParameterError, SystemError_)
 FMU_KINDS = ("python", "native")   # = fobiped_fmu.fmi.build.FMU_KINDS (not imported: no fmpy at parse time)
+FMUS_HELP = ("which FMUs: native (C99, in FMU_DIR/native) or python (pythonfmu); default $FOBIPED_FMUS, "
+             "else native where a C compiler is found")
 FMU_DIR_HELP = "FMU folder (default $FOBIPED_FMU_DIR, else fmus/ of a source checkout, else the user cache)"
 
 
@@ -146,9 +151,11 @@ def cmd_run(args) -> int:
                             "would have no sample (lower metrics.window or raise the stop time)")
     out = Path(args.out) if args.out else Path("results") / sc.name.replace(":", "_")
     res = run(sc, algorithm=args.algorithm, reference=args.reference, out_dir=out,
-              progress=not args.no_progress, fmu_dir=args.fmu_dir, animation=not args.no_animation)
+              progress=not args.no_progress, fmu_dir=args.fmu_dir, animation=not args.no_animation,
+              fmus=args.fmus)
     s = res.summary
-    print(f"scenario {sc.name} ({sc.robot}, estimator {sc.estimator}), {s['algorithm']}, "
+    kind = f", {s['fmus']} FMUs" if s.get("fmus") else ""
+    print(f"scenario {sc.name} ({sc.robot}, estimator {sc.estimator}), {s['algorithm']}{kind}, "
           f"{s['steps']} steps of {sc.step:g} s in {s['wall_time_s']:.2f} s")
     print(f"results: {out / 'results.csv'}")
     print(f"summary: {out / 'summary.json'}")
@@ -207,8 +214,8 @@ def cmd_validate(args) -> int:
         nd = kind_dir(d, "native")
         why = native_unavailable()
         names = buildable_models()
-        if why and not any(nd.glob("*.fmu")):   # none built here, none buildable: one line, no failure
-            print(f"native: {why}")
+        if not any(nd.glob("*.fmu")):   # none built here: one line; a failure only with --fmus native
+            print(f"native: {why}" if why else f"native: none built in {nd} (`fobiped build` builds them)")
             if args.fmus == "native":
                 return 1
             names = []
@@ -288,7 +295,7 @@ def cmd_export_ssp(args) -> int:
         inst, name = key.split(".", 1)
         params.setdefault(inst, {})[name] = value
     out = export_ssp(args.scenario, args.out, fmu_dir=args.fmu_dir, swap=swap, parameters=params,
-                     overrides=parse_set(args.set))
+                     overrides=parse_set(args.set), fmus=args.fmus)
     print(f"wrote {out}")
     return 0
 
@@ -307,7 +314,7 @@ def cmd_sweep(args) -> int:
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers {args.workers}: need at least 1")
     table = sweep(args.study, out_dir=args.out, workers=args.workers, scheduler=args.scheduler,
-                  resume=args.resume, keep_runs=args.keep_runs, fmu_dir=args.fmu_dir,
+                  resume=args.resume, keep_runs=args.keep_runs, fmu_dir=args.fmu_dir, fmus=args.fmus,
                   echo=lambda line: print(line, flush=True))
     c = table.counts()
     print("runs: " + ", ".join(f"{k} {v}" for k, v in c.items() if v))
@@ -354,6 +361,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-animation", action="store_true", help="no walk.gif (the animated walk)")
     p.add_argument("--fmu-dir", help=FMU_DIR_HELP)
+    p.add_argument("--fmus", choices=FMU_KINDS, help=FMUS_HELP)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("validate", help="fmpy validation of every FMU")
@@ -383,6 +391,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run INSTANCE on another FMU, e.g. fopid=Pid2 (repeatable)")
     p.add_argument("--param", action="append", default=[], metavar="INSTANCE.NAME=VALUE",
                    help="set a component parameter, e.g. fopid.Kd=0.2 (repeatable)")
+    p.add_argument("--fmus", choices=FMU_KINDS, help=FMUS_HELP)
     p.set_defaults(func=cmd_export_ssp)
 
     p = sub.add_parser("export-controller", help="the scenario's controller (gait, FOPID, FSMC, estimator) "
@@ -403,6 +412,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="keep the finished rows of DIR/sweep.csv")
     p.add_argument("--keep-runs", action="store_true", help="keep each run's results folder in DIR/runs/")
     p.add_argument("--fmu-dir", help="FMU folder (default fmus/ or $FOBIPED_FMU_DIR)")
+    p.add_argument("--fmus", choices=FMU_KINDS, help=FMUS_HELP)
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("demo", help="fractional relaxation demo (writes results/demo/relaxation.png)")

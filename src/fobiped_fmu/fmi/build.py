@@ -5,7 +5,8 @@
     ensure_fmus(names, fmu_dir=None, kind="python") -> Path   # build what is missing or stale
     validate(path, kind="python") -> list[str]            # fmpy validation + capability flags
     native_unavailable() -> str | None                    # why native FMUs cannot be built here
-    default_kind() -> "native" | "python"                 # native where a C compiler is found
+    default_kind() -> "native" | "python"                 # $FOBIPED_FMUS, else native where a C compiler is found
+    run_kind(fmus, plant_form) -> "native" | "python"     # the kind a run uses
 
 Two kinds of FMU share the model identifiers (FMU_KINDS): ``python`` (pythonfmu, in ``fmu_dir``)
 and ``native`` (C99 kernels, fobiped_fmu.native.build, in ``fmu_dir/native``; needs a C compiler,
@@ -209,8 +210,30 @@ def native_unavailable() -> str | None:
 
 
 def default_kind() -> str:
-    """``native`` where a C compiler is found (native FMUs can be built), else ``python``."""
+    """The kind a run uses when none is given: ``$FOBIPED_FMUS`` (python | native) when set, else
+    ``native`` where native FMUs can be built (:func:`native_unavailable` None), else ``python``."""
+    env = os.environ.get("FOBIPED_FMUS", "").strip()
+    if env:
+        if env not in FMU_KINDS:
+            raise BuildError(f"$FOBIPED_FMUS = {env!r} is not one of {FMU_KINDS}")
+        return env
     return "python" if native_unavailable() else "native"
+
+
+def run_kind(fmus: str | None, plant_form: str = "cs") -> str:
+    """The kind of FMU a co-simulation runs: ``fmus`` (python | native; None: :func:`default_kind`).
+    A scenario with ``plant_form = "me"`` runs the FMI 3.0 Model Exchange plant, a pythonfmu3 FMU
+    with no native twin: python by default, a ParameterError when native is asked for."""
+    from fobiped_fmu.errors import ParameterError
+
+    if fmus is not None and fmus not in FMU_KINDS:
+        raise ParameterError(f"fmus = {fmus!r} is not one of {FMU_KINDS}")
+    if plant_form == "me":
+        if fmus == "native":
+            raise ParameterError('plant_form = "me" runs the FMI 3.0 Model Exchange plant (pythonfmu3), which has '
+                                 'no native FMU: use fmus = "python" (--fmus python)')
+        return "python"
+    return fmus if fmus is not None else default_kind()
 
 
 def _builder_has_binaries(package: str) -> bool:

@@ -76,32 +76,36 @@ def _q(prefix: str, tag: str) -> str:
 
 
 # ---------------------------------------------------------------------------------------- systems
-def closed_system(scenario, fmu_dir: str | Path | None = None, algorithm: str | Algorithm = Algorithm.JACOBI) -> System:
+def closed_system(scenario, fmu_dir: str | Path | None = None, algorithm: str | Algorithm = Algorithm.JACOBI,
+                  fmus: str | None = None) -> System:
     """The system of a closed-loop Scenario (loop.fmu_system.system_from_scenario; a name, path or
     dict is a TypeError: resolve it with load_scenario) with its disturbance inputs replaced by the
     ``disturbance`` source component: no external input left. Builds missing/stale FMUs.
 
     algorithm: the stepping the package is meant for; it sets the FSMC's default prediction horizon
     (Scenario.fsmc_horizon). Default "jacobi": every engine we know of (libcosim, ecos, containers)
-    steps the blocks in parallel."""
+    steps the blocks in parallel. fmus: the kind of FMU (fobiped_fmu.fmi.build.run_kind: native |
+    python, default native where a C compiler is found)."""
+    from fobiped_fmu.fmi.build import run_kind
     from fobiped_fmu.loop.fmu_system import check_scenario
     from fobiped_fmu.scenario.file import require_scenario
 
     sc = require_scenario(scenario, "closed_system")
     alg = as_algorithm(algorithm, ScenarioError)
     check_scenario(sc)
-    return _closed(sc, fmu_dir, alg)
+    return _closed(sc, fmu_dir, alg, run_kind(fmus, sc.plant_form))
 
 
-def _closed(sc, fmu_dir: str | Path | None, algorithm: Algorithm) -> System:
-    """closed_system of a Scenario its entry point checked (closed_system, export_ssp)."""
+def _closed(sc, fmu_dir: str | Path | None, algorithm: Algorithm, kind: str = "python") -> System:
+    """closed_system of a Scenario its entry point checked (closed_system, export_ssp), on the
+    FMUs of ``kind``."""
     from fobiped_fmu.fmi.build import ensure_fmus
     from fobiped_fmu.fmi.table import fmu_for
     from fobiped_fmu.fmi.disturbance import disturbance_parameters
     from fobiped_fmu.loop.fmu_system import JointDisturbance, fmu_names, robot_layout, wire_system
 
     source = fmu_for("disturbance", sc.robot)
-    d = ensure_fmus([*fmu_names(sc).values(), source], fmu_dir)
+    d = ensure_fmus([*fmu_names(sc).values(), source], fmu_dir, kind=kind)
     system = wire_system(sc, d, algorithm)
     n = robot_layout(sc.robot).n
     cons = list(system.connections)
@@ -271,9 +275,11 @@ def export_system_ssp(system: System, out_path: str | Path, name: str = "system"
 
 def export_ssp(scenario, out_path: str | Path, fmu_dir: str | Path | None = None,
                swap: dict[str, str | Path] | None = None, parameters: dict[str, dict] | None = None,
-               overrides: dict | None = None) -> Path:
+               overrides: dict | None = None, fmus: str | None = None) -> Path:
     """SSP package of a closed-loop scenario (name, path, dict or Scenario); see the module docstring.
 
+    fmus: the kind of FMU packaged, native (C99, from fmu_dir/native) or python (pythonfmu); default
+        $FOBIPED_FMUS, else native where a C compiler is found (fobiped_fmu.fmi.build.run_kind).
     fmu_dir: where the FMUs are (built there when missing or stale; default fobiped_fmu.app.api's).
     swap: {instance: FMU path or model identifier in fmu_dir} components to replace
         (:func:`swap_component`: parameters the new FMU lacks are dropped), e.g. {"fopid": "Pid2"}.
@@ -281,23 +287,24 @@ def export_ssp(scenario, out_path: str | Path, fmu_dir: str | Path | None = None
         e.g. {"fopid": {"Kd": 0.2}}.
     overrides: dotted scenario overrides ({"time.stop": 3.0}), as ``fobiped run --set``.
     """
-    from fobiped_fmu.fmi.build import ensure_fmus
+    from fobiped_fmu.fmi.build import ensure_fmus, run_kind
     from fobiped_fmu.loop.fmu_system import check_scenario
     from fobiped_fmu.scenario.file import SECTIONS, resolve_scenario
 
     sc = resolve_scenario(scenario, overrides)   # the boundary: resolved and checked once
     check_scenario(sc)
+    kind = run_kind(fmus, sc.plant_form)
     # parameters of blocks that stay the scenario's are validated as `fobiped run --set` does
     section = {"estimator": "estimator_params"}
     checked = {f"{section.get(i, i)}.{k}": v for i, kv in (parameters or {}).items()
                if i not in (swap or {}) and section.get(i, i) in SECTIONS for k, v in kv.items()}
     if checked:
         sc.apply_overrides(checked)
-    system = _closed(sc, fmu_dir, Algorithm.JACOBI)
+    system = _closed(sc, fmu_dir, Algorithm.JACOBI, kind)
     for inst, fmu in (swap or {}).items():
         path = Path(fmu)
         if path.suffix != ".fmu":
-            path = ensure_fmus([str(fmu)], fmu_dir) / f"{fmu}.fmu"
+            path = ensure_fmus([str(fmu)], fmu_dir, kind=kind) / f"{fmu}.fmu"
         old = system.component(inst) if inst in {c.name for c in system.components} else None
         system, _ = swap_component(system, inst, path)
         if old is not None:

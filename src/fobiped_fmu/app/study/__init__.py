@@ -5,7 +5,7 @@
     table.rows[0]["rmse_1"], table.column("fallen")
 
 ``sweep(study, client=None, out_dir=None, workers=None, scheduler=None, resume=False,
-keep_runs=False, fmu_dir=None, echo=None, plots=True, worker=None) -> SweepTable``
+keep_runs=False, fmu_dir=None, echo=None, plots=True, worker=None, fmus=None) -> SweepTable``
 
 One module per idea:
 
@@ -56,8 +56,11 @@ from fobiped_fmu.app.study.worker import run_one
 
 def sweep(study, client=None, out_dir: str | Path | None = None, workers: int | None = None,
           scheduler: str | None = None, resume: bool = False, keep_runs: bool = False,
-          fmu_dir: str | Path | None = None, echo=None, plots: bool = True, worker=None) -> SweepTable:
-    """Run a study on Dask; see the package docstring. Returns the table (also in DIR/sweep.csv)."""
+          fmu_dir: str | Path | None = None, echo=None, plots: bool = True, worker=None,
+          fmus: str | None = None) -> SweepTable:
+    """Run a study on Dask; see the package docstring. Returns the table (also in DIR/sweep.csv).
+    fmus: the kind of FMU every closed-loop run uses (native | python; default native where a C
+    compiler is found on this client, fobiped_fmu.fmi.build.run_kind)."""
     say = echo if echo is not None else (lambda line: None)
     st = load_study(study)
     runs = expand(st)
@@ -93,7 +96,7 @@ def sweep(study, client=None, out_dir: str | Path | None = None, workers: int | 
             say(f"{len(invalid)} run(s) invalid (recorded, not sent); first: {invalid[0].error}")
         if send:
             dispatch = Dispatch(client=client, scheduler=scheduler, workers=workers, reference=st.reference,
-                                fmu_dir=fmu_dir, runs_dir=out / "runs" if keep_runs else None,
+                                fmu_dir=fmu_dir, fmus=fmus, runs_dir=out / "runs" if keep_runs else None,
                                 worker=worker or run_one, say=say)
             dispatch.run(send, record, Progress(say, total=len(runs), before=len(runs) - len(send),
                                                 not_ok=len(invalid)))

@@ -69,18 +69,28 @@ def local_cluster(workers: int | None = None, silence_logs: int | None = None):
                             silence_logs=logging.ERROR if silence_logs is None else silence_logs)
 
 
-def ensure_study_fmus(runs: list[RunSpec], reference: bool, fmu_dir, echo) -> None:
-    """Build (when missing or stale) every FMU the closed-loop runs need, once, on the client."""
+def run_fmus(r: RunSpec, fmus: str | None) -> str:
+    """The kind of FMU run ``r`` uses (fobiped_fmu.fmi.build.run_kind: ``fmus``, default native
+    where this client finds a C compiler; a Model Exchange plant: python)."""
+    from fobiped_fmu.fmi.build import run_kind
+    return run_kind(fmus, getattr(r.scenario, "plant_form", "cs"))
+
+
+def ensure_study_fmus(runs: list[RunSpec], reference: bool, fmu_dir, echo, fmus: str | None = None) -> None:
+    """Build (when missing or stale) every FMU the closed-loop runs need, once, on the client,
+    of the kind each run uses (:func:`run_fmus`)."""
     if reference:
         return
-    names: list[str] = []
+    names: dict[str, list[str]] = {}
     for r in runs:
         sc = r.scenario
         if sc is None or sc.experiment != "closed_loop":
             continue
-        names += [n for n in fmus_of(sc) if n not in names]
-    if names:
-        ensure_fmus_locked(names, fmu_dir, echo=echo)
+        kind = names.setdefault(run_fmus(r, fmus), [])
+        kind += [n for n in fmus_of(sc) if n not in kind]
+    for kind, todo in names.items():
+        if todo:
+            ensure_fmus_locked(todo, fmu_dir, echo=echo, kind=kind)
 
 
 @dataclass
@@ -122,6 +132,7 @@ class Dispatch:
     workers: int | None = None         # else a LocalCluster of this many worker processes
     reference: bool = False            # the runs use the reference loop (no FMUs)
     fmu_dir: str | Path | None = None
+    fmus: str | None = None            # the kind of FMU: python | native (default: run_fmus)
     runs_dir: Path | None = None       # each run's own results folder goes to runs_dir/<run>_<key>/
     worker: Callable[[dict], dict] = run_one   # what a worker does with a task (run_one's contract)
     say: Callable[[str], None] = _silent
@@ -130,6 +141,7 @@ class Dispatch:
         """What a worker gets for run r (run_one's task)."""
         return {"scenario": r.scenario, "overrides": r.overrides, "reference": self.reference,
                 "fmu_dir": str(self.fmu_dir) if self.fmu_dir else None,
+                "fmus": run_fmus(r, self.fmus) if not self.reference and r.scenario is not None else None,
                 "out_dir": str(self.runs_dir / f"{r.index:04d}_{r.key}") if self.runs_dir is not None else None}
 
     def run(self, runs: list[RunSpec], record: Callable[[dict], None], progress: Progress | None = None) -> None:
@@ -140,7 +152,7 @@ class Dispatch:
         from distributed import as_completed
         from distributed.scheduler import KilledWorker
 
-        ensure_study_fmus(runs, self.reference, self.fmu_dir, self.say)
+        ensure_study_fmus(runs, self.reference, self.fmu_dir, self.say, self.fmus)
         opened: list = []
         try:
             client = self._connect(opened)

@@ -28,10 +28,10 @@ def fmus_of(sc) -> list[str]:
     return list(fmu_names(sc).values())
 
 
-def ensure_fmus_locked(names: list[str], fmu_dir, echo=None) -> None:
-    """api.ensure_fmus under an exclusive lock (a file in the temporary folder, one per FMU folder):
-    worker processes of one machine never build into the same folder at once (the first builds,
-    the others then find the FMUs fresh)."""
+def ensure_fmus_locked(names: list[str], fmu_dir, echo=None, kind: str = "python") -> None:
+    """api.ensure_fmus (of ``kind``: python | native) under an exclusive lock (a file in the
+    temporary folder, one per FMU folder): worker processes of one machine never build into the
+    same folder at once (the first builds, the others then find the FMUs fresh)."""
     import fcntl
     import tempfile
 
@@ -41,7 +41,7 @@ def ensure_fmus_locked(names: list[str], fmu_dir, echo=None) -> None:
     with open(Path(tempfile.gettempdir()) / f"fobiped-fmu-build-{tag}.lock", "w") as fh:
         fcntl.flock(fh, fcntl.LOCK_EX)
         try:
-            ensure_fmus(names, d, echo=echo)
+            ensure_fmus(names, d, echo=echo, kind=kind)
         finally:
             fcntl.flock(fh, fcntl.LOCK_UN)
 
@@ -95,9 +95,12 @@ def _fopid_cells(sc) -> dict:
 
 def _closed_loop_cells(sc, task: dict) -> dict:
     from fobiped_fmu.app.api import run
+    from fobiped_fmu.fmi.build import run_kind
+    kind = run_kind(task.get("fmus"), sc.plant_form)   # the client resolved it (Dispatch.task)
     if not task.get("reference"):   # FMUs missing/stale on this machine: one process builds
-        ensure_fmus_locked(fmus_of(sc), task.get("fmu_dir"))
-    res = run(sc, reference=bool(task.get("reference")), out_dir=task.get("out_dir"), fmu_dir=task.get("fmu_dir"))
+        ensure_fmus_locked(fmus_of(sc), task.get("fmu_dir"), kind=kind)
+    res = run(sc, reference=bool(task.get("reference")), out_dir=task.get("out_dir"), fmu_dir=task.get("fmu_dir"),
+              fmus=kind)
     s = res.summary
     cells = metrics_from_summary(s)
     if not s.get("finite", True):
@@ -115,7 +118,7 @@ def _closed_loop_cells(sc, task: dict) -> dict:
 
 def run_one(task: dict) -> dict:
     """Run one study run (in a worker): ``task`` = {"scenario", "overrides", "reference", "out_dir",
-    "fmu_dir"}; returns the row's result cells (status, error, metrics, wall time, worker).
+    "fmu_dir", "fmus" (the kind: python | native)}; returns the row's result cells (status, error, metrics, wall time, worker).
     Never raises for a failing run: the exception becomes ``status = "error"`` with its message."""
     t0 = time.perf_counter()
     _drop_stale_fmu_paths()
