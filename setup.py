@@ -22,6 +22,7 @@ DATA = {pkg: spec for pkg, spec in DATA.items() if (HERE / spec[0]).is_dir()}
 setup(
     packages=find_packages("src") + list(DATA),
     package_dir={"": "src", **{pkg: folder for pkg, (folder, _) in DATA.items()}},
-    package_data={"fobiped_fmu": ["**/*.json", "**/*.npz", "**/*.pkl", "**/*.toml"],
+    package_data={"fobiped_fmu": ["**/*.json", "**/*.npz", "**/*.pkl", "**/*.toml",
+                                  "native/c/**/*.c", "native/c/**/*.h"],   # the native FMUs build from these
                   **{pkg: patterns for pkg, (_, patterns) in DATA.items()}},
 )

@@ -42,7 +42,7 @@ def python_fmu_dir(tmp_path_factory):
     """The pythonfmu FMUs of the models with a native kernel, by ``build_fmus.py --dest``."""
     dest = tmp_path_factory.mktemp("python_fmus")
     names = native_models()
-    proc = subprocess.run([sys.executable, str(REPO / "build_fmus.py"), "--dest", str(dest), *names],
+    proc = subprocess.run([sys.executable, str(REPO / "build_fmus.py"), "--fmus", "python", "--dest", str(dest), *names],
                           capture_output=True, text=True, cwd=REPO, timeout=600)
     if proc.returncode != 0:
         pytest.fail(f"build_fmus.py failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
