@@ -13,7 +13,9 @@ this process, times N calls of each kind through fmpy's FMU2Slave:
   etc. on preallocated arrays, fobiped_fmu.cosim.adapter), which skip fmpy's per-call array
   building;
 * all of these on our TwoLinkGait.fmu (a sampled block: inputs impact_count,
-  last_impact_time, outputs q_d, qdot_d; its doStep runs the gait's step), for comparison.
+  last_impact_time, outputs q_d, qdot_d; its doStep runs the gait's step), for comparison, and on
+  the native C TwoLinkGait.fmu of ``--native-dir`` (default fmus/native/) when it is there: the
+  cost of fmpy's ctypes call itself, with a C function behind it.
 
 Then, for each FMU of the two loops' Gauss-Seidel systems, the cost of our wrapper: a raw doStep
 with the core's step replaced by one that does nothing, minus the empty FMU's raw doStep.
@@ -122,6 +124,8 @@ def main(argv=None) -> int:
     ap.add_argument("--calls", type=int, default=5000)
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--fmu-dir", default=str(REPO / "fmus"))
+    ap.add_argument("--native-dir", default=str(REPO / "fmus" / "native"),
+                    help="its TwoLinkGait.fmu (the native C FMU) is timed too, when present")
     args = ap.parse_args(argv)
     # this tree's package first: an FMU opened before would make its bundled copy the process's
     # fobiped_fmu (module names are global), and that copy has no scenarios
@@ -133,17 +137,23 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="fmi_floor_") as tmp:
         empty, evr = open_fmu(build_empty(Path(tmp)), "empty")
         gait, gvr = open_fmu(gait_path, "gait")
-        rows: dict[str, dict[str, list[float]]] = {"empty FMU": {}, "TwoLinkGait": {}}
-        for _ in range(args.repeat):  # interleaved: both FMUs see the same machine load
-            for label, res in (("empty FMU", measure(empty, [evr["u"]], [evr["y1"]],
-                                                     [evr[f"y{i}"] for i in range(1, 5)], args.calls, 1e-3)),
-                               ("TwoLinkGait", measure(gait, [gvr["last_impact_time"]],
-                                                       [gvr["q_d[1]"]], [gvr["q_d[1]"], gvr["q_d[2]"],
-                                                                         gvr["qdot_d[1]"], gvr["qdot_d[2]"]],
-                                                       args.calls, 1e-3))):
+        gaits = [("TwoLinkGait", gait, gvr)]
+        native_path = Path(args.native_dir) / "TwoLinkGait.fmu"
+        if native_path.is_file():   # the native C FMU of the same block (same variables)
+            ngait, nvr = open_fmu(native_path, "gait_native")
+            gaits.append(("TwoLinkGait native", ngait, nvr))
+        rows: dict[str, dict[str, list[float]]] = {"empty FMU": {}, **{g[0]: {} for g in gaits}}
+        for _ in range(args.repeat):  # interleaved: all FMUs see the same machine load
+            runs = [("empty FMU", measure(empty, [evr["u"]], [evr["y1"]],
+                                          [evr[f"y{i}"] for i in range(1, 5)], args.calls, 1e-3))]
+            for label, f, v in gaits:
+                runs.append((label, measure(f, [v["last_impact_time"]], [v["q_d[1]"]],
+                                            [v["q_d[1]"], v["q_d[2]"], v["qdot_d[1]"], v["qdot_d[2]"]],
+                                            args.calls, 1e-3)))
+            for label, res in runs:
                 for k, v in res.items():
                     rows[label].setdefault(k, []).append(v)
-        for f in (empty, gait):
+        for f in [empty] + [g[1] for g in gaits]:
             f.terminate()
             f.freeInstance()
     print(f"per call (µs), median of {args.repeat} x {args.calls} calls (spread min-max):")

@@ -35,6 +35,9 @@ Hot loop: one fmi2SetReal/Integer/Boolean call per component and type, one doSte
 per type, made on the FMU's ctypes functions with value-reference arrays and numpy buffers built
 once; Integer/Boolean inputs are sent only when their store has changed since they were last sent
 (FMU inputs keep their values; after an FMU state is set, everything is sent again). Values live in one numpy store per type; connections are index arrays into it.
+Where a C compiler is found, an algorithm's plan of these calls (and the recorder's row) runs in
+C, one ctypes call per step (:mod:`.compiled`; the same calls, the same results; ``plan_kind``
+says which ran); otherwise, or with ``FOBIPED_COMPILED_PLAN=0``, the Python closures do.
 
 Layout (one module per idea): :mod:`.adapter` (the slave-adapter protocol, the transfer plan of
 one FMU and the one error choke point, FmuStepError), :mod:`.algorithms` (Jacobi, Gauss-Seidel,
