@@ -569,7 +569,7 @@ static int plant_step(void *self, double t, double h, const double *ureal, const
         repr_d(bad, val, sizeof val);
         P->s = saved;
         refresh(P);
-        return fob_fail(msg, FOB_DISCARD, "non-finite output: %s = %s (step not taken)", v, val);
+        return fob_fail(msg, FOB_DISCARD, "non-finite output: %s = %s", v, val);
     }
     return FOB_OK;
 }
