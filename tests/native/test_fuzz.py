@@ -22,8 +22,8 @@
      - and that the fuzz did reach OK steps (the non-finite check is not vacuous).
    The counts are printed (``pytest -s``).
 2. (slow) the shell + one kernel built with ``-fsanitize=address,undefined`` into the C host
-   (c/host/fob_host.c) and a host of malformed-state cases (c/host/fuzz_fmi2.c driven in
-   replay mode): clean under ASan/UBSan.
+   (c/host/fob_host.c) and in c/host/fuzz_fmi2.c run stand-alone on 300 generated malformed-state
+   cases (-gen): clean under ASan/UBSan.
 3. (slow) a libFuzzer target (c/host/fuzz_fmi2.c, ``clang -fsanitize=fuzzer``) on
    fmi2DeSerializeFMUstate + fmi2SetFMUstate + fmi2SetReal + fmi2DoStep for -runs=20000.
 """
