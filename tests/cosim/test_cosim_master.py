@@ -341,3 +341,28 @@ def test_fmu_step_error_names_component_time_and_log(fmus):
                                                r"w = 2\.0 exceeds limit = 1\.0"):
             master.run(1.0)
         assert master.k == 50
+
+
+def test_fmpy_logger_proxy_outlives_a_master():
+    """fmpy's logger proxy keeps one process-wide pointer to the last logger registered with it; a
+    Master's logger freed with the Master turned the next message of ANY FMU instantiated with
+    fmpy's default callbacks into a call into freed memory (a segfault in the full test run). The
+    Master keeps its callbacks for the process; here a message through the proxy after the
+    Master is gone must not crash (a subprocess: a crash fails this test, not the session)."""
+    import subprocess
+    import sys
+    code = (
+        "import gc, collections\n"
+        "from fobiped_fmu.cosim.master import Master\n"
+        "for _ in range(3):\n"
+        "    m = Master.__new__(Master)\n"
+        "    m.log = collections.deque(maxlen=8)\n"
+        "    m._make_callbacks()\n"
+        "    del m\n"
+        "gc.collect()\n"
+        "junk = [bytearray(64) for _ in range(200000)]   # reuse the freed memory\n"
+        "from fmpy.fmi2 import defaultCallbacks\n"
+        "defaultCallbacks.logger(None, b'probe', 3, b'logStatusError', b'after the master')\n"
+        "print('ok')\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and proc.stdout.strip().endswith("ok"), (proc.returncode, proc.stderr[-2000:])

@@ -25,6 +25,8 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 from fmpy.logging import addLoggerProxy
 
+_KEPT_CALLBACKS: list = []   # see Fmu.__init__
+
 from fobiped_fmu.blocks.core import to_jsonable
 from fobiped_fmu.fmi.build import FMU_OPTIONS, build_fmu, stale_fmus, validate
 from fobiped_fmu.fmi.params import encode_parameter
@@ -135,7 +137,9 @@ class Host:
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         addLoggerProxy(ctypes.byref(cb))
-        self._cb, self._logger = cb, logger  # keep the callbacks alive
+        # fmpy's logger proxy keeps one process-wide pointer to the last logger registered: keep
+        # this one alive for the process, or a later FMU's message calls freed memory
+        _KEPT_CALLBACKS.append((cb, logger))
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance)
         self.fmu.instantiate(callbacks=cb, loggingOn=True)

@@ -32,6 +32,8 @@ PERIOD = 0.7327432898233871  # its step period (s), same computation
 PASSIVE = {"slope": SLOPE, "q0[1]": Q1, "q0[2]": -Q1 - 2 * SLOPE, "qdot0[1]": QD1, "qdot0[2]": QD2}
 
 
+_KEPT_CALLBACKS: list = []   # FMI callbacks kept for the process (fmpy's logger proxy)
+
 def passive_cs_impacts(stop: float, h: float = 1e-3) -> np.ndarray:
     """Impact times of the CS plant core (RK4, 1 ms substeps, Brent location) from the same start."""
     plant = HybridPlant(get_robot("two_link", slope=SLOPE), q0=[Q1, -Q1 - 2 * SLOPE], qdot0=[QD1, QD2])
@@ -293,14 +295,14 @@ def _cs_instance(path, messages):
 
     md = read_model_description(str(path))
     cb = fmi2CallbackFunctions()
-    cb.logger = fmi2CallbackLoggerTYPE(lambda env, inst, st, cat, msg: messages.append((int(st), msg.decode())))
+    cb.logger = fmi2CallbackLoggerTYPE(lambda env, inst, st, cat, msg: messages.append((int(st), (msg or b"").decode())))
     cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
     cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
     addLoggerProxy(ctypes.byref(cb))
     fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)), modelIdentifier=md.coSimulation.modelIdentifier,
                     instanceName="bad")
     fmu.instantiate(callbacks=cb, loggingOn=True)
-    fmu._fobiped_callbacks = cb  # kept alive with the instance
+    _KEPT_CALLBACKS.append(cb)  # fmpy's logger proxy may call the last registered logger at any time
     return fmu, {v.name: v for v in md.modelVariables}
 
 

@@ -85,6 +85,11 @@ class Checkpoint:
     k: int
 
 
+#: every master's FMI callbacks and logger, kept for the life of the process (see
+#: Master._make_callbacks: fmpy's logger proxy may call the last one registered at any time)
+_KEPT_CALLBACKS: list = []
+
+
 class Master:
     """Run a :class:`System` with a fixed macro step.
 
@@ -139,16 +144,28 @@ class Master:
 
     # ------------------------------------------------------------------ setup
     def _make_callbacks(self):
+        """The FMI callbacks of this master's FMUs: their log messages go to ``self.log``.
+
+        fmpy's logger proxy (fmpy.logging.addLoggerProxy) keeps ONE process-wide pointer to the
+        last logger registered with it, which every FMU instantiated with fmpy's default callbacks
+        then calls too; a logger freed with its master would make the next such message a call
+        into freed memory (a segfault, measured). So the callbacks and the logger live as long as
+        the process (:data:`_KEPT_CALLBACKS`, a few hundred bytes per master) and the logger holds
+        the log only weakly: messages after the master is gone are dropped."""
+        import weakref
+
         from fmpy import calloc, free
         from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                                fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 
-        log = self.log
+        log_ref = weakref.ref(self.log)
 
         def logger(env, instance, status, category, message):
-            log.append((instance.decode(errors="replace") if instance else "", int(status),
-                        category.decode(errors="replace") if category else "",
-                        message.decode(errors="replace") if message else ""))
+            log = log_ref()
+            if log is not None:
+                log.append((instance.decode(errors="replace") if instance else "", int(status),
+                            category.decode(errors="replace") if category else "",
+                            message.decode(errors="replace") if message else ""))
 
         cb = fmi2CallbackFunctions()
         cb.logger = fmi2CallbackLoggerTYPE(logger)
@@ -160,6 +177,7 @@ class Master:
             addLoggerProxy(ctypes.byref(cb))  # formats the FMU's printf-style messages
         except Exception:  # pragma: no cover - proxy unavailable: messages arrive unformatted
             pass
+        _KEPT_CALLBACKS.append((cb, logger))
         self._logger_ref = logger
         return cb
 
