@@ -635,3 +635,20 @@ def test_build_cli_fails_loudly_on_an_unknown_name(tmp_path):
     proc = subprocess.run([sys.executable, str(REPO / "build_fmus.py"), "--dest", str(tmp_path), "NoSuchFmu"],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 1 and "NoSuchFmu" in proc.stderr
+
+
+def test_catalogue_fmus_are_the_documented_ones():
+    """Every model identifier of the catalogue (CS and ME) is named in the README, and every FMU
+    name the README lists in its FMU paragraph is in the catalogue."""
+    import re
+
+    from fobiped_fmu.blocks.catalogue import all_fmus
+
+    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    names = {n for n, *_ in all_fmus()}
+    missing = sorted(n for n in names if f"`{n}`" not in readme)
+    assert not missing, f"catalogue FMUs the README does not name: {missing}"
+    para = readme[readme.index("The FMUs (model identifiers are public interface)"):]
+    para = para[:para.index("\n\n")]
+    listed = set(re.findall(r"`([A-Z][A-Za-z0-9]+)`", para))
+    assert listed <= names, f"README names FMUs the catalogue does not have: {sorted(listed - names)}"
