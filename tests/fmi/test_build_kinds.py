@@ -231,6 +231,7 @@ def test_build_fmus_py_builds_both_kinds(tmp_path):
 
 
 # ---------------------------------------------------------------- choosing the kind: API, CLI, SSP, sweep
+@pytest.mark.slow
 @needs_cc
 def test_run_says_which_kind_ran(tmp_path, monkeypatch, capsys):
     """fobiped_fmu.run(fmus=...) and fobiped run --fmus: summary.json's ``fmus`` and the result

@@ -566,7 +566,12 @@ def run_worker(fmu, seed, episodes=EPISODES, budget=BUDGET_S, timeout=WORKER_TIM
     return json.loads(line[len("FUZZ_RESULT "):]), proc.stderr
 
 
-@pytest.mark.parametrize("model", MODELS)
+#: the default tier fuzzes one plant, one controller and one estimator; the slow tier every FMU
+DEFAULT_TIER = ("TwoLinkWalker", "FsmcRabbit", "FractionalEstimator2")
+
+
+@pytest.mark.parametrize("model", [pytest.param(m, marks=() if m in DEFAULT_TIER else pytest.mark.slow)
+                                   for m in MODELS])
 def test_fuzz_fmi_entry_points(native_reports, model):
     fmu = _fmu(native_reports, model)
     seed = 24_000 + MODELS.index(model)
