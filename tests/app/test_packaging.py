@@ -103,7 +103,12 @@ def test_wheel_in_a_fresh_venv(tmp_path):
                cwd=work, env=env).stdout
     assert "fallen: no" in out, out
     assert (work / "res" / "summary.json").is_file()
-    assert (tmp_path / "cache" / "fobiped_fmu" / "fmus" / "TwoLinkWalker.fmu").is_file()
+    # the wheel carries the C sources: with a compiler the run builds and runs the native FMUs
+    cache = tmp_path / "cache" / "fobiped_fmu" / "fmus"
+    if "native FMUs" in out:
+        assert (cache / "native" / "TwoLinkWalker.fmu").is_file(), out
+    else:
+        assert (cache / "TwoLinkWalker.fmu").is_file(), out
     site = Path(where.strip()).parent
     assert not list(site.rglob("*.fmu")), list(site.rglob("*.fmu"))
     _run(fobiped + ["export-ssp", "two_link_fractional", "tl.ssp"], cwd=work, env=env)

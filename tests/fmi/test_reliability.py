@@ -341,7 +341,7 @@ def test_two_runs_into_one_folder_one_refused_or_both_complete(tmp_path):
 def test_concurrent_builds_into_one_folder_both_succeed(tmp_path):
     from fobiped_fmu.fmi.build import validate
 
-    cmd = [sys.executable, str(HERE.parents[1] / "build_fmus.py"), "--dest", str(tmp_path), "Pid2"]
+    cmd = [sys.executable, str(HERE.parents[1] / "build_fmus.py"), "--fmus", "python", "--dest", str(tmp_path), "Pid2"]
     procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)]
     results = [(p.wait(timeout=300), p.stderr.read()) for p in procs]
     assert [rc for rc, _ in results] == [0, 0], results
