@@ -218,7 +218,7 @@ def test_passive_gait_equals_pythonfmu3_me_plant(plants, tmp_path):
     plant (FMI 2.0): the same impact times and states but for round-off (the impact map's LU is not
     numpy's LAPACK, docs/model-exchange.md). Measured: impact times 4.8e-14 s apart, q 2.3e-13 rad,
     p 2.4e-12 kg m2/s, H 2.5e-12 J over 3 s."""
-    proc = subprocess.run([sys.executable, str(REPO / "build_fmus.py"), "--dest", str(tmp_path), "--kind", "python",
+    proc = subprocess.run([sys.executable, str(REPO / "build_fmus.py"), "--dest", str(tmp_path), "--fmus", "python",
                            "TwoLinkWalkerME"], capture_output=True, text=True, cwd=REPO, timeout=600)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     out = ["impact_count", "last_impact_time", "H", "q[1]", "q[2]", "p[1]", "p[2]"]
