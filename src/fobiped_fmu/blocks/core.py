@@ -18,6 +18,100 @@ from fobiped_fmu.errors import InputError, ParameterError
 KINDS = ("Real", "Integer", "Boolean")
 
 
+def _num(x: float) -> str:
+    return f"{x:g}"
+
+
+@dataclass(frozen=True)
+class Range:
+    """The valid values of one parameter or input, from its meaning (one table read by the cores'
+    checks, both FMU kinds, the scenario layer and docs/ranges.md).
+
+    ``[lo, hi]`` with open ends where ``lo_open``/``hi_open``; an infinite bound means no bound on
+    that side, but every value in a Range is finite (NaN, +-inf and non-numbers are never inside).
+    why: the meaning, e.g. "a fractional order", "a time step (s)".
+    """
+
+    lo: float = -math.inf
+    hi: float = math.inf
+    lo_open: bool = False
+    hi_open: bool = False
+    why: str = ""
+
+    def contains(self, x) -> bool:
+        """Whether ``x`` is a finite number inside the range (False for NaN, +-inf, non-numbers)."""
+        if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.integer, np.floating)):
+            return False
+        try:
+            v = float(x)
+        except OverflowError:  # an int beyond float range
+            return False
+        if not math.isfinite(v):
+            return False
+        if v < self.lo or (self.lo_open and v == self.lo):
+            return False
+        if v > self.hi or (self.hi_open and v == self.hi):
+            return False
+        return True
+
+    def text(self) -> str:
+        """``(0, 1]``, ``[1e-06, 0.01]``, ``|x| <= 1e+06``, ``x > 0``, ``x >= 0``, ``finite``."""
+        lo_inf, hi_inf = math.isinf(self.lo), math.isinf(self.hi)
+        if lo_inf and hi_inf:
+            return "finite"
+        if lo_inf:
+            return f"x {'<' if self.hi_open else '<='} {_num(self.hi)}"
+        if hi_inf:
+            return f"x {'>' if self.lo_open else '>='} {_num(self.lo)}"
+        if self.lo == -self.hi and self.lo_open == self.hi_open:
+            return f"|x| {'<' if self.hi_open else '<='} {_num(self.hi)}"
+        return f"{'(' if self.lo_open else '['}{_num(self.lo)}, {_num(self.hi)}{')' if self.hi_open else ']'}"
+
+    def check(self, name: str, x, error=ParameterError) -> float:
+        """``float(x)`` if inside, else raise ``error("{name} = {x!r} is outside {text} ({why})")``."""
+        if not self.contains(x):
+            why = f" ({self.why})" if self.why else ""
+            raise error(f"{name} = {x!r} is outside {self.text()}{why}")
+        return float(x)
+
+
+def ranges_of(cls_or_obj: Any) -> dict[str, Range]:
+    """``{field: Range}`` of a parameter dataclass (class or instance): its ``RANGES`` class
+    attribute, merged along the class's bases (a subclass's entry wins)."""
+    cls = cls_or_obj if isinstance(cls_or_obj, type) else type(cls_or_obj)
+    out: dict[str, Range] = {}
+    for c in reversed(cls.__mro__):
+        out.update(c.__dict__.get("RANGES", {}) or {})
+    return out
+
+
+def check_ranges(obj: Any, error=ParameterError) -> None:
+    """Check every field of ``obj`` named in its ``RANGES`` (a vector/matrix field: every element;
+    None and strings are skipped), raising ``error`` naming the field (element) and value."""
+    for name, rng in ranges_of(obj).items():
+        value = getattr(obj, name, None)
+        if value is None or isinstance(value, str):
+            continue
+        if isinstance(value, (int, float, np.integer, np.floating, bool, np.bool_)):
+            rng.check(name, value, error)
+            continue
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError, OverflowError):
+            raise error(f"{name} = {value!r} is not a number or an array of numbers") from None
+        if arr.ndim == 0:
+            rng.check(name, float(arr), error)
+            continue
+        flat = arr.ravel().tolist()
+        if all(rng.contains(v) for v in flat):
+            continue
+        for idx in np.ndindex(arr.shape):
+            v = float(arr[idx])
+            if not rng.contains(v):
+                label = ",".join(str(i + 1) for i in idx)
+                rng.check(f"{name}[{label}]", v, error)
+
+
 @dataclass(frozen=True)
 class Port:
     """One input or output of a block.
@@ -28,6 +122,7 @@ class Port:
     unit: SI unit string ("rad", "N.m", ...), "" for dimensionless.
     description: one line, shown in the FMU's model description.
     start: start value (scalar, used for every element of a vector).
+    range: the valid values (:class:`Range`) of an input, from its meaning; None = any finite value.
     """
 
     name: str
@@ -36,6 +131,7 @@ class Port:
     unit: str = ""
     description: str = ""
     start: float = 0.0
+    range: Range | None = None
 
     def __post_init__(self):
         if self.kind not in KINDS:

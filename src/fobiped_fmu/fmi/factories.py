@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Iterable
 
+from fobiped_fmu.blocks.core import ranges_of
 from fobiped_fmu.errors import ParameterError
 from fobiped_fmu.fmi.params import ParamSpec, field_docs, param_spec
 
@@ -30,13 +31,14 @@ def _specs(params: Any, skip: Iterable[str], tunable: Iterable[str],
         raise TypeError(f"core parameters {params!r} are not a dataclass")
     skip, tunable = set(skip), set(tunable)
     docs = field_docs(type(params))
+    ranges = ranges_of(params)
     out = []
     for f in dataclasses.fields(params):
         if f.name in skip or f.name.startswith("_"):
             continue
         doc, unit = docs.get(f.name, ("", ""))
         spec = param_spec(f, getattr(params, f.name), unit=unit, description=doc,
-                          tunable=f.name in tunable)
+                          tunable=f.name in tunable, range=ranges.get(f.name))
         if spec is not None:
             if rename and f.name in rename:
                 spec = dataclasses.replace(spec, name=rename[f.name], field=f.name)

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from fobiped_fmu.blocks.control import MEMORY_POLICIES
-from fobiped_fmu.blocks.core import to_jsonable
+from fobiped_fmu.blocks.core import Range, to_jsonable
 from fobiped_fmu.fmi.compat import balance_fatal, guarded  # the pythonfmu(3) binaries' workarounds (one home)
 from fobiped_fmu.errors import ParameterError
 from fobiped_fmu.blocks.estimators.adaptive import TARGETS as ADAPTIVE_TARGETS
@@ -78,6 +78,7 @@ class ParamSpec:
     tunable: bool = False
     field: str = ""  # dataclass field / build argument when the FMI name differs ("" = name)
     enum: tuple[str, ...] = ()  # an enumerated string field as an Integer: its values, code = index
+    range: Range | None = None  # valid values of every element (blocks.core.ranges_of), None = any
 
     @property
     def arg(self) -> str:
@@ -157,11 +158,20 @@ def field_docs(cls: type) -> dict[str, tuple[str, str]]:
 
 
 def param_spec(field: dataclasses.Field, value: Any, unit: str = "", description: str = "",
-               tunable: bool = False) -> ParamSpec | None:
+               tunable: bool = False, range: Range | None = None) -> ParamSpec | None:
     """Describe a dataclass field holding ``value``; None for values FMI cannot carry (None, dicts).
 
     Unit and description: the field metadata (``unit``, ``description``/``doc``), else the given ones.
+    range: the field's valid values (its dataclass's ``RANGES`` entry), kept on the spec.
     """
+    spec = _param_spec(field, value, unit, description, tunable)
+    if spec is None or range is None or spec.kind in ("String", "Boolean") or spec.enum:
+        return spec
+    return dataclasses.replace(spec, range=range)
+
+
+def _param_spec(field: dataclasses.Field, value: Any, unit: str, description: str,
+                tunable: bool) -> ParamSpec | None:
     meta = field.metadata or {}
     unit = meta.get("unit", unit) or ""
     description = meta.get("description", meta.get("doc", description)) or ""
