@@ -19,8 +19,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import signal
+import threading
 import time
 import uuid
 from dataclasses import dataclass
@@ -61,12 +64,40 @@ def local_cluster(workers: int | None = None, silence_logs: int | None = None):
     if n < 1:
         raise ValueError(f"workers = {n}: need at least 1")
     keep = os.path.realpath(str(Path(fobiped_fmu.__file__).resolve().parents[1]))
-    with dask.config.set({"distributed.scheduler.allowed-failures": 0,
-                          "distributed.scheduler.worker-saturation": 1.0}):
-        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                            dashboard_address="127.0.0.1:0", scheduler_port=0,
-                            preload=[str(WORKER_PRELOAD)], preload_argv=[["--keep", keep]],
-                            silence_logs=logging.ERROR if silence_logs is None else silence_logs)
+    cluster = None
+    try:
+        # SIGINT blocked while the workers are spawned: they inherit the mask (and the preload makes
+        # them ignore SIGINT), so Ctrl-C in a terminal, which reaches the whole process group, is the
+        # client's alone; a Ctrl-C meanwhile is delivered to the client when the cluster is up
+        with dask.config.set({"distributed.scheduler.allowed-failures": 0,
+                              "distributed.scheduler.worker-saturation": 1.0}), _sigint_blocked():
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                   dashboard_address="127.0.0.1:0", scheduler_port=0,
+                                   preload=[str(WORKER_PRELOAD)], preload_argv=[["--keep", keep]],
+                                   silence_logs=logging.ERROR if silence_logs is None else silence_logs)
+        return cluster
+    except BaseException:   # e.g. that Ctrl-C: the cluster is closed, not left to atexit
+        if cluster is not None:
+            cluster.close()
+        raise
+
+
+@contextlib.contextmanager
+def _sigint_blocked():
+    """SIGINT blocked in this (main) thread and the threads and processes it starts meanwhile; a
+    SIGINT that came is delivered when the block ends."""
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    # multiprocessing starts its resource tracker with the first process and then UNBLOCKS SIGINT in
+    # the thread that started it (the thread that spawns the workers): started first, here, it does not
+    from multiprocessing import resource_tracker
+    resource_tracker.ensure_running()
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def run_fmus(r: RunSpec, fmus: str | None) -> str:

@@ -10,10 +10,17 @@ failed on its ``fmus/`` path). :func:`dask_setup` runs in every LocalCluster wor
 a task: it drops FMU ``resources/`` folders and every entry that holds another fobiped_fmu than the
 client's (``--keep``, the folder the client imports fobiped_fmu from).
 
+It also makes the worker ignore SIGINT: Ctrl-C in a terminal goes to the whole process group, and a
+LocalCluster worker that took it printed a 33-line KeyboardInterrupt traceback (measured, one per
+worker) while the client was already closing the cluster, which stops the workers anyway.
+(:func:`fobiped_fmu.app.study.dispatch.local_cluster` blocks SIGINT while it spawns them, so a
+Ctrl-C before this preload ran is not taken by them either.)
+
 It imports nothing but the standard library and click (a dependency of distributed).
 """
 
 import os
+import signal
 import sys
 
 import click
@@ -33,3 +40,7 @@ def foreign(entry: str, keep: str) -> bool:
 @click.option("--keep", required=True, help="the folder that holds the client's fobiped_fmu")
 def dask_setup(worker, keep):
     sys.path[:] = [p for p in sys.path if not foreign(p, keep)]
+    try:   # the client stops the workers on Ctrl-C (it closes the cluster): no traceback from each
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:   # pragma: no cover - not the worker process's main thread
+        pass
