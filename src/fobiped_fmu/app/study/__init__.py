@@ -5,7 +5,7 @@
     table.rows[0]["rmse_1"], table.column("fallen")
 
 ``sweep(study, client=None, out_dir=None, workers=None, scheduler=None, resume=False,
-keep_runs=False, fmu_dir=None, echo=None, plots=True, worker=None, fmus=None) -> SweepTable``
+keep_runs=False, fmu_dir=None, echo=None, plots=True, worker=None, fmus=None, force=False) -> SweepTable``
 
 One module per idea:
 
@@ -28,8 +28,10 @@ One module per idea:
   finishes (appended and flushed); the columns are in :mod:`fobiped_fmu.app.study.table`.
 * ``resume=True`` keeps the rows of ``DIR/sweep.csv`` whose key is one of this study's runs
   (except ``killed`` rows, which may be transient: they run again), drops the others and runs only
-  the missing ones; a changed study therefore recomputes exactly its changed runs. Without it an
-  existing ``sweep.csv`` is replaced.
+  the missing ones; a changed study therefore recomputes exactly its changed runs.
+* an existing ``sweep.csv`` with rows is never discarded: without ``resume`` the study refuses
+  before any work (StudyError: resume to keep its finished rows, or ``force=True``); ``force=True``
+  renames it to ``sweep.<its mtime, UTC>.csv`` beside the new one and starts afresh.
 * ``keep_runs=True`` writes each run's own results folder to ``DIR/runs/<run>_<key>/``
   (results.csv, summary.json, plots; on the worker's filesystem).
 * ``echo`` (e.g. ``print``) gets the progress lines; ``worker`` replaces :func:`run_one` as what a
@@ -50,31 +52,41 @@ from fobiped_fmu.app.study.expand import RunSpec, expand
 from fobiped_fmu.app.study.figures import draw_plots
 from fobiped_fmu.app.study.format import Study, list_studies, load_study
 from fobiped_fmu.app.study.summary import holds_up_to, write_summary
-from fobiped_fmu.app.study.table import SweepTable, TableWriter, base_row, finished_rows, read_table, table_columns
+from fobiped_fmu.app.study.table import (SweepTable, TableWriter, base_row, earlier_table, finished_rows, read_table,
+                                        set_aside, table_columns)
 from fobiped_fmu.app.study.worker import run_one
 
 
 def sweep(study, client=None, out_dir: str | Path | None = None, workers: int | None = None,
           scheduler: str | None = None, resume: bool = False, keep_runs: bool = False,
           fmu_dir: str | Path | None = None, echo=None, plots: bool = True, worker=None,
-          fmus: str | None = None) -> SweepTable:
+          fmus: str | None = None, force: bool = False) -> SweepTable:
     """Run a study on Dask; see the package docstring. Returns the table (also in DIR/sweep.csv).
     fmus: the kind of FMU every closed-loop run uses (native | python; default native where a C
     compiler is found on this client, fobiped_fmu.fmi.build.run_kind)."""
     say = echo if echo is not None else (lambda line: None)
+    if resume and force:
+        raise StudyError("resume and force exclude each other: resume keeps the finished rows of sweep.csv, "
+                         "force starts afresh (keeping the old table beside the new)")
     st = load_study(study)
+    out = Path(out_dir) if out_dir is not None else Path("results") / "sweep" / st.name
+    csv_path = out / "sweep.csv"
+    if not resume:   # before any work: an earlier table is never discarded
+        old = earlier_table(csv_path)
+        if old and not force:
+            raise StudyError(f"{csv_path} holds {old} row(s) of an earlier sweep: use --resume (resume=True) to "
+                             "keep its finished rows or --force (force=True) to start afresh (the old table is "
+                             "kept beside the new)")
+        if old:
+            say(f"{csv_path}: its {old} row(s) kept as {set_aside(csv_path).name}; starting afresh")
     runs = expand(st)
     if all(r.error for r in runs):
         raise StudyError(f"study {st.name!r}: every run is invalid; the first: {runs[0].error}")
-    out = Path(out_dir) if out_dir is not None else Path("results") / "sweep" / st.name
     out.mkdir(parents=True, exist_ok=True)
     columns = table_columns(st, runs)
-    csv_path = out / "sweep.csv"
     kept: list[dict] = []
     if resume and csv_path.exists():
         kept = finished_rows(csv_path, runs)
-    elif csv_path.exists():
-        say(f"{csv_path} exists: starting afresh (--resume keeps its finished rows)")
     if resume:
         say(f"resume: {len(kept)} of {len(runs)} runs already finished in {csv_path}; {len(runs) - len(kept)} to run")
     kept_idx = {row["run"] for row in kept}

@@ -159,6 +159,39 @@ def finished_rows(csv_path: Path, runs: list[RunSpec]) -> list[dict]:
     return kept
 
 
+def earlier_table(csv_path: Path) -> int:
+    """How many rows the ``sweep.csv`` at csv_path holds (0: none, or no such file); a file that is
+    not a table with a header counts as rows (it is not ours to discard)."""
+    if not csv_path.exists() and not csv_path.is_symlink():
+        return 0
+    try:
+        header, rows = read_table(csv_path)
+    except (OSError, UnicodeDecodeError, csv.Error):
+        return 1
+    return len(rows) if header and header[:2] == ["run", "key"] else max(1, len(rows))
+
+
+def set_aside(csv_path: Path) -> Path:
+    """Rename csv_path to ``sweep.<its mtime, UTC>.csv`` beside it (``-2``, ``-3``, ... when that name
+    is taken; never over another file); returns the new path."""
+    import time
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(csv_path.lstat().st_mtime))
+    for n in range(1, 1000):
+        new = csv_path.with_name(f"{csv_path.stem}.{stamp}{'' if n == 1 else f'-{n}'}{csv_path.suffix}")
+        try:
+            os.link(csv_path, new, follow_symlinks=False)   # fails when the name is taken
+        except FileExistsError:
+            continue
+        except OSError:   # no hard links on this file system
+            if new.exists() or new.is_symlink():
+                continue
+            os.rename(csv_path, new)
+            return new
+        os.unlink(csv_path)
+        return new
+    raise FileExistsError(f"{csv_path}: no free name to keep it under")
+
+
 class TableWriter:
     """sweep.csv written row by row (append + flush), the header and the kept rows first."""
 
