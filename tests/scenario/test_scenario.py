@@ -101,8 +101,9 @@ def test_every_problem_is_reported_at_once_with_file_and_key(tmp_path):
     bad = tmp_path / "three_bad.toml"
     bad.write_text('name = "three_bad"\nrobot = "two_link"\nestimator = "fractional"\n'
                    '[time]\nstop = 1.0\nstep = -0.001\n'
+                   '[plant]\n[gait]\n'     # the sections a closed loop must state (issue 26)
                    '[fopid]\nalpha = 1.5\nmethod = "fast"\n'
-                   '[fsmc]\nsigmaa = 0.85\n')
+                   '[fsmc]\nsigmaa = 0.85\n[estimator_params]\n')
     with pytest.raises(ScenarioError) as info:
         load_scenario(bad)
     problems = info.value.problems
@@ -110,7 +111,7 @@ def test_every_problem_is_reported_at_once_with_file_and_key(tmp_path):
     assert all(p.startswith("three_bad.toml: ") for p in problems)
     msg = str(info.value)
     assert msg.startswith("three_bad.toml: 4 problems:")
-    for needle in ("time.step: -0.001 must be > 0", "fopid: alpha = 1.5 is outside (0, 1]",
+    for needle in ("time.step: -0.001 must be > 0", "fopid: alpha = 1.5 is outside ",
                    "fopid: method = 'fast' is not one of", "fsmc: unknown key 'sigmaa'"):
         assert sum(needle in p for p in problems) == 1, (needle, problems)
         assert needle in msg

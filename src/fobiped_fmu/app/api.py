@@ -89,7 +89,7 @@ def _run(sc: Scenario, algorithm: Algorithm, reference: bool, guard: OutputDir |
         ref_alg = Algorithm.JACOBI if algorithm == Algorithm.JACOBI else Algorithm.GAUSS_SEIDEL
         res = run_reference_loop(sc, ref_alg, progress=progress, summarize=False)
         alg = "reference" if ref_alg == Algorithm.GAUSS_SEIDEL else "reference-jacobi"
-        extra: dict = {}
+        extra: dict = dict(res.summary)   # a fall: stopped_on, stop_time, fall_reason
     else:
         from fobiped_fmu.cosim import Master
         from fobiped_fmu.loop.fmu_system import fmu_names, wire_system
@@ -100,6 +100,9 @@ def _run(sc: Scenario, algorithm: Algorithm, reference: bool, guard: OutputDir |
         # Ctrl-C: deferred while FMU code runs, raised as interrupts.RunInterrupted between steps
         with interrupts.deferred_sigint(), Master(system, step=sc.step, t0=sc.start, algorithm=algorithm) as master:
             res = master.run(sc.stop, record_every=int(sc.cosim.get("record_every", 1)), progress=progress)
+            why = fall_reason(master.log) if res.summary.get("stopped_on") == "fallen" else None
+            if why:
+                res.summary["fall_reason"] = why
         extra = dict(res.summary)
         alg = algorithm.value   # the summary's and the Result's plain name ("jacobi")
     res.scenario = sc
@@ -114,6 +117,18 @@ def _run(sc: Scenario, algorithm: Algorithm, reference: bool, guard: OutputDir |
     if guard is not None:
         write_outputs(res, sc, guard.target, guard, animation=animation)
     return res
+
+
+def fall_reason(log) -> str | None:
+    """The reason the plant FMU gave for its fall, from a master's log ((instance, status, category,
+    message) tuples: "...the robot has fallen by t = 0.001: hip height ... below fall_height ...")."""
+    import re
+
+    for inst, _, _, msg in reversed(list(log)):
+        m = re.search(r"has fallen(?: by t = [^:]*)?: (.*)$", str(msg))
+        if inst == "plant" and m:
+            return " ".join(m.group(1).split())
+    return None
 
 
 #: the files a run writes besides its PNG plots (a folder holding only these may be replaced)

@@ -213,14 +213,15 @@ def run_reference_loop(sc: Scenario, algorithm: Algorithm = Algorithm.GAUSS_SEID
     wall = _time.perf_counter() - wall0   # (the recorder's last copy included)
     if bar is not None:
         bar.close()
-    res = Result(time=rec.rec.time, columns=rec.rec.columns, summary={}, scenario=sc, wall_time_s=wall,
+    # a fall ends the run: said as the master says it (stopped_on, stop_time), with the plant's reason
+    fall = {"stopped_on": "fallen", "stop_time": t, "fall_reason": getattr(plant, "fall_reason", "")} \
+        if fallen_stop else {}
+    res = Result(time=rec.rec.time, columns=rec.rec.columns, summary=dict(fall), scenario=sc, wall_time_s=wall,
                  algorithm="reference" if algorithm == Algorithm.GAUSS_SEIDEL else "reference-jacobi", steps=steps)
     if summarize:
         from fobiped_fmu.results.metrics import summarize as _summarize
-        res.summary = _summarize(res, sc)
+        res.summary = {**_summarize(res, sc), **fall}
         res.summary["wall_time_s"] = wall
-        if fallen_stop:
-            res.summary["fall_reason"] = getattr(plant, "fall_reason", "")
     return res
 
 

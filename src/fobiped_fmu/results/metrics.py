@@ -25,7 +25,13 @@
   fraction of tau's power (mean removed, Hann window, over the window) above ``hf_cutoff`` = 50 Hz
   (see :func:`chattering_index`); None when the run is not recorded at every sample;
 * ``window``, ``exclude_after_impact``: the settings used; the window is clipped to the run
-  (``window_requested`` then holds the scenario's); ``window_empty`` when no sample is in it.
+  (``window_requested`` then holds the scenario's); ``window_empty`` when no sample is in it;
+* ``fall_time`` (s) and ``fall_reason`` when the robot fell (the first recorded sample with
+  ``plant.fallen``, or the master's ``stop_time``; the reason the plant gave, when the runner put it
+  in ``result.summary``), and ``fall``: the one line naming the fall (:func:`fall_text`);
+* ``no_metric``: None, or why the run has no metric (the window starts at or after the end of the
+  run: a short stop, or a fall before it), e.g. "the window [0.5, 10] s starts after the stop
+  (t = 0.2 s)"; the metrics are then NaN (null in summary.json).
 """
 
 from __future__ import annotations
@@ -137,6 +143,48 @@ def lag_floor(result, rate: float | None = None) -> list[float]:
     return [float(100.0 * _rms((target - lag)[keep, i]) / _rms(target[keep, i])) for i in range(target.shape[1])]
 
 
+def _g(x: float) -> str:
+    return f"{x:g}"
+
+
+def fall_text(summary: dict) -> str | None:
+    """"fell at t = 0.001 s: <reason>" of a summary whose robot fell, else None."""
+    if not summary.get("fallen"):
+        return None
+    t = summary.get("fall_time")
+    why = summary.get("fall_reason")
+    return ("fell" + (f" at t = {_g(t)} s" if isinstance(t, (int, float)) else "")
+            + (f": {why}" if why else ""))
+
+
+def _fall(result, t: np.ndarray) -> tuple[float | None, str | None]:
+    """(time, reason) of the fall of ``result`` ((None, None) when the robot did not fall)."""
+    fallen = np.asarray(result.columns.get("plant.fallen", ()), dtype=bool)
+    if not fallen.any():
+        return None, None
+    given = result.summary if isinstance(getattr(result, "summary", None), dict) else {}
+    st = given.get("stop_time")
+    when = float(st) if isinstance(st, (int, float)) and given.get("stopped_on") == "fallen" \
+        else float(t[int(np.argmax(fallen))])
+    return when, (given.get("fall_reason") or None)
+
+
+def _no_metric(t: np.ndarray, requested: list[float], fall_time: float | None) -> str | None:
+    """Why the window [w0, w1] has no metric in a run recorded at ``t`` (None when it has one)."""
+    w0, w1 = requested
+    win = f"[{_g(w0)}, {_g(w1)}] s"
+    end = float(t[-1]) if len(t) else None
+    if end is None:
+        return f"the run recorded no sample (window {win})"
+    if w0 < end - 1e-12 and w1 > float(t[0]) + 1e-12:
+        return None
+    if fall_time is not None and fall_time <= w0 + 1e-12:
+        return f"the robot fell at t = {_g(fall_time)} s, before the window {win}"
+    if w0 >= end - 1e-12:
+        return f"the window {win} starts {'at' if abs(w0 - end) <= 1e-12 else 'after'} the stop (t = {_g(end)} s)"
+    return f"the window {win} ends before the run starts (t = {_g(float(t[0]))} s)"
+
+
 def _samples(result, sc):
     """(t, in_win, keep, (w0, w1)): the metrics' window clipped to the run (a shorter --stop, a stop
     on a fall), and keep = the window without ``exclude_after_impact`` after each impact."""
@@ -174,6 +222,12 @@ def summarize(result, scenario=None) -> dict:
     excl = float(sc.metrics["exclude_after_impact"])
     t, in_win, keep, (w0, w1) = _samples(result, sc)
     impacts = impact_times(result)
+    fall_time, fall_reason = _fall(result, t)
+    no_metric = _no_metric(t, requested, fall_time)
+    if no_metric:   # no sample of the window in the run: every metric NaN (null in summary.json)
+        in_win = np.zeros_like(in_win)
+        keep = np.zeros_like(keep)
+        w0, w1 = requested
 
     def q(name, i):
         return np.asarray(cols[f"{name}[{i}]"], dtype=float)
@@ -182,11 +236,16 @@ def summarize(result, scenario=None) -> dict:
     if [w0, w1] != requested:
         out["window_requested"] = requested  # the scenario's; "window" is what the run covers
     out["window_empty"] = not bool(np.any(in_win))
+    out["no_metric"] = no_metric
     out["rmse"] = {str(i + 1): _rms((q("plant.q", c + 1) - q("gait.q_d", i + 1))[in_win])
                    for i, c in enumerate(ctrl)}
     out["impacts"] = impacts
     out["n_impacts"] = len(impacts)
-    out["fallen"] = bool(np.any(np.asarray(cols["plant.fallen"], dtype=bool)))
+    out["fallen"] = fall_time is not None
+    if fall_time is not None:
+        out["fall_time"] = fall_time
+        out["fall_reason"] = fall_reason
+        out["fall"] = fall_text(out)
     d, qs = _disturbance(cols, n)
     Sd = d @ S.T
     out["disturbance_rms"] = {str(i + 1): _rms(Sd[keep, i]) for i in range(m)}
@@ -217,5 +276,5 @@ def summarize(result, scenario=None) -> dict:
     return out
 
 
-__all__ = ["summarize", "impact_times", "chattering_index", "HF_CUTOFF", "estimator_target",
+__all__ = ["summarize", "fall_text", "impact_times", "chattering_index", "HF_CUTOFF", "estimator_target",
            "reconstruction_times", "lag_floor", "estimator_rate"]

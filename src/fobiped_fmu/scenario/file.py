@@ -57,6 +57,7 @@ import copy
 import dataclasses
 import math
 import os
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -270,6 +271,45 @@ class Scenario:
     def fsmc_parameters(self, algorithm: str | None = None) -> dict:
         """[fsmc] completed with the prediction horizon for ``algorithm`` (see fsmc_horizon)."""
         return {**self.fsmc, "horizon": self.fsmc_horizon(algorithm)}
+
+    def block_parameters(self, algorithm: str | None = None) -> dict[str, dict]:
+        """Instance -> parameters ({core field: value}) of a closed-loop scenario, the completions of
+        the scenario's sections that the FMU system, the in-process loop and the validation share
+        (``loop.block_parameters``):
+
+        * plant: [plant] (robot parameters and the plant's own) with ``t0`` = the scenario start;
+        * gait: [gait], the two-link gait's ``slope`` defaulting to the robot's, RABBIT's
+          ``gait_file`` replaced by the numbers it holds (blocks.gait.rabbit.resolve_gait_file);
+        * fopid: [fopid]; fsmc: [fsmc] with the prediction horizon for ``algorithm``
+          (fsmc_horizon), ``use_estimate`` false without an estimator;
+        * estimator: [estimator_params] completed from [fsmc] (estimator_defaults);
+        * delay: ``samples`` = cosim.latency (only with a latency).
+        """
+        from fobiped_fmu.blocks.catalogue import block_for
+
+        def plain(section):
+            return {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in section.items()}
+
+        plant = plain(self.plant)
+        plant["t0"] = self.start
+        gait = plain(self.gait)
+        if "gait_file" in gait:   # RABBIT: the file's numbers (the FMUs have no String parameter)
+            from fobiped_fmu.blocks.gait.rabbit import resolve_gait_file
+            gait = plain(resolve_gait_file(gait))
+        defaults = block_for("gait", self.robot).robot_defaults   # e.g. the two-link gait's slope
+        if defaults:
+            model = self.robot_model()
+            for name, attr in defaults:
+                gait.setdefault(name, float(getattr(model, attr)))
+        fsmc = self.fsmc_parameters(algorithm)
+        params = {"plant": plant, "gait": gait, "fopid": dict(self.fopid), "fsmc": fsmc}
+        if self.estimator == "none":
+            fsmc["use_estimate"] = False
+        else:
+            params["estimator"] = dict(self.estimator_defaults())
+        if self.latency:
+            params["delay"] = {"samples": self.latency}
+        return params
 
     def estimator_defaults(self) -> dict:
         """[estimator_params] completed with the values the estimator takes from other sections (the
@@ -491,14 +531,14 @@ def _validated(d: dict, source: str | None = None) -> Scenario:
     P.value(check_keys, "scenario", d, TOP_KEYS)
     raw = copy.deepcopy(d)
     name = d.get("name")
-    if not isinstance(name, str) or not name:
-        P.add("name", f"a non-empty string is required, got {name!r}")
+    P.value(_check_name, "name", name, variant_of=True)
+    P.value(_required, d)
     desc = d.get("description", "")
     if not isinstance(desc, str):
         P.add("description", f"expected a string, got {desc!r}")
     experiment = P.value(_choice, "experiment", d.get("experiment", "closed_loop"), EXPERIMENTS, default=None)
     robot = P.value(_choice, "robot", d.get("robot", "two_link"), ROBOTS, default=None)
-    estimator = P.value(_choice, "estimator", d.get("estimator", "none"), ESTIMATORS, default="none")
+    estimator = P.value(_choice, "estimator", d.get("estimator", "none"), ESTIMATORS, default=None)
     plant_form = P.value(_choice, "plant_form", d.get("plant_form", "cs"), PLANT_FORMS, default="cs")
     tt = P.value(_table, "time", d.get("time"), default={})
     P.value(check_keys, "time", tt, ("start", "stop", "step"))
@@ -512,19 +552,17 @@ def _validated(d: dict, source: str | None = None) -> Scenario:
     cosim["latency"] = P.value(_number, "cosim.latency", cosim["latency"], lo=0, hi=50, integer=True, default=0)
     if P.value(_choice, "cosim.algorithm", cosim["algorithm"], ALGORITHMS) is not None:
         cosim["algorithm"] = Algorithm(cosim["algorithm"])   # validated here, an Algorithm inside
-    P.value(_number, "cosim.record_every", cosim["record_every"], lo=1, integer=True)
+    every = P.value(_number, "cosim.record_every", cosim["record_every"], lo=1, integer=True)
     metrics = dict(P.value(_table, "metrics", d.get("metrics"), default={}))
     P.value(check_keys, "metrics", metrics, ("window", "exclude_after_impact"))
+    win = None
     with P.group():
-        win = metrics.setdefault("window", [min(0.5, start + 0.5 * (stop - start)), stop])
-        if not (isinstance(win, (list, tuple)) and len(win) == 2):
-            raise _err("metrics.window", f"expected [t_from, t_to], got {win!r}")
-        w0, w1 = (_number(f"metrics.window[{i}]", w) for i, w in enumerate(win))
-        if not w1 > w0:
-            raise _err("metrics.window", f"{win!r}: the end must be after the start")
-        metrics["window"] = [w0, w1]
-    metrics["exclude_after_impact"] = P.value(_number, "metrics.exclude_after_impact",
-                                              metrics.get("exclude_after_impact", 0.05), lo=0.0, default=0.05)
+        metrics.setdefault("window", [min(0.5, start + 0.5 * (stop - start)), stop])
+        win = metrics["window"] = _window(metrics["window"], start if grid else None)
+    metrics["exclude_after_impact"] = P.value(_exclusion, metrics.get("exclude_after_impact", 0.05),
+                                              (stop - start) if grid else None, default=0.05)
+    if grid and every is not None and win is not None:
+        P.value(_check_record_every, every, win, start, stop, step)
 
     sections = {}
     for sec in ("plant", "gait", "fopid", "fsmc", "estimator_params", "sweep"):
@@ -536,20 +574,25 @@ def _validated(d: dict, source: str | None = None) -> Scenario:
     if experiment == "closed_loop" and robot is not None:
         disturbances, model = _closed_loop(P, d, robot, estimator, start, step if grid else None, plant, gait,
                                            fopid, fsmc, est)
+        if estimator is None:
+            estimator = "none"   # (refused above: the Scenario below is not made)
         if sweep:
             P.add("sweep", "only for experiment = 'fopid_sweep'")
     elif experiment == "fopid_sweep":
         _fopid_sweep(P, sweep, {"plant": plant, "gait": gait, "fopid": fopid, "fsmc": fsmc, "estimator_params": est})
 
-    variants = []
+    variants, seen = [], {}
     for i, vv in enumerate(_array_of_tables(P, d, "variants")):
         where = f"variants[{i}]"
         with P.group():
             vv = _table(where, vv)
             check_keys(where, vv, VARIANT_KEYS)
             vname = vv.get("name")
-            if not isinstance(vname, str) or not vname:
-                raise _err(f"{where}.name", f"a non-empty string is required, got {vname!r}")
+            _check_name(f"{where}.name", vname)
+            if vname in seen:
+                raise _err(f"{where}.name", f"{vname!r} is also the name of variants[{seen[vname]}]: "
+                           "variant names must be unique")
+            seen[vname] = i
             ov = _table(f"{where}.overrides", vv.get("overrides", {}))
             try:   # the form of its overrides (known sections); the values are validated when it is applied
                 overridden({}, ov)
@@ -565,7 +608,143 @@ def _validated(d: dict, source: str | None = None) -> Scenario:
                   variants=tuple(variants), sweep=sweep, raw=raw, source=source, plant_form=plant_form)
     if model is not None:   # the robot model the validation built (Scenario.robot_model)
         object.__setattr__(sc, "_robot", model)
+    if experiment == "closed_loop":
+        problems = _built(sc)
+        if problems:
+            raise _scenario_error(problems)
     return sc
+
+
+#: a name that is a safe folder name (the results folder is derived from it)
+NAME_MAX = 100
+_SAFE_NAME = re.compile(r"[A-Za-z0-9_.-]{1,%d}" % NAME_MAX)
+
+
+def _check_name(where: str, name, variant_of: bool = False) -> str:
+    """``name`` when it is a safe folder name: letters, digits, ``_ - .``, 1 to NAME_MAX characters,
+    not ``.`` or ``..`` (``variant_of``: also ``<name>:<variant>``, a variant's scenario)."""
+    parts = name.split(":", 1) if variant_of and isinstance(name, str) else [name]
+    for part in parts:
+        if not isinstance(part, str) or not part:
+            raise _err(where, f"a non-empty string is required, got {_short(name)}")
+        if not _SAFE_NAME.fullmatch(part) or part in (".", ".."):
+            raise _err(where, f"{_short(name)} is not a safe folder name (letters, digits, '_', '-', '.'; "
+                       f"1 to {NAME_MAX} characters; not '.' or '..'): the results folder is named after it")
+    return name
+
+
+#: the keys and sections a scenario must state (no defaults: a file cut short is refused)
+REQUIRED = {"closed_loop": ("name", "robot", "time", "plant", "gait", "fopid", "fsmc"),
+            "fopid_sweep": ("name", "experiment", "time", "sweep")}
+
+
+def _required(d: dict) -> None:
+    """ScenarioError naming what the scenario does not state of what defines its experiment
+    (REQUIRED; [estimator_params] too with an estimator; [time] with stop and step)."""
+    experiment = d.get("experiment", "closed_loop")
+    if experiment not in REQUIRED:
+        return   # (refused as such)
+    need = [k for k in REQUIRED[experiment] if k not in d and k != "name"]
+    if experiment == "closed_loop" and d.get("estimator", "none") not in ("none", None) \
+            and "estimator_params" not in d:
+        need.append("estimator_params")
+    tt = d.get("time")
+    if isinstance(tt, dict):
+        need += [f"time.{k}" for k in ("stop", "step") if k not in tt]
+    if need:
+        what = ", ".join(f"[{k}]" if k in SECTIONS else k for k in need)
+        raise _err("scenario", f"does not state {what} (a {experiment} scenario must state "
+                   f"{', '.join(f'[{k}]' if k in SECTIONS else k for k in REQUIRED[experiment])}; "
+                   "a file cut short is refused, not run on defaults)")
+
+
+def _window(win, start: float | None) -> list[float]:
+    """metrics.window [t_from, t_to]: two numbers, ordered, not before time.start (a window past the
+    stop is allowed: the run then has no metric, results.metrics says so)."""
+    if not (isinstance(win, (list, tuple)) and len(win) == 2):
+        raise _err("metrics.window", f"expected [t_from, t_to], got {_short(win)}")
+    w0, w1 = (_number(f"metrics.window[{i}]", w) for i, w in enumerate(win))
+    if not w1 > w0:
+        raise _err("metrics.window", f"[{w0:g}, {w1:g}]: the end must be after the start")
+    if start is not None and w0 < start - 1e-12:
+        raise _err("metrics.window", f"[{w0:g}, {w1:g}] starts before time.start = {start:g} s: the window "
+                   "must lie inside the run")
+    return [w0, w1]
+
+
+def _exclusion(value, length: float | None) -> float:
+    """metrics.exclude_after_impact: seconds >= 0, at most the run's length (``length``: stop - start)."""
+    x = _number("metrics.exclude_after_impact", value, lo=0.0)
+    if length is not None and x > length:
+        raise _err("metrics.exclude_after_impact", f"{value!r} s is longer than the run "
+                   f"(time.stop - time.start = {length:g} s)")
+    return x
+
+
+#: fewest recorded samples record_every may leave in the metrics window
+MIN_WINDOW_SAMPLES = 10
+
+
+def _check_record_every(every: int, win: list, start: float, stop: float, step: float) -> None:
+    """cosim.record_every: at most the run's steps, and (when > 1) leaving MIN_WINDOW_SAMPLES
+    recorded samples in the part of the metrics window the run covers."""
+    n = int(round((stop - start) / step))
+    if every > max(n, 1):
+        raise _err("cosim.record_every", f"{every} is more than the run's {n} steps")
+    lo, hi = max(win[0], start), min(win[1], stop)
+    if every > 1 and hi > lo:
+        samples = int(math.floor((hi - lo) / (every * step) + 1e-9)) + 1
+        if samples < MIN_WINDOW_SAMPLES:
+            raise _err("cosim.record_every", f"{every} leaves {samples} recorded sample(s) in the metrics window "
+                       f"[{lo:g}, {hi:g}] s (at least {MIN_WINDOW_SAMPLES}; lower it)")
+
+
+def _built(sc: "Scenario") -> list[str]:
+    """The problems of building every block of a closed-loop Scenario whose sections passed their
+    checks (the catalogue's one construction rule, BlockSpec.build, with Scenario.block_parameters:
+    what the reference loop and the FMUs build), each named by its section; and the initial state
+    and the disturbances against the plant's port ranges. [] when everything builds."""
+    from fobiped_fmu.blocks.catalogue import block_for
+    params = sc.block_parameters()
+    nominal, rp = sc.robot_model(), sc.robot_params()
+    out, plant = [], None
+    for inst, table in params.items():
+        spec = block_for(inst, sc.robot, sc.estimator)
+        where = spec.section or inst
+        if inst == "delay":
+            where = "cosim.latency"
+        try:
+            if inst == "plant":   # the plant rule on the validation's model (the same robot parameters)
+                core = spec.core_class()(nominal, **robot_entry(sc.robot).split(table)[1])
+            else:
+                core = spec.build(sc.robot, table, model=nominal, robot_params=rp)
+        except Exception as exc:   # noqa: BLE001 - any failure of a block's construction is the scenario's
+            msg = " ".join(str(exc).split())
+            out.append(f"{where}: {_short(msg, 300) if isinstance(exc, ValueError) else type(exc).__name__ + ': ' + _short(msg, 300)}")
+            continue
+        if inst == "plant":
+            plant = core
+    if plant is None:
+        return out
+    ports = {p.name: p for p in list(plant.input_ports()) + list(plant.output_ports())}
+    for key, port in (("q0", "q"), ("qdot0", "qdot")):
+        rng = getattr(ports.get(port), "range", None)
+        if rng is not None and key in sc.plant:
+            for i, x in enumerate(sc.plant[key]):
+                if not rng.contains(x):
+                    out.append(f"plant.{key}[{i}]: {x!r} is outside {rng.text()}"
+                               + (f" ({rng.why})" if rng.why else "") + f", the range of the plant's {port}")
+                    break
+    rng = getattr(ports.get("d_ext"), "range", None)
+    if rng is not None:
+        scale = float(sc.raw.get("disturbance_scale", 1.0))
+        for i, dd in enumerate(sc.raw.get("disturbance", [])):
+            a = float(dd.get("amplitude", 0.0)) * scale
+            if not rng.contains(a):
+                what = f" (x disturbance_scale {scale:g})" if scale != 1.0 else ""
+                out.append(f"disturbance[{i}].amplitude: {dd.get('amplitude', 0.0)!r}{what} = {a:g} is outside "
+                           f"{rng.text()}" + (f" ({rng.why})" if rng.why else "") + ", the range of the plant's d_ext")
+    return out
 
 
 def _closed_loop(P: _Problems, d: dict, robot: str, estimator: str, start: float, step: float | None,
@@ -618,17 +797,17 @@ def _closed_loop(P: _Problems, d: dict, robot: str, estimator: str, start: float
         model = get_robot(robot)          # the blocks are checked against the robot's dimensions
     m = model.m
     for role in ("gait", "fopid", "fsmc", "estimator"):   # each block section, by the catalogue
+        if role == "estimator" and estimator is None:   # an invalid estimator: reported once, as such
+            continue
         if role == "estimator" and estimator == "none":
             if est:
                 P.add("estimator_params", f"given but estimator = 'none' (keys {', '.join(est)})")
             continue
-        spec = block_for(role, robot, estimator)
+        spec = block_for(role, robot, estimator or "none")
         cls, fixed = spec.params_class(), spec.fixed(robot)
         fixed = {k: v for k, v in fixed.items() if k in cls.__dataclass_fields__}
         _validate_block(P, spec.section, {"gait": gait, "fopid": fopid, "fsmc": fsmc, "estimator": est}[role],
                         cls, spec.derived(robot), lambda t, cls=cls, fixed=fixed: cls(**t, **fixed), spec.gains, m)
-        if role == "fsmc" and "use_estimate" in fsmc and not isinstance(fsmc["use_estimate"], bool):
-            P.add("fsmc.use_estimate", f"expected true/false, got {fsmc['use_estimate']!r}")
     # estimator = "none" with use_estimate: d_hat is the FSMC's unconnected input (0), tau = tau_eq
     disturbances = []
     for i, dd in enumerate(_array_of_tables(P, d, "disturbance")):
@@ -660,6 +839,141 @@ def _fopid_sweep(P: _Problems, sweep: dict, unused: dict) -> None:
             P.add(sec, "not used by experiment = 'fopid_sweep'")
 
 
+# ----------------------------------------------------------------------------------------- reading
+#: largest scenario (or study) file read (bytes): far above any real one (the shipped ones are < 4 kB)
+MAX_FILE_BYTES = 1 << 20
+#: deepest nesting of arrays / inline tables in a TOML file ([[a]] headers count 2)
+MAX_NESTING = 32
+#: most digits of one number in a TOML file (a float carries 17 significant ones)
+MAX_DIGITS = 100
+#: the token scan of :func:`_check_text`: strings and comments (skipped), brackets, digit runs
+_TOKENS = re.compile("|".join((
+    r'"""(?:[^"\\]|\\.|"(?!""))*"""',     # multi-line basic string
+    r"'''(?:[^']|'(?!''))*'''",            # multi-line literal string
+    r'"(?:[^"\\\n]|\\.)*"',              # basic string
+    r"'[^'\n]*'",                        # literal string
+    r"#[^\n]*",                          # comment
+    r"[\[\]{}]",                         # brackets
+    r"[0-9][0-9_]*")))                   # a run of digits
+#: where tomllib says its error is
+_TOML_WHERE = re.compile(r"\s*\(at line (\d+), column (\d+)\)$|\s*\(at end of document\)$")
+
+
+def _line_col(text: str, pos: int) -> tuple[int, int]:
+    line = text.count("\n", 0, pos) + 1
+    return line, pos - (text.rfind("\n", 0, pos) + 1) + 1
+
+
+def _check_text(name: str, text: str, error: type) -> None:
+    """``error`` (one line: file, line, column) when the text nests arrays / inline tables deeper
+    than MAX_NESTING or holds a number of more than MAX_DIGITS digits: checked on the text, before
+    tomllib parses it (which would raise RecursionError or ValueError)."""
+    depth = 0
+    for m in _TOKENS.finditer(text):
+        tok = m.group()
+        c = tok[0]
+        if c in "[{":
+            depth += 1
+            if depth > MAX_NESTING:
+                line, col = _line_col(text, m.start())
+                raise error(f"{name}: line {line}, column {col}: arrays or inline tables nested deeper than "
+                            f"{MAX_NESTING} levels (not a scenario)")
+        elif c in "]}":
+            depth = max(0, depth - 1)
+        elif c.isdigit() and len(tok) > MAX_DIGITS and sum(ch.isdigit() for ch in tok) > MAX_DIGITS:
+            line, col = _line_col(text, m.start())
+            raise error(f"{name}: line {line}, column {col}: a number of {sum(ch.isdigit() for ch in tok)} "
+                        f"digits (at most {MAX_DIGITS})")
+
+
+def read_toml(path: "str | os.PathLike", error: type = ScenarioError, what: str = "scenario",
+              limit: int = MAX_FILE_BYTES) -> dict:
+    """The TOML table of the file ``path``, read safely; every problem is one ``error`` line naming
+    the file (and the line and column where there is one):
+
+    * only a regular file is read (a folder, a FIFO, a device, a symlink to one: refused before any
+      read, the file opened without blocking), of at most ``limit`` bytes;
+    * UTF-8 text without a byte order mark (a BOM is named as such), no NUL;
+    * arrays / inline tables nested at most MAX_NESTING deep and numbers of at most MAX_DIGITS
+      digits (checked on the text, before the parse);
+    * TOML syntax errors: ``<file>: line L, column C: invalid TOML: <what>``.
+    """
+    import stat
+    path = Path(path)
+    name = path.name or str(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0))
+    except IsADirectoryError:
+        raise error(f"{path}: is a folder, not a {what} file (.toml)") from None
+    except OSError as exc:
+        raise error(f"{path}: cannot be read: {exc.strerror or exc}") from None
+    try:
+        st = os.fstat(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise error(f"{path}: is a folder, not a {what} file (.toml)")
+        if not stat.S_ISREG(st.st_mode):
+            kind = ("a FIFO (named pipe)" if stat.S_ISFIFO(st.st_mode) else
+                    "a character device" if stat.S_ISCHR(st.st_mode) else
+                    "a block device" if stat.S_ISBLK(st.st_mode) else
+                    "a socket" if stat.S_ISSOCK(st.st_mode) else "not a regular file")
+            raise error(f"{path}: is {kind}, not a regular {what} file: not read")
+        if st.st_size > limit:
+            raise error(f"{path}: {st.st_size} bytes, larger than a {what} file can be ({limit} bytes)")
+        chunks, size = [], 0
+        while size <= limit:
+            try:
+                chunk = os.read(fd, limit + 1 - size)
+            except BlockingIOError:   # pragma: no cover  (a regular file does not block)
+                continue
+            except OSError as exc:
+                raise error(f"{path}: cannot be read: {exc.strerror or exc}") from None
+            if not chunk:
+                break
+            chunks.append(chunk)
+            size += len(chunk)
+        data = b"".join(chunks)
+    finally:
+        os.close(fd)
+    if len(data) > limit:   # grown while read
+        raise error(f"{path}: larger than a {what} file can be ({limit} bytes)")
+    return parse_toml(data, name, error)
+
+
+def parse_toml(data: bytes, name: str, error: type = ScenarioError) -> dict:
+    """The TOML table of ``data`` (the bytes of the file ``name``): see :func:`read_toml`."""
+    boms = {b"\xef\xbb\xbf": "a UTF-8", b"\xff\xfe": "a UTF-16", b"\xfe\xff": "a UTF-16"}
+    for bom, kind in boms.items():
+        if data.startswith(bom):
+            raise error(f"{name}: line 1, column 1: starts with {kind} byte order mark (BOM); save it as "
+                        "UTF-8 without a BOM")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line, col = _line_col(data.decode("utf-8", "replace"), exc.start)
+        raise error(f"{name}: not UTF-8 text (byte {exc.start}, line {line}, column {col}: {exc.reason})") from None
+    nul = text.find("\0")
+    if nul >= 0:
+        line, col = _line_col(text, nul)
+        raise error(f"{name}: line {line}, column {col}: a NUL character (not a text file)")
+    _check_text(name, text, error)
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        msg = str(exc)
+        m = _TOML_WHERE.search(msg)
+        head = name
+        if m and m.group(1):
+            head = f"{name}: line {m.group(1)}, column {m.group(2)}"
+        elif m:
+            head = f"{name}: at the end of the file"
+        msg = msg[:m.start()] if m else msg
+        raise error(f"{head}: invalid TOML: {_short(msg, 200)}") from None
+    except RecursionError:   # pragma: no cover  (_check_text bounds the nesting first)
+        raise error(f"{name}: nested too deep to be read (not a scenario)") from None
+    except ValueError as exc:   # pragma: no cover  (a number tomllib cannot convert)
+        raise error(f"{name}: invalid TOML: {_short(' '.join(str(exc).split()), 200)}") from None
+
+
 def load_scenario(spec: "str | os.PathLike | dict | Scenario", overrides: dict | None = None,
                   variant: str | None = None) -> Scenario:
     """Load and validate a scenario from a path, a name in :func:`scenarios_dir` or a dict.
@@ -674,6 +988,8 @@ def load_scenario(spec: "str | os.PathLike | dict | Scenario", overrides: dict |
     if isinstance(spec, dict):
         return _resolved(spec, None, variant, overrides)
     text = os.fspath(spec)
+    if isinstance(text, bytes) or "\0" in text or len(text) > 4096:
+        raise ScenarioError(f"scenario {_short(text)}: not a scenario name or path")
     path = Path(text)
     if not path.suffix == ".toml" and ":" in text and not path.exists():
         text, named = text.split(":", 1)
@@ -682,17 +998,7 @@ def load_scenario(spec: "str | os.PathLike | dict | Scenario", overrides: dict |
         variant = named
     from fobiped_fmu.resources import named_file
     path = named_file(text, scenarios_dir(), list_scenarios, "scenario", ScenarioError)
-    if path.is_dir():
-        raise ScenarioError(f"{path}: is a folder, not a scenario file (.toml)")
-    try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path.name}: invalid TOML: {exc}") from None
-    except UnicodeDecodeError as exc:
-        raise ScenarioError(f"{path.name}: not UTF-8 text (byte {exc.start}: {exc.reason})") from None
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot be read: {exc.strerror or exc}") from None
+    data = read_toml(path, ScenarioError, "scenario")
     return _resolved(data, str(path), variant, overrides)
 
 
@@ -746,9 +1052,10 @@ def require_closed_loop(value, where: str = "") -> Scenario:
     return sc
 
 
-def _short(value) -> str:
-    text = repr(value)
-    return text if len(text) <= 80 else text[:77] + "..."
+def _short(value, width: int = 80) -> str:
+    """repr(value) (a str as it is) cut to ``width`` characters: a message stays one short line."""
+    text = value if isinstance(value, str) and width > 80 else repr(value)
+    return text if len(text) <= width else text[:width - 3] + "..."
 
 
 __all__ = ["Scenario", "Disturbance", "Variant", "load_scenario", "resolve_scenario", "require_scenario",
