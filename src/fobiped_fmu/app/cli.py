@@ -143,12 +143,7 @@ def cmd_run(args) -> int:
     overrides = parse_set(args.set)
     if args.stop is not None:
         overrides["time.stop"] = args.stop
-    sc = resolve_scenario(args.scenario, overrides, args.variant)
-    w0 = sc.metrics["window"][0]
-    if w0 >= sc.stop:  # the metrics would have no sample: refuse before the work
-        raise ScenarioError(f"{Path(sc.source).name + ': ' if sc.source else ''}metrics.window = "
-                            f"{sc.metrics['window']} starts at or after time.stop = {sc.stop:g} s: the metrics "
-                            "would have no sample (lower metrics.window or raise the stop time)")
+    sc = resolve_scenario(args.scenario, overrides, args.variant)   # a window past the stop: no metric
     out = Path(args.out) if args.out else Path("results") / sc.name.replace(":", "_")
     res = run(sc, algorithm=args.algorithm, reference=args.reference, out_dir=out,
               progress=not args.no_progress, fmu_dir=args.fmu_dir, animation=not args.no_animation,
@@ -163,6 +158,12 @@ def cmd_run(args) -> int:
     print(f"plots:   {out}/ ({', '.join(pngs)})")
     if "walk.gif" in s.get("files", []):
         print(f"walk:    {out / 'walk.gif'} ({(out / 'walk.gif').stat().st_size / 1e6:.2f} MB)")
+    if s.get("fall"):  # a fall ends the run: named before any metric (results.metrics.fall_text)
+        print(f"the robot {s['fall']}")
+    if s.get("no_metric"):  # a smoke run shorter than the window, a fall before it: ran, no metric
+        print(f"no metric: {s['no_metric']}")
+        print(f"impacts: {s['n_impacts']}; fallen: {'yes' if s['fallen'] else 'no'}")
+        return 0
     clipped = f" (clipped to the run; scenario window {s['window_requested']})" if s.get("window_requested") else ""
     print(f"RMSE [rad] over {s['window']}{clipped}: {_chan(s['rmse'])}")
     print(f"estimator error RMS [N m] (vs P d, the disturbance in the sliding dynamics): "

@@ -144,38 +144,10 @@ def loop_links(robot: str, estimator: str, latency: int = 0) -> tuple[Link, ...]
 
 
 def block_parameters(sc, algorithm: Algorithm | None = None) -> dict[str, dict]:
-    """Instance -> parameters ({core field: value}) of a closed-loop scenario, the completions of
-    the scenario's sections that the FMU system and the in-process loop share:
-
-    * plant: [plant] (robot parameters and the plant's own) with ``t0`` = the scenario start;
-    * gait: [gait], the two-link gait's ``slope`` defaulting to the robot's;
-    * fopid: [fopid]; fsmc: [fsmc] with the prediction horizon for ``algorithm``
-      (Scenario.fsmc_horizon), ``use_estimate`` false without an estimator;
-    * estimator: [estimator_params] completed from [fsmc] (Scenario.estimator_defaults);
-    * delay: ``samples`` = cosim.latency (only with a latency).
-    """
-    from fobiped_fmu.blocks.catalogue import block_for
-
-    def plain(section):
-        return {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in section.items()}
-
-    plant = plain(sc.plant)
-    plant["t0"] = sc.start
-    gait = plain(sc.gait)
-    defaults = block_for("gait", sc.robot).robot_defaults   # e.g. the two-link gait's slope
-    if defaults:
-        model = sc.robot_model()
-        for name, attr in defaults:
-            gait.setdefault(name, float(getattr(model, attr)))
-    fsmc = sc.fsmc_parameters(algorithm)
-    params = {"plant": plant, "gait": gait, "fopid": dict(sc.fopid), "fsmc": fsmc}
-    if sc.estimator == "none":
-        fsmc["use_estimate"] = False
-    else:
-        params["estimator"] = dict(sc.estimator_defaults())
-    if sc.latency:
-        params["delay"] = {"samples": sc.latency}
-    return params
+    """Instance -> parameters ({core field: value}) of a closed-loop scenario: the scenario layer's
+    :meth:`fobiped_fmu.scenario.Scenario.block_parameters` (the completions of its sections that the
+    FMU system, the in-process loop and the scenario validation share)."""
+    return sc.block_parameters(algorithm)
 
 
 class _Source:
