@@ -377,7 +377,9 @@ def test_sigterm_during_a_run_removes_temporary_folders(fmu_dir, tmp_path):
     (["run", "two_link_fractional", "--set", "plant.substep=2"], "two_link_fractional.toml: plant.substep"),
     (["run", "two_link_fractional", "--set", "fopid.Kp=[40, 30]"], "fopid.Kp: [40, 30]: a gain is one positive number"),
     (["run", "two_link_fractional", "--reference", "--set", "fopid.Kp=[40, 30]"], "fopid.Kp: [40, 30]"),
-    (["run", "two_link_fractional", "--stop", "0.3"], "metrics.window = [0.5, 10.0] starts at or after time.stop"),
+    # (a --stop before the window runs with "no metric", issue 26: tests/scenario/test_hardening.py)
+    (["run", "two_link_fractional", "--set", "metrics.window=[-10, -5]"],
+     "two_link_fractional.toml: metrics.window: [-10, -5] starts before time.start"),
     (["run", "BAD_UTF8"], "bad.toml: not UTF-8 text"),
     (["run", "A_FOLDER"], "is a folder, not a scenario file"),
     (["run", "two_link_fractional", "--out", "A_FILE"], "--out"),
@@ -414,7 +416,8 @@ def test_list_survives_unreadable_scenario_files(tmp_path, capsys, monkeypatch):
 
     (tmp_path / "bad.toml").write_bytes(b'robot = "\xff"\n')
     (tmp_path / "folder.toml").mkdir()
-    (tmp_path / "good.toml").write_text('name = "good"\ndescription = "fine"\n')
+    (tmp_path / "good.toml").write_text('name = "good"\ndescription = "fine"\nrobot = "two_link"\n'   # what a closed
+                                        '[time]\nstop = 1.0\nstep = 0.001\n[plant]\n[gait]\n[fopid]\n[fsmc]\n')  # loop states
     monkeypatch.setenv("FOBIPED_SCENARIOS", str(tmp_path))
     assert main(["list"]) == 0
     out = capsys.readouterr().out
