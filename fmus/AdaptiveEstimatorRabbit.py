@@ -13,3 +13,25 @@ class AdaptiveEstimatorRabbit(base.CoreSlave):
     """Adaptive disturbance estimator (docs/equations.md §4) with the nominal RABBIT model."""
 
     factory = factory_for("AdaptiveEstimatorRabbit")
+    # the default loop's values at t0 (fmi/default_starts.json, scripts/write_fmu_scripts.py)
+    starts = {
+        'impact_count': 0,
+        'p[1]': 0.0,
+        'p[2]': 0.0,
+        'p[3]': 0.0,
+        'p[4]': 0.0,
+        'p[5]': 0.0,
+        'q[1]': 3.141592653589793,
+        'q[2]': 3.041592653589793,
+        'q[3]': 0.0,
+        'q[4]': -0.3,
+        'q[5]': 0.0,
+        's[1]': 0.0,
+        's[2]': 0.0,
+        's[3]': 0.0,
+        's[4]': 0.0,
+        'tau[1]': 651.2854323531831,
+        'tau[2]': 269.4501372641385,
+        'tau[3]': 418.9169597266766,
+        'tau[4]': -303.4593522659879,
+    }

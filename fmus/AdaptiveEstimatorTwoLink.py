@@ -13,3 +13,15 @@ class AdaptiveEstimatorTwoLink(base.CoreSlave):
     """Adaptive disturbance estimator (docs/equations.md §4) with the nominal two-link model."""
 
     factory = factory_for("AdaptiveEstimatorTwoLink")
+    # the default loop's values at t0 (fmi/default_starts.json, scripts/write_fmu_scripts.py)
+    starts = {
+        'impact_count': 0,
+        'p[1]': 0.0,
+        'p[2]': 0.0,
+        'q[1]': 0.2181661564992912,
+        'q[2]': -0.4799655442984406,
+        's[1]': 0.0,
+        's[2]': 0.0,
+        'tau[1]': -204.4463509405,
+        'tau[2]': 78.09026056872081,
+    }

@@ -13,3 +13,8 @@ class Delay2(base.CoreSlave):
     """Delay of L samples (actuator latency, fobiped_fmu.blocks.delay) on the two_link robot's 2 torque channels."""
 
     factory = factory_for("Delay2")
+    # the default loop's values at t0 (fmi/default_starts.json, scripts/write_fmu_scripts.py)
+    starts = {
+        'u[1]': -204.4463509405,
+        'u[2]': 78.09026056872081,
+    }

@@ -13,3 +13,10 @@ class Delay4(base.CoreSlave):
     """Delay of L samples (actuator latency, fobiped_fmu.blocks.delay) on the rabbit robot's 4 torque channels."""
 
     factory = factory_for("Delay4")
+    # the default loop's values at t0 (fmi/default_starts.json, scripts/write_fmu_scripts.py)
+    starts = {
+        'u[1]': 651.2854323531831,
+        'u[2]': 269.4501372641385,
+        'u[3]': 418.9169597266766,
+        'u[4]': -303.4593522659879,
+    }

@@ -13,3 +13,21 @@ class Fopid4(base.CoreSlave):
     """FOPID outer loop (docs/equations.md §2) on RABBIT's 4 actuated joints."""
 
     factory = factory_for("Fopid4")
+    # the default loop's values at t0 (fmi/default_starts.json, scripts/write_fmu_scripts.py)
+    starts = {
+        'impact_count': 0,
+        'q[1]': 3.141592653589793,
+        'q[2]': 3.041592653589793,
+        'q[3]': 0.0,
+        'q[4]': -0.3,
+        'q_d[1]': 3.3170585152808996,
+        'q_d[2]': 3.333030289537793,
+        'q_d[3]': -0.118476659838762,
+        'q_d[4]': -0.7110167920940004,
+        'qdot_d[1]': -0.0,
+        'qdot_d[2]': 0.0,
+        'qdot_d[3]': 0.0,
+        'qdot_d[4]': -0.0,
+        'segment_d': 0,
+        't_d': 0.0,
+    }

@@ -13,3 +13,9 @@ class FractionalEstimator2(base.CoreSlave):
     """Fractional-calculus disturbance estimator (docs/equations.md §4), 2 channels (two-link)."""
 
     factory = factory_for("FractionalEstimator2")
+    # the default loop's values at t0 (fmi/default_starts.json, scripts/write_fmu_scripts.py)
+    starts = {
+        'impact_count': 0,
+        's[1]': 0.0,
+        's[2]': 0.0,
+    }

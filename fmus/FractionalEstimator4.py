@@ -13,3 +13,11 @@ class FractionalEstimator4(base.CoreSlave):
     """Fractional-calculus disturbance estimator (docs/equations.md §4), 4 channels (RABBIT)."""
 
     factory = factory_for("FractionalEstimator4")
+    # the default loop's values at t0 (fmi/default_starts.json, scripts/write_fmu_scripts.py)
+    starts = {
+        'impact_count': 0,
+        's[1]': 0.0,
+        's[2]': 0.0,
+        's[3]': 0.0,
+        's[4]': 0.0,
+    }

@@ -13,3 +13,22 @@ class FsmcRabbit(base.CoreSlave):
     """Fractional sliding-mode inner loop (docs/equations.md §3) with the nominal RABBIT model."""
 
     factory = factory_for("FsmcRabbit")
+    # the default loop's values at t0 (fmi/default_starts.json, scripts/write_fmu_scripts.py)
+    starts = {
+        'impact_count': 0,
+        'p[1]': 0.0,
+        'p[2]': 0.0,
+        'p[3]': 0.0,
+        'p[4]': 0.0,
+        'p[5]': 0.0,
+        'q[1]': 3.141592653589793,
+        'q[2]': 3.041592653589793,
+        'q[3]': 0.0,
+        'q[4]': -0.3,
+        'q[5]': 0.0,
+        'qdot_r[1]': 7.018634467644258,
+        'qdot_r[2]': 11.65750543791999,
+        'qdot_r[3]': -4.73906639355048,
+        'qdot_r[4]': -16.440671683760016,
+        'segment_r': 0,
+    }

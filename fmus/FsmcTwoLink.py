@@ -13,3 +13,14 @@ class FsmcTwoLink(base.CoreSlave):
     """Fractional sliding-mode inner loop (docs/equations.md §3) with the nominal two-link model."""
 
     factory = factory_for("FsmcTwoLink")
+    # the default loop's values at t0 (fmi/default_starts.json, scripts/write_fmu_scripts.py)
+    starts = {
+        'impact_count': 0,
+        'p[1]': 0.0,
+        'p[2]': 0.0,
+        'q[1]': 0.2181661564992912,
+        'q[2]': -0.4799655442984406,
+        'qdot_r[1]': -0.6034482662221186,
+        'qdot_r[2]': -0.12453638209846896,
+        'segment_r': 0,
+    }

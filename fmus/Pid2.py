@@ -13,3 +13,15 @@ class Pid2(base.CoreSlave):
     """Integer-order PID outer loop (drop-in for Fopid2) on the two-link walker's 2 joints."""
 
     factory = factory_for("Pid2")
+    # the default loop's values at t0 (fmi/default_starts.json, scripts/write_fmu_scripts.py)
+    starts = {
+        'impact_count': 0,
+        'q[1]': 0.2181661564992912,
+        'q[2]': -0.4799655442984406,
+        'q_d[1]': 0.2181661564992912,
+        'q_d[2]': -0.4799655442984406,
+        'qdot_d[1]': -0.6034482662221186,
+        'qdot_d[2]': -0.12453638209846896,
+        'segment_d': 0,
+        't_d': 0.0,
+    }

@@ -13,3 +13,10 @@ class Rabbit(base.CoreSlave):
     """RABBIT plant, HybridPlant of robots.rabbit (docs/equations.md §1, 1b)."""
 
     factory = factory_for("Rabbit")
+    # the default loop's values at t0 (fmi/default_starts.json, scripts/write_fmu_scripts.py)
+    starts = {
+        'tau[1]': 651.2854323531831,
+        'tau[2]': 269.4501372641385,
+        'tau[3]': 418.9169597266766,
+        'tau[4]': -303.4593522659879,
+    }

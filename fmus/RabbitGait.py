@@ -13,3 +13,18 @@ class RabbitGait(base.CoreSlave):
     """RABBIT gait planner: virtual constraints on the phase variable (docs/rabbit_gait.md)."""
 
     factory = factory_for("RabbitGait")
+    # the default loop's values at t0 (fmi/default_starts.json, scripts/write_fmu_scripts.py)
+    starts = {
+        'impact_count': 0,
+        'last_impact_time': 0.0,
+        'q[1]': 3.141592653589793,
+        'q[2]': 3.041592653589793,
+        'q[3]': 0.0,
+        'q[4]': -0.3,
+        'q[5]': 0.0,
+        'qdot[1]': 0.0,
+        'qdot[2]': 0.0,
+        'qdot[3]': 0.0,
+        'qdot[4]': 0.0,
+        'qdot[5]': 0.0,
+    }

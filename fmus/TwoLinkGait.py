@@ -13,3 +13,8 @@ class TwoLinkGait(base.CoreSlave):
     """Time-indexed gait planner of the two-link walker (docs/equations.md §6)."""
 
     factory = factory_for("TwoLinkGait")
+    # the default loop's values at t0 (fmi/default_starts.json, scripts/write_fmu_scripts.py)
+    starts = {
+        'impact_count': 0,
+        'last_impact_time': 0.0,
+    }

@@ -13,3 +13,8 @@ class TwoLinkWalker(base.CoreSlave):
     """Two-link walker (compass gait) plant, HybridPlant of robots.two_link (docs/equations.md §1, 1a)."""
 
     factory = factory_for("TwoLinkWalker")
+    # the default loop's values at t0 (fmi/default_starts.json, scripts/write_fmu_scripts.py)
+    starts = {
+        'tau[1]': -204.4463509405,
+        'tau[2]': 78.09026056872081,
+    }

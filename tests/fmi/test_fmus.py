@@ -262,22 +262,26 @@ def test_model_description(fmu_dir, name):
     # structured names, index from 1, and the size of each port
     for p in core.input_ports() + core.output_ports():
         assert [n for n in p.element_names() if n in {v.name for v in md.modelVariables}] == p.element_names()
-    # outputs: initial exact (integrating blocks) or calculated (sampled blocks, also listed in
-    # InitialUnknowns: computed from the inputs in Initialization Mode); Integer/Boolean discrete;
+    # outputs: initial calculated, no start value (every block computes them in Initialization
+    # Mode), all listed in InitialUnknowns with dependencies = feedthrough inputs + the parameters
+    # (an integrating block's: the parameters only); Integer/Boolean discrete; Outputs
     # dependencies = feedthrough inputs
     index = {v.name: v for v in md.modelVariables}
     in_ports = {p.name: p for p in core.input_ports()}
-    sampled = any(core.feedthrough.values())
-    assert {u.variable.name for u in md.initialUnknowns} == (
-        {u.variable.name for u in md.outputs} if sampled else set())
-    for unknown in md.outputs:
+    params = sorted(v.name for v in md.modelVariables if v.causality == "parameter")
+    assert [u.variable.name for u in md.initialUnknowns] == [u.variable.name for u in md.outputs]
+    for unknown, init in zip(md.outputs, md.initialUnknowns):
         v = unknown.variable
-        assert v.initial == ("calculated" if sampled else "exact")
+        assert v.initial == "calculated" and v.start is None, v.name
         if v.type in ("Integer", "Boolean"):
             assert v.variability == "discrete"
         port = base(v.name)
         expect = sorted(n for i in core.feedthrough.get(port, ()) for n in in_ports[i].element_names())
         assert sorted(d.name for d in unknown.dependencies) == expect
+        assert sorted(d.name for d in init.dependencies) == sorted(expect + params)
+    # no parameter a host must parse as anything but a number: no String, no Boolean parameter
+    # (bools are Integer 0/1 with min/max, docs/other-tools.md)
+    assert not [v.name for v in md.modelVariables if v.causality == "parameter" and v.type in ("String", "Boolean")]
     # units come from the ports
     assert all(index[n].unit == p.unit for p in core.output_ports() if p.unit for n in p.element_names())
 
@@ -304,8 +308,12 @@ def test_every_fmu_twice_in_one_process_equals_its_core(fmu_dir, unzipped):
             host.init(params)
             core = make_core(name, **params)
             # after initialisation: a sampled block's step-0 evaluation from its (start-valued)
-            # inputs, an integrating block's initial outputs
-            start = {p.name: (np.full(p.size, p.start) if p.size else p.start) for p in core.input_ports()}
+            # inputs, an integrating block's initial outputs; the inputs start at the declared
+            # start values (the default loop's t0 values, fmi/default_starts.json)
+            declared = {n: host.var[n].start for p in core.input_ports() for n in p.element_names()}
+            kinds = {"Real": float, "Integer": int, "Boolean": lambda x: str(x).lower() in ("true", "1")}
+            start = {p.name: (np.array([kinds[p.kind](declared[n]) for n in p.element_names()]) if p.size
+                              else kinds[p.kind](declared[p.name])) for p in core.input_ports()}
             init = evaluate(core, 0.0, 1e-3, start) if any(core.feedthrough.values()) else core.outputs
             assert host.outputs(core.output_ports()) == as_lists(init, core.output_ports())
             pairs.append((host, core))

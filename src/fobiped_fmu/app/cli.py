@@ -15,9 +15,9 @@
                                                   gait + FOPID + FSMC + estimator as one FMU (fobiped_fmu.loop.controller)
     fobiped demo                                  fractional relaxation demo (fobiped_fmu.app.demo)
     fobiped export-ssp SCENARIO OUT.ssp [--fmu-dir DIR] [--set K=V] [--swap fopid=Pid2] [--param fopid.Kd=0.2]
-                [--fmus native|python]
+                [--fmus native|python] [--inline-parameters]
                                                   SSP 1.0 package of the closed system (fobiped_fmu.interop.ssp)
-    fobiped sweep STUDY [--out DIR] [--workers N] [--scheduler ADDRESS] [--resume] [--keep-runs]
+    fobiped sweep STUDY [--out DIR] [--workers N] [--scheduler ADDRESS] [--resume | --force] [--keep-runs]
                 [--fmus native|python]
                                                   a parameter study on Dask (fobiped_fmu.app.study, docs/sweep.md)
 
@@ -296,7 +296,7 @@ def cmd_export_ssp(args) -> int:
         inst, name = key.split(".", 1)
         params.setdefault(inst, {})[name] = value
     out = export_ssp(args.scenario, args.out, fmu_dir=args.fmu_dir, swap=swap, parameters=params,
-                     overrides=parse_set(args.set), fmus=args.fmus)
+                     overrides=parse_set(args.set), fmus=args.fmus, inline_parameters=args.inline_parameters)
     print(f"wrote {out}")
     return 0
 
@@ -315,7 +315,7 @@ def cmd_sweep(args) -> int:
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers {args.workers}: need at least 1")
     table = sweep(args.study, out_dir=args.out, workers=args.workers, scheduler=args.scheduler,
-                  resume=args.resume, keep_runs=args.keep_runs, fmu_dir=args.fmu_dir, fmus=args.fmus,
+                  resume=args.resume, force=args.force, keep_runs=args.keep_runs, fmu_dir=args.fmu_dir, fmus=args.fmus,
                   echo=lambda line: print(line, flush=True))
     c = table.counts()
     print("runs: " + ", ".join(f"{k} {v}" for k, v in c.items() if v))
@@ -393,6 +393,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--param", action="append", default=[], metavar="INSTANCE.NAME=VALUE",
                    help="set a component parameter, e.g. fopid.Kd=0.2 (repeatable)")
     p.add_argument("--fmus", choices=FMU_KINDS, help=FMUS_HELP)
+    p.add_argument("--inline-parameters", action="store_true",
+                   help="each component's FMU copy also carries its bound parameter values as start values "
+                        "(for hosts that drop ParameterBindings); the default package is standard SSP")
     p.set_defaults(func=cmd_export_ssp)
 
     p = sub.add_parser("export-controller", help="the scenario's controller (gait, FOPID, FSMC, estimator) "
@@ -410,7 +413,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="results folder (default results/sweep/<study>)")
     p.add_argument("--workers", type=int, help="LocalCluster worker processes (default: the machine's cores)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler, e.g. tcp://host:8786")
-    p.add_argument("--resume", action="store_true", help="keep the finished rows of DIR/sweep.csv")
+    again = p.add_mutually_exclusive_group()   # an existing DIR/sweep.csv is never discarded: one of them
+    again.add_argument("--resume", action="store_true", help="keep the finished rows of DIR/sweep.csv")
+    again.add_argument("--force", action="store_true", help="start afresh; an existing DIR/sweep.csv is kept "
+                       "as DIR/sweep.<its time>.csv")
     p.add_argument("--keep-runs", action="store_true", help="keep each run's results folder in DIR/runs/")
     p.add_argument("--fmu-dir", help="FMU folder (default fmus/ or $FOBIPED_FMU_DIR)")
     p.add_argument("--fmus", choices=FMU_KINDS, help=FMUS_HELP)

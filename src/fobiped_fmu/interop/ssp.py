@@ -46,6 +46,7 @@ import io
 import math
 import os
 import re
+import tempfile
 import zipfile
 from dataclasses import replace
 from pathlib import Path
@@ -238,31 +239,58 @@ def _xml_bytes(root: ET.Element) -> bytes:
 
 def export_system_ssp(system: System, out_path: str | Path, name: str = "system", start: float = 0.0,
                       stop: float | None = None, step: float | None = None, description: str = "",
-                      ssv_files: Iterable[str] = ("plant",)) -> Path:
+                      ssv_files: Iterable[str] = ("plant",), starts: dict[str, dict] | None = None) -> Path:
     """Write ``system`` (closed: no external inputs) as an SSP 1.0 package; returns the path.
 
     ssv_files: instances whose parameter set goes to ``resources/<instance>.ssv`` (referenced by
     the binding's ``source``); the others are inline. Validates the system first (every problem in
-    one SystemError_)."""
+    one SystemError_).
+    starts: {instance: {input or parameter name: value}}: the package carries, for each such
+    component, a copy of its FMU with those start values inside it and in its description
+    (fobiped_fmu.fmi.starts.with_starts; module docstring, "Start values")."""
     if system.inputs:
         raise SystemError_("the system has external inputs (" + ", ".join(e.target for e in system.inputs)
                            + "): SSP hosts reject connectors on the system boundary; use closed_system()")
     system.validate()
-    sources: dict[str, str] = {}
-    files: dict[str, Path] = {}  # archive name -> FMU file
-    for comp in system.components:
-        ident = system.info(comp.name).model_description.coSimulation.modelIdentifier
-        arc = f"resources/{ident}.fmu"
-        prev = files.get(arc)
-        if prev is not None and os.path.abspath(prev) != os.path.abspath(comp.fmu):
-            raise SystemError_(f"two different FMU files with model identifier {ident!r}: {prev}, {comp.fmu}")
-        files[arc] = Path(comp.fmu)
-        sources[comp.name] = arc
-    ssv = {c.name: f"resources/{c.name}.ssv" for c in system.components if c.name in set(ssv_files) and c.parameters}
-    root = _ssd(system, name, sources, ssv, start, stop, step, description)
     out = Path(out_path)
     if out.is_dir():
         raise SystemError_(f"SSP target {out_path}: is a folder; give a file name (e.g. {out / 'system.ssp'})")
+    unknown = sorted(set(starts or {}) - {c.name for c in system.components})
+    if unknown:
+        raise SystemError_(f"start values for unknown component(s) {unknown}")
+    with tempfile.TemporaryDirectory(prefix="fobiped_ssp_") as copies:
+        return _write_package(system, out, name, start, stop, step, description, ssv_files, starts or {},
+                              Path(copies))
+
+
+def _write_package(system: System, out: Path, name: str, start, stop, step, description, ssv_files,
+                   starts: dict[str, dict], copies: Path) -> Path:
+    from fobiped_fmu.fmi.starts import with_starts
+
+    sources: dict[str, str] = {}
+    files: dict[str, Path] = {}  # archive name -> FMU file
+    made: dict[tuple, str] = {}  # (FMU file, start values) -> archive name of its copy
+    for comp in system.components:
+        ident = system.info(comp.name).model_description.coSimulation.modelIdentifier
+        values = dict(starts.get(comp.name) or {})
+        if values:
+            key = (os.path.abspath(comp.fmu), repr(sorted(values.items())))
+            arc = made.get(key)
+            if arc is None:
+                arc = f"resources/{ident}.fmu"
+                if arc in files:   # another instance of this FMU with other start values
+                    arc = f"resources/{ident}_{comp.name}.fmu"
+                files[arc] = with_starts(comp.fmu, copies / Path(arc).name, values)
+                made[key] = arc
+        else:
+            arc = f"resources/{ident}.fmu"
+            prev = files.get(arc)
+            if prev is not None and os.path.abspath(prev) != os.path.abspath(comp.fmu):
+                raise SystemError_(f"two different FMU files with model identifier {ident!r}: {prev}, {comp.fmu}")
+            files[arc] = Path(comp.fmu)
+        sources[comp.name] = arc
+    ssv = {c.name: f"resources/{c.name}.ssv" for c in system.components if c.name in set(ssv_files) and c.parameters}
+    root = _ssd(system, name, sources, ssv, start, stop, step, description)
     with atomic_path(out) as tmp, zipfile.ZipFile(tmp, "w") as z:   # never a partial .ssp
         z.writestr("SystemStructure.ssd", _xml_bytes(root), compress_type=zipfile.ZIP_DEFLATED)
         for inst, arc in ssv.items():
@@ -275,8 +303,12 @@ def export_system_ssp(system: System, out_path: str | Path, name: str = "system"
 
 def export_ssp(scenario, out_path: str | Path, fmu_dir: str | Path | None = None,
                swap: dict[str, str | Path] | None = None, parameters: dict[str, dict] | None = None,
-               overrides: dict | None = None, fmus: str | None = None) -> Path:
+               overrides: dict | None = None, fmus: str | None = None, inline_parameters: bool = False) -> Path:
     """SSP package of a closed-loop scenario (name, path, dict or Scenario); see the module docstring.
+
+    The package's FMU copies carry the scenario's input start values (:func:`package_starts`);
+    inline_parameters: they carry each component's bound parameter values as their start values
+    too (``fobiped export-ssp --inline-parameters``), for hosts that drop ParameterBindings.
 
     fmus: the kind of FMU packaged, native (C99, from fmu_dir/native) or python (pythonfmu); default
         $FOBIPED_FMUS, else native where a C compiler is found (fobiped_fmu.fmi.build.run_kind).
@@ -319,8 +351,44 @@ def export_ssp(scenario, out_path: str | Path, fmu_dir: str | Path | None = None
         if unknown:
             raise SystemError_(f"parameters for unknown component(s) {unknown}")
         system = _same_kind(system, comps, system.connections)
+    starts = package_starts(system, sc, swapped=tuple(swap or ()), inline_parameters=inline_parameters)
     return export_system_ssp(system, out_path, name=sc.name, start=sc.start, stop=sc.stop, step=sc.step,
-                             description=_one_line(sc.description))
+                             description=_one_line(sc.description), starts=starts)
+
+
+def package_starts(system: System, sc, swapped: Iterable[str] = (), inline_parameters: bool = False) -> dict[str, dict]:
+    """{instance: {name: start value}} of the FMU copies a package of ``system`` (the closed system
+    of Scenario ``sc``) carries: every input at its value at t0 after our master's initial-value
+    propagation (fobiped_fmu.loop.starts.scenario_starts, Jacobi: the package's algorithm), except
+    inputs fed by a ``swapped`` component (its outputs at t0 are not the scenario block's: they keep
+    the FMU's own start values); with ``inline_parameters`` also every bound parameter value.
+    The Model Exchange plant (plant_form = "me") gets none (SystemError_ with inline_parameters:
+    an FMI 3.0 ME copy is not written)."""
+    from fobiped_fmu.loop.starts import scenario_starts
+
+    loop = scenario_starts(sc, Algorithm.JACOBI)
+    swapped = set(swapped)
+    by_swapped = {con.target for con in system.connections if split_name(con.source)[0] in swapped}
+    out: dict[str, dict] = {}
+    for comp in system.components:
+        info = system.info(comp.name)
+        md = info.model_description
+        if md.coSimulation is None or str(md.fmiVersion) != "2.0":
+            if inline_parameters and comp.parameters:
+                raise SystemError_(f"--inline-parameters: component {comp.name!r} is an FMI {md.fmiVersion} Model "
+                                   "Exchange FMU, whose copies with start values are not written; export the "
+                                   "co-simulation plant (plant_form = \"cs\")")
+            continue
+        values = {k: v for k, v in loop.get(comp.name, {}).items()
+                  if k in info.variables and f"{comp.name}.{k}" not in by_swapped}
+        if inline_parameters:
+            params, problems = system.expanded_parameters(comp, info)
+            if problems:
+                raise SystemError_(f"component {comp.name!r}: " + "; ".join(problems))
+            values.update(params)
+        if values:
+            out[comp.name] = values
+    return out
 
 
 def _check_swapped_parameters(new: Component, old: Component, fmu: Path, given: dict) -> None:
@@ -450,5 +518,5 @@ def _is_model_exchange_only(fmu: Path) -> bool:
     return md.coSimulation is None and md.modelExchange is not None
 
 
-__all__ = ["export_ssp", "system_from_ssp", "export_system_ssp", "closed_system", "swap_component", "validate_ssp", "read_ssd",
+__all__ = ["export_ssp", "package_starts", "system_from_ssp", "export_system_ssp", "closed_system", "swap_component", "validate_ssp", "read_ssd",
            "PARAMETER_SET", "DISTURBANCE_INSTANCE"]

@@ -164,6 +164,8 @@ class {name}(base.CoreSlave):
     """Controller of scenario {scenario}: gait, FOPID, FSMC and estimator in one block (Gauss-Seidel order)."""
 
     factory = StackFactory(json.loads({scenario_json!r}))
+    # the inputs start at the plant's initial outputs of the scenario (fobiped_fmu.loop.starts)
+    starts = json.loads({starts_json!r})
 '''
 
 
@@ -184,7 +186,10 @@ def export_controller(scenario, out_path: str | Path, overrides: dict | None = N
 
     The scenario (with ``variant`` and ``overrides`` applied) is embedded in the FMU script as JSON
     and rebuilt inside the FMU with the same cores as our master's FMUs, so every parameter is the
-    scenario's. The FMU is validated like the others (fobiped_fmu.fmi.build.validate).
+    scenario's. Its inputs start at the scenario plant's initial outputs
+    (fobiped_fmu.loop.starts.controller_starts, the script's ``starts``), inside the FMU and in its
+    description, so a host that sets nothing in Initialization Mode gets the scenario's first
+    torque. The FMU is validated like the others (fobiped_fmu.fmi.build.validate).
 
     native: a native (C99) FMU with the same variables, its kernel the native kernels of the blocks
     composed in the loop table's order and wiring, the scenario's parameters bound as the FMU system
@@ -193,6 +198,7 @@ def export_controller(scenario, out_path: str | Path, overrides: dict | None = N
     from fobiped_fmu.scenario.file import resolve_scenario
     from fobiped_fmu.fmi.build import BuildError, build_fmu, validate
     from fobiped_fmu.loop.fmu_system import check_fmu_robot
+    from fobiped_fmu.loop.starts import controller_starts
 
     sc = resolve_scenario(scenario, overrides, variant)   # the boundary: resolved once
     check_fmu_robot(sc)
@@ -205,7 +211,8 @@ def export_controller(scenario, out_path: str | Path, overrides: dict | None = N
     with tempfile.TemporaryDirectory(prefix="fobiped_ctrl_") as tmp:
         tmp = Path(tmp)
         (tmp / f"{name}.py").write_text(SCRIPT.format(name=name, scenario=sc.name,
-                                                      scenario_json=json.dumps(sc.to_dict())))
+                                                      scenario_json=json.dumps(sc.to_dict()),
+                                                      starts_json=json.dumps(controller_starts(sc))))
         if native:
             from fobiped_fmu.loop.fmu_system import fmu_names, scenario_parameters
             from fobiped_fmu.loop.table import loop_links

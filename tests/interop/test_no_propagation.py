@@ -1,0 +1,206 @@
+"""A host that propagates nothing runs the same system as our master (issue 25, "What must be shown").
+
+The host here is a plain fmpy loop, the simplest a user writes: instantiate each FMU of the package
+(the copies it carries), set the parameters as the package binds them (nothing with
+``--inline-parameters``), enter and exit Initialization Mode *setting no input*, then a Jacobi loop:
+read every output, set every input from the connections, doStep every FMU. With the FMUs' input
+start values at the loop's t0 values (fobiped_fmu.loop.starts) it equals ``fobiped run --algorithm
+jacobi`` (our master, which propagates initial values; fobiped_fmu.run here) to <= 1e-12 rad:
+measured bit for bit (0.0) on two_link_fractional and rabbit_fractional, 1 s and 10 s. On FMU copies
+with the ports' old zero starts the same host differs by 3.3-6.2 mrad (issue 25); the test
+``test_zero_starts_differ`` shows that this host sees that difference.
+
+The exported controller beside the plant: the controller FMU (its inputs start at the scenario
+plant's initial outputs) and the scenario's plant FMU in the same plain loop equal our master's
+latency-1 run (docs/latency.md: a Jacobi host adds one sample of latency through the controller).
+
+10 s runs of the pythonfmu FMUs take about a minute each: they are ``slow``; the default tier runs
+1 s (two impacts on the two-link walker at t = 0.37 s and 0.79 s... the first ones of the walk).
+"""
+
+from __future__ import annotations
+
+import math
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+
+import fobiped_fmu
+from fobiped_fmu.interop.ssp import NS, export_ssp
+
+#: the issue's bound: the no-propagation host equals our master's Jacobi run (measured 0.0)
+AGREE = 1e-12   # rad
+SHORT = 1.0     # s, default tier
+LONG = 10.0     # s, slow tier
+
+
+# ---- the plain host ---------------------------------------------------------------------------
+class Plain:
+    """One FMU instance through fmpy's FMU2Slave, variables by name (Real, Integer, Boolean)."""
+
+    def __init__(self, fmu: Path, name: str, workdir: Path):
+        self.md = read_model_description(str(fmu))
+        self.var = {v.name: v for v in self.md.modelVariables}
+        unzip = extract(str(fmu), str(workdir / name))
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=unzip,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+        self.fmu.instantiate()
+
+    def set(self, name: str, value):
+        v = self.var[name]
+        if v.type == "Real":
+            self.fmu.setReal([v.valueReference], [float(value)])
+        elif v.type == "Integer":
+            self.fmu.setInteger([v.valueReference], [int(value)])
+        elif v.type == "Boolean":
+            self.fmu.setBoolean([v.valueReference], [bool(value)])
+        else:
+            self.fmu.setString([v.valueReference], [str(value)])
+
+    def get(self, name: str):
+        v = self.var[name]
+        return {"Real": self.fmu.getReal, "Integer": self.fmu.getInteger, "Boolean": self.fmu.getBoolean,
+                "String": self.fmu.getString}[v.type]([v.valueReference])[0]
+
+    def close(self):
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+def _value(node):
+    for typ in ("Real", "Integer", "Boolean", "String"):
+        el = node.find(f"{{{NS['ssv']}}}{typ}")
+        if el is not None:
+            v = el.get("value")
+            return float(v) if typ == "Real" else int(v) if typ == "Integer" else (v == "true") if typ == "Boolean" else v
+    raise AssertionError(f"parameter {node.get('name')} has no value")
+
+
+def read_package(ssp: Path, dest: Path):
+    """(components [(name, fmu path, {parameter: value})], connections [(src, src var, dst, dst var)],
+    DefaultExperiment (start, stop, step)) of a package, read from its .ssd as any host does."""
+    with zipfile.ZipFile(ssp) as z:
+        z.extractall(dest)
+    root = ET.fromstring((dest / "SystemStructure.ssd").read_bytes())
+    q = lambda p, t: f"{{{NS[p]}}}{t}"  # noqa: E731
+    comps = []
+    for el in root.iter(q("ssd", "Component")):
+        params = {}
+        for b in el.iter(q("ssd", "ParameterBinding")):
+            src = b.get("source")
+            pset = ET.fromstring((dest / src).read_bytes()) if src else b
+            params.update({p.get("name"): _value(p) for p in pset.iter(q("ssv", "Parameter"))})
+        comps.append((el.get("name"), dest / el.get("source"), params))
+    cons = [(c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector"))
+            for c in root.iter(q("ssd", "Connection"))]
+    exp = root.find(q("ssd", "DefaultExperiment"))
+    step = float(next(root.iter(q("osp", "FixedStepAlgorithm"))).get("baseStepSize"))
+    return comps, cons, (float(exp.get("startTime")), float(exp.get("stopTime")), step)
+
+
+def plain_jacobi(components, connections, t0: float, stop: float, h: float, workdir: Path,
+                 bind: bool = True, record=("plant.q[1]", "plant.q[2]")) -> dict[str, np.ndarray]:
+    """The plain loop of the module docstring; returns the recorded outputs after each step (row k:
+    t_(k+1)). bind: set the bound parameters before Initialization Mode."""
+    slaves = {name: Plain(fmu, name, workdir) for name, fmu, _ in components}
+    try:
+        for name, _fmu, params in components:
+            s = slaves[name]
+            s.fmu.setupExperiment(startTime=t0)
+            if bind:
+                for k, v in params.items():
+                    s.set(k, v)
+            s.fmu.enterInitializationMode()   # no input set, no output read in between
+            s.fmu.exitInitializationMode()
+        n = int(round((stop - t0) / h))
+        rec = {r: np.empty(n) for r in record}
+        for k in range(n):
+            t = t0 + k * h
+            values = [slaves[a].get(av) for a, av, _b, _bv in connections]
+            for (_a, _av, b, bv), x in zip(connections, values):
+                slaves[b].set(bv, x)
+            for s in slaves.values():
+                s.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)   # fmpy raises on an error
+            for r in record:
+                inst, var = r.split(".", 1)
+                rec[r][k] = slaves[inst].get(var)
+        return rec
+    finally:
+        for s in slaves.values():
+            s.close()
+
+
+def master_jacobi(scenario: str, stop: float, fmu_dir=None, **set_) -> dict[str, np.ndarray]:
+    res = fobiped_fmu.run(scenario, overrides={"time.stop": stop, **set_}, algorithm="jacobi", fmus="python",
+                          fmu_dir=fmu_dir, animation=False)
+    return res
+
+
+def max_diff(rec: dict, res, cols) -> float:
+    """max |plain - master| over the recorded columns (the master's row k + 1 is t_(k+1))."""
+    return max(float(np.max(np.abs(rec[c] - res.columns[c][1:len(rec[c]) + 1]))) for c in cols)
+
+
+def package_case(tmp_path: Path, scenario: str, stop: float, inline: bool):
+    ssp = export_ssp(scenario, tmp_path / f"{scenario}.ssp", overrides={"time.stop": stop}, fmus="python",
+                     inline_parameters=inline)
+    return read_package(ssp, tmp_path / "pkg")
+
+
+CASES = [("two_link_fractional", ("plant.q[1]", "plant.q[2]")),
+         ("rabbit_fractional", ("plant.q[1]", "plant.q[2]", "plant.q[3]", "plant.q[4]", "plant.q[5]"))]
+
+
+def _check(tmp_path, scenario, cols, stop, inline):
+    comps, cons, (t0, stop_, h) = package_case(tmp_path, scenario, stop, inline)
+    rec = plain_jacobi(comps, cons, t0, stop_, h, tmp_path / "run", bind=not inline, record=cols)
+    res = master_jacobi(scenario, stop)
+    d = max_diff(rec, res, cols)
+    assert d <= AGREE, f"{scenario}: plain no-propagation loop vs fobiped run --algorithm jacobi: {d:.3e} rad"
+    assert np.all(np.isfinite(rec[cols[0]]))
+    return d
+
+
+@pytest.mark.parametrize("scenario,cols", CASES, ids=[c[0] for c in CASES])
+@pytest.mark.parametrize("inline", [False, True], ids=["bindings", "inline"])
+def test_plain_loop_equals_jacobi_run_1s(tmp_path, scenario, cols, inline):
+    _check(tmp_path, scenario, cols, SHORT, inline)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario,cols", CASES, ids=[c[0] for c in CASES])
+def test_plain_loop_equals_jacobi_run_10s(tmp_path, scenario, cols):
+    _check(tmp_path, scenario, cols, LONG, True)
+
+
+def port_starts(fmu: Path) -> dict:
+    """{input name: the port's own start value} of a catalogue FMU (what every input started at
+    before issue 25: 0, the stamps -1/0)."""
+    from fobiped_fmu.blocks.catalogue import fmu_spec
+
+    spec, robot, _ = fmu_spec(read_model_description(str(fmu)).coSimulation.modelIdentifier)
+    if spec.factory is not None:   # the disturbance source: no inputs
+        return {}
+    return {n: p.start for p in spec.build(robot, {}).input_ports() for n in p.element_names()}
+
+
+def test_zero_starts_differ(tmp_path):
+    """The same host on copies whose inputs start at the ports' own start values (q = p = 0, tau = 0:
+    the FMUs before issue 25) is not our master's run: measured 6.2e-3 rad over 1 s on the two-link
+    paper case (the issue's 3.3-6.2 mrad); RABBIT 0.63 rad. So the equality above is the starts' doing."""
+    from fobiped_fmu.fmi.starts import with_starts
+
+    scenario, cols = CASES[0]
+    comps, cons, (t0, stop, h) = package_case(tmp_path, scenario, SHORT, True)
+    zero = []
+    for name, fmu, params in comps:
+        starts = port_starts(fmu)
+        zero.append((name, with_starts(fmu, tmp_path / "zero" / fmu.name, starts) if starts else fmu, params))
+    rec = plain_jacobi(zero, cons, t0, stop, h, tmp_path / "run", bind=False, record=cols)
+    d = max_diff(rec, master_jacobi(scenario, SHORT), cols)
+    assert d > 1e-3, f"zero starts: {d:.3e} rad (expected the issue's mrad difference)"
