@@ -71,10 +71,13 @@ def test_walker_impacts_and_event_location():
 
 
 def test_several_impacts_in_one_step():
-    """One 1.5 s communication step contains two impacts and ends where 1 ms steps end."""
+    """One 1.5 s communication step (1000 substeps of 1.5 ms, the most one step may take) contains
+    two impacts and ends where 1.5 ms steps end; 1500 substeps of 1 ms in one step are refused."""
     model = two_link(slope=0.05)
-    t1, o1 = run(HybridPlant(model, **WALK), 1e-3, 1.5, ZERO2)
-    big = HybridPlant(model, **WALK)
+    with pytest.raises(InputError, match=r"substep = 0.001 is outside \[h/1000, 1\] for the step h = 1.5"):
+        HybridPlant(model, **WALK).step(0.0, 1.5, ZERO2)
+    t1, o1 = run(HybridPlant(model, substep=1.5e-3, **WALK), 1.5e-3, 1.5, ZERO2)
+    big = HybridPlant(model, substep=1.5e-3, **WALK)
     o = big.step(0.0, 1.5, ZERO2)
     assert o["impact_count"] == len(t1) == 2
     assert o["last_impact_time"] == pytest.approx(t1[-1], abs=1e-9)

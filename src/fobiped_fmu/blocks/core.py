@@ -37,9 +37,11 @@ class Range:
     lo_open: bool = False
     hi_open: bool = False
     why: str = ""
+    inf: bool = False  # +inf is valid too (e.g. a window without an end)
 
     def contains(self, x) -> bool:
-        """Whether ``x`` is a finite number inside the range (False for NaN, +-inf, non-numbers)."""
+        """Whether ``x`` is a finite number inside the range (False for NaN, +-inf, non-numbers),
+        or +inf where ``inf`` says so."""
         if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.integer, np.floating)):
             return False
         try:
@@ -47,7 +49,7 @@ class Range:
         except OverflowError:  # an int beyond float range
             return False
         if not math.isfinite(v):
-            return False
+            return self.inf and v == math.inf
         if v < self.lo or (self.lo_open and v == self.lo):
             return False
         if v > self.hi or (self.hi_open and v == self.hi):
@@ -55,7 +57,11 @@ class Range:
         return True
 
     def text(self) -> str:
-        """``(0, 1]``, ``[1e-06, 0.01]``, ``|x| <= 1e+06``, ``x > 0``, ``x >= 0``, ``finite``."""
+        """``(0, 1]``, ``[1e-06, 0.01]``, ``|x| <= 1e+06``, ``x > 0``, ``x >= 0``, ``finite``
+        (``... or inf`` where +inf is valid too)."""
+        return self._text() + (" or inf" if self.inf else "")
+
+    def _text(self) -> str:
         lo_inf, hi_inf = math.isinf(self.lo), math.isinf(self.hi)
         if lo_inf and hi_inf:
             return "finite"
@@ -73,6 +79,28 @@ class Range:
             why = f" ({self.why})" if self.why else ""
             raise error(f"{name} = {x!r} is outside {self.text()}{why}")
         return float(x)
+
+
+#: the largest gain element any core accepts (a gain matrix's elements, a scalar gain): far above
+#: every shipped gain (<= 50), low enough that gain times any admitted error stays finite
+MAX_GAIN = 1e6
+
+#: ranges shared by the cores' Port tables and parameter dataclasses (one entry per meaning);
+#: the bounds of signals lie far outside any walk and only keep every product finite
+GAIN = Range(-MAX_GAIN, MAX_GAIN, why="a gain element (the gain matrix must be positive definite)")
+ORDER = Range(0.01, 1.0, why="a fractional order; 1 = integer order")
+OPEN_UNIT = Range(0.0, 1.0, lo_open=True, hi_open=True, why="an exponent in (0, 1)")
+ANGLE = Range(-1e3, 1e3, why="an angle (rad)")
+VELOCITY = Range(-1e4, 1e4, why="an angular velocity (rad/s)")
+MOMENTUM = Range(-1e6, 1e6, why="a generalised momentum (kg.m2/s)")
+TORQUE = Range(-1e6, 1e6, why="a torque (N.m)")
+SLIDING = Range(-1e6, 1e6, why="a sliding variable")
+SIGNAL = Range(-1e6, 1e6, why="a signal (a torque, N.m)")
+TIME = Range(-1e9, 1e9, why="a time (s)")
+COUNT = Range(0, 2 ** 31 - 1, why="a count (impacts)")
+STAMP = Range(-1, 2 ** 31 - 1, why="a segment stamp (-1: not connected)")
+CHANNELS = Range(1, 50, why="a number of channels")
+CHANNEL_INDEX = Range(0, 49, why="a 0-based channel index")
 
 
 def ranges_of(cls_or_obj: Any) -> dict[str, Range]:
@@ -173,7 +201,9 @@ def check_vector(name: str, value: Any, size: int) -> np.ndarray:
         arr = arr.reshape(1)
     if arr.shape != (size,):
         raise InputError(f"{name}: expected {size} values, got shape {arr.shape} ({value!r})")
-    if not _isfinite(arr.dot(arr)) and not np.all(np.isfinite(arr)):
+    with np.errstate(over="ignore", invalid="ignore"):
+        finite = _isfinite(arr.dot(arr)) or bool(np.all(np.isfinite(arr)))
+    if not finite:
         bad = [f"{name}[{i + 1}] = {v}" for i, v in enumerate(arr) if not math.isfinite(v)]
         raise InputError(f"non-finite input: {', '.join(bad)}")
     return arr
@@ -254,3 +284,117 @@ def evaluate(core, t: float, h: float, inputs: dict) -> dict:
         return dict(core.step(t, h, inputs))
     finally:
         core.set_state(state)
+
+
+# ------------------------------------------------------------------ checkpoints (cheap rollback)
+_ATOMIC = frozenset((float, int, bool, str, bytes, type(None), np.float64, np.int64, np.bool_, complex))
+_ARR, _LIST, _DICT, _TUPLE, _OBJ, _REF, _OWN = range(7)
+
+
+_TYPE_KIND: dict[type, int] = {}   # per class: how a checkpoint treats its instances (_OWN, _OBJ, _REF)
+_TYPE_CONFIG: dict[type, frozenset] = {}   # per class: its ``_CONFIG`` attribute names (not walked)
+
+
+def _kind_of(t: type) -> int:
+    """_OWN: an engine whose ``_snapshot`` covers all it changes (``_SNAPSHOT_COMPLETE``); _OBJ:
+    objects whose attributes a checkpoint walks: cores, fractional operators and engines (they
+    have ``get_state``) and what declares ``_CHECKPOINT = True`` (toolkit.ImpactBoundary); _REF:
+    anything else (configuration: models, parameters, functions), kept by reference. A walked
+    class may name in ``_CONFIG`` the attributes it sets at construction only (never reassigned or
+    mutated): a checkpoint skips them (tests/blocks/test_checkpoint.py checks the result)."""
+    kind = _TYPE_KIND.get(t)
+    if kind is None:
+        if getattr(t, "_SNAPSHOT_COMPLETE", False):
+            kind = _OWN
+        elif issubclass(t, type) or not hasattr(t, "__dict__"):
+            kind = _REF
+        elif getattr(t, "_CHECKPOINT", False) or callable(getattr(t, "get_state", None)):
+            kind = _OBJ
+        else:
+            kind = _REF
+        _TYPE_KIND[t] = kind
+        _TYPE_CONFIG[t] = frozenset(getattr(t, "_CONFIG", ()))
+    return kind
+
+
+def _snap(v, memo: dict):
+    t = type(v)
+    if t in _ATOMIC:
+        return v
+    key = id(v)
+    if key in memo:
+        return memo[key]
+    if t is np.ndarray:
+        s = (_ARR, v, v.copy() if v.flags.writeable else None)
+    elif t is list:
+        s = (_LIST, v, [x if type(x) in _ATOMIC else _snap(x, memo) for x in v])
+    elif t is dict:
+        s = (_DICT, v, {k: x if type(x) in _ATOMIC else _snap(x, memo) for k, x in v.items()})
+    elif t is tuple:
+        s = (_TUPLE, v, tuple(_snap(x, memo) for x in v if type(x) not in _ATOMIC))
+    else:
+        kind = _kind_of(t)
+        if kind == _OWN:
+            s = (_OWN, v, v._snapshot())
+        elif kind == _OBJ:
+            memo[key] = s = (_OBJ, v, {})   # entered first: an object reachable twice is walked once
+            config = _TYPE_CONFIG[t]
+            s[2].update((k, x if type(x) in _ATOMIC or k in config else _snap(x, memo))
+                        for k, x in vars(v).items())
+            return s
+        else:
+            s = (_REF, v, None)
+    memo[key] = s
+    return s
+
+
+def _back(s, done: set):
+    if type(s) is not tuple or len(s) != 3 or type(s[0]) is not int:
+        return s   # an atomic value
+    kind, obj, saved = s
+    if id(obj) in done or kind == _REF:
+        return obj
+    done.add(id(obj))
+    if kind == _ARR:
+        if saved is not None:
+            obj[...] = saved
+    elif kind == _LIST:
+        obj[:] = [_back(x, done) for x in saved]
+    elif kind == _DICT:
+        obj.clear()
+        obj.update((k, _back(x, done)) for k, x in saved.items())
+    elif kind == _TUPLE:
+        for x in saved:
+            _back(x, done)
+    elif kind == _OWN:
+        obj._restore(saved)
+    else:
+        d = vars(obj)
+        for k in [k for k in d if k not in saved]:
+            del d[k]
+        for k, x in saved.items():
+            d[k] = _back(x, done)
+    return obj
+
+
+def checkpoint(core) -> Any:
+    """A snapshot of ``core`` that :func:`rollback` restores exactly, much cheaper than
+    ``get_state()`` (no JSON conversion): the core's attributes, walked into its operators and
+    containers, arrays copied, configuration (models, parameters) kept by reference; an object
+    with ``_SNAPSHOT_COMPLETE`` (the SOE and exact fractional engines) by its own ``_snapshot()``.
+    Objects keep their identity (arrays are written back in place, so views stay valid). A core
+    that is not a
+    block of this package (no attributes to walk) is snapshotted by ``get_state``.
+    Measured per step (docs/architecture.md "Statuses"); tests/blocks/test_checkpoint.py checks
+    that a rollback after steps across impacts gives back the same ``get_state()``."""
+    if _kind_of(type(core)) != _OBJ:
+        return ("state", core.get_state())
+    return _snap(core, {})
+
+
+def rollback(core, cp) -> None:
+    """Restore ``core`` to the :func:`checkpoint` ``cp`` taken from it."""
+    if type(cp) is tuple and cp and cp[0] == "state":
+        core.set_state(cp[1])
+        return
+    _back(cp, set())

@@ -11,10 +11,12 @@ plant apply, over [t_k, t_(k+1)), the torque the controller computed at t_(k-L) 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 from fobiped_fmu.blocks.core import Port, check_step, check_vector, params_from, to_jsonable
+from fobiped_fmu.blocks.core import CHANNELS, SIGNAL, Range, check_ranges
 from fobiped_fmu.errors import ParameterError, StateError
 
 
@@ -25,11 +27,15 @@ class DelayParams:
     samples: int = 1
     channels: int = 2
 
+    RANGES: ClassVar[dict[str, Range]] = {"samples": Range(1, 50, why="a delay (communication steps)"),
+                                          "channels": CHANNELS}
+
     def __post_init__(self):
         for name, lo in (("samples", 1), ("channels", 1)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not lo <= int(v) <= 50:
                 raise ParameterError(f"{name} = {v!r} must be an integer in [{lo}, 50]")
+        check_ranges(self)
 
 
 class Delay:
@@ -42,7 +48,7 @@ class Delay:
         self.reset()
 
     def input_ports(self) -> list[Port]:
-        return [Port("u", self.m, "Real", "", "signal in (e.g. the controller's torque)")]
+        return [Port("u", self.m, "Real", "", "signal in (e.g. the controller's torque)", range=SIGNAL)]
 
     def output_ports(self) -> list[Port]:
         return [Port("y", self.m, "Real", "", "the signal L samples earlier (0 before)")]

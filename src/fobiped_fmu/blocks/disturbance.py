@@ -45,11 +45,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from fobiped_fmu.blocks.core import Port, check_step, params_from, to_jsonable
+from fobiped_fmu.blocks.core import TIME, Range, check_ranges
 from fobiped_fmu.errors import ParameterError, StateError
 
 MAX_TERMS = 4
@@ -130,6 +131,15 @@ class DisturbanceParams:
     joints: int = 2
     terms: int = MAX_TERMS
 
+    RANGES: ClassVar[dict[str, Range]] = {
+        "amplitude": Range(-1e6, 1e6, why="a disturbance amplitude (N.m)"),
+        "omega": Range(-1e6, 1e6, why="an angular frequency (rad/s)"),
+        "kind": Range(0, 2, why="a waveform code: 0 const, 1 cos, 2 sin"),
+        "t_start": TIME, "t_end": Range(TIME.lo, TIME.hi, why="a time (s); inf = no end", inf=True),
+        "t0": TIME, "grid_step": Range(0.0, 1e3, why="a communication step (s); 0 = no grid"),
+        "joints": Range(1, 50, why="a number of joints"), "terms": Range(1, 50, why="a number of terms per joint"),
+    }
+
     def __post_init__(self):
         n, k = self.joints, self.terms
         for name, value in (("joints", n), ("terms", k)):
@@ -158,6 +168,7 @@ class DisturbanceParams:
             else:
                 frozen = tuple(tuple(float(v) for v in row) for row in arr)
             object.__setattr__(self, name, frozen)
+        check_ranges(self)
 
 
 class DisturbanceSource:

@@ -32,12 +32,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 from operator import mul as _mul
 
 import numpy as np
 from scipy.optimize import brentq
 
 from fobiped_fmu.blocks.core import Port, check_step, check_vector, require_positive, to_jsonable
+from fobiped_fmu.blocks.core import ANGLE, TIME, TORQUE, VELOCITY, Range, check_ranges
 from fobiped_fmu.errors import InputError, ParameterError, StateError
 from fobiped_fmu.blocks.robots import RobotModel
 from fobiped_fmu.blocks.robots.descriptions import DEFAULT_Q0  # the robots' default initial coordinates
@@ -49,6 +51,11 @@ from fobiped_fmu.blocks.robots.descriptions import DEFAULT_Q0  # the robots' def
 #: far inside the 1e-9 s event-time requirement.
 GUARD_TOL = 1e-12
 
+#: the plant integrates at most this many RK4 substeps per communication step: substep >= h / this
+#: (checked at each step; the scenario layer checks it against time.step before the run)
+MAX_SUBSTEPS = 1000
+#: the smallest RK4 substep (s), whatever the step
+MIN_SUBSTEP = 1e-6
 
 
 @dataclass(frozen=True)
@@ -74,6 +81,17 @@ class PlantParams:
     t0: float = 0.0
     foot0: tuple[float, float] = (0.0, 0.0)
 
+    RANGES: ClassVar[dict[str, Range]] = {
+        "kappa": Range(-10.0, 10.0, why="a model-error factor"),
+        "substep": Range(MIN_SUBSTEP, 1.0, why=f"an RK4 substep (s), also >= step/{MAX_SUBSTEPS}"),
+        "fall_height": Range(0.0, 100.0, why="a hip height (m)"),
+        "min_swing_ahead": Range(-10.0, 10.0, why="a distance (m)"),
+        "stance_leg": Range(1, 2, why="a leg (1 or 2)"),
+        "t0": TIME, "foot0": Range(-1e6, 1e6, why="a position (m)"),
+    }
+    #: the ranges of HybridPlant's other construction arguments (robot coordinates)
+    START_RANGES: ClassVar[dict[str, Range]] = {"q0": ANGLE, "qdot0": VELOCITY}
+
 
 class HybridPlant:
     """Integrating block for a :class:`RobotModel`; see the module docstring.
@@ -81,6 +99,9 @@ class HybridPlant:
     HybridPlant(model, kappa=0.0, q0=None, qdot0=None, substep=1e-3, fall_height=None,
                 min_swing_ahead=0.01, stance_leg=1, t0=0.0, foot0=(0, 0))
     """
+
+    #: attributes set at construction only (blocks.core.checkpoint does not copy them)
+    _CONFIG = frozenset(('model', 'q0', 'qdot0', 'params', 'kappa', '_zeros_n', '_i_hip', '_i_swing', '_i_body', 'feedthrough'))
 
     def __init__(self, model: RobotModel, kappa: float = 0.0, q0=None, qdot0=None, *,
                  params: PlantParams | None = None, **overrides):
@@ -107,6 +128,9 @@ class HybridPlant:
             q0 = DEFAULT_Q0[model.name]
         self.q0 = check_vector("q0", q0, n).copy()
         self.qdot0 = check_vector("qdot0", np.zeros(n) if qdot0 is None else qdot0, n).copy()
+        for name, vec in (("q0", self.q0), ("qdot0", self.qdot0)):
+            for i, x in enumerate(vec.tolist()):
+                PlantParams.START_RANGES[name].check(f"{name}[{i + 1}]", x)
         fh = base.fall_height
         if fh is None:
             fh = max(0.0, 0.5 * float(model.height(model.hip(self.q0))))
@@ -119,6 +143,7 @@ class HybridPlant:
                                   min_swing_ahead=float(base.min_swing_ahead),
                                   stance_leg=int(base.stance_leg), t0=float(base.t0),
                                   foot0=(float(foot0[0]), float(foot0[1])))
+        check_ranges(self.params)
         self.kappa = k
         self._zeros_n = np.zeros(n)   # d_ext when not given (read only)
         self._memo_x, self._memo_t = None, None   # state_terms of the last state (see _terms)
@@ -133,8 +158,8 @@ class HybridPlant:
     # ---- ports ---------------------------------------------------------------------------------
     def input_ports(self) -> list[Port]:
         m, n = self.model.m, self.model.n
-        return [Port("tau", m, "Real", "N.m", "actuator torques (B tau enters pdot)"),
-                Port("d_ext", n, "Real", "N.m", "external generalised disturbance d_t")]
+        return [Port("tau", m, "Real", "N.m", "actuator torques (B tau enters pdot)", range=TORQUE),
+                Port("d_ext", n, "Real", "N.m", "external generalised disturbance d_t", range=TORQUE)]
 
     def output_ports(self) -> list[Port]:
         n = self.model.n
@@ -184,6 +209,9 @@ class HybridPlant:
             raise InputError("inputs: 'tau' is missing")
         tau = check_vector("tau", inputs["tau"], m)
         d_ext = check_vector("d_ext", inputs["d_ext"], n) if "d_ext" in inputs else self._zeros_n
+        if h > MAX_SUBSTEPS * self.params.substep:
+            raise InputError(f"substep = {self.params.substep!r} is outside [h/{MAX_SUBSTEPS}, 1] for the step "
+                             f"h = {h!r} (at most {MAX_SUBSTEPS} RK4 substeps per step)")
         if self._fallen:
             return self.outputs
         f = (self.model.B @ tau + d_ext).tolist()

@@ -143,6 +143,8 @@ class ImpactBoundary:
         if boundary.cross(ic): ...        # policy applied to the operators, ic recorded
     """
 
+    _CHECKPOINT = True   # its count is state (blocks.core.checkpoint walks it)
+
     def __init__(self, policy: str, perm: Iterable[int] = (), operators: Iterable = ()):
         self.policy = check_memory_policy("memory_policy", policy)
         self.perm = list(perm)

@@ -122,10 +122,12 @@ class PlantFactory:
         robot = _specs(core.model.params, (), self.tunable)
         plant = _specs(core.params, self.fixed, self.tunable, dict(robot_entry(self.robot).plant_rename))
         n = core.model.n
+        starts = type(core.params).START_RANGES  # PlantParams: the ranges of q0, qdot0
         for name, what, unit in (("q0", "initial generalised coordinates", "rad"),
                                  ("qdot0", "initial generalised velocities", "rad/s")):
             plant.append(ParamSpec(name, "Real", (n,), tuple(float(v) for v in getattr(core, name)),
-                                   unit, f"{what} (robot coordinates)", name in self.tunable))
+                                   unit, f"{what} (robot coordinates)", name in self.tunable,
+                                   range=starts[name]))
         clash = sorted({s.name for s in robot} & {s.name for s in plant})
         if clash:
             raise ParameterError(f"plant {self.robot}: parameter names {clash} are both robot and plant fields")

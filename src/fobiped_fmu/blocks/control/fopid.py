@@ -47,13 +47,15 @@ from __future__ import annotations
 import math
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from fobiped_fmu.blocks.toolkit import (DEFAULT_MEMORY_POLICY, ImpactBoundary, check_channels, check_memory_policy, check_method,
                       check_perm, diag_or_matrix, freeze, mul_gain)
 from fobiped_fmu.blocks.core import Port, check_step, check_vector, gain_matrix, params_from, to_jsonable
+from fobiped_fmu.blocks.core import (ANGLE, CHANNEL_INDEX, CHANNELS, COUNT, GAIN, ORDER, STAMP, TIME, VELOCITY, Range,
+                                     check_ranges)
 from fobiped_fmu.errors import InputError, ParameterError, StateError
 from fobiped_fmu.blocks.fractional import CaputoDerivative, RiemannLiouvilleIntegral
 
@@ -94,6 +96,11 @@ class FopidParams:
     channel_perm: tuple = (1, 0)
     Tf: float = 0.0
 
+    RANGES: ClassVar[dict[str, Range]] = {
+        "alpha": ORDER, "Kp": GAIN, "Kd": GAIN, "Ki": GAIN, "channels": CHANNELS, "channel_perm": CHANNEL_INDEX,
+        "Tf": Range(0.0, 10.0, why="a filter time constant (s); 0 = no filter"),
+    }
+
     def __post_init__(self):
         try:
             tf = float(self.Tf)
@@ -110,10 +117,14 @@ class FopidParams:
         check_perm("channel_perm", self.channel_perm, m)
         for name in ("Kp", "Kd", "Ki"):
             gain_matrix(name, getattr(self, name), m)
+        check_ranges(self)
 
 
 class Fopid:
     """FOPID outer loop (sampled block): inputs q, q_d, qdot_d, impact_count; outputs qdot_r, e_x."""
+
+    #: attributes set at construction only (blocks.core.checkpoint does not copy them)
+    _CONFIG = frozenset(('params', 'm', '_perm', '_gains', '_diag_lists', '_Tf', 'feedthrough'))
 
     def __init__(self, params: FopidParams | None = None, **overrides):
         params = params_from(FopidParams, params, overrides)
@@ -135,12 +146,14 @@ class Fopid:
     # ------------------------------------------------------------------ ports
     def input_ports(self) -> list[Port]:
         m = self.m
-        return [Port("q", m, "Real", "rad", "controlled joint coordinates q_c"),
-                Port("q_d", m, "Real", "rad", "desired joint coordinates q_c,d"),
-                Port("qdot_d", m, "Real", "rad/s", "desired joint velocities"),
-                Port("impact_count", 0, "Integer", "", "number of impacts so far (plant)"),
-                Port("segment_d", 0, "Integer", "", "stamp of q_d: the gait's segment (-1: not connected)", -1),
-                Port("t_d", 0, "Real", "s", "stamp of q_d: the gait's t_sample (used when segment_d >= 0)")]
+        return [Port("q", m, "Real", "rad", "controlled joint coordinates q_c", range=ANGLE),
+                Port("q_d", m, "Real", "rad", "desired joint coordinates q_c,d", range=ANGLE),
+                Port("qdot_d", m, "Real", "rad/s", "desired joint velocities", range=VELOCITY),
+                Port("impact_count", 0, "Integer", "", "number of impacts so far (plant)", range=COUNT),
+                Port("segment_d", 0, "Integer", "", "stamp of q_d: the gait's segment (-1: not connected)", -1,
+                     range=STAMP),
+                Port("t_d", 0, "Real", "s", "stamp of q_d: the gait's t_sample (used when segment_d >= 0)",
+                     range=TIME)]
 
     def output_ports(self) -> list[Port]:
         m = self.m

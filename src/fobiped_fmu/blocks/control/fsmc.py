@@ -75,13 +75,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from fobiped_fmu.blocks.toolkit import (DEFAULT_MEMORY_POLICY, ImpactBoundary, check_memory_policy, check_method, diag_or_matrix,
                       freeze, mul_gain, robot_params_tuple, sig_layer, sign_layer)
 from fobiped_fmu.blocks.core import Port, check_step, check_vector, gain_matrix, params_from, require_open_unit, require_positive, to_jsonable
+from fobiped_fmu.blocks.core import (ANGLE, COUNT, GAIN, MOMENTUM, OPEN_UNIT, STAMP, TORQUE, VELOCITY, Range,
+                                     check_ranges)
 from fobiped_fmu.errors import InputError, ParameterError, StateError
 from fobiped_fmu.blocks.fractional import CaputoDerivative, RiemannLiouvilleIntegral
 
@@ -128,6 +130,14 @@ class FsmcParams:
     horizon: int = 0
     estimate_policy: bool = True
 
+    RANGES: ClassVar[dict[str, Range]] = {
+        "sigma": Range(0.01, 0.99, why="a fractional order in (0, 1): s uses D^-(1-sigma)"),
+        "beta": Range(0.0, 10.0, lo_open=True, why="the exponent of the monitor (s's)^beta"),
+        "zeta": OPEN_UNIT, "mu": OPEN_UNIT, "Ks1": GAIN, "Ks2": GAIN, "Ks3": GAIN, "Ks4": GAIN,
+        "Phi": Range(0.0, 10.0, why="a boundary-layer half-width (kg.m2/s); 0 = printed law"),
+        "horizon": Range(0, 50, why="a prediction horizon (samples)"),
+    }
+
     def __post_init__(self):
         try:
             phi = float(self.Phi)
@@ -152,6 +162,7 @@ class FsmcParams:
         check_method("method", self.method)
         if not isinstance(self.robot, str):
             raise ParameterError(f"robot = {self.robot!r} is not a robot name")
+        check_ranges(self)
 
 
 class Fsmc:
@@ -160,6 +171,9 @@ class Fsmc:
     Inputs q, p (n), qdot_r (m), d_hat (m), impact_count; outputs tau, s, e_v (m), V_s.
     ``model``: an already built nominal RobotModel (optional; default ``get_robot(robot, **robot_params)``).
     """
+
+    #: attributes set at construction only (blocks.core.checkpoint does not copy them)
+    _CONFIG = frozenset(('params', 'model', 'n', 'm', '_S', '_B', '_perm', '_Ba_inv', '_S_is_identity', '_controlled', '_all_controlled', '_inv_controlled', '_unctrl', '_identity_order', '_E_u', '_SB', '_generated', '_S_pick', '_B_cols', '_u_list', '_ctrl_list', '_Ba_inv_rows', '_B_pick', '_K', '_Kl', '_sigma', '_gamma1s', '_Phi', '_horizon', 'feedthrough'))
 
     def __init__(self, params: FsmcParams | None = None, model=None, **overrides):
         params = params_from(FsmcParams, params, overrides)
@@ -213,13 +227,17 @@ class Fsmc:
     # ------------------------------------------------------------------ ports
     def input_ports(self) -> list[Port]:
         n, m = self.n, self.m
-        return [Port("q", n, "Real", "rad", "generalised coordinates (plant)"),
-                Port("p", n, "Real", "kg.m2/s", "generalised momenta p = M(q) qdot (plant)"),
-                Port("qdot_r", m, "Real", "rad/s", "reference velocity of the controlled joints (FOPID)"),
-                Port("d_hat", m, "Real", "N.m", "disturbance estimate (estimator); used if use_estimate"),
-                Port("impact_count", 0, "Integer", "", "number of impacts so far (plant)"),
-                Port("segment_r", 0, "Integer", "", "stamp of qdot_r: the FOPID's segment (-1: not connected)", -1),
-                Port("segment_e", 0, "Integer", "", "stamp of d_hat: the estimator's segment (-1: not connected)", -1)]
+        return [Port("q", n, "Real", "rad", "generalised coordinates (plant)", range=ANGLE),
+                Port("p", n, "Real", "kg.m2/s", "generalised momenta p = M(q) qdot (plant)", range=MOMENTUM),
+                Port("qdot_r", m, "Real", "rad/s", "reference velocity of the controlled joints (FOPID)",
+                     range=VELOCITY),
+                Port("d_hat", m, "Real", "N.m", "disturbance estimate (estimator); used if use_estimate",
+                     range=TORQUE),
+                Port("impact_count", 0, "Integer", "", "number of impacts so far (plant)", range=COUNT),
+                Port("segment_r", 0, "Integer", "", "stamp of qdot_r: the FOPID's segment (-1: not connected)", -1,
+                     range=STAMP),
+                Port("segment_e", 0, "Integer", "", "stamp of d_hat: the estimator's segment (-1: not connected)", -1,
+                     range=STAMP)]
 
     def output_ports(self) -> list[Port]:
         m = self.m

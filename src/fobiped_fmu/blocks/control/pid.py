@@ -18,9 +18,9 @@ error, as the FOPID's D^α. The core is the FOPID at α = 1 (one piece of code),
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from typing import Any
+from typing import Any, ClassVar
 
-from fobiped_fmu.blocks.core import params_from
+from fobiped_fmu.blocks.core import CHANNEL_INDEX, CHANNELS, GAIN, Range, check_ranges, params_from
 from fobiped_fmu.errors import StateError
 from fobiped_fmu.blocks.toolkit import DEFAULT_MEMORY_POLICY
 from fobiped_fmu.blocks.control.fopid import Fopid, FopidParams
@@ -48,6 +48,9 @@ class PidParams:
     channels: int = 2
     channel_perm: tuple = (1, 0)
 
+    RANGES: ClassVar[dict[str, Range]] = {"Kp": GAIN, "Kd": GAIN, "Ki": GAIN, "channels": CHANNELS,
+                                          "channel_perm": CHANNEL_INDEX}
+
     def as_fopid(self) -> FopidParams:
         """The equivalent FOPID parameters (α = 1); validates every field."""
         return FopidParams(alpha=1.0, **{f.name: getattr(self, f.name) for f in fields(self)})
@@ -56,6 +59,7 @@ class PidParams:
         fp = self.as_fopid()
         for name in ("Kp", "Kd", "Ki", "channel_perm"):  # frozen (tuples) as the FOPID holds them
             object.__setattr__(self, name, getattr(fp, name))
+        check_ranges(self)
 
 
 class Pid(Fopid):

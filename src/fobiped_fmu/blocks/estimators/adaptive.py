@@ -40,13 +40,14 @@ with the joint role; in the φ-form: φ re-anchored to d̂ - K_e1 S p⁺, else d
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from fobiped_fmu.blocks.toolkit import (DEFAULT_MEMORY_POLICY, ImpactBoundary, check_memory_policy, diag_or_matrix, freeze,
                       robot_params_tuple)
 from fobiped_fmu.blocks.core import Port, check_step, check_vector, gain_matrix, params_from, to_jsonable
+from fobiped_fmu.blocks.core import ANGLE, COUNT, GAIN, MOMENTUM, SLIDING, TORQUE, Range, check_ranges
 from fobiped_fmu.errors import InputError, ParameterError, StateError
 
 
@@ -72,6 +73,8 @@ class AdaptiveEstimatorParams:
     robot_params: Any = ()
     target: str = "sliding"
 
+    RANGES: ClassVar[dict[str, Range]] = {"Ke1": GAIN, "Ke2": GAIN}
+
     def __post_init__(self):
         if self.target not in TARGETS:
             raise ParameterError(f"target = {self.target!r} is not one of {TARGETS}")
@@ -81,10 +84,14 @@ class AdaptiveEstimatorParams:
         check_memory_policy("memory_policy", self.memory_policy)
         if not isinstance(self.robot, str):
             raise ParameterError(f"robot = {self.robot!r} is not a robot name")
+        check_ranges(self)
 
 
 class AdaptiveEstimator:
     """Adaptive estimator (integrating block): inputs q, p (n), tau, s (m), impact_count; output d_hat."""
+
+    #: attributes set at construction only (blocks.core.checkpoint does not copy them)
+    _CONFIG = frozenset(('params', 'model', 'n', 'm', '_S', '_Ba', '_perm', '_B', '_project', '_K1', '_K2', '_generated', 'feedthrough'))
 
     @staticmethod
     def lag_rate(params) -> float:
@@ -113,11 +120,11 @@ class AdaptiveEstimator:
 
     def input_ports(self) -> list[Port]:
         n, m = self.n, self.m
-        return [Port("q", n, "Real", "rad", "generalised coordinates (plant)"),
-                Port("p", n, "Real", "kg.m2/s", "generalised momenta (plant)"),
-                Port("tau", m, "Real", "N.m", "applied joint torques (FSMC)"),
-                Port("s", m, "Real", "", "sliding variable (FSMC)"),
-                Port("impact_count", 0, "Integer", "", "number of impacts so far (plant)")]
+        return [Port("q", n, "Real", "rad", "generalised coordinates (plant)", range=ANGLE),
+                Port("p", n, "Real", "kg.m2/s", "generalised momenta (plant)", range=MOMENTUM),
+                Port("tau", m, "Real", "N.m", "applied joint torques (FSMC)", range=TORQUE),
+                Port("s", m, "Real", "", "sliding variable (FSMC)", range=SLIDING),
+                Port("impact_count", 0, "Integer", "", "number of impacts so far (plant)", range=COUNT)]
 
     def output_ports(self) -> list[Port]:
         return [Port("d_hat", self.m, "Real", "N.m", "estimate of the disturbance in the sliding dynamics, P d"),

@@ -20,13 +20,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from fobiped_fmu.blocks.toolkit import (DEFAULT_MEMORY_POLICY, ImpactBoundary, check_channels, check_memory_policy, check_method,
                       check_perm, diag_or_matrix, freeze, sig)
 from fobiped_fmu.blocks.core import Port, check_step, check_vector, gain_matrix, params_from, require_open_unit, require_positive, to_jsonable
+from fobiped_fmu.blocks.core import CHANNEL_INDEX, CHANNELS, COUNT, GAIN, OPEN_UNIT, SLIDING, Range, check_ranges
+from fobiped_fmu.blocks.control.fsmc import FsmcParams
 from fobiped_fmu.errors import InputError, StateError
 from fobiped_fmu.blocks.fractional import CaputoDerivative, RiemannLiouvilleIntegral
 
@@ -55,6 +57,11 @@ class FractionalEstimatorParams:
     memory_policy: str = DEFAULT_MEMORY_POLICY
     method: str = "soe"
 
+    RANGES: ClassVar[dict[str, Range]] = {
+        "rho": Range(1e-6, 1e3, why="a time constant (s)"), "sigma": FsmcParams.RANGES["sigma"], "mu": OPEN_UNIT,
+        "Ks3": GAIN, "Ks4": GAIN, "channels": CHANNELS, "channel_perm": CHANNEL_INDEX,
+    }
+
     def __post_init__(self):
         for name in ("Ks3", "Ks4", "channel_perm"):
             object.__setattr__(self, name, freeze(getattr(self, name)))
@@ -67,10 +74,14 @@ class FractionalEstimatorParams:
         check_method("method", self.method)
         for name in ("Ks3", "Ks4"):
             gain_matrix(name, getattr(self, name), m)
+        check_ranges(self)
 
 
 class FractionalEstimator:
     """Fractional estimator (integrating block): inputs s (m), impact_count; output d_hat (m)."""
+
+    #: attributes set at construction only (blocks.core.checkpoint does not copy them)
+    _CONFIG = frozenset(('params', 'm', '_perm', '_K3', '_K4', '_K34', 'feedthrough'))
 
     @staticmethod
     def lag_rate(params) -> float:
@@ -95,8 +106,8 @@ class FractionalEstimator:
         self.reset()
 
     def input_ports(self) -> list[Port]:
-        return [Port("s", self.m, "Real", "", "sliding variable (FSMC)"),
-                Port("impact_count", 0, "Integer", "", "number of impacts so far (plant)")]
+        return [Port("s", self.m, "Real", "", "sliding variable (FSMC)", range=SLIDING),
+                Port("impact_count", 0, "Integer", "", "number of impacts so far (plant)", range=COUNT)]
 
     def output_ports(self) -> list[Port]:
         return [Port("d_hat", self.m, "Real", "N.m", "estimate of the disturbance in the sliding dynamics, P d"),

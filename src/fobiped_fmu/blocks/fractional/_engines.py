@@ -242,6 +242,9 @@ class _Engine:
 class _BackwardDiff(_Engine):
     """a = 1 Caputo: (x_n - x_{n-1}) / h_n."""
 
+    #: _snapshot/_restore cover everything step, reset and _permute change (blocks.core.checkpoint)
+    _SNAPSHOT_COMPLETE = True
+
     kind, engine = "caputo", "backward_difference"
 
     def _reset(self):
@@ -277,6 +280,9 @@ class _BackwardDiff(_Engine):
 
 class _Trapezoid(_Engine):
     """a = 1 integral: y_n = y_{n-1} + h_n (x_n + x_{n-1}) / 2 (what scipy's cumulative_trapezoid does)."""
+
+    #: _snapshot/_restore cover everything step, reset and _permute change (blocks.core.checkpoint)
+    _SNAPSHOT_COMPLETE = True
 
     kind, engine = "rl", "trapezoid"
 
@@ -500,6 +506,9 @@ class _RLFull(_FullBase):
 # ============================================================================ sum-of-exponentials
 class _SOEBase(_Engine):
     """Shared machinery of the SOE engines (see the module docstring)."""
+
+    #: _snapshot/_restore cover everything step, reset and _permute change (blocks.core.checkpoint)
+    _SNAPSHOT_COMPLETE = True
 
     _AUX = 0  # extra rows of the (K + AUX, ch) mode array holding the newest window interval
 

@@ -36,11 +36,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from fobiped_fmu.blocks.core import Port, check_step, params_from, require_positive, to_jsonable
+from fobiped_fmu.blocks.core import COUNT, TIME, VELOCITY, Range, check_ranges
 from fobiped_fmu.errors import InputError, ParameterError, StateError
 
 DEG = math.pi / 180.0
@@ -79,6 +80,14 @@ class TwoLinkGaitParams:
     clearance: float = 5.0
     robot_params: Any = ()
 
+    RANGES: ClassVar[dict[str, Range]] = {
+        "q_start": Range(-math.pi, math.pi, why="a leg angle (rad)"), "q_end": Range(-math.pi, math.pi, why="a leg angle (rad)"),
+        "step_time": Range(0.01, 100.0, why="the duration of a step (s)"),
+        "slope": Range(-0.5 * math.pi, 0.5 * math.pi, True, True, why="a ground slope (rad)"),
+        "qdot_end": VELOCITY, "qdot_start": VELOCITY,
+        "clearance": Range(0.0, 1e3, why="the extra lift of the swing foot (rad/s^5)"),
+    }
+
     def __post_init__(self):
         from fobiped_fmu.blocks.toolkit import robot_params_tuple
         object.__setattr__(self, "robot_params", robot_params_tuple(self.robot_params))
@@ -103,6 +112,7 @@ class TwoLinkGaitParams:
                                  "(q1 > q2 at the start, q1 < q2 at the end)")
         if not sum(self.qdot_end) < 0.0:
             raise ParameterError(f"qdot_end = {self.qdot_end!r}: q1dot + q2dot must be < 0 (the foot comes down)")
+        check_ranges(self)
 
 
 def _hermite(y0, m0, y1, m1, T):
@@ -113,6 +123,9 @@ def _hermite(y0, m0, y1, m1, T):
 
 class TwoLinkGait:
     """Two-link gait (sampled block): inputs impact_count, last_impact_time; outputs q_d, qdot_d, phase."""
+
+    #: attributes set at construction only (blocks.core.checkpoint does not copy them)
+    _CONFIG = frozenset(('params', 'qdot_start', 't_p', '_u', '_du', '_s', '_ds', '_two_phi', '_T', '_end', 'feedthrough'))
 
     n = m = 2
 
@@ -184,8 +197,9 @@ class TwoLinkGait:
         return np.array([q1, q2]), np.array([v1, v2])
 
     def input_ports(self) -> list[Port]:
-        return [Port("impact_count", 0, "Integer", "", "number of impacts so far (plant)"),
-                Port("last_impact_time", 0, "Real", "s", "time of the last impact (plant; t0 before any)")]
+        return [Port("impact_count", 0, "Integer", "", "number of impacts so far (plant)", range=COUNT),
+                Port("last_impact_time", 0, "Real", "s", "time of the last impact (plant; t0 before any)",
+                     range=TIME)]
 
     def output_ports(self) -> list[Port]:
         return [Port("q_d", 2, "Real", "rad", "desired leg angles (stance, swing)"),

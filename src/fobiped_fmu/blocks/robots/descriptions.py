@@ -35,8 +35,28 @@ def _p(default: float, unit: str, doc: str, bound: str = "positive"):
     return field(default=default, metadata={"unit": unit, "doc": doc, "bound": bound})
 
 
+#: the range of a robot parameter by (unit, bound) of its field (blocks.core.Range; docs/ranges.md)
+_UNIT_RANGES = {"m": (100.0, "a length (m)"), "kg": (1e4, "a mass (kg)"), "kg.m2": (1e4, "an inertia (kg.m2)"),
+                "m/s2": (100.0, "an acceleration (m/s2)"), "1": (10.0, "a friction coefficient")}
+
+
+def param_ranges(cls) -> dict:
+    """``{field: Range}`` of a robot parameter dataclass, from each field's unit and bound
+    (positive: (0, hi], nonneg: [0, hi], slope: (-pi/2, pi/2))."""
+    from fobiped_fmu.blocks.core import Range
+    out = {}
+    for f in fields(cls):
+        bound = f.metadata.get("bound", "positive")
+        if bound == "slope":
+            out[f.name] = Range(-0.5 * math.pi, 0.5 * math.pi, True, True, why="a ground slope (rad)")
+        else:
+            hi, why = _UNIT_RANGES[f.metadata["unit"]]
+            out[f.name] = Range(0.0, hi, lo_open=bound == "positive", why=why)
+    return out
+
+
 def validate_params(params) -> None:
-    """Raise ParameterError naming the first field outside its bound."""
+    """Raise ParameterError naming the first field outside its bound (then its range)."""
     for f in fields(params):
         v = getattr(params, f.name)
         bound = f.metadata.get("bound", "positive")
@@ -52,6 +72,8 @@ def validate_params(params) -> None:
             raise ParameterError(f"{f.name} = {v!r} must be >= 0 ({f.metadata['doc']})")
         if bound == "slope" and not abs(x) < 0.5 * math.pi:
             raise ParameterError(f"{f.name} = {v!r} rad must be inside (-pi/2, pi/2)")
+    from fobiped_fmu.blocks.core import check_ranges
+    check_ranges(params)
 
 
 @dataclass(frozen=True)
@@ -68,6 +90,9 @@ class TwoLinkParams:
 
     def __post_init__(self):
         validate_params(self)
+
+
+TwoLinkParams.RANGES = param_ranges(TwoLinkParams)  # blocks.core.ranges_of
 
 
 @dataclass(frozen=True)
@@ -93,6 +118,9 @@ class RabbitParams:
 
     def __post_init__(self):
         validate_params(self)
+
+
+RabbitParams.RANGES = param_ranges(RabbitParams)  # blocks.core.ranges_of
 
 
 TWO_LINK = RobotDescription(
