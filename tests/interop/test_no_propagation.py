@@ -204,3 +204,124 @@ def test_zero_starts_differ(tmp_path):
     rec = plain_jacobi(zero, cons, t0, stop, h, tmp_path / "run", bind=False, record=cols)
     d = max_diff(rec, master_jacobi(scenario, SHORT), cols)
     assert d > 1e-3, f"zero starts: {d:.3e} rad (expected the issue's mrad difference)"
+
+
+def test_exported_controller_beside_the_plant(tmp_path):
+    """fobiped export-controller's FMU (inputs starting at the scenario plant's initial outputs)
+    beside the scenario's plant (and the disturbance source) in the plain loop equals our master's
+    Jacobi run of the same three FMUs, which propagates initial values: the controller is one block
+    with direct feedthrough, so a parallel host adds one sample of latency (docs/latency.md), the
+    plant applying the torque the controller computed at t_(k-1). Measured bit for bit over 1 s."""
+    from fobiped_fmu.cosim import Master
+    from fobiped_fmu.cosim.system import Component, Connection, System
+    from fobiped_fmu.loop.controller import export_controller
+
+    scenario, cols = CASES[0]
+    comps, cons, (t0, stop, h) = package_case(tmp_path, scenario, SHORT, True)
+    ctrl = export_controller(scenario, tmp_path / "TwoLinkController.fmu", overrides={"time.stop": SHORT})
+    cin = [v.name for v in read_model_description(str(ctrl)).modelVariables if v.causality == "input"]
+    keep = [c for c in comps if c[0] in ("plant", "disturbance")] + [("controller", ctrl, {})]
+    wires = [c for c in cons if c[0] == "disturbance"]
+    wires += [("plant", n, "controller", n) for n in cin]
+    wires += [("controller", f"tau[{i}]", "plant", f"tau[{i}]") for i in (1, 2)]
+    rec = plain_jacobi(keep, wires, t0, stop, h, tmp_path / "run", bind=False, record=cols + ("controller.tau[1]",))
+    system = System([Component(n, f, {}) for n, f, _ in keep],
+                    [Connection(f"{a}.{av}", f"{b}.{bv}") for a, av, b, bv in wires], [])
+    with Master(system, step=h, t0=t0, algorithm="jacobi") as master:
+        res = master.run(stop, record=list(cols) + ["controller.tau[1]"], stop_on=[])
+    d = max_diff(rec, res, cols)
+    assert d <= AGREE, f"controller + plant, plain loop vs our master's Jacobi run: {d:.3e} rad"
+    # the torque of the first step is the scenario's (fsmc.tau at t0 of the Gauss-Seidel loop),
+    # not the (503.7, -511.7) N m of zero inputs
+    from fobiped_fmu.loop.starts import scenario_starts
+    from fobiped_fmu.scenario.file import load_scenario
+    tau0 = scenario_starts(load_scenario(scenario), "gauss-seidel")["plant"]["tau[1]"]
+    alone = Plain(ctrl, "alone", tmp_path / "alone")
+    alone.fmu.setupExperiment(startTime=t0)
+    alone.fmu.enterInitializationMode()
+    alone.fmu.exitInitializationMode()
+    first = alone.get("tau[1]")
+    alone.close()
+    assert first == tau0, (first, tau0)   # the same cores on the same inputs: bit for bit
+
+
+# ---- fmu-manipulation-toolbox's container on an --inline-parameters package ---------------------
+#: the container's step order: Gauss-Seidel's (docs/architecture.md), each integrating block after
+#: every block that reads it (the plant's and the disturbance source's outputs are the values at t_k)
+SEQUENTIAL = ("gait", "fopid", "fsmc", "estimator", "plant", "delay", "disturbance")
+
+CONTAINER_RUN = r"""
+import sys, numpy as np
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+path, stop, h, out = sys.argv[1], float(sys.argv[2]), float(sys.argv[3]), sys.argv[4]
+md = read_model_description(path)
+f = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.coSimulation.modelIdentifier,
+              instanceName="container")
+f.instantiate()
+f.setupExperiment(startTime=0.0)
+f.enterInitializationMode()
+f.exitInitializationMode()
+var = {v.name: v.valueReference for v in md.modelVariables}
+names = sorted(n for n in var if n.startswith("q"))
+rows = []
+n = int(round(stop / h))
+for k in range(n):
+    f.doStep(currentCommunicationPoint=k * h, communicationStepSize=h)
+    rows.append(f.getReal([var[x] for x in names]))
+impacts = f.getInteger([var["impacts"]])[0]
+f.terminate(); f.freeInstance()
+np.savez(out, q=np.array(rows), names=np.array(names), impacts=impacts)
+"""
+
+
+def container_description(comps, cons, folder: Path, h: float, n: int) -> dict:
+    """The toolbox's JSON container of a package's FMU copies (``folder``: where they are): sequential
+    in :data:`SEQUENTIAL` order, the package's connections as links, no parameter (``start``) and
+    no auto-wiring: an --inline-parameters package carries its values inside. Outputs q1..qn and
+    impacts (the plant's)."""
+    order = sorted(comps, key=lambda c: SEQUENTIAL.index(c[0]))
+    file_of = {name: fmu.name for name, fmu, _ in comps}
+    return {"name": "Container.fmu", "step_size": h, "sequential": True, "auto_link": False, "auto_input": False,
+            "auto_output": False, "auto_parameter": False, "fmu": [file_of[c[0]] for c in order],
+            "link": [[file_of[a], av, file_of[b], bv] for a, av, b, bv in cons],
+            "output": [[file_of["plant"], f"q[{i}]", f"q{i}"] for i in range(1, n + 1)]
+                      + [[file_of["plant"], "impact_count", "impacts"]]}
+
+
+def test_fmucontainer_sequential_equals_gauss_seidel(tmp_path):
+    """fmucontainer (fmu-manipulation-toolbox, test extras) of an --inline-parameters package's FMU
+    copies, no parameter given to the toolbox (its SSP import drops every binding), sequential:
+    walks (the impact at t = 1.0 s) and equals our master's Gauss-Seidel run of the same package bit
+    for bit (the package's FSMC horizon is the Jacobi one, 1: both runs have it)."""
+    import json
+    import shutil
+    import subprocess
+    import sys
+
+    pytest.importorskip("fmu_manipulation_toolbox", reason="fmu-manipulation-toolbox not installed (test extras)")
+    exe = shutil.which("fmucontainer")
+    if exe is None:
+        pytest.skip("no fmucontainer command")
+    from fobiped_fmu.interop.engines import run_fobiped
+
+    stop = 1.5
+    scenario, cols = CASES[0]
+    ssp = export_ssp(scenario, tmp_path / "inline.ssp", overrides={"time.stop": stop}, fmus="python",
+                     inline_parameters=True)
+    comps, cons, (t0, _stop, h) = read_package(ssp, tmp_path / "pkg")
+    folder = tmp_path / "pkg" / "resources"
+    (folder / "container.json").write_text(json.dumps(container_description(comps, cons, folder, h, 2), indent=1))
+    made = subprocess.run([exe, "-container", "container.json", "-fmu-directory", str(folder)], cwd=folder,
+                          capture_output=True, text=True, timeout=300)
+    assert made.returncode == 0 and (folder / "Container.fmu").is_file(), made.stdout[-2000:] + made.stderr[-2000:]
+    run = subprocess.run([sys.executable, "-c", CONTAINER_RUN, str(folder / "Container.fmu"), str(stop), str(h),
+                          str(tmp_path / "c.npz")], capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-3000:]
+    got = np.load(tmp_path / "c.npz")
+    assert list(got["names"]) == ["q1", "q2"]
+    assert int(got["impacts"]) == 1, "the container does not walk: no impact at t = 1.0 s"
+    ours = run_fobiped(ssp, h, stop, list(cols), start=t0, algorithm="gauss-seidel")
+    q = np.column_stack([ours.columns[c][1:] for c in cols])
+    assert q.shape == got["q"].shape
+    assert np.array_equal(got["q"], q), f"max |q_container - q_GS| = {float(np.max(np.abs(got['q'] - q))):.3e} rad"
