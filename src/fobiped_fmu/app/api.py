@@ -100,7 +100,7 @@ def _run(sc: Scenario, algorithm: Algorithm, reference: bool, guard: OutputDir |
         # Ctrl-C: deferred while FMU code runs, raised as interrupts.RunInterrupted between steps
         with interrupts.deferred_sigint(), Master(system, step=sc.step, t0=sc.start, algorithm=algorithm) as master:
             res = master.run(sc.stop, record_every=int(sc.cosim.get("record_every", 1)), progress=progress)
-            why = fall_reason(master.log) if res.summary.get("stopped_on") == "fallen" else None
+            why = fall_reason(master.log) if "fallen" in str(res.summary.get("stopped_on", "")) else None
             if why:
                 res.summary["fall_reason"] = why
         extra = dict(res.summary)

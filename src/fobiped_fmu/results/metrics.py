@@ -164,7 +164,9 @@ def _fall(result, t: np.ndarray) -> tuple[float | None, str | None]:
         return None, None
     given = result.summary if isinstance(getattr(result, "summary", None), dict) else {}
     st = given.get("stop_time")
-    when = float(st) if isinstance(st, (int, float)) and given.get("stopped_on") == "fallen" \
+    # the time the run stopped on the fall (the master's "plant.fallen", the reference loop's "fallen"):
+    # the end of the step in which it fell; else the first recorded sample that has fallen
+    when = float(st) if isinstance(st, (int, float)) and "fallen" in str(given.get("stopped_on", "")) \
         else float(t[int(np.argmax(fallen))])
     return when, (given.get("fall_reason") or None)
 

@@ -737,13 +737,18 @@ def _built(sc: "Scenario") -> list[str]:
                     break
     rng = getattr(ports.get("d_ext"), "range", None)
     if rng is not None:
+        why = (f" ({rng.why})" if rng.why else "") + ", the range of the plant's d_ext"
         scale = float(sc.raw.get("disturbance_scale", 1.0))
+        scaled = []   # one message per mistake: a bad amplitude, else a scale that makes one bad
         for i, dd in enumerate(sc.raw.get("disturbance", [])):
-            a = float(dd.get("amplitude", 0.0)) * scale
+            a = float(dd.get("amplitude", 0.0))
             if not rng.contains(a):
-                what = f" (x disturbance_scale {scale:g})" if scale != 1.0 else ""
-                out.append(f"disturbance[{i}].amplitude: {dd.get('amplitude', 0.0)!r}{what} = {a:g} is outside "
-                           f"{rng.text()}" + (f" ({rng.why})" if rng.why else "") + ", the range of the plant's d_ext")
+                out.append(f"disturbance[{i}].amplitude: {a!r} is outside {rng.text()}{why}")
+            elif not rng.contains(a * scale):
+                scaled.append(f"disturbance[{i}].amplitude {a:g} x {scale:g} = {a * scale:g}")
+        if scaled:
+            out.append(f"disturbance_scale: {scale!r} makes {', '.join(scaled[:3])}"
+                       f"{' ...' if len(scaled) > 3 else ''}: outside {rng.text()}{why}")
     return out
 
 
@@ -991,12 +996,12 @@ def load_scenario(spec: "str | os.PathLike | dict | Scenario", overrides: dict |
     if isinstance(text, bytes) or "\0" in text or len(text) > 4096:
         raise ScenarioError(f"scenario {_short(text)}: not a scenario name or path")
     path = Path(text)
-    if not path.suffix == ".toml" and ":" in text and not path.exists():
+    from fobiped_fmu.resources import is_path, named_file   # a bare NAME:VARIANT never looks at the working folder
+    if not path.suffix == ".toml" and ":" in text and not (is_path(text) and path.exists()):
         text, named = text.split(":", 1)
         if variant and named != variant:
             raise ScenarioError(f"scenario {spec!r}: variant {named!r} in the name and variant = {variant!r}")
         variant = named
-    from fobiped_fmu.resources import named_file
     path = named_file(text, scenarios_dir(), list_scenarios, "scenario", ScenarioError)
     data = read_toml(path, ScenarioError, "scenario")
     return _resolved(data, str(path), variant, overrides)
