@@ -79,17 +79,34 @@ def default_fmu_dir() -> Path:
 
 
 __all__ = ["scenarios_dir", "studies_dir", "fmu_scripts_dir", "default_fmu_dir", "user_cache_dir",
-           "data_dir", "in_checkout"]
+           "data_dir", "in_checkout", "is_path", "named_file"]
+
+
+def is_path(text: str) -> bool:
+    """Whether ``text`` names a TOML file by its path (it ends in ``.toml`` or holds a path separator)
+    rather than by a name in the shipped folder: ``two_link_fractional`` is a name, whatever the
+    working folder holds; ``./two_link_fractional`` and ``mine.toml`` are paths."""
+    return text.endswith(".toml") or os.sep in text or bool(os.altsep and os.altsep in text)
 
 
 def named_file(text: str, folder: Path, available, what: str, error: type) -> Path:
-    """The TOML file ``text`` names: a path, else ``<folder>/<text>.toml``; ``error`` names the
-    folder and what ``available()`` lists there when neither exists (scenarios and studies alike)."""
+    """The TOML file ``text`` names: a name (see :func:`is_path`) is ``<folder>/<text>.toml`` and
+    nothing else (a same-named file or folder in the working folder is not looked at, so a results
+    folder named like its scenario never shadows it); a path is that file, else (a bare ``x.toml``)
+    ``<folder>/x.toml``. ``error`` names the folder and what ``available()`` lists there when
+    neither exists (scenarios and studies alike)."""
     path = Path(text)
-    if path.exists():
-        return path
-    cand = folder / (text if text.endswith(".toml") else f"{text}.toml")
-    if not cand.exists():
-        raise error(f"no {what} {text!r}: not a file and not in {folder} "
+    if is_path(text):
+        if path.exists() or path.is_symlink():
+            return path
+        cand = folder / text
+        if os.sep not in text and not (os.altsep and os.altsep in text) and cand.exists():
+            return cand
+        raise error(f"no {what} {text!r}: no such file, and not in {folder} "
                     f"(available: {', '.join(available()) or 'none'})")
+    cand = folder / f"{text}.toml"
+    if not cand.exists():
+        here = f"; for the {'folder' if path.is_dir() else 'file'} {text!r} here write ./{text}" \
+            if path.exists() else ""
+        raise error(f"no {what} {text!r} in {folder} (available: {', '.join(available()) or 'none'}){here}")
     return cand
