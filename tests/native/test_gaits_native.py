@@ -12,8 +12,6 @@ qdot_start and t_p gives the kernel's outputs bit for bit.
 
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -218,7 +216,7 @@ def test_tune_keeps_fixed_parameters():
         rab.tune(s_margin=0.2)
 
 
-# ---- gait_file -------------------------------------------------------------------------------
+# ---- the gait as numbers (no gait_file in the FMUs: the scenario layer reads a file into them) ----
 def _packaged():
     from importlib.resources import files
     from fobiped_fmu.blocks.gait import rabbit
@@ -237,75 +235,67 @@ def _rabbit_inputs(n=400):
     return rec
 
 
-def test_default_table_is_current():
-    proc = subprocess.run([sys.executable, "-m", "fobiped_fmu.native.gen_rabbit_gait", "--check"],
-                          capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+def test_default_gait_numbers_are_the_packaged_file():
+    """The FMU's gait parameters default to the packaged file's doubles, bit for bit (json.load)."""
+    from fobiped_fmu.native.modeldesc import interface
+    d = _packaged()
+    specs = {s.name: s for s in interface("RabbitGait").specs}
+    assert [x for row in specs["alpha"].default for x in row] == [x for row in d["alpha"] for x in row]
+    assert (specs["theta_plus"].default, specs["theta_minus"].default) == (d["theta_plus"], d["theta_minus"])
+    assert list(specs["q_plus"].default) == d["fixed_point"]["q_plus"]
+    assert list(specs["qdot_plus"].default) == d["fixed_point"]["qdot_plus"]
+    assert "gait_file" not in specs and all(s.kind == "Real" for s in specs.values())
 
 
-@pytest.mark.parametrize("edit", ["same", "scaled", "reordered"])
-def test_gait_file_read_by_the_kernel(tmp_path, edit):
+@pytest.mark.parametrize("edit", ["same", "scaled"])
+def test_gait_numbers_same_as_gait_file(tmp_path, edit):
+    """A gait given as numbers to the kernel = the Python core reading the same gait from a file
+    (what the scenario layer does for gait_file: blocks.gait.rabbit.resolve_gait_file)."""
+    from fobiped_fmu.blocks.gait.rabbit import resolve_gait_file
     d = _packaged()
     if edit == "scaled":       # another gait: alpha and the fixed point moved, other phase range
         d["alpha"] = (np.asarray(d["alpha"]) * 0.97 + 0.01).tolist()
         d["theta_minus"] = d["theta_minus"] * 1.1
         d["fixed_point"]["qdot_plus"] = [v * 1.05 for v in d["fixed_point"]["qdot_plus"]]
-    text = json.dumps(d, indent=1)
-    if edit == "reordered":    # keys in another order, compact, repeated key (the last one counts)
-        d2 = dict(reversed(list(d.items())))
-        text = json.dumps(d2, separators=(",", ":"))
-        text = text.replace('{"optimizer"', '{"theta_plus":99.0,"optimizer"', 1)
-        assert json.loads(text)["theta_plus"] == d["theta_plus"]
     path = tmp_path / "gait.json"
-    path.write_text(text, "utf-8")
-    nat, ref = NativeCore("RabbitGait", gait_file=str(path)), python_core("RabbitGait", gait_file=str(path))
+    path.write_text(json.dumps(d, indent=1), "utf-8")
+    numbers = resolve_gait_file({"gait_file": str(path)})
+    assert set(numbers) == {"alpha", "theta_plus", "theta_minus", "q_plus", "qdot_plus"}
+    nat, ref = NativeCore("RabbitGait", **numbers), python_core("RabbitGait", gait_file=str(path))
     assert _exact(nat.outputs, ref.outputs)
     steps = _rabbit_inputs()
     a, b = replay(nat, steps), replay(ref, steps)
     assert all(_exact(x, y) for x, y in zip(a, b))
-    if edit != "scaled":
-        assert all(_exact(x, y) for x, y in zip(a, replay(NativeCore("RabbitGait"), steps)))
+    same_as_default = all(_exact(x, y) for x, y in zip(a, replay(NativeCore("RabbitGait"), steps)))
+    assert same_as_default == (edit == "same")
 
 
-@pytest.mark.parametrize("change,needle", [
-    (lambda d: d.pop("alpha"), "gait data: missing key 'alpha'"),
-    (lambda d: d.pop("fixed_point"), "gait data: missing key 'fixed_point'"),
-    (lambda d: d.pop("eigenvalue"), "gait data: missing key 'eigenvalue'"),
-    (lambda d: d["fixed_point"].pop("qdot_minus"), "gait data: missing key 'qdot_minus'"),
-    (lambda d: d.__setitem__("alpha", d["alpha"][:5]), r"gait data: alpha has shape \(5, 4\), expected \(6, 4\)"),
-    (lambda d: d.__setitem__("theta_minus", d["theta_plus"]), "gait data: theta_plus = theta_minus = "),
+@pytest.mark.parametrize("kw", [
+    {"theta_minus": -0.24509736666668092},                          # = theta_plus
+    {"alpha": [[math.nan] * 4] + [[0.1] * 4] * 5},
+    {"alpha": [[0.1] * 4] * 3 + [[0.1, 0.1, 2e3, 0.1]] + [[0.1] * 4] * 2},
+    {"theta_plus": math.inf}, {"q_plus": [0.0, 0.0, 0.0, 0.0, 1e4]}, {"qdot_plus": [0.0, -2e4, 0.0, 0.0, 0.0]},
 ])
-def test_gait_file_errors_same_as_python(tmp_path, change, needle):
-    d = _packaged()
-    change(d)
-    path = tmp_path / "bad.json"
-    path.write_text(json.dumps(d), "utf-8")
-    with pytest.raises(ParameterError, match=needle) as py_err:
-        python_core("RabbitGait", gait_file=str(path))
-    with pytest.raises(ParameterError, match=needle) as c_err:
-        NativeCore("RabbitGait", gait_file=str(path))
+def test_rabbit_bad_gait_numbers_same_message(kw):
+    with pytest.raises(ParameterError) as py_err:
+        python_core("RabbitGait", **kw)
+    with pytest.raises(ParameterError) as c_err:
+        NativeCore("RabbitGait", **kw)
     assert str(c_err.value) == str(py_err.value)
 
 
-def test_gait_file_unreadable_or_not_json(tmp_path):
+def test_gait_file_errors_are_the_scenario_layers(tmp_path):
+    """A bad gait file is refused where it is read (RabbitGaitParams / resolve_gait_file), naming it."""
+    from fobiped_fmu.blocks.gait.rabbit import resolve_gait_file
     missing = tmp_path / "nope.json"
-    with pytest.raises(ParameterError) as py_err:
-        python_core("RabbitGait", gait_file=str(missing))
-    with pytest.raises(ParameterError) as c_err:
-        NativeCore("RabbitGait", gait_file=str(missing))
-    assert str(c_err.value) == str(py_err.value)        # "... cannot be read: [Errno 2] ..."
-    bad = tmp_path / "bad.json"
-    for text in ['{"alpha": [1, 2,]}', '{"alpha": 1} x', "", "[1, 2]", '{"a": "\\q"}']:
-        bad.write_text(text, "utf-8")
-        with pytest.raises(Exception):
-            python_core("RabbitGait", gait_file=str(bad))
-        with pytest.raises(ParameterError, match="gait_file = .*bad.json"):
-            NativeCore("RabbitGait", gait_file=str(bad))
+    with pytest.raises(ParameterError, match="gait_file = .*nope.json.* cannot be read"):
+        resolve_gait_file({"gait_file": str(missing)})
     d = _packaged()
-    d["alpha"][2][1] = float("nan")                    # json.dumps writes NaN; the kernel refuses it
+    d["alpha"] = d["alpha"][:5]
+    bad = tmp_path / "bad.json"
     bad.write_text(json.dumps(d), "utf-8")
-    with pytest.raises(ParameterError, match=r"alpha\[2\]\[1\] = nan is not finite"):
-        NativeCore("RabbitGait", gait_file=str(bad))
+    with pytest.raises(ParameterError, match=r"gait data: alpha has shape \(5, 4\), expected \(6, 4\)"):
+        python_core("RabbitGait", gait_file=str(bad))
 
 
 # ---- state, reset, non-finite inputs ---------------------------------------------------------

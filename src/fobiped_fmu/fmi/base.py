@@ -6,11 +6,13 @@ else comes from the core itself (docs/architecture.md, "The Core protocol"):
 
 * **variables** from the core's Port tables: a port ``q`` of size n becomes ``q[1]`` .. ``q[n]``
   (causality input/output, unit and description from the Port). Real inputs are continuous,
-  Integer/Boolean ones discrete; every output has ``initial="exact"`` (its value after
-  initialisation is ``core.outputs``) and Integer/Boolean outputs are ``variability="discrete"``.
+  Integer/Boolean ones discrete; every output is ``initial="calculated"`` (no start value: it is
+  computed in Initialization Mode, see ModelStructure below) and Integer/Boolean outputs are
+  ``variability="discrete"``.
 * **parameters** from the fields of the core's parameter dataclass(es): floats -> Real, ints ->
-  Integer, bools -> Boolean, the enumerated strings ``method``, ``memory_policy`` -> Integer codes
-  (fmi.params.ENUMERATIONS), other strings (a file path) -> String; a vector field
+  Integer, bools -> Integer 0/1 (min 0, max 1; every host reads a number), the enumerated strings
+  ``method``, ``memory_policy`` -> Integer codes (fmi.params.ENUMERATIONS); a field marked
+  ``metadata={"fmi": False}`` (RabbitGait's ``gait_file``) is no FMI parameter; a vector field
   ``q0`` of length n -> ``q0[1]`` .. ``q0[n]``; an (r, c) matrix -> ``K[i,j]``. Units and
   descriptions come from the field metadata (``unit``, ``description``) or the factory's table.
   Parameters are ``variability="fixed"`` (set before ``exit_initialization_mode``) unless the
@@ -18,10 +20,11 @@ else comes from the core itself (docs/architecture.md, "The Core protocol"):
   the new values and carries its state over (``get_state``/``set_state``).
 * **ModelStructure**: each output's ``dependencies`` are the input scalars named by the core's
   ``feedthrough`` table (empty for integrating blocks), so a master can derive its Gauss-Seidel
-  order. Outputs of sampled blocks (with direct feedthrough) are ``initial="calculated"`` and listed
-  in ``InitialUnknowns`` with the same dependencies: in Initialization Mode they are the block's
-  step-0 evaluation from the inputs set so far (``_initial_outputs``), so a master that propagates
-  initial values starts from a consistent loop. Integrating blocks' outputs stay ``exact``.
+  order. Every output is listed in ``InitialUnknowns``: in Initialization Mode a sampled block's
+  outputs are its step-0 evaluation from the inputs set so far (``_initial_outputs``; dependencies:
+  the same inputs and the parameters), an integrating block's its initial outputs for the
+  parameters set so far (dependencies: the parameters only), so a master that propagates initial
+  values starts from a consistent loop.
 * **FMU state** (``canGetAndSetFMUstate``/``canSerializeFMUstate``): the core's ``get_state()``
   (fractional histories, integrators, plant solver state) plus every variable's value, as JSON.
 
@@ -47,6 +50,7 @@ from __future__ import annotations
 
 import math
 import pickle
+import sys
 from typing import Any, ClassVar
 
 import numpy as np
@@ -55,8 +59,8 @@ from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variabil
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.variables import Boolean, Integer, Real, String
 
-from fobiped_fmu.blocks.core import Port
-from fobiped_fmu.errors import AccessError, InputError, ParameterError, StateError
+from fobiped_fmu.blocks.core import Port, checkpoint, rollback
+from fobiped_fmu.errors import AccessError, FobipedError, InputError, ParameterError, StateError
 from fobiped_fmu.fmi import compat
 from fobiped_fmu.fmi.description import add_structure
 from fobiped_fmu.fmi.params import CAST, DEFAULT_EXPERIMENT, ParameterTable, ParamSpec, real_to
@@ -64,6 +68,8 @@ from fobiped_fmu.fmi.state import Snapshot, check_state_document
 from fobiped_fmu.fmi.params import same_values as _same
 from fobiped_fmu.fmi.compat import balance_fatal, binary_call, pin_script_globals  # noqa: F401  (FMU scripts call base.pin_script_globals)
 
+#: the resource file of start values an FMU copy carries (fobiped_fmu.fmi.starts)
+STARTS_FILE = "starts.json"
 _KIND_CLASS = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 compat.require("pythonfmu")  # every workaround here was measured on pythonfmu 0.7.0's binary only
 
@@ -113,7 +119,13 @@ def _fast_setter(kind: str):
             self._check_access(f"set{kind}", kind, vrs, setting=True)
             for vr, x in zip(vrs, values):
                 var = self.vars[vr]
-                var.setter(real_to(var, x, vr) if kind == "Real" and self._casts[vr] is not float else x)
+                if kind == "Real" and self._casts[vr] is not float:
+                    try:
+                        x = real_to(var, x, vr)
+                    except ParameterError as exc:   # an Integer out of range / not whole: one error line
+                        self.log(f"{self._label()} fmi2SetReal: {exc}", Fmi2Status.error)
+                        raise
+                var.setter(x)
         except BaseException:
             balance_fatal(self)
             raise
@@ -125,6 +137,21 @@ def _fast_setter(kind: str):
 
 _F64 = np.dtype(np.float64)
 _BOOL = np.dtype(np.bool_)
+_BIG = sys.float_info.max
+
+
+class NonFiniteOutput(FobipedError, ArithmeticError):
+    """A step gave a non-finite output (do_step refuses it: Discard, the instance rolled back)."""
+
+
+def _closed_bounds(rng) -> tuple[float, float]:
+    """(lo, hi) such that ``lo <= x <= hi`` holds exactly for the finite x inside ``rng`` (None:
+    any finite x); NaN and +-inf fail it (a Range allowing +inf: +inf passes)."""
+    if rng is None:
+        return -_BIG, _BIG
+    lo = max(rng.lo, -_BIG) if not rng.lo_open else math.nextafter(rng.lo, math.inf)
+    hi = min(rng.hi, _BIG) if not rng.hi_open else math.nextafter(rng.hi, -math.inf)
+    return lo, (math.inf if rng.inf else hi)
 _PY_TYPE = {"Real": float, "Integer": int, "Boolean": bool}
 
 
@@ -146,6 +173,11 @@ class CoreSlave(Fmi2Slave):
     author = "fobiped_fmu"
     license = "MIT"
     default_experiment = DefaultExperiment(**DEFAULT_EXPERIMENT)  # fobiped_fmu.fmi.params
+    #: start values {variable name: value} of inputs (and parameters) other than the ports' and
+    #: the parameters' defaults: the generated scripts carry the default loop's t0 values
+    #: (fmi/default_starts.json); an FMU copy adds ``resources/starts.json`` (fobiped_fmu.fmi.starts),
+    #: which wins. Registered as the variables' values, so the model description says the same.
+    starts: ClassVar[dict] = {}
 
     # the variable accessors the binary calls: parameter setters may raise (fixed parameter changed)
     set_real = _fast_setter("Real")
@@ -188,6 +220,7 @@ class CoreSlave(Fmi2Slave):
         self._terminated = False
         self._start_time = 0.0
         self._units: set[str] = set()
+        self._starts = self._start_values()
         self._register_all()
         self._names = tuple(self._vr)  # by value reference (registration order)
         v_of = self._vr
@@ -211,6 +244,18 @@ class CoreSlave(Fmi2Slave):
         self._fallen_vr = v_of.get("fallen")
         self._key_vrs = [v_of[n] for p in self._inputs for n in p.element_names()] + \
             self._table.keys
+        # every input scalar's closed bounds for the fast check in _read_inputs (an open bound
+        # moved one ulp inwards; no range: any finite value), its Range for the message
+        self._in_ranges = [None] * self._n_in
+        for p in self._inputs:
+            for n in p.element_names():
+                self._in_ranges[v_of[n]] = p.range
+        self._in_bounds = [_closed_bounds(r) for r in self._in_ranges]
+        # the outputs are registered right after the inputs: one slice of _v, checked after each step
+        out_vrs = [v_of[n] for p in self._outputs for n in p.element_names()]
+        self._out_a, self._out_b = (min(out_vrs), max(out_vrs) + 1) if out_vrs else (0, 0)
+        if out_vrs and sorted(out_vrs) != list(range(self._out_a, self._out_b)):
+            raise StateError(f"{type(self).__name__}: outputs are not consecutive value references")
 
     def _register(self, kind: str, name: str, start: Any, causality, variability, initial,
                   unit: str = "", description: str = "", setter=None, is_input: bool = False):
@@ -247,10 +292,10 @@ class CoreSlave(Fmi2Slave):
             var = Fmi2Variability.continuous if port.kind == "Real" else Fmi2Variability.discrete
             for n in port.element_names():
                 unique(n)
-                self._register(port.kind, n, port.start, Fmi2Causality.input, var, None,
+                self._register(port.kind, n, self._starts.get(n, port.start), Fmi2Causality.input, var, None,
                                port.unit, port.description, is_input=True)
         out = self._core.outputs
-        initial = Fmi2Initial.calculated if self._sampled else Fmi2Initial.exact
+        initial = Fmi2Initial.calculated   # computed in Initialization Mode (_initial_outputs)
         for port in self._outputs:
             var = Fmi2Variability.continuous if port.kind == "Real" else Fmi2Variability.discrete
             vals = self._port_values(port, out.get(port.name, port.start))
@@ -263,9 +308,32 @@ class CoreSlave(Fmi2Slave):
             var = Fmi2Variability.tunable if spec.tunable else Fmi2Variability.fixed
             for n, v in zip(spec.element_names(), spec.flat_default()):
                 unique(n)
-                self._register(spec.kind, n, v, Fmi2Causality.parameter, var, Fmi2Initial.exact,
+                self._register(spec.kind, n, self._starts.get(n, v), Fmi2Causality.parameter, var, Fmi2Initial.exact,
                                spec.unit, spec.description,
                                setter=self._param_setter(spec, n, len(self._v)))
+                if spec.boolean or spec.enum:   # codes: min/max in the description (fmi.description)
+                    self.vars[self._vr[n]]._fobiped_codes = (0, 1 if spec.boolean else len(spec.enum) - 1)
+
+        unknown = sorted(set(self._starts) - {v.name for v in self.vars.values() if v.causality != Fmi2Causality.output})
+        if unknown:
+            raise ParameterError(f"{type(self).__name__}: start values for {unknown}, which are not inputs or "
+                                 "parameters of the FMU")
+
+    def _start_values(self) -> dict:
+        """The class's ``starts`` updated with ``<resources>/starts.json`` when the FMU carries one."""
+        import json
+        import os
+
+        starts = dict(self.starts)
+        path = os.path.join(self.resources, STARTS_FILE) if self.resources else None
+        if path and os.path.isfile(path):
+            with open(path, encoding="utf-8") as f:
+                extra = json.load(f)
+            if not isinstance(extra, dict):
+                raise ParameterError(f"{type(self).__name__}: {STARTS_FILE} holds {type(extra).__name__}, "
+                                     "not an object {variable name: value}")
+            starts.update(extra)
+        return starts
 
     def _check_access(self, call: str, kind: str, vrs, setting: bool) -> None:
         """Raise AccessError (after an error-status log) naming every value reference of ``vrs``
@@ -337,8 +405,10 @@ class CoreSlave(Fmi2Slave):
         """
         v = self._v
         head = v[:self._n_in]
-        if not math.isfinite(sum(head)):  # nan/inf in any input (or an overflow: checked below)
-            self._check_finite(0, head)
+        for x, (lo, hi) in zip(head, self._in_bounds):
+            if not lo <= x <= hi:   # NaN, +-inf, out of range: name them all
+                self._check_inputs(head)
+                break
         inputs = {}
         if self._in_vectors:
             arr = np.array(head, dtype=float)
@@ -348,10 +418,27 @@ class CoreSlave(Fmi2Slave):
             inputs[name] = np.array(v[a:b]) if size else v[a]
         return inputs
 
-    def _check_finite(self, first_vr: int, vals: list):
-        bad = [f"{self._names[first_vr + i]} = {x!r}" for i, x in enumerate(vals) if not math.isfinite(x)]
+    def _check_inputs(self, head: list):
+        """Raise InputError naming every input scalar (value reference 0 ..) that is non-finite or
+        outside its port's range (one line)."""
+        names = self._names
+        nonfinite = [f"{names[i]} = {x!r}" for i, x in enumerate(head) if not math.isfinite(x)]
+        outside = []
+        for i, (x, rng) in enumerate(zip(head, self._in_ranges)):
+            if math.isfinite(x) and rng is not None and not rng.contains(x):
+                outside.append(f"{names[i]} = {x!r} is outside {rng.text()}" + (f" ({rng.why})" if rng.why else ""))
+        parts = ([f"non-finite input: {', '.join(nonfinite)}"] if nonfinite else []) + \
+            ([f"input {'; input '.join(outside)}"] if outside else [])
+        if parts:
+            raise InputError("; ".join(parts))
+
+    def _check_outputs(self) -> None:
+        """Raise NonFiniteOutput naming every non-finite output scalar the step wrote (one line)."""
+        v, a = self._v, self._out_a
+        bad = [f"{self._names[a + i]} = {x!r}" for i, x in enumerate(v[a:self._out_b])
+               if isinstance(x, float) and not math.isfinite(x)]
         if bad:
-            raise InputError(f"non-finite input: {', '.join(bad)}")
+            raise NonFiniteOutput(f"non-finite output: {', '.join(bad)}")
 
     def parameter_values(self) -> dict[str, Any]:
         """Current parameter values as ``{field: value}`` (the factory's build arguments)."""
@@ -444,15 +531,20 @@ class CoreSlave(Fmi2Slave):
 
     @binary_call
     def do_step(self, current_time: float, step_size: float) -> bool:
-        """One communication step; False (fmi2Discard) with an error-status log on any problem.
+        """One communication step; False (fmi2Discard) with one error-status log line on any problem.
 
         pythonfmu 0.7.0 turns every Python exception into fmi2Fatal, so do_step never raises: a
-        rejected step leaves the instance alive. A bad input (non-finite value) is checked before
-        the core runs, so the host may correct it and retry; an error inside the core marks the
-        instance failed (every later step is refused) until the host restores an FMU state.
+        refused step leaves the instance alive and as it was before the step, and the next step
+        with valid values succeeds. Checked before the core runs: every input against its port's
+        range (non-finite or outside: named), and a tunable parameter changed since the last step
+        is applied by rebuilding the core (a failure is named; the old core stays, the rebuild is
+        retried at the next step). After the step every output must be finite. An error inside the
+        core or a non-finite output rolls the core back to its pre-step checkpoint
+        (blocks.core.checkpoint) and the outputs to their pre-step values. Only a half-set FMU
+        state (set_fmu_state failed midway) refuses every step until a good state is set.
         """
+        where = f"do_step(t = {current_time!r}, h = {step_size!r})"
         if self._failed is not None:
-            where = f"do_step(t = {current_time!r}, h = {step_size!r})"
             self.log(f"{self._label()} {where}: refused, the instance failed earlier: {self._failed}",
                      Fmi2Status.error)
             return False
@@ -462,24 +554,33 @@ class CoreSlave(Fmi2Slave):
             if self._terminated:
                 raise StateError("do_step called after terminate")
             inputs = self._read_inputs()
-        except Exception as exc:  # nothing has changed: the host may retry
-            self._fail(f"do_step(t = {current_time!r}, h = {step_size!r})", exc)
-            return False
-        try:
             if self._params_dirty:
-                self._build_core(carry_state=True)
+                try:
+                    self._build_core(carry_state=True)
+                except ParameterError as exc:
+                    raise ParameterError(f"the parameters set since the last step are refused: {exc}") from None
                 self._params_dirty = False
-            self._write_outputs(self._core.step(current_time, step_size, inputs))
-        except BaseException as exc:
-            where = f"do_step(t = {current_time!r}, h = {step_size!r})"
-            self._failed = f"{where}: {type(exc).__name__}: {exc}"
-            if not isinstance(exc, Exception):  # KeyboardInterrupt, SystemExit: fmi2Fatal (balanced)
-                raise
+        except Exception as exc:  # nothing has changed: the host may fix the value and retry
             self._fail(where, exc)
             return False
-        if self._fallen_vr is not None and self._v[self._fallen_vr] and not self._fallen_logged:
+        core, v, a, b = self._core, self._v, self._out_a, self._out_b
+        cp = checkpoint(core)
+        before = v[a:b]
+        try:
+            self._write_outputs(core.step(current_time, step_size, inputs))
+            if not math.isfinite(sum(v[a:b])):   # nan/inf in an output (or a sum that overflows)
+                self._check_outputs()
+        except BaseException as exc:
+            rollback(core, cp)
+            v[a:b] = before
+            if not isinstance(exc, Exception):  # KeyboardInterrupt, SystemExit: fmi2Fatal (balanced)
+                raise
+            self.log(f"{self._label()} {where}: {type(exc).__name__}: {exc}; the step is refused and the "
+                     f"instance kept as it was before it", Fmi2Status.error)
+            return False
+        if self._fallen_vr is not None and v[self._fallen_vr] and not self._fallen_logged:
             self._fallen_logged = True
-            reason = getattr(self._core, "fall_reason", None) or "the plant's fallen output is true"
+            reason = getattr(core, "fall_reason", None) or "the plant's fallen output is true"
             self.log(f"{self._label()}: the robot has fallen by t = {current_time + step_size!r}: "
                      f"{reason}", Fmi2Status.warning)
         return True

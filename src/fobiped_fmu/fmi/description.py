@@ -3,11 +3,15 @@
     add_structure(root, variables, units, inputs, outputs, feedthrough, sampled, label) -> root
 
 * UnitDefinitions for every unit a variable names, and the variables' units;
+* ``min``/``max`` of the Integer parameters that are codes (a Boolean field as 0/1, an enumeration);
 * Real start values written round-trip exact (``repr``; pythonfmu writes %.16g);
 * ModelStructure/Outputs ``dependencies`` from the core's ``feedthrough`` (output port -> input
   ports it reads directly), which a Gauss-Seidel master orders the blocks by;
-* InitialUnknowns for a sampled block (its outputs are computed from the inputs in
-  Initialization Mode, docs/architecture.md "Initialisation").
+* InitialUnknowns: every output (``initial="calculated"``, no start value). In Initialization
+  Mode a sampled block computes its outputs from its feedthrough inputs and its parameters, an
+  integrating block from its parameters only (docs/architecture.md "Initialisation"); the
+  dependencies say exactly that (FMI 2.0: the knowns of Initialization Mode are the inputs and
+  the variables with ``initial="exact"``, i.e. the parameters).
 """
 
 from __future__ import annotations
@@ -33,6 +37,10 @@ def add_structure(root, variables, units, inputs, outputs, feedthrough: dict, sa
         unit = getattr(var, "_fobiped_unit", None)
         if unit:
             real.set("unit", unit)
+        codes = getattr(var, "_fobiped_codes", None)   # a Boolean (0/1) or an enumeration as an Integer
+        if codes is not None:
+            node.find("Integer").set("min", str(codes[0]))
+            node.find("Integer").set("max", str(codes[1]))
     index = {v.name: i + 1 for i, v in enumerate(variables)}
     in_ports = {p.name: p for p in inputs}
     out_nodes = root.find("ModelStructure/Outputs")
@@ -48,10 +56,15 @@ def add_structure(root, variables, units, inputs, outputs, feedthrough: dict, sa
             deps = sorted(set(deps))
             node.set("dependencies", " ".join(map(str, deps)))
             node.set("dependenciesKind", " ".join(["dependent"] * len(deps)))
-        if sampled:  # outputs computed from the inputs in Initialization Mode
-            initial = SubElement(root.find("ModelStructure"), "InitialUnknowns")
-            for node in out_nodes:
-                SubElement(initial, "Unknown", attrib=dict(node.attrib))
+        # every output is computed in Initialization Mode: from its feedthrough inputs (sampled
+        # blocks) and the parameters (every block)
+        params = [index[v.name] for v in variables if v.causality.name == "parameter"]
+        initial = SubElement(root.find("ModelStructure"), "InitialUnknowns")
+        for node in out_nodes:
+            deps = sorted(set(int(d) for d in node.get("dependencies", "").split()) | set(params))
+            SubElement(initial, "Unknown", attrib={"index": node.get("index"),
+                                                   "dependencies": " ".join(map(str, deps)),
+                                                   "dependenciesKind": " ".join(["dependent"] * len(deps))})
     return root
 
 

@@ -4,7 +4,7 @@
     param_spec(field, value, unit, description, tunable) -> ParamSpec | None
     field_docs(cls)      {field: (description, unit)} from a parameter dataclass's docstring
     same_values(a, b)    equal as JSON (parameter overrides holding numpy arrays or tuples)
-    ENUMERATIONS, encode_parameters(params)   string fields exposed as Integer codes
+    ENUMERATIONS, encode_parameters(params)   string fields exposed as Integer codes, bools as 0/1
     ParameterTable       a wrapper's parameters over its value store: values, changed, setters
 
 Used by fobiped_fmu.fmi.base (pythonfmu 0.7.0, co-simulation), fobiped_fmu.fmi.factories and
@@ -49,9 +49,18 @@ def enum_doc(values: tuple[str, ...]) -> str:
     return ", ".join(f"{i} = {v}" for i, v in enumerate(values))
 
 
+#: the description suffix of a Boolean field exposed as an Integer parameter
+BOOLEAN_DOC = "Integer: 0 = false, 1 = true"
+#: its valid values
+BOOLEAN_RANGE = Range(0, 1, why="a Boolean as an Integer: 0 = false, 1 = true")
+
+
 def encode_parameter(name: str, value: Any) -> Any:
     """The FMI value of core parameter ``name``: the Integer code of an enumerated string
-    (:data:`ENUMERATIONS`), else ``value`` unchanged. ParameterError for a string not among the values."""
+    (:data:`ENUMERATIONS`), 0/1 for a bool (Boolean fields are Integer parameters), else ``value``
+    unchanged. ParameterError for a string not among the values."""
+    if isinstance(value, (bool, np.bool_)):
+        return int(bool(value))
     values = ENUMERATIONS.get(name)
     if values is None or not isinstance(value, str):
         return value
@@ -61,8 +70,18 @@ def encode_parameter(name: str, value: Any) -> Any:
 
 
 def encode_parameters(params: dict[str, Any]) -> dict[str, Any]:
-    """``{name: value}`` with every enumerated string replaced by its Integer code (systems, ssp)."""
-    return {k: encode_parameter(k, v) for k, v in params.items()}
+    """``{name: value}`` as FMI parameters (systems, ssp): every enumerated string replaced by its
+    Integer code, every bool by 0/1, and a matrix (a 2-D array or list of rows) by its elements
+    ``name[i,j]`` (ParamSpec.element_names; vectors stay lists, the system expands them)."""
+    out: dict[str, Any] = {}
+    for k, v in params.items():
+        if isinstance(v, (list, tuple, np.ndarray)) and np.ndim(v) == 2:
+            arr = np.asarray(v)
+            for (i, j), x in np.ndenumerate(arr):
+                out[f"{k}[{i + 1},{j + 1}]"] = encode_parameter(k, x.item())
+            continue
+        out[k] = encode_parameter(k, v)
+    return out
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,6 +98,7 @@ class ParamSpec:
     field: str = ""  # dataclass field / build argument when the FMI name differs ("" = name)
     enum: tuple[str, ...] = ()  # an enumerated string field as an Integer: its values, code = index
     range: Range | None = None  # valid values of every element (blocks.core.ranges_of), None = any
+    boolean: bool = False  # a bool field as an Integer 0/1 (kind "Integer")
 
     @property
     def arg(self) -> str:
@@ -95,6 +115,8 @@ class ParamSpec:
     def flat_default(self) -> list:
         if self.enum:
             return [self.enum.index(self.default)]
+        if self.boolean:
+            return [int(bool(self.default))]
         if self.shape == ():
             return [CAST[self.kind](self.default)]
         return [CAST[self.kind](v) for v in np.asarray(self.default).ravel().tolist()]
@@ -106,6 +128,11 @@ class ParamSpec:
             if not 0 <= code < len(self.enum):
                 raise ParameterError(f"{self.name} = {code!r} is not a valid code ({enum_doc(self.enum)})")
             return self.enum[code]
+        if self.boolean:
+            code = flat[0]
+            if code not in (0, 1):
+                raise ParameterError(f"{self.name} = {code!r} is not 0 (false) or 1 (true)")
+            return bool(code)
         if self.shape == ():
             return flat[0]
         if isinstance(self.default, np.ndarray):
@@ -165,7 +192,7 @@ def param_spec(field: dataclasses.Field, value: Any, unit: str = "", description
     range: the field's valid values (its dataclass's ``RANGES`` entry), kept on the spec.
     """
     spec = _param_spec(field, value, unit, description, tunable)
-    if spec is None or range is None or spec.kind in ("String", "Boolean") or spec.enum:
+    if spec is None or range is None or spec.kind in ("String", "Boolean") or spec.enum or spec.boolean:
         return spec
     return dataclasses.replace(spec, range=range)
 
@@ -173,11 +200,17 @@ def param_spec(field: dataclasses.Field, value: Any, unit: str = "", description
 def _param_spec(field: dataclasses.Field, value: Any, unit: str, description: str,
                 tunable: bool) -> ParamSpec | None:
     meta = field.metadata or {}
+    if meta.get("fmi", True) is False:   # not an FMI parameter (RabbitGait's gait_file: the FMUs carry its numbers)
+        return None
     unit = meta.get("unit", unit) or ""
     description = meta.get("description", meta.get("doc", description)) or ""
     tunable = bool(meta.get("tunable", tunable))
     if isinstance(value, (bool, np.bool_)):
-        return ParamSpec(field.name, "Boolean", (), bool(value), unit, description, tunable)
+        # an Integer 0/1, not an FMI Boolean: hosts that read every start value as a number
+        # (gemseo-fmu: float("true") fails) read it (docs/other-tools.md)
+        doc = f"{description} [{BOOLEAN_DOC}]" if description else BOOLEAN_DOC
+        return ParamSpec(field.name, "Integer", (), bool(value), unit, doc, tunable,
+                         range=BOOLEAN_RANGE, boolean=True)
     if isinstance(value, (int, np.integer)):
         return ParamSpec(field.name, "Integer", (), int(value), unit, description, tunable)
     if isinstance(value, (float, np.floating)):
@@ -197,6 +230,9 @@ def _param_spec(field: dataclasses.Field, value: Any, unit: str, description: st
     return None
 
 
+#: the range of an FMI 2.0 Integer (fmi2Integer is a C int)
+INT32_MIN, INT32_MAX = -2 ** 31, 2 ** 31 - 1
+
 #: pythonfmu(3) variable classes a Real accessor also serves (hosts that read everything as Real)
 _INTEGER_CLASSES = ("Integer", "Int32", "Int64")
 _NUMERIC_CLASSES = ("Real", "Float64", "Boolean") + _INTEGER_CLASSES
@@ -211,6 +247,9 @@ def real_to(var, x: float, vr: int):
         if not (math.isfinite(x) and x == int(x)):
             raise ParameterError(f"{var.name} (valueReference {vr}) is an Integer: a Real accessor gave "
                                  f"{x!r}, which is not a whole number")
+        if not INT32_MIN <= x <= INT32_MAX:
+            raise ParameterError(f"{var.name} (valueReference {vr}) is an Integer: a Real accessor gave "
+                                 f"{x!r}, outside the FMI Integer range [{INT32_MIN}, {INT32_MAX}]")
         return int(x)
     if cls == "Boolean":
         return x != 0.0
@@ -301,24 +340,39 @@ class ParameterTable:
     def setter(store, key, spec: ParamSpec, name: str, initialized, log_error, tuned=None):
         """The setter of element ``name`` of ``spec`` (kept at ``store[key]``).
 
-        The value is cast to the spec's type. After initialisation (``initialized()`` true) a fixed
-        parameter may only be set to the value it holds (a no-op); another value is refused:
-        ``log_error(message)`` (the wrapper's error-status log), then ParameterError(message), the
-        stored value unchanged. A value stored after initialisation calls ``tuned()`` if given (the
+        The value is cast to the spec's type and checked against the spec's range (a Real without
+        one: finite; an enumeration: a valid code), before and after initialisation. After
+        initialisation (``initialized()`` true) a fixed parameter may only be set to the value it
+        holds (a no-op). A refused value: ``log_error(message)`` (the wrapper's error-status log,
+        one line naming the variable and value), then ParameterError(message), the stored value
+        unchanged. A value stored after initialisation calls ``tuned()`` if given (the
         co-simulation wrapper rebuilds its core at the next step).
         """
         cast = CAST[spec.kind]
         fixed = not spec.tunable
+        rng = spec.range
+        if rng is None and spec.enum:
+            rng = Range(0, len(spec.enum) - 1, why=enum_doc(spec.enum))
+        if rng is None and spec.kind == "Real":
+            rng = Range(why="a finite number")
+
+        def refuse(msg):
+            log_error(msg)
+            raise ParameterError(msg)
 
         def setter(value):
-            value = cast(value)
+            try:
+                value = cast(value)
+            except (TypeError, ValueError, OverflowError):
+                refuse(f"parameter {name} = {value!r} is not a {spec.kind}")
+            if rng is not None and not rng.contains(value):
+                why = f" ({rng.why})" if rng.why else ""
+                refuse(f"parameter {name} = {value!r} is outside {rng.text()}{why}")
             if initialized():
                 if fixed:
                     if value == store[key]:
                         return
-                    msg = f"parameter {name} = {value!r} cannot be changed after initialisation (fixed)"
-                    log_error(msg)
-                    raise ParameterError(msg)
+                    refuse(f"parameter {name} = {value!r} cannot be changed after initialisation (fixed)")
                 store[key] = value
                 if tuned is not None:
                     tuned()

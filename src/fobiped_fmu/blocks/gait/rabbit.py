@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib.resources import files
 from operator import mul as _mul
 from typing import Any
@@ -55,6 +55,7 @@ from typing import Any
 import numpy as np
 
 from fobiped_fmu.blocks.core import Port, check_step, check_vector, to_jsonable
+from fobiped_fmu.blocks.core import ANGLE, COUNT, TIME, VELOCITY, Range, check_ranges
 from fobiped_fmu.errors import InputError, ParameterError, StateError
 
 DEGREE = 5
@@ -208,24 +209,102 @@ class VirtualConstraints:
 
 
 # ------------------------------------------------------------------------------------- the gait block
+#: the packaged gait (data/rabbit_gait.json), read once: the defaults of the gait's numbers
+PACKAGED = load_rabbit_gait()
+
+#: the numbers of a gait the block runs on (RabbitGaitParams fields = RabbitGaitData attributes)
+GAIT_FIELDS = ("alpha", "theta_plus", "theta_minus", "q_plus", "qdot_plus")
+
+
+def _matrix(a) -> tuple:
+    return tuple(tuple(float(x) for x in row) for row in np.asarray(a, dtype=float).tolist())
+
+
+def _vector(v) -> tuple:
+    return tuple(float(x) for x in np.asarray(v, dtype=float).ravel().tolist())
+
+
+def gait_numbers(gait: RabbitGaitData) -> dict[str, Any]:
+    """``{field: value}`` of the gait's numbers (:data:`GAIT_FIELDS`) as RabbitGaitParams holds them."""
+    return {"alpha": _matrix(gait.alpha), "theta_plus": float(gait.theta_plus),
+            "theta_minus": float(gait.theta_minus), "q_plus": _vector(gait.q_plus),
+            "qdot_plus": _vector(gait.qdot_plus)}
+
+
+_DEFAULT = gait_numbers(PACKAGED)
+
+
 @dataclass(frozen=True)
 class RabbitGaitParams:
     """Parameters of the RABBIT gait block.
 
-    gait_file: path of a gait JSON file; "" = the packaged optimised gait (data/rabbit_gait.json).
+    gait_file: path of a gait JSON file, read here into the gait's numbers below (which it then
+        replaces); "" = the numbers as given (default: the packaged optimised gait,
+        data/rabbit_gait.json). Not an FMI parameter: the FMUs carry the numbers.
     s_margin: how far (dimensionless, in s) beyond [0, 1] the Bezier polynomials are extrapolated
         before h_d is held at the value at s = -s_margin or 1 + s_margin (qdot_d = 0 there).
+    alpha: Bezier coefficients of the actuated joints (rad), 6 x 4, rows alpha_0..alpha_5.
+    theta_plus: phase at the start of a step (rad).
+    theta_minus: phase at the end of a step (rad).
+    q_plus: fixed point just after the impact (rad), the state the outputs are evaluated at before the first step.
+    qdot_plus: fixed point velocities just after the impact (rad/s).
     robot_params: overrides of the RABBIT parameters (name -> value) for the model whose phase(q)
         the block evaluates (the phase only depends on the coordinates, not on these values).
     """
 
-    gait_file: str = ""
+    gait_file: str = field(default="", metadata={"fmi": False})
     s_margin: float = 0.1
+    alpha: tuple = _DEFAULT["alpha"]
+    theta_plus: float = _DEFAULT["theta_plus"]
+    theta_minus: float = _DEFAULT["theta_minus"]
+    q_plus: tuple = _DEFAULT["q_plus"]
+    qdot_plus: tuple = _DEFAULT["qdot_plus"]
     robot_params: Any = ()
+
+    RANGES = {"s_margin": Range(0.0, 0.5, why="an extrapolation margin of the phase s"),  # blocks.core.ranges_of
+              "alpha": ANGLE, "theta_plus": ANGLE, "theta_minus": ANGLE, "q_plus": ANGLE, "qdot_plus": VELOCITY}
 
     def __post_init__(self):
         from fobiped_fmu.blocks.toolkit import robot_params_tuple
         object.__setattr__(self, "robot_params", robot_params_tuple(self.robot_params))
+        if self.gait_file:
+            for k, v in gait_numbers(load_rabbit_gait(self.gait_file)).items():
+                object.__setattr__(self, k, v)
+        shapes = {"alpha": (DEGREE + 1, 4), "q_plus": (5,), "qdot_plus": (5,)}
+        for k, shape in shapes.items():
+            try:
+                arr = np.asarray(getattr(self, k), dtype=float)
+            except (TypeError, ValueError):
+                raise ParameterError(f"{k} = {getattr(self, k)!r} is not an array of numbers") from None
+            if arr.shape != shape:
+                raise ParameterError(f"{k} has shape {arr.shape}, expected {shape}")
+            object.__setattr__(self, k, _matrix(arr) if arr.ndim == 2 else _vector(arr))
+        check_ranges(self)
+        if not self.theta_minus != self.theta_plus:
+            raise ParameterError(f"gait data: theta_plus = theta_minus = {self.theta_plus}")
+
+    def gait(self) -> RabbitGaitData:
+        """The gait these numbers are: the packaged one (with its period, speed, ...) when they are
+        its numbers, else a RabbitGaitData whose other attributes are NaN."""
+        numbers = {k: getattr(self, k) for k in GAIT_FIELDS}
+        if numbers == _DEFAULT:
+            return PACKAGED
+        nan, nan5 = math.nan, np.full(5, math.nan)
+        return RabbitGaitData(alpha=np.asarray(self.alpha, dtype=float), theta_plus=self.theta_plus,
+                              theta_minus=self.theta_minus, period=nan, speed=nan, step_length=nan,
+                              eigenvalue=nan, q_plus=np.asarray(self.q_plus, dtype=float),
+                              qdot_plus=np.asarray(self.qdot_plus, dtype=float), q_minus=nan5,
+                              qdot_minus=nan5.copy(), info={})
+
+
+def resolve_gait_file(section: dict) -> dict:
+    """A [gait] section (``{field: value}``) with ``gait_file`` replaced by the numbers it holds
+    (the FMUs have no String parameter): ``{}`` changes for "" or no gait_file."""
+    out = dict(section)
+    path = out.pop("gait_file", "")
+    if path:
+        out.update(gait_numbers(load_rabbit_gait(path)))
+    return out
 
 
 def _bernstein(s: float, binom: list) -> list:
@@ -259,7 +338,9 @@ class RabbitGait:
             from fobiped_fmu.blocks.robots import rabbit
             model = rabbit(**dict(self.params.robot_params))
         self.model = model
-        self.gait = gait if gait is not None else load_rabbit_gait(self.params.gait_file or None)
+        if gait is None:
+            gait = load_rabbit_gait(self.params.gait_file) if self.params.gait_file else self.params.gait()
+        self.gait = gait
         self.vc = VirtualConstraints(self.gait.alpha, self.gait.theta_plus, self.gait.theta_minus, model)
         self.n = model.n
         self.m = len(self.vc.controlled)
@@ -273,10 +354,10 @@ class RabbitGait:
         self.reset()
 
     def input_ports(self) -> list[Port]:
-        return [Port("impact_count", 0, "Integer", "", "number of impacts so far (plant)"),
-                Port("last_impact_time", 0, "Real", "s", "time of the last impact (plant)"),
-                Port("q", self.n, "Real", "rad", "joint coordinates (q31, q32, q41, q42, q1)"),
-                Port("qdot", self.n, "Real", "rad/s", "joint velocities")]
+        return [Port("impact_count", 0, "Integer", "", "number of impacts so far (plant)", range=COUNT),
+                Port("last_impact_time", 0, "Real", "s", "time of the last impact (plant)", range=TIME),
+                Port("q", self.n, "Real", "rad", "joint coordinates (q31, q32, q41, q42, q1)", range=ANGLE),
+                Port("qdot", self.n, "Real", "rad/s", "joint velocities", range=VELOCITY)]
 
     def output_ports(self) -> list[Port]:
         return [Port("q_d", self.m, "Real", "rad", "desired actuated joint angles h_d(theta)"),

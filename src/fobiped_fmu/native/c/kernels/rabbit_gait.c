@@ -1,5 +1,5 @@
-/* fob-deps: generated/{robot}.c kernels/robot.c kernels/rabbit_gait_default.c */
-/* rabbit_gait.c -- the C twin of fobiped_fmu.gait.rabbit.RabbitGait (docs/rabbit_gait.md).
+/* fob-deps: generated/{robot}.c kernels/robot.c */
+/* rabbit_gait.c -- the C twin of fobiped_fmu.blocks.gait.rabbit.RabbitGait (docs/rabbit_gait.md).
  *
  * Sampled block: theta = c . q + c0 (the robot's phase, c and c0 read off fob_robot_phase as
  * phase_coefficients does), s = (theta - theta_plus) / (theta_minus - theta_plus),
@@ -8,14 +8,12 @@
  * [0, 1]; stamps segment = impact_count, t_sample = t. Same operations in the same order as the
  * Python's plain-float path (_bernstein, sums left to right from 0), so the outputs are bit-identical.
  *
- * Parameters (RabbitGait FMU ParamSpec order): pstr = {gait_file}, preal = {s_margin}.
- *   gait_file "" (or NULL): the packaged gait, compiled in (fob_rabbit_gait.h, kernels/rabbit_gait_default.c
- *   generated from gait/data/rabbit_gait.json). Otherwise the path of a gait JSON file (the format
- *   scripts/optimize_rabbit_gait.py writes, relative paths from the host's working directory as in
- *   the Python), read once at create with the checks of RabbitGaitData.from_dict: the keys it reads
- *   (alpha, theta_plus, theta_minus, period, speed, step_length, eigenvalue, fixed_point.{q_plus,
- *   qdot_plus, q_minus, qdot_minus}), alpha 6 x 4, theta_minus != theta_plus. Stricter than the
- *   Python: the numbers used must be finite JSON numbers, q_plus and qdot_plus n numbers.
+ * Parameters (RabbitGait FMU ParamSpec order, all Real; the gait is numbers, no file):
+ *   preal = {s_margin, alpha[1,1] .. alpha[6,4] (row-major), theta_plus, theta_minus, q_plus[n],
+ *   qdot_plus[n]}; the FMU's start values are the packaged gait (gait/data/rabbit_gait.json, the
+ *   defaults of RabbitGaitParams), a scenario's gait_file is read into them by the scenario layer.
+ *   Checked as RabbitGaitParams checks them (its RANGES, then theta_minus != theta_plus), with
+ *   the same messages.
  * Inputs: uint = {impact_count}; ureal = {last_impact_time, q[n], qdot[n]} (last_impact_time is not
  *   used, as in the Python, but a non-finite value is refused like every input).
  * Outputs: yreal = q_d[m], qdot_d[m], theta, s_phase, t_sample; yint = {segment}.
@@ -26,8 +24,6 @@
 #include "fob_rabbit_gait.h"
 #include "fob_robot.h"
 
-#include <ctype.h>
-#include <errno.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -39,7 +35,6 @@
 #define RG_DEG FOB_RABBIT_DEGREE
 #define RG_M FOB_RABBIT_M
 #define RG_N FOB_RABBIT_N
-#define RG_MAX_FILE (64L * 1024L * 1024L)
 
 typedef struct rg_out {
     double q_d[RG_M], qdot_d[RG_M], theta, s_phase, t_sample;
@@ -47,6 +42,7 @@ typedef struct rg_out {
 } rg_out;
 
 typedef struct rg {
+    double p[1 + (RG_DEG + 1) * RG_M + 2 + 2 * RG_N];   /* the parameters as created (rg_tune) */
     double s_margin;
     double c[RG_N], c0;
     double theta_plus, theta_minus, dtheta;
@@ -60,410 +56,68 @@ typedef struct rg {
 static const double BINOM5[6] = {1.0, 5.0, 10.0, 10.0, 5.0, 1.0};
 static const double BINOM4[5] = {1.0, 4.0, 6.0, 4.0, 1.0};
 
-/* x as Python's repr would print it (shortest round-trip digits) */
+/* x as Python's repr prints it: the shortest digits that read back to x, positional for decimal
+   exponents -4 .. 15, else d.ddde+XX */
 static const char *fmt_num(char *buf, size_t n, double x)
 {
     if (isnan(x)) { snprintf(buf, n, "nan"); return buf; }
     if (isinf(x)) { snprintf(buf, n, x > 0 ? "inf" : "-inf"); return buf; }
-    for (int p = 1; p <= 17; p++) {
-        snprintf(buf, n, "%.*g", p, x);
+    int p = 1;
+    for (; p < 17; p++) {
+        snprintf(buf, n, "%.*e", p - 1, x);
         if (strtod(buf, NULL) == x) break;
     }
-    if (!strpbrk(buf, ".en")) {
-        size_t l = strlen(buf);
-        if (l + 2 < n) memcpy(buf + l, ".0", 3);
+    snprintf(buf, n, "%.*e", p - 1, x);
+    int e = atoi(strchr(buf, 'e') + 1);
+    if (-4 <= e && e < 16) {
+        snprintf(buf, n, "%.*f", p - 1 - e > 0 ? p - 1 - e : 0, x);
+        if (!strchr(buf, '.')) {
+            size_t l = strlen(buf);
+            if (l + 2 < n) memcpy(buf + l, ".0", 3);
+        }
+    } else {   /* 1e+20, 1.5e-05: drop the mantissa's trailing ".0" that %.0e does not write */
+        snprintf(buf, n, "%.*e", p - 1, x);
     }
     return buf;
 }
 
-/* ---- a small JSON reader (RFC 8259, plus Python's NaN / Infinity / -Infinity) ---------------- */
-enum { J_NULL, J_BOOL, J_NUM, J_STR, J_ARR, J_OBJ };
-
-typedef struct jparse { const char *p, *start; const char *err; int depth; } jparse;
-
-static void jws(jparse *j)
-{
-    while (*j->p == ' ' || *j->p == '\t' || *j->p == '\n' || *j->p == '\r') j->p++;
-}
-
-static int jfail(jparse *j, const char *what)
-{
-    if (!j->err) j->err = what;
-    return -1;
-}
-
-static int jskip(jparse *j);
-
-/* a string at j->p: skipped; if key != NULL, *match = whether it equals key (escapes decoded
-   for the ASCII ones, \\uXXXX compared as the code unit) */
-static int jstring(jparse *j, const char *key, int *match)
-{
-    if (*j->p != '"') return jfail(j, "expected a string");
-    j->p++;
-    const char *k = key;
-    int same = key != NULL;
-    for (;;) {
-        unsigned char ch = (unsigned char)*j->p;
-        if (ch == '\0') return jfail(j, "unterminated string");
-        if (ch < 0x20) return jfail(j, "control character in a string");
-        j->p++;
-        if (ch == '"') break;
-        long code = ch;
-        if (ch == '\\') {
-            char e = *j->p++;
-            switch (e) {
-            case '"': code = '"'; break;
-            case '\\': code = '\\'; break;
-            case '/': code = '/'; break;
-            case 'b': code = '\b'; break;
-            case 'f': code = '\f'; break;
-            case 'n': code = '\n'; break;
-            case 'r': code = '\r'; break;
-            case 't': code = '\t'; break;
-            case 'u':
-                code = 0;
-                for (int i = 0; i < 4; i++) {
-                    char hx = *j->p++;
-                    if (!isxdigit((unsigned char)hx)) return jfail(j, "bad \\u escape");
-                    code = code * 16 + (isdigit((unsigned char)hx) ? hx - '0' : (tolower((unsigned char)hx) - 'a' + 10));
-                }
-                break;
-            default: return jfail(j, "bad escape");
-            }
-        }
-        if (same) {
-            if (*k != '\0' && (unsigned char)*k == code) k++;
-            else same = 0;
-        }
-    }
-    if (match) *match = same && *k == '\0';
-    return J_STR;
-}
-
-static int jnumber(jparse *j, double *out)
-{
-    const char *s = j->p;
-    if (strncmp(s, "NaN", 3) == 0) { j->p += 3; if (out) *out = NAN; return J_NUM; }
-    if (strncmp(s, "Infinity", 8) == 0) { j->p += 8; if (out) *out = INFINITY; return J_NUM; }
-    if (strncmp(s, "-Infinity", 9) == 0) { j->p += 9; if (out) *out = -INFINITY; return J_NUM; }
-    const char *p = s;
-    if (*p == '-') p++;
-    if (*p == '0') p++;
-    else if (*p >= '1' && *p <= '9') while (isdigit((unsigned char)*p)) p++;
-    else return jfail(j, "expected a value");
-    if (*p == '.') {
-        p++;
-        if (!isdigit((unsigned char)*p)) return jfail(j, "bad number");
-        while (isdigit((unsigned char)*p)) p++;
-    }
-    if (*p == 'e' || *p == 'E') {
-        p++;
-        if (*p == '+' || *p == '-') p++;
-        if (!isdigit((unsigned char)*p)) return jfail(j, "bad number");
-        while (isdigit((unsigned char)*p)) p++;
-    }
-    if (out) {
-        /* strtod on a copy of exactly the token (correctly rounded, as Python's float()) */
-        size_t len = (size_t)(p - s);
-        char small[64], *buf = len < sizeof small ? small : malloc(len + 1);
-        if (!buf) return jfail(j, "out of memory");
-        memcpy(buf, s, len);
-        buf[len] = '\0';
-        *out = strtod(buf, NULL);
-        if (buf != small) free(buf);
-        /* an integer literal is a Python int: float(-0) is 0.0 */
-        if (*out == 0.0 && !memchr(s, '.', len) && !memchr(s, 'e', len) && !memchr(s, 'E', len)) *out = 0.0;
-    }
-    j->p = p;
-    return J_NUM;
-}
-
-/* skip one value, returning its type (or -1) */
-static int jskip(jparse *j)
-{
-    jws(j);
-    char ch = *j->p;
-    if (ch == '"') return jstring(j, NULL, NULL);
-    if (ch == '{' || ch == '[') {
-        if (++j->depth > 200) return jfail(j, "nested too deeply");
-        char close = ch == '{' ? '}' : ']';
-        j->p++;
-        jws(j);
-        if (*j->p == close) { j->p++; j->depth--; return ch == '{' ? J_OBJ : J_ARR; }
-        for (;;) {
-            if (ch == '{') {
-                jws(j);
-                if (jstring(j, NULL, NULL) < 0) return -1;
-                jws(j);
-                if (*j->p != ':') return jfail(j, "expected ':'");
-                j->p++;
-            }
-            if (jskip(j) < 0) return -1;
-            jws(j);
-            if (*j->p == ',') { j->p++; continue; }
-            if (*j->p == close) { j->p++; break; }
-            return jfail(j, ch == '{' ? "expected ',' or '}'" : "expected ',' or ']'");
-        }
-        j->depth--;
-        return ch == '{' ? J_OBJ : J_ARR;
-    }
-    if (strncmp(j->p, "true", 4) == 0) { j->p += 4; return J_BOOL; }
-    if (strncmp(j->p, "false", 5) == 0) { j->p += 5; return J_BOOL; }
-    if (strncmp(j->p, "null", 4) == 0) { j->p += 4; return J_NULL; }
-    return jnumber(j, NULL);
-}
-
-/* the value of member `key` of the object at obj (a syntactically valid document): a pointer to
-   its first character, the last one when the key repeats (json.load keeps the last); NULL if absent */
-static const char *jmember(const char *obj, const char *key)
-{
-    jparse j = {obj, obj, NULL, 0};
-    const char *found = NULL;
-    jws(&j);
-    if (*j.p != '{') return NULL;
-    j.p++;
-    jws(&j);
-    if (*j.p == '}') return NULL;
-    for (;;) {
-        int match = 0;
-        jws(&j);
-        if (jstring(&j, key, &match) < 0) return found;
-        jws(&j);
-        j.p++; /* ':' */
-        jws(&j);
-        if (match) found = j.p;
-        if (jskip(&j) < 0) return found;
-        jws(&j);
-        if (*j.p == ',') { j.p++; continue; }
-        break;
-    }
-    return found;
-}
-
-static int jtype(const char *v)
-{
-    jparse j = {v, v, NULL, 0};
-    return jskip(&j);
-}
-
-/* a JSON number at v into *x: 0, or -1 when v is not a number */
-static int jnum_at(const char *v, double *x)
-{
-    jparse j = {v, v, NULL, 0};
-    jws(&j);
-    char ch = *j.p;
-    if (!(ch == '-' || ch == 'N' || ch == 'I' || isdigit((unsigned char)ch))) return -1;
-    return jnumber(&j, x) == J_NUM ? 0 : -1;
-}
-
-/* an array of numbers at v into x[0..cap): its length (may exceed cap: only cap are stored), or -1
-   when v is not an array of numbers */
-static int jnum_array(const char *v, double *x, int cap)
-{
-    jparse j = {v, v, NULL, 0};
-    jws(&j);
-    if (*j.p != '[') return -1;
-    j.p++;
-    jws(&j);
-    int n = 0;
-    if (*j.p == ']') return 0;
-    for (;;) {
-        jws(&j);
-        double d;
-        if (jnum_at(j.p, &d) < 0) return -1;
-        if (n < cap) x[n] = d;
-        n++;
-        jskip(&j);
-        jws(&j);
-        if (*j.p == ',') { j.p++; continue; }
-        return n;
-    }
-}
-
-/* alpha: an array of 6 arrays of 4 numbers. 0, or -1 with the shape found in shape[] (-1: ragged / not numbers) */
-static int jalpha(const char *v, double a[RG_DEG + 1][RG_M], int shape[2])
-{
-    jparse j = {v, v, NULL, 0};
-    shape[0] = shape[1] = -1;
-    jws(&j);
-    if (*j.p != '[') return -1;
-    j.p++;
-    jws(&j);
-    int r = 0, cols = -1, ok = 1;
-    if (*j.p != ']') {
-        for (;;) {
-            jws(&j);
-            double row[RG_M];
-            int nc = jnum_array(j.p, row, RG_M);
-            if (nc < 0) ok = 0;
-            else if (cols < 0) cols = nc;
-            else if (nc != cols) ok = 0;
-            if (ok && r <= RG_DEG && nc == RG_M) memcpy(a[r], row, sizeof row);
-            r++;
-            jskip(&j);
-            jws(&j);
-            if (*j.p == ',') { j.p++; continue; }
-            break;
-        }
-    }
-    if (!ok) return -1;
-    shape[0] = r;
-    shape[1] = cols < 0 ? 0 : cols;
-    return (r == RG_DEG + 1 && cols == RG_M) ? 0 : -1;
-}
-
-/* ---- the gait file --------------------------------------------------------------------------- */
-typedef struct rg_data {
-    double alpha[RG_DEG + 1][RG_M], theta_plus, theta_minus, q_plus[RG_N], qdot_plus[RG_N];
-} rg_data;
-
-static int read_file(const char *path, char **text, fob_msg *msg)
-{
-    errno = 0;
-    FILE *f = fopen(path, "rb");
-    if (!f) {
-        int e = errno;
-        return fob_fail(msg, FOB_ERROR, "gait_file = '%s' cannot be read: [Errno %d] %s: '%s'", path, e,
-                        strerror(e), path);
-    }
-    size_t cap = 65536, len = 0;
-    char *buf = malloc(cap + 1);
-    if (!buf) {
-        fclose(f);
-        return fob_fail(msg, FOB_ERROR, "gait_file = '%s': out of memory", path);
-    }
-    for (;;) {
-        size_t got = fread(buf + len, 1, cap - len, f);
-        len += got;
-        if (len < cap) break;
-        if ((long)cap >= RG_MAX_FILE) {
-            free(buf);
-            fclose(f);
-            return fob_fail(msg, FOB_ERROR, "gait_file = '%s' is larger than %ld bytes", path, RG_MAX_FILE);
-        }
-        char *nb = realloc(buf, cap * 2 + 1);
-        if (!nb) {
-            free(buf);
-            fclose(f);
-            return fob_fail(msg, FOB_ERROR, "gait_file = '%s': out of memory", path);
-        }
-        buf = nb;
-        cap *= 2;
-    }
-    int err = ferror(f);
-    fclose(f);
-    if (err) {
-        free(buf);
-        return fob_fail(msg, FOB_ERROR, "gait_file = '%s' cannot be read: read error", path);
-    }
-    if (memchr(buf, '\0', len)) {
-        free(buf);
-        return fob_fail(msg, FOB_ERROR, "gait_file = '%s' is not a JSON text (NUL byte)", path);
-    }
-    buf[len] = '\0';
-    *text = buf;
-    return FOB_OK;
-}
-
-/* RabbitGaitData.from_dict on the parsed file (the keys in its order) */
-static int parse_gait(const char *path, const char *text, rg_data *d, fob_msg *msg)
-{
-    jparse j = {text, text, NULL, 0};
-    int top = jskip(&j);
-    if (top >= 0) {
-        jws(&j);
-        if (*j.p != '\0') top = jfail(&j, "extra data");
-    }
-    if (top < 0)
-        return fob_fail(msg, FOB_ERROR, "gait_file = '%s' is not valid JSON: %s (char %ld)", path, j.err,
-                        (long)(j.p - text));
-    if (top != J_OBJ)
-        return fob_fail(msg, FOB_ERROR, "gait_file = '%s': the JSON text is not an object", path);
-    static const char *const scalars[] = {"theta_plus", "theta_minus", "period", "speed", "step_length",
-                                          "eigenvalue"};
-    static const char *const fp_keys[] = {"q_plus", "qdot_plus", "q_minus", "qdot_minus"};
-    const char *fp = jmember(text, "fixed_point");
-    if (!fp) return fob_fail(msg, FOB_ERROR, "gait data: missing key 'fixed_point'");
-    const char *alpha = jmember(text, "alpha");
-    if (!alpha) return fob_fail(msg, FOB_ERROR, "gait data: missing key 'alpha'");
-    double sv[6];
-    const char *sval[6];
-    for (int i = 0; i < 6; i++) {
-        sval[i] = jmember(text, scalars[i]);
-        if (!sval[i]) return fob_fail(msg, FOB_ERROR, "gait data: missing key '%s'", scalars[i]);
-    }
-    if (jtype(fp) != J_OBJ) return fob_fail(msg, FOB_ERROR, "gait data: fixed_point is not an object");
-    const char *fv[4];
-    for (int i = 0; i < 4; i++) {
-        fv[i] = jmember(fp, fp_keys[i]);
-        if (!fv[i]) return fob_fail(msg, FOB_ERROR, "gait data: missing key '%s'", fp_keys[i]);
-    }
-    /* values: alpha first (as from_dict converts it), then the scalars, then the fixed point */
-    int shape[2];
-    double a[RG_DEG + 1][RG_M];
-    if (jalpha(alpha, a, shape) < 0) {
-        if (shape[0] < 0)
-            return fob_fail(msg, FOB_ERROR, "gait data: alpha is not an array of rows of numbers");
-        return fob_fail(msg, FOB_ERROR, "gait data: alpha has shape (%d, %d), expected (%d, %d)", shape[0], shape[1],
-                        RG_DEG + 1, RG_M);
-    }
-    for (int i = 0; i < 6; i++)
-        if (jnum_at(sval[i], &sv[i]) < 0)
-            return fob_fail(msg, FOB_ERROR, "gait data: %s is not a number", scalars[i]);
-    double qp[RG_N], qdp[RG_N], tmp[1];
-    int nq = jnum_array(fv[0], qp, RG_N), nqd = jnum_array(fv[1], qdp, RG_N);
-    if (nq != RG_N) return fob_fail(msg, FOB_ERROR, "gait data: q_plus is not an array of %d numbers", RG_N);
-    if (nqd != RG_N) return fob_fail(msg, FOB_ERROR, "gait data: qdot_plus is not an array of %d numbers", RG_N);
-    for (int i = 2; i < 4; i++)
-        if (jnum_array(fv[i], tmp, 0) < 0)
-            return fob_fail(msg, FOB_ERROR, "gait data: %s is not an array of numbers", fp_keys[i]);
-    if (!(sv[1] != sv[0])) {
-        char b[32];
-        return fob_fail(msg, FOB_ERROR, "gait data: theta_plus = theta_minus = %s", fmt_num(b, sizeof b, sv[0]));
-    }
-    /* stricter than the Python: the numbers the block uses are finite */
-    for (int r = 0; r <= RG_DEG; r++)
-        for (int c = 0; c < RG_M; c++)
-            if (!isfinite(a[r][c]))
-                return fob_fail(msg, FOB_ERROR, "gait data: alpha[%d][%d] = %g is not finite", r, c, a[r][c]);
-    for (int i = 0; i < 2; i++)
-        if (!isfinite(sv[i])) return fob_fail(msg, FOB_ERROR, "gait data: %s = %g is not finite", scalars[i], sv[i]);
-    for (int i = 0; i < RG_N; i++)
-        if (!isfinite(qp[i]) || !isfinite(qdp[i]))
-            return fob_fail(msg, FOB_ERROR, "gait data: fixed_point q_plus / qdot_plus [%d] is not finite", i);
-    memcpy(d->alpha, a, sizeof a);
-    d->theta_plus = sv[0];
-    d->theta_minus = sv[1];
-    memcpy(d->q_plus, qp, sizeof qp);
-    memcpy(d->qdot_plus, qdp, sizeof qdp);
-    return FOB_OK;
-}
-
-static int load_gait(const char *path, rg_data *d, fob_msg *msg)
-{
-    if (!path || !*path) {
-        const fob_rabbit_gait_data *g = &fob_rabbit_gait_default;
-        memcpy(d->alpha, g->alpha, sizeof d->alpha);
-        d->theta_plus = g->theta_plus;
-        d->theta_minus = g->theta_minus;
-        memcpy(d->q_plus, g->q_plus, sizeof d->q_plus);
-        memcpy(d->qdot_plus, g->qdot_plus, sizeof d->qdot_plus);
-        return FOB_OK;
-    }
-    char *text = NULL;
-    int st = read_file(path, &text, msg);
-    if (st != FOB_OK) return st;
-    st = parse_gait(path, text, d, msg);
-    free(text);
-    return st;
-}
-
 /* ---- the block ------------------------------------------------------------------------------- */
-static int check_margin(double s_margin, fob_msg *msg)
+/* the parameters: the number of preal and each one's name, range text and meaning
+   (RabbitGaitParams.RANGES, blocks.core.Range.check: "{name} = {x!r} is outside {text} ({why})") */
+#define RG_NP (1 + (RG_DEG + 1) * RG_M + 2 + 2 * RG_N)
+#define P_MARGIN 0
+#define P_ALPHA 1
+#define P_THETA_PLUS (P_ALPHA + (RG_DEG + 1) * RG_M)
+#define P_THETA_MINUS (P_THETA_PLUS + 1)
+#define P_Q_PLUS (P_THETA_MINUS + 1)
+#define P_QDOT_PLUS (P_Q_PLUS + RG_N)
+
+static void param_name(int i, char *buf, size_t n)
 {
-    char b[32];
-    if (!(isfinite(s_margin) && 0.0 <= s_margin && s_margin <= 0.5))
-        return fob_fail(msg, FOB_ERROR, "s_margin = %s is outside [0, 0.5]", fmt_num(b, sizeof b, s_margin));
+    if (i == P_MARGIN) snprintf(buf, n, "s_margin");
+    else if (i < P_THETA_PLUS) snprintf(buf, n, "alpha[%d,%d]", (i - P_ALPHA) / RG_M + 1, (i - P_ALPHA) % RG_M + 1);
+    else if (i == P_THETA_PLUS) snprintf(buf, n, "theta_plus");
+    else if (i == P_THETA_MINUS) snprintf(buf, n, "theta_minus");
+    else if (i < P_QDOT_PLUS) snprintf(buf, n, "q_plus[%d]", i - P_Q_PLUS + 1);
+    else snprintf(buf, n, "qdot_plus[%d]", i - P_QDOT_PLUS + 1);
+}
+
+static int check_params(const double *p, fob_msg *msg)
+{
+    char name[32], b[32];
+    for (int i = 0; i < RG_NP; i++) {
+        double x = p[i], lim = i < P_QDOT_PLUS ? 1e3 : 1e4;
+        int ok = i == P_MARGIN ? (isfinite(x) && 0.0 <= x && x <= 0.5) : (isfinite(x) && -lim <= x && x <= lim);
+        if (ok) continue;
+        param_name(i, name, sizeof name);
+        if (i == P_MARGIN)
+            return fob_fail(msg, FOB_ERROR, "s_margin = %s is outside [0, 0.5] (an extrapolation margin of the phase s)",
+                            fmt_num(b, sizeof b, x));
+        return fob_fail(msg, FOB_ERROR, "%s = %s is outside %s", name, fmt_num(b, sizeof b, x),
+                        i < P_QDOT_PLUS ? "|x| <= 1000 (an angle (rad))" : "|x| <= 10000 (an angular velocity (rad/s))");
+    }
+    if (!(p[P_THETA_MINUS] != p[P_THETA_PLUS]))
+        return fob_fail(msg, FOB_ERROR, "gait data: theta_plus = theta_minus = %s", fmt_num(b, sizeof b, p[P_THETA_PLUS]));
     return FOB_OK;
 }
 
@@ -530,27 +184,25 @@ static int rg_create(void **self, const fob_dims *dims, const double *preal, con
                      const char *const *pstr, fob_msg *msg)
 {
     (void)pint;
+    (void)pstr;
     *self = NULL;
-    if (dims->n_preal != 1 || dims->n_pint != 0 || dims->n_pstr != 1 || dims->n_ureal != 1 + 2 * RG_N ||
+    if (dims->n_preal != RG_NP || dims->n_pint != 0 || dims->n_pstr != 0 || dims->n_ureal != 1 + 2 * RG_N ||
         dims->n_uint != 1 || dims->n_yreal != 2 * RG_M + 3 || dims->n_yint != 1)
         return fob_fail(msg, FOB_ERROR,
                         "rabbit_gait: table mismatch (n_preal %d, n_pint %d, n_pstr %d, n_ureal %d, n_uint %d, "
-                        "n_yreal %d, n_yint %d; expected 1, 0, 1, %d, 1, %d, 1)",
+                        "n_yreal %d, n_yint %d; expected %d, 0, 0, %d, 1, %d, 1)",
                         dims->n_preal, dims->n_pint, dims->n_pstr, dims->n_ureal, dims->n_uint,
-                        dims->n_yreal, dims->n_yint, 1 + 2 * RG_N, 2 * RG_M + 3);
-    int st = check_margin(preal[0], msg);
+                        dims->n_yreal, dims->n_yint, RG_NP, 1 + 2 * RG_N, 2 * RG_M + 3);
+    int st = check_params(preal, msg);
     if (st != FOB_OK) return st;
     const fob_robot *r = dims->robot;
     if (!r || r->n != RG_N || r->n_controlled != RG_M)
         return fob_fail(msg, FOB_ERROR, "rabbit_gait: needs a robot with %d coordinates and %d controlled ones (got %s)",
                         RG_N, RG_M, r ? r->name : "none");
-    rg_data d;
-    memset(&d, 0, sizeof d);
-    st = load_gait(pstr ? pstr[0] : NULL, &d, msg);
-    if (st != FOB_OK) return st;
     rg *g = calloc(1, sizeof *g);
     if (!g) return fob_fail(msg, FOB_ERROR, "rabbit_gait: out of memory");
-    g->s_margin = preal[0];
+    memcpy(g->p, preal, sizeof g->p);
+    g->s_margin = preal[P_MARGIN];
     /* phase_coefficients(model): c0 = phase(0), c_i = phase(e_i) - c0 */
     double e[RG_N] = {0.0};
     g->c0 = fob_robot_phase(r, e);
@@ -559,15 +211,17 @@ static int rg_create(void **self, const fob_dims *dims, const double *preal, con
         g->c[i] = fob_robot_phase(r, e) - g->c0;
         e[i] = 0.0;
     }
-    g->theta_plus = d.theta_plus;
-    g->theta_minus = d.theta_minus;
-    g->dtheta = d.theta_minus - d.theta_plus;
+    g->theta_plus = preal[P_THETA_PLUS];
+    g->theta_minus = preal[P_THETA_MINUS];
+    g->dtheta = g->theta_minus - g->theta_plus;
+    const double *alpha = preal + P_ALPHA;   /* alpha[k][j] = alpha[k * RG_M + j] */
     for (int j = 0; j < RG_M; j++) {
-        for (int k = 0; k <= RG_DEG; k++) g->h_cols[j][k] = d.alpha[k][j];
-        for (int k = 0; k < RG_DEG; k++) g->dh_cols[j][k] = (double)RG_DEG * (d.alpha[k + 1][j] - d.alpha[k][j]);
+        for (int k = 0; k <= RG_DEG; k++) g->h_cols[j][k] = alpha[k * RG_M + j];
+        for (int k = 0; k < RG_DEG; k++)
+            g->dh_cols[j][k] = (double)RG_DEG * (alpha[(k + 1) * RG_M + j] - alpha[k * RG_M + j]);
     }
-    memcpy(g->q_plus, d.q_plus, sizeof g->q_plus);
-    memcpy(g->qdot_plus, d.qdot_plus, sizeof g->qdot_plus);
+    memcpy(g->q_plus, preal + P_Q_PLUS, sizeof g->q_plus);
+    memcpy(g->qdot_plus, preal + P_QDOT_PLUS, sizeof g->qdot_plus);
     rg_reset(g);
     *self = g;
     return FOB_OK;
@@ -581,13 +235,16 @@ static void rg_destroy(void *self)
 static int rg_tune(void *self, const double *preal, const int *pint, fob_msg *msg)
 {
     rg *g = self;
-    char b1[32], b2[32];
+    char b1[32], b2[32], name[32];
     (void)pint;
-    int st = check_margin(preal[0], msg);
+    int st = check_params(preal, msg);
     if (st != FOB_OK) return st;
-    if (!(preal[0] == g->s_margin))
-        return fob_fail(msg, FOB_ERROR, "parameter s_margin = %s cannot be changed after initialisation (fixed; is %s)",
-                        fmt_num(b1, sizeof b1, preal[0]), fmt_num(b2, sizeof b2, g->s_margin));
+    for (int i = 0; i < RG_NP; i++) {
+        if (preal[i] == g->p[i]) continue;
+        param_name(i, name, sizeof name);
+        return fob_fail(msg, FOB_ERROR, "parameter %s = %s cannot be changed after initialisation (fixed; is %s)", name,
+                        fmt_num(b1, sizeof b1, preal[i]), fmt_num(b2, sizeof b2, g->p[i]));
+    }
     return FOB_OK;
 }
 
