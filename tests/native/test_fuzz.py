@@ -716,39 +716,24 @@ def _status_of(call):
     ("TwoLinkWalker", "a", 1e300),          # M(q0) overflows: qdot = M^-1 p is NaN
     ("TwoLinkWalker", "t0", math.nan),      # last_impact_time = t0 was not checked
     ("TwoLinkWalker", "qdot0[1]", 1e200),   # p = M qdot0 finite, H = p.qdot / 2 = inf
+    ("TwoLinkWalker", "kappa", 1e15),       # the 1 ms RK4 step ran away to H = inf
     ("Rabbit", "L_femur", 1e154),
 ])
-def test_plant_refuses_parameters_with_non_finite_initial_outputs(native_reports, open_native, model, name, value):
+def test_plant_refuses_extreme_parameters_at_the_setter(native_reports, open_native, model, name, value):
     """Found by the fuzz: finite but extreme plant parameters (and t0 = NaN) were accepted and the
-    plant then stepped fmi2OK with NaN/inf outputs. Now fmi2ExitInitializationMode is fmi2Error
-    naming the output, and the instance lives on (reset, default parameters: steps OK)."""
+    plant then stepped with NaN/inf outputs (first refused at fmi2ExitInitializationMode or by a
+    Discard of the step). Now each is outside its range (ParamSpec.range, the model table): the
+    setter is fmi2Error naming the variable, the value and the range, the value is not taken, and
+    the instance initialises and steps with finite outputs."""
     f = open_native(_fmu(native_reports, model))
     f.fmu.setupExperiment(startTime=0.0)
     f.fmu.enterInitializationMode()
-    f.set(name, value)
-    assert _status_of(f.fmu.exitInitializationMode) == ERROR
-    assert any(st == ERROR and "non-finite initial output" in msg for st, _, msg in f.log), f.log[-3:]
-    f.fmu.reset()
-    f.init()
-    f.fmu.doStep(0.0, 1e-3)
-    assert all(math.isfinite(x) for x in f.get(f.names("output", "Real")))
-
-
-def test_plant_discards_a_step_with_non_finite_outputs_and_keeps_its_state(native_reports, open_native):
-    """Found by the fuzz: kappa = 1e15 (finite; initial outputs finite) makes the 1 ms step's RK4
-    run away to a state that is still finite but whose energy H and d_model = kappa grad H are inf,
-    reported fmi2OK. Now the step is fmi2Discard naming the output, every output is as before the
-    step, and the instance lives on (reset, default parameters: 200 steps OK and finite)."""
-    f = open_native(_fmu(native_reports, "TwoLinkWalker"))
-    f.init({"kappa": 1e15})
-    outs = f.names("output")
-    before = f.get(outs)
-    assert all(math.isfinite(x) for x in f.get(f.names("output", "Real")))
-    assert _status_of(lambda: f.fmu.doStep(0.0, 1e-3)) == DISCARD
-    assert any(st == DISCARD and "non-finite output: H = inf" in msg for st, _, msg in f.log), f.log[-3:]
-    assert f.get(outs) == before
-    f.fmu.reset()
-    f.init()
-    for k in range(200):
+    before = f.get([name])
+    assert _status_of(lambda: f.set(name, value)) == ERROR
+    st, _, msg = f.log[-1]
+    assert st == ERROR and f"parameter {name} = " in msg and "is outside" in msg and "not set" in msg, f.log[-3:]
+    assert f.get([name]) == before
+    f.fmu.exitInitializationMode()
+    for k in range(20):
         f.fmu.doStep(k * 1e-3, 1e-3)
-        assert all(math.isfinite(x) for x in f.get(f.names("output", "Real"))), k
+        assert all(math.isfinite(x) for x in f.get(f.names("output", "Real")))

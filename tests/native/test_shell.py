@@ -157,7 +157,7 @@ def test_delay2_equals_python_core(native_reports, open_native):
     t = 0.0
     assert f.outputs() == ref.outputs["y"].tolist()
     for k in range(300):
-        u = rng.normal(size=2) * 10.0 ** rng.integers(-8, 8)
+        u = rng.normal(size=2) * 10.0 ** rng.integers(-8, 6)   # |u| < 1e6: inside the input range (Port.range)
         f.fmu.setReal([f.vr["u[1]"], f.vr["u[2]"]], u.tolist())
         f.fmu.doStep(t, H)
         assert f.outputs() == ref.step(t, H, {"u": u})["y"].tolist(), k
@@ -379,8 +379,8 @@ def test_call_on_freed_instance_is_reported_not_a_crash(native_reports, tmp_path
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
                           env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
     assert proc.returncode in (0, 1), proc.stderr   # 1: fmpy's exception for the Error status; no signal
-    assert "fmi2FreeInstance called on an invalid or freed instance" in proc.stderr
-    assert "fmi2DoStep called on an invalid or freed instance" in proc.stderr
+    assert "fmi2FreeInstance called on an unknown or freed instance" in proc.stderr
+    assert "fmi2DoStep called on an unknown or freed instance" in proc.stderr
     assert "status 3" in proc.stderr
 
 

@@ -47,7 +47,7 @@ from xml.etree.ElementTree import Element, SubElement, indent, tostring
 from fobiped_fmu.fmi.table import FMU_NAMES
 from fobiped_fmu.resources import default_fmu_dir
 from fobiped_fmu.native import toolchain
-from fobiped_fmu.native.modeldesc import Interface, interface, me_interface
+from fobiped_fmu.native.modeldesc import Interface, interface, me_interface, starts_interface, variable_ranges
 from fobiped_fmu.native.toolchain import C_DIR, MissingKernelError, NativeBuildError
 
 SHELL = "fmi2/fob_fmi2.c"
@@ -144,9 +144,18 @@ def robot_symbol(itf: Interface, sources: list[Path]) -> str | None:
     return f"fob_robot_{itf.robot}" if f"generated/{itf.robot}.c" in rels else None
 
 
+def range_c(rng) -> str:
+    """The range fields of a fob_var row (fob_model.h): ranged, lo, hi, lo_open, hi_open, text, why."""
+    if rng is None:
+        return ", 0, 0.0, 0.0, 0, 0, NULL, NULL"
+    return (f", 1, {c_double(rng.lo)}, {c_double(rng.hi)}, {int(bool(rng.lo_open))}, {int(bool(rng.hi_open))}, "
+            f"{c_string(rng.text())}, {c_string(rng.why or '')}")
+
+
 def model_c(itf: Interface, guid: str, robot_sym: str | None, init_step: float) -> str:
     """The FMU's model.c (see fob_model.h)."""
     rows = []
+    ranges = variable_ranges(itf)
     for v in itf.variables:
         if v.kind == "Real":
             sr, si, ss = c_double(v.start), "0", "NULL"
@@ -155,11 +164,11 @@ def model_c(itf: Interface, guid: str, robot_sym: str | None, init_step: float) 
         else:
             sr, si, ss = "0.0", str(int(v.start)), "NULL"
         rows.append(f"    {{{c_string(v.name)}, {_T[v.kind]}, {_C[v.causality]}, {_V[v.variability]}, "
-                    f"{_S[v.store]}, {v.index}, {sr}, {si}, {ss}}}, /* vr {v.vr} */")
+                    f"{_S[v.store]}, {v.index}, {sr}, {si}, {ss}{range_c(ranges.get(v.name))}}}, /* vr {v.vr} */")
     me = me_interface(itf)   # Model Exchange: der(x) after the CS variables, the kernel's extension
     for v in (me.derivatives if me else ()):
         rows.append(f"    {{{c_string(v.name)}, {_T[v.kind]}, {_C[v.causality]}, {_V[v.variability]}, "
-                    f"{_S[v.store]}, {v.index}, 0.0, 0, NULL}}, /* vr {v.vr} */")
+                    f"{_S[v.store]}, {v.index}, 0.0, 0, NULL{range_c(None)}}}, /* vr {v.vr} */")
     me_decl = f"extern const fob_me_kernel {me.kernel_symbol};\n" if me else ""
     me_init = f"&{me.kernel_symbol}, {len(me.states)}, {me.n_event_indicators}," if me else "NULL, 0, 0,"
     c = itf.counts
@@ -270,12 +279,16 @@ def _guid(itf: Interface, files: list[Path], table: str) -> str:
     return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, f"fobiped_fmu:native:{itf.model}:{h.hexdigest()}")) + "}"
 
 
-def build_native(model_identifier: str, dest_dir: Path | str | None = None) -> Path:
+def build_native(model_identifier: str, dest_dir: Path | str | None = None, starts: dict | None = None) -> Path:
     """Build the native FMU ``model_identifier`` into ``dest_dir`` (default fmus/native/); returns the
     .fmu path. NoCompilerError (one line) without a C compiler, MissingKernelError without a kernel,
-    NativeBuildError with the compiler's output when compiling fails."""
+    NativeBuildError with the compiler's output when compiling fails.
+
+    starts: {input or parameter name: value} baked into the variable table (the FMU's internal
+    values before anything is set) and the description (modeldesc.starts_interface;
+    fobiped_fmu.fmi.starts writes FMU copies with a scenario's start values)."""
     cc = toolchain.find_compiler()
-    itf = interface(model_identifier)
+    itf = starts_interface(model_identifier, starts) if starts else interface(model_identifier)
     cfiles, hdrs = fmu_sources(itf)
     init_step = float(getattr(type(itf.slave), "INIT_STEP", 1e-3))
     rsym = robot_symbol(itf, cfiles)

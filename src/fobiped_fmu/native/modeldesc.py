@@ -144,11 +144,39 @@ def me_interface(itf: Interface) -> MeInterface | None:
                        kernel_symbol=f"fob_me_kernel_{itf.kernel}")
 
 
+def variable_ranges(itf: Interface) -> dict:
+    """``{variable name: Range}`` of the inputs and parameters of ``itf`` that have one (an input's
+    ``Port.range``, a parameter's ``ParamSpec.range``, for every element; blocks.core.Range): the
+    table the native setters and fmi2DoStep check (the same the pythonfmu FMU and the scenario
+    layer read)."""
+    out = {}
+    for group in (itf.inputs, itf.specs):
+        for item in group:
+            rng = getattr(item, "range", None)
+            if rng is not None:
+                for name in item.element_names():
+                    out[name] = rng
+    return out
+
+
 @lru_cache(maxsize=None)
 def interface(model: str) -> Interface:
     """The native interface of ``model`` (see the module docstring)."""
-    e = entry(model)
+    return _interface_of(model, load_slave_class(model))
+
+
+def starts_interface(model: str, starts: dict) -> Interface:
+    """The interface of ``model`` with other start values ({input or parameter name: value}, on
+    top of the script's own ``starts``): the pythonfmu class with those starts (CoreSlave.starts),
+    so the variable table, model.c and the description carry them (fobiped_fmu.fmi.starts)."""
     cls = load_slave_class(model)
+    sub = type(model, (cls,), {"starts": {**cls.starts, **dict(starts)}, "__doc__": cls.__doc__,
+                               "__module__": cls.__module__})
+    return _interface_of(model, sub)
+
+
+def _interface_of(model: str, cls) -> Interface:
+    e = entry(model)
     slave = cls(instance_name=f"{model}-native-interface")
     core = slave._core
     counters = {s: 0 for s in STORES}
@@ -169,4 +197,4 @@ def interface(model: str) -> Interface:
                      variables=variables, description=slave.description, slave=slave)
 
 
-__all__ = ["Interface", "Variable", "interface", "MeInterface", "me_interface", "ME_KERNELS", "load_slave_class", "snake_case", "entry", "STORES"]
+__all__ = ["Interface", "Variable", "interface", "starts_interface", "variable_ranges", "MeInterface", "me_interface", "ME_KERNELS", "load_slave_class", "snake_case", "entry", "STORES"]

@@ -24,8 +24,10 @@
  *  - FMU state: every array, the mode and the kernel's bytes; serialised as a header (magic, format
  *    version, GUID, counts) followed by those; a malformed blob or one of another FMU is fmi2Error
  *    and the current state is kept.
- *  - every entry point checks the instance's magic (cleared at fmi2FreeInstance): a call on a NULL,
- *    foreign or freed instance is reported on stderr and returns fmi2Error (where detectable).
+ *  - every entry point looks the instance up in a process-wide registry of live instances (and FMU
+ *    states) before reading it: a call on a NULL, foreign or freed instance, a second
+ *    fmi2FreeInstance, a freed FMU state set or freed again, is reported on stderr (one line naming
+ *    the call) and returns fmi2Error, never a crash.
  *
  * Model Exchange (FMUs whose model.c names a fob_me_kernel, fob_me.h: the plants): an instance made
  * with fmi2ModelExchange goes Instantiated -> Initialization Mode -> (fmi2ExitInitializationMode)
@@ -87,6 +89,10 @@ typedef struct inst {
     int me;              /* instantiated as fmi2ModelExchange */
     int y_dirty;         /* Model Exchange: x or the state changed, outputs to be read from the kernel */
     double *dx;          /* Model Exchange scratch: n_x derivatives */
+    double *ytry;        /* fmi2DoStep: the step's outputs, taken only when every Real one is finite */
+    int *yitry;
+    unsigned char *snap; /* fmi2DoStep: the kernel's state before the step (rollback), snap_cap bytes */
+    size_t snap_cap;
     double start_time;
     double last_time;    /* end of the last successful step (Model Exchange: the time set) */
     params_t p;          /* the parameters as set */
@@ -166,16 +172,93 @@ static void log_msg(const inst *I, fmi2Status status, const char *fmt, ...)
     I->logger(I->env, I->name, status, cat, esc);
 }
 
+/* ------------------------------------------------------------- the live-object registry -- */
+/* Every instance made by fmi2Instantiate and every FMU state made by this library is in a
+   process-wide set (a mutex-protected array of pointers) from its creation to its free; every entry
+   point looks its fmi2Component (and any FMU state it is given) up there before dereferencing it.
+   So a call on a NULL, foreign or freed instance, a second fmi2FreeInstance, a freed FMU state
+   set or freed again is an error message on stderr naming the call (there is no logger left to
+   write to) and fmi2Error, never a read of freed memory. (A freed block reused by a new instance
+   at the same address is that new, live instance.) */
+#if defined(_WIN32)
+#include <windows.h>
+static SRWLOCK reg_mu = SRWLOCK_INIT;
+#define REG_LOCK() AcquireSRWLockExclusive(&reg_mu)
+#define REG_UNLOCK() ReleaseSRWLockExclusive(&reg_mu)
+#else
+#include <pthread.h>
+static pthread_mutex_t reg_mu = PTHREAD_MUTEX_INITIALIZER;
+#define REG_LOCK() pthread_mutex_lock(&reg_mu)
+#define REG_UNLOCK() pthread_mutex_unlock(&reg_mu)
+#endif
+
+typedef struct registry { const void **p; size_t n, cap; } registry;
+static registry live_insts, live_states;
+
+static int reg_add(registry *r, const void *x)
+{
+    int ok = 1;
+    REG_LOCK();
+    if (r->n == r->cap) {
+        size_t cap = r->cap ? 2 * r->cap : 16;
+        const void **p = realloc((void *)r->p, cap * sizeof *p);
+        if (p) {
+            r->p = p;
+            r->cap = cap;
+        } else
+            ok = 0;
+    }
+    if (ok) r->p[r->n++] = x;
+    REG_UNLOCK();
+    return ok;
+}
+
+/* 1 if x was live (and is now removed) */
+static int reg_remove(registry *r, const void *x)
+{
+    int found = 0;
+    REG_LOCK();
+    for (size_t i = r->n; i-- > 0;)
+        if (r->p[i] == x) {
+            r->p[i] = r->p[--r->n];
+            found = 1;
+            break;
+        }
+    REG_UNLOCK();
+    return found;
+}
+
+static int reg_has(registry *r, const void *x)
+{
+    int found = 0;
+    if (!x) return 0;
+    REG_LOCK();
+    for (size_t i = r->n; i-- > 0;)
+        if (r->p[i] == x) {
+            found = 1;
+            break;
+        }
+    REG_UNLOCK();
+    return found;
+}
+
+static void report_dead(const char *call, const void *c)
+{
+    fprintf(stderr, "fobiped native FMU %s: %s called on %s (%p): fmi2Error\n", fob_model_this.model_identifier,
+            call, c ? "an unknown or freed instance" : "a NULL instance", c);
+    fflush(stderr);
+}
+
 static int alive(const inst *I, const char *call)
 {
-    if (!I || I->magic != INST_MAGIC) {
-        fprintf(stderr, "fobiped native FMU: %s called on an invalid or freed instance (%p)\n", call,
-                (const void *)I);
+    if (!reg_has(&live_insts, I) || I->magic != INST_MAGIC) {
+        report_dead(call, I);
         return 0;
     }
     return 1;
 }
 
+/* every entry point starts with this: the instance looked up in the registry before it is read */
 #define INSTANCE(c, call, ret)            \
     inst *I = (inst *)(c);                \
     if (!alive(I, call)) return ret
@@ -379,6 +462,9 @@ static void free_inst(inst *I)
     free(I->yreal);
     free(I->yint);
     free(I->dx);
+    free(I->ytry);
+    free(I->yitry);
+    free(I->snap);
     free(I->name);
     I->magic = 0;
     free(I);
@@ -446,8 +532,10 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     I->yint = alloc0((size_t)m->n_yint, sizeof(int));
     I->me = fmuType == fmi2ModelExchange;
     I->dx = alloc0((size_t)(m->me ? m->n_x : 0), sizeof(double));
+    I->ytry = alloc0((size_t)m->n_yreal, sizeof(double));
+    I->yitry = alloc0((size_t)m->n_yint, sizeof(int));
     I->magic = INST_MAGIC;
-    if (!I->name || !I->ureal || !I->uint_ || !I->yreal || !I->yint || !I->dx || !alloc_params(&I->p, m) ||
+    if (!I->name || !I->ureal || !I->uint_ || !I->yreal || !I->yint || !I->dx || !I->ytry || !I->yitry || !alloc_params(&I->p, m) ||
         !alloc_params(&I->kp, m) || !load_start_strings(I)) {
         log_msg(&tmp, fmi2Error, "fmi2Instantiate: out of memory");
         free_inst(I);
@@ -466,14 +554,23 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         return NULL;
     }
     I->mode = ST_INSTANTIATED;
+    if (!reg_add(&live_insts, I)) {
+        log_msg(&tmp, fmi2Error, "fmi2Instantiate: out of memory");
+        free_inst(I);
+        return NULL;
+    }
     log_msg(I, fmi2OK, "fmi2Instantiate: %s instantiated", m->model_identifier);
     return I;
 }
 
 void fmi2FreeInstance(fmi2Component c)
 {
-    INSTANCE(c, "fmi2FreeInstance", );
-    free_inst(I);
+    /* removed from the registry first (atomically): a second fmi2FreeInstance finds nothing */
+    if (!reg_remove(&live_insts, c)) {
+        report_dead("fmi2FreeInstance", c);
+        return;
+    }
+    free_inst((inst *)c);
 }
 
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
@@ -674,6 +771,31 @@ fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     return fmi2OK;
 }
 
+/* x inside v's range (fob_var.ranged ...): finite, and within [lo, hi] with the open ends; a Real
+   parameter without a range: any finite value */
+static int in_range(const fob_var *v, double x)
+{
+    if (!isfinite(x)) return 0;
+    if (!v->ranged) return 1;
+    if (x < v->lo || (v->lo_open && x == v->lo)) return 0;
+    if (x > v->hi || (v->hi_open && x == v->hi)) return 0;
+    return 1;
+}
+
+/* one line naming the variable and the value: "<call>: kappa = 1e+300 is outside [0, 1e+06] (a gain);
+   not set" (blocks.core.Range.check's form) */
+static void log_range(inst *I, fmi2Status status, const char *call, const fob_var *v, double x, const char *what)
+{
+    const char *kind = v->causality == FOB_C_INPUT ? "input" : "parameter";
+    if (!v->ranged)
+        log_msg(I, status, "%s: %s %s = %s is not finite; %s", call, kind, v->name, fmt(x).s, what);
+    else if (v->range_why && v->range_why[0])
+        log_msg(I, status, "%s: %s %s = %s is outside %s (%s); %s", call, kind, v->name, fmt(x).s, v->range_text,
+                v->range_why, what);
+    else
+        log_msg(I, status, "%s: %s %s = %s is outside %s; %s", call, kind, v->name, fmt(x).s, v->range_text, what);
+}
+
 /* a set request, checked in full before anything is stored (atomic). `real` / `ints` / `strs`:
    the values of the accessor's type. */
 static fmi2Status set_values(inst *I, const char *call, const fmi2ValueReference vr[], size_t nvr, int acc,
@@ -706,6 +828,14 @@ static fmi2Status set_values(inst *I, const char *call, const fmi2ValueReference
                         "%s: %s (value reference %u) is an Integer: a Real accessor gave %s, which is not a "
                         "whole number in the Integer range",
                         call, v->name, (unsigned)vr[i], fmt(x).s);
+                return fmi2Error;
+            }
+        }
+        if (v->type == FOB_T_REAL || v->type == FOB_T_INTEGER) {   /* the variable's range (fob_model.h) */
+            double x = acc == ACC_REAL ? real[i] : (double)ints[i];
+            int nonfinite_input = v->causality == FOB_C_INPUT && v->type == FOB_T_REAL && !isfinite(x);
+            if (!nonfinite_input && !in_range(v, x)) {   /* a non-finite Real input: fmi2Discard at fmi2DoStep */
+                log_range(I, fmi2Error, call, v, x, "not set");
                 return fmi2Error;
             }
         }
@@ -838,34 +968,79 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
         }
         copy_params(&I->kp, &I->p, I->m);
     }
-    /* every Real input finite (as the pythonfmu base checks them all, used by the step or not) */
-    int bad;
-    if (!fob_all_finite(I->ureal, I->m->n_ureal, &bad)) {
+    /* every Real input finite and inside its range (as the pythonfmu base checks them all, used by
+       the step or not); a non-finite one can only come from the setter (which takes it, as the
+       pythonfmu kind does), an out-of-range one from an FMU state */
+    {
         char list[FOB_MSG_LEN] = "";
         size_t len = 0;
-        for (int i = 0; i < I->m->n_vars && len + 64 < sizeof list; i++) {
+        int n_bad = 0;
+        for (int i = 0; i < I->m->n_vars; i++) {
             const fob_var *v = &I->m->vars[i];
-            if (v->store != FOB_S_UREAL || isfinite(I->ureal[v->index])) continue;
+            if (v->store != FOB_S_UREAL || in_range(v, I->ureal[v->index])) continue;
             double x = I->ureal[v->index];
-            int n = snprintf(list + len, sizeof list - len, "%s%s = %s", len ? ", " : "", v->name,
+            n_bad++;
+            if (len + 96 >= sizeof list) continue;
+            int n;
+            if (!isfinite(x))
+                n = snprintf(list + len, sizeof list - len, "%s%s = %s", len ? ", " : "", v->name,
                              x != x ? "nan" : (x > 0 ? "inf" : "-inf"));
+            else
+                n = snprintf(list + len, sizeof list - len, "%s%s = %s is outside %s", len ? ", " : "", v->name,
+                             fmt(x).s, v->range_text);
             if (n > 0) len += (size_t)n;
         }
-        log_msg(I, fmi2Discard, "fmi2DoStep(t = %s, h = %s): non-finite input: %s (step not taken)", fmt(t).s,
-                fmt(h).s, list);
-        return fmi2Discard;
+        if (n_bad) {
+            log_msg(I, fmi2Discard, "fmi2DoStep(t = %s, h = %s): %s input: %s (step not taken)", fmt(t).s, fmt(h).s,
+                    strstr(list, "is outside") ? "invalid" : "non-finite", list);
+            return fmi2Discard;
+        }
     }
+    /* the kernel's state before the step: a step that fails, or gives a non-finite output, is rolled
+       back to it (the instance as before the call: fix the input or parameter and step again) */
+    size_t sn = K->state_size(I->k);
+    if (sn > I->snap_cap) {   /* the only allocation of fmi2DoStep: once, and when the state grows */
+        unsigned char *b = realloc(I->snap, sn);
+        if (!b) {
+            log_msg(I, fmi2Error, "fmi2DoStep(t = %s, h = %s): out of memory (step not taken)", fmt(t).s, fmt(h).s);
+            return fmi2Error;
+        }
+        I->snap = b;
+        I->snap_cap = sn;
+    }
+    K->save(I->k, I->snap);
     int st = K->step(I->k, t, h, I->ureal, I->uint_, &I->msg);
-    if (st == FOB_DISCARD) {
-        log_msg(I, fmi2Discard, "fmi2DoStep(t = %s, h = %s): %s (step not taken)", fmt(t).s, fmt(h).s, I->msg.text);
-        return fmi2Discard;
+    const fob_var *bad_out = NULL;
+    double bad_x = 0.0;
+    if (st == FOB_OK) {   /* every Real output finite (the model table knows them) */
+        K->outputs(I->k, I->ytry, I->yitry);
+        for (int i = 0; i < I->m->n_vars && !bad_out; i++) {
+            const fob_var *v = &I->m->vars[i];
+            if (v->store == FOB_S_YREAL && !isfinite(I->ytry[v->index])) {
+                bad_out = v;
+                bad_x = I->ytry[v->index];
+            }
+        }
     }
-    if (st != FOB_OK) {
-        I->failed = 1;
-        log_msg(I, fmi2Error, "fmi2DoStep(t = %s, h = %s): %s", fmt(t).s, fmt(h).s, I->msg.text);
-        return fmi2Error;
+    if (st != FOB_OK || bad_out) {
+        fob_msg rmsg;
+        rmsg.text[0] = '\0';
+        if (K->restore(I->k, I->snap, sn, &rmsg) != FOB_OK) {   /* cannot happen with a sound kernel */
+            I->failed = 1;
+            log_msg(I, fmi2Error, "fmi2DoStep(t = %s, h = %s): %s; the state before the step was not restored: %s",
+                    fmt(t).s, fmt(h).s, bad_out ? "non-finite output" : I->msg.text, rmsg.text);
+            return fmi2Error;
+        }
+        if (bad_out)
+            log_msg(I, fmi2Discard, "fmi2DoStep(t = %s, h = %s): non-finite output: %s = %s (step not taken, state "
+                    "as before the step)", fmt(t).s, fmt(h).s, bad_out->name, bad_x != bad_x ? "nan" : (bad_x > 0 ? "inf" : "-inf"));
+        else
+            log_msg(I, st == FOB_DISCARD ? fmi2Discard : fmi2Error, "fmi2DoStep(t = %s, h = %s): %s (step not taken, "
+                    "state as before the step)", fmt(t).s, fmt(h).s, I->msg.text);
+        return st == FOB_ERROR ? fmi2Error : fmi2Discard;
     }
-    read_outputs(I);
+    memcpy(I->yreal, I->ytry, sizeof(double) * (size_t)I->m->n_yreal);
+    memcpy(I->yint, I->yitry, sizeof(int) * (size_t)I->m->n_yint);
     I->last_time = t + h;
     if (I->m->fallen_yint >= 0 && I->yint[I->m->fallen_yint] && !I->fallen_logged) {
         I->fallen_logged = 1;
@@ -959,6 +1134,7 @@ fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2Stri
 static void free_fstate(fstate *S)
 {
     if (!S) return;
+    reg_remove(&live_states, S);
     free_params(&S->p, S->m->n_pstr);
     free_params(&S->kp, S->m->n_pstr);
     free(S->ureal);
@@ -986,7 +1162,7 @@ static fstate *new_fstate(const fob_model *m, size_t kn)
              alloc_params(&S->kp, m);
     for (int i = 0; ok && i < m->n_pstr; i++)
         ok = (S->p.pstr[i] = dup_str("")) && (S->kp.pstr[i] = dup_str(""));
-    if (!ok) {
+    if (!ok || !reg_add(&live_states, S)) {
         free_fstate(S);
         return NULL;
     }
@@ -996,8 +1172,9 @@ static fstate *new_fstate(const fob_model *m, size_t kn)
 static int valid_fstate(inst *I, const char *call, const void *s)
 {
     const fstate *S = s;
-    if (!S || S->magic != STATE_MAGIC) {
-        log_msg(I, fmi2Error, "%s: not an FMU state of this FMU (NULL, freed or foreign)", call);
+    if (!reg_has(&live_states, S) || S->magic != STATE_MAGIC) {   /* looked up before it is read */
+        log_msg(I, fmi2Error, "%s: %s is not a live FMU state of this FMU (NULL, freed or foreign)", call,
+                S ? "the FMU state" : "NULL");
         return 0;
     }
     if (S->m != I->m) {
@@ -1293,7 +1470,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
         log_msg(I, fmi2Error, "fmi2DeSerializeFMUstate: malformed state (%zu bytes)", size);
         return fmi2Error;
     }
-    if (*FMUstate && ((fstate *)*FMUstate)->magic == STATE_MAGIC && ((fstate *)*FMUstate)->m == m)
+    if (reg_has(&live_states, *FMUstate) && ((fstate *)*FMUstate)->m == m)
         free_fstate((fstate *)*FMUstate);   /* a state of ours given back: replaced */
     *FMUstate = S;
     return fmi2OK;

@@ -30,6 +30,13 @@ typedef struct fob_var {
     double start_real;      /* start of a Real */
     int start_int;          /* start of an Integer / Boolean (0/1) */
     const char *start_str;  /* start of a String */
+    /* the valid values of an input or parameter (its Port.range / ParamSpec.range, blocks.core.Range),
+       checked by the setters and fmi2DoStep; ranged 0: any finite value */
+    int ranged;
+    double lo, hi;          /* bounds; +-HUGE_VAL: none on that side */
+    int lo_open, hi_open;   /* 1: the bound itself is outside */
+    const char *range_text; /* Range.text(): "(0, 1]", "|x| <= 1e+06" */
+    const char *range_why;  /* Range.why: the meaning, "" if none */
 } fob_var;
 
 typedef struct fob_model {

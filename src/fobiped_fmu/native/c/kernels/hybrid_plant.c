@@ -532,10 +532,16 @@ static int plant_step(void *self, double t, double h, const double *ureal, const
         }
     }
     if (P->s.fallen) return FOB_OK;
+    /* the relative bound of the substep (the plant core's step checks the same): at most 1000 RK4
+       substeps per communication step, so no h / substep pair can make one step run for ever */
+    if (!(P->substep >= h / 1000.0)) {
+        char sv[40], hv[40];
+        repr_d(P->substep, sv, sizeof sv);
+        repr_d(h / 1000.0, hv, sizeof hv);
+        return fob_fail(msg, FOB_DISCARD, "substep = %s is below h / 1000 = %s s (at most 1000 RK4 substeps per "
+                        "communication step: a larger substep or a shorter step)", sv, hv);
+    }
     double ratio = h / P->substep - 1e-9;
-    if (!(ratio < 1e12))
-        return fob_fail(msg, FOB_DISCARD, "h = %.17g s needs more than 1e12 substeps of substep = %.17g s",
-                        h, P->substep);
     long long N = (long long)ceil(ratio);
     if (N < 1) N = 1;
     double f[NMAX], x[XMAX], xn[XMAX], g_old;
