@@ -109,7 +109,11 @@ def cmd_build(args) -> int:
     from fobiped_fmu.app.api import default_fmu_dir
 
     dest = _check_target("--dest", args.dest, folder=True) if args.dest else default_fmu_dir()
-    dest.mkdir(parents=True, exist_ok=True)
+    try:
+        dest.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"{'--dest ' if args.dest else 'FMU folder '}{dest}: cannot be created: "
+                         f"{exc.strerror or exc}") from None
     reports, native = [], ""
     try:
         if args.fmus in ("all", "python"):  # the FMI 2.0 co-simulation FMUs, then the FMI 3.0 ME plants
@@ -190,6 +194,8 @@ def cmd_validate(args) -> int:
     from fobiped_fmu.fmi.fmi3.build import stale_me_fmus, validate_me
 
     d = Path(args.dir) if args.dir else default_fmu_dir()
+    if args.dir and not d.is_dir():   # a folder the user named that is not there: a usage error, not a failure
+        raise UsageError(f"--dir {args.dir}: {'is not a folder' if d.exists() else 'no such folder'}")
     bad = total = 0
     rebuild = " (stale: built from other sources; `fobiped build` rebuilds it)"
     if args.fmus in ("all", "python"):
@@ -283,11 +289,16 @@ def cmd_export_ssp(args) -> int:
     _check_target("export-ssp OUT", args.out, folder=False)  # before any work
     if args.fmu_dir:
         _check_target("--fmu-dir", args.fmu_dir, folder=True)
+    from fobiped_fmu.fmi.table import FMU_NAMES
+    from fobiped_fmu.fmi.fmi3 import ME_FMU_NAMES
+
     swap = {}
     for item in args.swap:
         if "=" not in item:
             raise UsageError(f"--swap {item!r}: expected INSTANCE=FMU (e.g. fopid=Pid2)")
         inst, fmu = (x.strip() for x in item.split("=", 1))
+        if fmu not in FMU_NAMES + ME_FMU_NAMES:   # before any build
+            raise UsageError(f"--swap {item!r}: unknown FMU {fmu!r}; known: {', '.join(FMU_NAMES + ME_FMU_NAMES)}")
         swap[inst] = fmu
     params: dict = {}
     for key, value in parse_set(args.param).items():
@@ -304,6 +315,7 @@ def cmd_export_ssp(args) -> int:
 def cmd_export_controller(args) -> int:
     from fobiped_fmu.loop.controller import export_controller
 
+    _check_target("export-controller OUT", args.out, folder=False)  # before any work
     export_controller(args.scenario, args.out, overrides=parse_set(args.set), variant=args.variant, echo=print,
                       native=args.native)
     return 0
@@ -314,6 +326,10 @@ def cmd_sweep(args) -> int:
 
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers {args.workers}: need at least 1")
+    if args.out:
+        _check_target("--out", args.out, folder=True)  # before any work
+    if args.fmu_dir:
+        _check_target("--fmu-dir", args.fmu_dir, folder=True)
     table = sweep(args.study, out_dir=args.out, workers=args.workers, scheduler=args.scheduler,
                   resume=args.resume, force=args.force, keep_runs=args.keep_runs, fmu_dir=args.fmu_dir, fmus=args.fmus,
                   echo=lambda line: print(line, flush=True))
@@ -439,6 +455,17 @@ def main(argv=None) -> int:
     return rc
 
 
+def _stdout_closed() -> bool:
+    """Whether stdout is a pipe whose reader has gone (poll reports an error on it)."""
+    try:
+        import select
+        poll = select.poll()
+        poll.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(ev & select.POLLERR for _, ev in poll.poll(0))
+    except (AttributeError, OSError, ValueError):   # no poll here, or no stdout file: assume it was stdout
+        return True
+
+
 def _main(argv=None) -> int:
     if argv is None:  # the console entry point: SIGTERM unwinds like Ctrl-C (temporary folders removed)
         from fobiped_fmu.cosim.interrupts import raise_on_sigterm
@@ -458,6 +485,11 @@ def _main(argv=None) -> int:
     except FileNotFoundError as exc:
         print(f"fobiped {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:   # stdout closed by its reader (`fobiped list | head -1`): not a failure
+        if not _stdout_closed():
+            raise
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())   # the final flush goes nowhere
+        return 128 + int(signal.SIGPIPE)
     except FobipedError as exc:  # a failure while running (build, FMU step): one line, status 1
         msg = " ".join(str(exc).split())
         print(f"fobiped {args.command}: failed: {type(exc).__name__}: {msg}", file=sys.stderr)

@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 import fobiped_fmu
+from fobiped_fmu.errors import ParameterError
 
 from fobiped_fmu.app.study.expand import RunSpec
 from fobiped_fmu.app.study.table import base_row
@@ -183,10 +184,10 @@ class Dispatch:
         from distributed import as_completed
         from distributed.scheduler import KilledWorker
 
-        ensure_study_fmus(runs, self.reference, self.fmu_dir, self.say, self.fmus)
         opened: list = []
         try:
-            client = self._connect(opened)
+            client = self._connect(opened)   # first: a scheduler that cannot be reached is refused before the builds
+            ensure_study_fmus(runs, self.reference, self.fmu_dir, self.say, self.fmus)
             tasks: dict = {}
             token = uuid.uuid4().hex[:8]
             queue = list(reversed(runs))
@@ -242,7 +243,11 @@ class Dispatch:
         if self.client is not None:
             return self.client
         if self.scheduler:
-            client = Client(self.scheduler, timeout=30)
+            try:
+                client = Client(self.scheduler, timeout=30)
+            except (OSError, ValueError, TypeError, TimeoutError) as exc:   # a bad or unreachable address
+                raise ParameterError(f"scheduler {self.scheduler!r}: cannot connect: "
+                                     f"{' '.join(str(exc).split()) or type(exc).__name__}") from None
             opened.append(client)
             try:
                 af = client.run_on_scheduler(lambda dask_scheduler: dask_scheduler.allowed_failures)

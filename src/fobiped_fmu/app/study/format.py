@@ -12,13 +12,12 @@ from __future__ import annotations
 
 import math
 import os
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 from fobiped_fmu.errors import StudyError
 from fobiped_fmu.resources import named_file, studies_dir
-from fobiped_fmu.scenario.file import SECTIONS, TOP_KEYS, check_keys
+from fobiped_fmu.scenario.file import SECTIONS, TOP_KEYS, check_keys, read_toml
 
 STUDY_KEYS = ("name", "description", "scenario", "reference", "set", "grid", "cases", "random", "metrics",
               "plot")
@@ -196,11 +195,7 @@ def load_study(spec) -> Study:
         return _study_from_dict(spec)
     text = os.fspath(spec)
     path = named_file(text, studies_dir(), list_studies, "study", StudyError)
-    try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise StudyError(f"{path.name}: invalid TOML: {exc}") from None
+    data = read_toml(path, StudyError, "study")   # read as safely as a scenario: regular file, size, nesting
     try:
         return _study_from_dict(data, str(path.resolve()))
     except StudyError as exc:
