@@ -386,19 +386,32 @@ def test_nonfinite_input_is_rejected_and_recoverable(fmu_dir, unzipped):
     host.close()
 
 
-@pytest.mark.parametrize("name, param, value, text", [
-    ("Fopid2", "alpha", 1.5, "alpha = 1.5"),
-    ("Fopid4", "Kp", -1.0, "Kp"),
-    ("FsmcTwoLink", "Ks2", -5.0, "Ks2"),
-    ("FractionalEstimator2", "rho", 0.0, "rho = 0.0"),
-    ("AdaptiveEstimatorRabbit", "Ke1", -1.0, "Ke1"),
-    ("TwoLinkWalker", "a", -0.5, "a = -0.5"),
-    ("Fopid2", "method", 7, "method = 7 is not a valid code (0 = soe, 1 = full)"),  # an Integer code
+@pytest.mark.parametrize("name, param, value, text, at", [
+    # outside the parameter's range (docs/ranges.md): refused by the setter, the value not taken
+    ("Fopid2", "alpha", 1.5, "parameter alpha = 1.5 is outside [0.01, 1]", "set"),
+    ("FractionalEstimator2", "rho", 0.0, "parameter rho = 0.0 is outside [1e-06, 1000]", "set"),
+    ("TwoLinkWalker", "a", -0.5, "parameter a = -0.5 is outside (0, 100]", "set"),
+    ("Fopid2", "method", 7, "parameter method = 7 is outside [0, 1] (0 = soe, 1 = full)", "set"),  # an Integer code
+    # inside every element's range, refused by the core as a whole (a gain not positive definite)
+    ("Fopid4", "Kp", -1.0, "Kp", "exit"),
+    ("FsmcTwoLink", "Ks2", -5.0, "Ks2", "exit"),
+    ("AdaptiveEstimatorRabbit", "Ke1", -1.0, "Ke1", "exit"),
 ])
-def test_invalid_parameter_fails_initialisation_and_host_survives(fmu_dir, unzipped, name, param, value, text):
+def test_invalid_parameter_fails_initialisation_and_host_survives(fmu_dir, unzipped, name, param, value, text, at):
     host = Host(fmu_dir / f"{name}.fmu", "bad", unzipped[name])
     host.fmu.setupExperiment(startTime=0.0)
     host.fmu.enterInitializationMode()
+    if at == "set":
+        start = host.get(param)
+        with pytest.raises(FMICallException) as exc:
+            host.set(param, value)
+        assert exc.value.status == FATAL  # pythonfmu 0.7.0 maps any Python exception to fmi2Fatal
+        assert any(text in m for m in _errors(host)), host.logs
+        assert host.get(param) == start   # not taken: initialisation then succeeds
+        host.fmu.exitInitializationMode()
+        host.step(0.0, 1e-3)
+        host.close()
+        return
     host.set(param, value)
     with pytest.raises(FMICallException) as exc:
         host.fmu.exitInitializationMode()

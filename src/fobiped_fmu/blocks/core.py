@@ -19,7 +19,9 @@ KINDS = ("Real", "Integer", "Boolean")
 
 
 def _num(x: float) -> str:
-    return f"{x:g}"
+    """``x`` short (``1e+06``, ``0.01``) where that is exact, else in full (``2147483647``)."""
+    short = f"{x:g}"
+    return short if float(short) == x else repr(x)
 
 
 @dataclass(frozen=True)

@@ -36,13 +36,24 @@ Errors (measured with pythonfmu 0.7.0 + fmpy 0.3.32): pythonfmu's binary turns *
 exception into fmi2Fatal; the only other non-OK status Python can produce is fmi2Discard (do_step
 returning False). Hence:
 
-* ``do_step`` never raises. A non-finite input (``non-finite input: s[2] = nan``) or an error inside
-  the core is logged with status fmi2Error / category ``logStatusError`` (naming the variable and
-  value) and the step returns fmi2Discard. An input error leaves the instance untouched (fix the
-  input and retry); an error inside the core marks the instance failed until an FMU state is set.
-* ``exit_initialization_mode`` with an invalid parameter (``alpha = 1.5 is outside (0, 1)``) logs
-  the same way and raises, which pythonfmu reports as fmi2Fatal (the only way to fail that call);
-  the instance stays alive and the host process survives (tested).
+* every parameter setter checks the value against the parameter's range (``ParamSpec.range``,
+  from the core's ``RANGES``; docs/ranges.md), before and after initialisation: a value outside
+  (NaN included) is logged with status fmi2Error naming the variable and value, is not taken, and
+  the call raises (fmi2Fatal; the instance stays usable). ``fmi2SetReal`` on an Integer variable
+  checks that the value is whole and inside the 32-bit range the same way.
+* ``do_step`` never raises. Every input is checked against its port's range before the core runs
+  (``non-finite input: s[2] = nan``; ``input p[1] = 1e+300 is outside |x| <= 1e+06 (...)``), a
+  tunable parameter changed since the last step is applied by rebuilding the core, and every
+  output is checked after the step (``non-finite output: tau[1] = nan``). Any problem, an error
+  inside the core included, is one fmi2Error log line naming the variables and values, and the
+  step returns fmi2Discard with the instance as it was before the step: the core is rolled back
+  to a checkpoint taken before it (``blocks.core.checkpoint``, much cheaper than ``get_state``)
+  and the outputs to their previous values. The next step with valid inputs and parameters
+  succeeds (the host fixes the value and retries). Only a half-set FMU state (``set_fmu_state``
+  failing midway) refuses every step until a good state is set.
+* ``exit_initialization_mode`` with parameters the core refuses together (``Kp = -1.0 is not
+  positive definite``) logs the same way and raises, which pythonfmu reports as fmi2Fatal (the
+  only way to fail that call); the instance stays alive and the host process survives (tested).
 * a fallen robot (plant output ``fallen``) is logged once with status fmi2Warning and the reason.
 """
 
@@ -223,6 +234,12 @@ class CoreSlave(Fmi2Slave):
         self._starts = self._start_values()
         self._register_all()
         self._names = tuple(self._vr)  # by value reference (registration order)
+        # the ranges of the inputs and parameters: FMI min/max in the model description (fmi.description)
+        for rng, names in ([(p.range, p.element_names()) for p in self._inputs] +
+                           [(s.range, s.element_names()) for s in self._params]):
+            if rng is not None:
+                for n in names:
+                    self.vars[self._vr[n]]._fobiped_range = rng
         v_of = self._vr
         # per port: (name, first vr, end vr, size, kind, port)
         self._in_plan = [(p.name, v_of[p.element_names()[0]], v_of[p.element_names()[-1]] + 1, p.size,
@@ -357,7 +374,7 @@ class CoreSlave(Fmi2Slave):
         """fmi.params.ParameterTable.setter on ``_v[vr]``; a tunable one set after initialisation
         rebuilds the core at the next step."""
         return ParameterTable.setter(self._v, vr, spec, name, lambda: self._initialized,
-                                     lambda msg: self.log(msg, Fmi2Status.error), self._tuned)
+                                     lambda msg: self.log(f"{self._label()} {msg}", Fmi2Status.error), self._tuned)
 
     def _tuned(self):
         self._params_dirty = True

@@ -3,6 +3,8 @@
     add_structure(root, variables, units, inputs, outputs, feedthrough, sampled, label) -> root
 
 * UnitDefinitions for every unit a variable names, and the variables' units;
+* ``min``/``max`` of every Real or Integer input and parameter with a closed finite bound in its
+  range (blocks.core.Range; docs/ranges.md); its start value must lie inside;
 * ``min``/``max`` of the Integer parameters that are codes (a Boolean field as 0/1, an enumeration);
 * Real start values written round-trip exact (``repr``; pythonfmu writes %.16g);
 * ModelStructure/Outputs ``dependencies`` from the core's ``feedthrough`` (output port -> input
@@ -16,6 +18,7 @@
 
 from __future__ import annotations
 
+import math
 from xml.etree.ElementTree import Element, SubElement
 
 from fobiped_fmu.errors import ParameterError
@@ -37,6 +40,7 @@ def add_structure(root, variables, units, inputs, outputs, feedthrough: dict, sa
         unit = getattr(var, "_fobiped_unit", None)
         if unit:
             real.set("unit", unit)
+        _add_bounds(node, var, label)
         codes = getattr(var, "_fobiped_codes", None)   # a Boolean (0/1) or an enumeration as an Integer
         if codes is not None:
             node.find("Integer").set("min", str(codes[0]))
@@ -68,4 +72,32 @@ def add_structure(root, variables, units, inputs, outputs, feedthrough: dict, sa
     return root
 
 
-__all__ = ["add_structure"]
+def bounds(rng, integer: bool = False) -> dict[str, str]:
+    """FMI ``min``/``max`` attributes of a :class:`blocks.core.Range`: each closed finite bound (FMI
+    bounds are inclusive: an open end, such as the 0 of ``(0, 10]``, is left out)."""
+    out = {}
+    for key, x, is_open in (("min", rng.lo, rng.lo_open), ("max", rng.hi, rng.hi_open)):
+        if not is_open and math.isfinite(x) and not (key == "max" and rng.inf):
+            out[key] = str(int(x)) if integer else repr(float(x))
+    return out
+
+
+def _add_bounds(node, var, label: str) -> None:
+    """min/max of a Real or Integer input/parameter from its range (``_fobiped_range``); its start
+    value must lie inside them (ParameterError naming it otherwise)."""
+    rng = getattr(var, "_fobiped_range", None)
+    elem = node.find("Real")
+    if elem is None:
+        elem = node.find("Integer")
+    if rng is None or elem is None:
+        return
+    attrs = bounds(rng, integer=elem.tag == "Integer")
+    start = elem.get("start")
+    if start is not None and not rng.contains(float(start) if elem.tag == "Real" else int(start)):
+        raise ParameterError(f"{label}: the start value {var.name} = {start} is outside {rng.text()}"
+                             + (f" ({rng.why})" if rng.why else ""))
+    for key, text in attrs.items():
+        elem.set(key, text)
+
+
+__all__ = ["add_structure", "bounds"]
