@@ -5,22 +5,25 @@ The host here is a plain fmpy loop, the simplest a user writes: instantiate each
 ``--inline-parameters``), enter and exit Initialization Mode *setting no input*, then a Jacobi loop:
 read every output, set every input from the connections, doStep every FMU. With the FMUs' input
 start values at the loop's t0 values (fobiped_fmu.loop.starts) it equals ``fobiped run --algorithm
-jacobi`` (our master, which propagates initial values; fobiped_fmu.run here) to <= 1e-12 rad:
-measured bit for bit (0.0) on two_link_fractional and rabbit_fractional, 1 s and 10 s. On FMU copies
-with the ports' old zero starts the same host differs by 3.3-6.2 mrad (issue 25); the test
-``test_zero_starts_differ`` shows that this host sees that difference.
+jacobi`` (our master, which propagates initial values; fobiped_fmu.run here) to <= 1e-12 rad, the
+issue's bound: measured bit for bit (0.0) with the pythonfmu FMUs on two_link_fractional and
+rabbit_fractional, 1.2 s and 10 s; 5.0e-16 / 2.5e-13 rad over 10 s with the native ones. On copies
+whose inputs start at the ports' own values (q = p = tau = 0, the FMUs before issue 25) the same
+host differs by 6.2e-3 rad over 1.2 s (two-link; the issue's 3.3-6.2 mrad), RABBIT by 0.63 rad
+(test_zero_starts_differ).
 
 The exported controller beside the plant: the controller FMU (its inputs start at the scenario
-plant's initial outputs) and the scenario's plant FMU in the same plain loop equal our master's
-latency-1 run (docs/latency.md: a Jacobi host adds one sample of latency through the controller).
+plant's initial outputs) and the package's plant in the same plain loop equal our master's Jacobi
+run of those FMUs, the latency-1 loop of docs/latency.md (a parallel host adds one sample through
+the controller block). fmu-manipulation-toolbox's sequential container of an --inline-parameters
+package (no parameter given to the toolbox) walks and equals our Gauss-Seidel run bit for bit.
 
-10 s runs of the pythonfmu FMUs take about a minute each: they are ``slow``; the default tier runs
-1 s (two impacts on the two-link walker at t = 0.37 s and 0.79 s... the first ones of the walk).
+10 s runs take about a minute each with the pythonfmu FMUs: they are ``slow``; the default tier
+runs 1.2 s (the two-link walker's first impact at t = 1.0002 s, RABBIT's at 0.68 s).
 """
 
 from __future__ import annotations
 
-import math
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -35,7 +38,7 @@ from fobiped_fmu.interop.ssp import NS, export_ssp
 
 #: the issue's bound: the no-propagation host equals our master's Jacobi run (measured 0.0)
 AGREE = 1e-12   # rad
-SHORT = 1.0     # s, default tier
+SHORT = 1.2     # s, default tier: the two-link walker's first impact is at t = 1.0002 s, RABBIT's at 0.68 s
 LONG = 10.0     # s, slow tier
 
 
@@ -135,47 +138,74 @@ def plain_jacobi(components, connections, t0: float, stop: float, h: float, work
             s.close()
 
 
-def master_jacobi(scenario: str, stop: float, fmu_dir=None, **set_) -> dict[str, np.ndarray]:
-    res = fobiped_fmu.run(scenario, overrides={"time.stop": stop, **set_}, algorithm="jacobi", fmus="python",
-                          fmu_dir=fmu_dir, animation=False)
-    return res
-
-
 def max_diff(rec: dict, res, cols) -> float:
     """max |plain - master| over the recorded columns (the master's row k + 1 is t_(k+1))."""
     return max(float(np.max(np.abs(rec[c] - res.columns[c][1:len(rec[c]) + 1]))) for c in cols)
-
-
-def package_case(tmp_path: Path, scenario: str, stop: float, inline: bool):
-    ssp = export_ssp(scenario, tmp_path / f"{scenario}.ssp", overrides={"time.stop": stop}, fmus="python",
-                     inline_parameters=inline)
-    return read_package(ssp, tmp_path / "pkg")
 
 
 CASES = [("two_link_fractional", ("plant.q[1]", "plant.q[2]")),
          ("rabbit_fractional", ("plant.q[1]", "plant.q[2]", "plant.q[3]", "plant.q[4]", "plant.q[5]"))]
 
 
-def _check(tmp_path, scenario, cols, stop, inline):
-    comps, cons, (t0, stop_, h) = package_case(tmp_path, scenario, stop, inline)
+class Cache:
+    """Packages and master runs, made once per module (exports and runs dominate the time)."""
+
+    def __init__(self, root: Path):
+        self.root, self.packages, self.runs = root, {}, {}
+
+    def package(self, scenario: str, stop: float, inline: bool, kind: str = "python"):
+        key = (scenario, stop, inline, kind)
+        if key not in self.packages:
+            d = self.root / "_".join(map(str, key))
+            ssp = export_ssp(scenario, d / f"{scenario}.ssp", overrides={"time.stop": stop}, fmus=kind,
+                             inline_parameters=inline)
+            self.packages[key] = (ssp, *read_package(ssp, d / "pkg"))
+        return self.packages[key]
+
+    def jacobi(self, scenario: str, stop: float, kind: str = "python"):
+        """``fobiped run SCENARIO --algorithm jacobi --set time.stop=STOP --fmus KIND``."""
+        key = (scenario, stop, kind)
+        if key not in self.runs:
+            self.runs[key] = fobiped_fmu.run(scenario, overrides={"time.stop": stop}, algorithm="jacobi",
+                                             fmus=kind, animation=False)
+        return self.runs[key]
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return Cache(tmp_path_factory.mktemp("no_propagation"))
+
+
+def _check(cache, tmp_path, scenario, cols, stop, inline, kind="python", bound=AGREE):
+    _ssp, comps, cons, (t0, stop_, h) = cache.package(scenario, stop, inline, kind)
     rec = plain_jacobi(comps, cons, t0, stop_, h, tmp_path / "run", bind=not inline, record=cols)
-    res = master_jacobi(scenario, stop)
+    res = cache.jacobi(scenario, stop, kind)
     d = max_diff(rec, res, cols)
-    assert d <= AGREE, f"{scenario}: plain no-propagation loop vs fobiped run --algorithm jacobi: {d:.3e} rad"
-    assert np.all(np.isfinite(rec[cols[0]]))
+    assert d <= bound, f"{scenario} ({kind}): plain no-propagation loop vs fobiped run --algorithm jacobi: {d:.3e} rad"
+    assert len(res.summary["impacts"]) >= 1   # the window holds an impact: the walk, not just its start
     return d
 
 
-@pytest.mark.parametrize("scenario,cols", CASES, ids=[c[0] for c in CASES])
-@pytest.mark.parametrize("inline", [False, True], ids=["bindings", "inline"])
-def test_plain_loop_equals_jacobi_run_1s(tmp_path, scenario, cols, inline):
-    _check(tmp_path, scenario, cols, SHORT, inline)
+PLAIN = [(*CASES[0], True), (*CASES[0], False), (*CASES[1], True),
+         pytest.param(*CASES[1], False, marks=pytest.mark.slow)]   # (the tier's time: 15 s)
+
+
+@pytest.mark.parametrize("scenario,cols,inline", PLAIN,
+                         ids=["two_link-inline", "two_link-bindings", "rabbit-inline", "rabbit-bindings"])
+def test_plain_loop_equals_jacobi_run(cache, tmp_path, scenario, cols, inline):
+    """pythonfmu FMUs, SHORT s, the package's parameters set as bound (bindings) or none set
+    (--inline-parameters): measured 0.0 rad (bit for bit) in all four cases."""
+    _check(cache, tmp_path, scenario, cols, SHORT, inline)
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("kind", ["python", "native"])
 @pytest.mark.parametrize("scenario,cols", CASES, ids=[c[0] for c in CASES])
-def test_plain_loop_equals_jacobi_run_10s(tmp_path, scenario, cols):
-    _check(tmp_path, scenario, cols, LONG, True)
+def test_plain_loop_equals_jacobi_run_10s(cache, tmp_path, scenario, cols, kind):
+    """10 s (9 impacts two-link, 13 RABBIT), --inline-parameters. pythonfmu: 0.0 rad; native
+    (C99): 5.0e-16 and 2.5e-13 rad, because the starts are the Python cores' t0 values and the C
+    kernels' evaluations differ from them by an ulp (still inside the issue's 1e-12)."""
+    _check(cache, tmp_path, scenario, cols, LONG, True, kind)
 
 
 def port_starts(fmu: Path) -> dict:
@@ -189,24 +219,24 @@ def port_starts(fmu: Path) -> dict:
     return {n: p.start for p in spec.build(robot, {}).input_ports() for n in p.element_names()}
 
 
-def test_zero_starts_differ(tmp_path):
+def test_zero_starts_differ(cache, tmp_path):
     """The same host on copies whose inputs start at the ports' own start values (q = p = 0, tau = 0:
     the FMUs before issue 25) is not our master's run: measured 6.2e-3 rad over 1 s on the two-link
     paper case (the issue's 3.3-6.2 mrad); RABBIT 0.63 rad. So the equality above is the starts' doing."""
     from fobiped_fmu.fmi.starts import with_starts
 
     scenario, cols = CASES[0]
-    comps, cons, (t0, stop, h) = package_case(tmp_path, scenario, SHORT, True)
+    _ssp, comps, cons, (t0, stop, h) = cache.package(scenario, SHORT, True)
     zero = []
     for name, fmu, params in comps:
         starts = port_starts(fmu)
         zero.append((name, with_starts(fmu, tmp_path / "zero" / fmu.name, starts) if starts else fmu, params))
     rec = plain_jacobi(zero, cons, t0, stop, h, tmp_path / "run", bind=False, record=cols)
-    d = max_diff(rec, master_jacobi(scenario, SHORT), cols)
+    d = max_diff(rec, cache.jacobi(scenario, SHORT), cols)
     assert d > 1e-3, f"zero starts: {d:.3e} rad (expected the issue's mrad difference)"
 
 
-def test_exported_controller_beside_the_plant(tmp_path):
+def test_exported_controller_beside_the_plant(cache, tmp_path):
     """fobiped export-controller's FMU (inputs starting at the scenario plant's initial outputs)
     beside the scenario's plant (and the disturbance source) in the plain loop equals our master's
     Jacobi run of the same three FMUs, which propagates initial values: the controller is one block
@@ -217,7 +247,7 @@ def test_exported_controller_beside_the_plant(tmp_path):
     from fobiped_fmu.loop.controller import export_controller
 
     scenario, cols = CASES[0]
-    comps, cons, (t0, stop, h) = package_case(tmp_path, scenario, SHORT, True)
+    _ssp, comps, cons, (t0, stop, h) = cache.package(scenario, SHORT, True)
     ctrl = export_controller(scenario, tmp_path / "TwoLinkController.fmu", overrides={"time.stop": SHORT})
     cin = [v.name for v in read_model_description(str(ctrl)).modelVariables if v.causality == "input"]
     keep = [c for c in comps if c[0] in ("plant", "disturbance")] + [("controller", ctrl, {})]
@@ -289,7 +319,7 @@ def container_description(comps, cons, folder: Path, h: float, n: int) -> dict:
                       + [[file_of["plant"], "impact_count", "impacts"]]}
 
 
-def test_fmucontainer_sequential_equals_gauss_seidel(tmp_path):
+def test_fmucontainer_sequential_equals_gauss_seidel(cache, tmp_path):
     """fmucontainer (fmu-manipulation-toolbox, test extras) of an --inline-parameters package's FMU
     copies, no parameter given to the toolbox (its SSP import drops every binding), sequential:
     walks (the impact at t = 1.0 s) and equals our master's Gauss-Seidel run of the same package bit
@@ -305,12 +335,11 @@ def test_fmucontainer_sequential_equals_gauss_seidel(tmp_path):
         pytest.skip("no fmucontainer command")
     from fobiped_fmu.interop.engines import run_fobiped
 
-    stop = 1.5
+    stop = SHORT
     scenario, cols = CASES[0]
-    ssp = export_ssp(scenario, tmp_path / "inline.ssp", overrides={"time.stop": stop}, fmus="python",
-                     inline_parameters=True)
-    comps, cons, (t0, _stop, h) = read_package(ssp, tmp_path / "pkg")
-    folder = tmp_path / "pkg" / "resources"
+    ssp, comps, cons, (t0, _stop, h) = cache.package(scenario, stop, True)
+    folder = tmp_path / "fmus"
+    shutil.copytree(comps[0][1].parent, folder)
     (folder / "container.json").write_text(json.dumps(container_description(comps, cons, folder, h, 2), indent=1))
     made = subprocess.run([exe, "-container", "container.json", "-fmu-directory", str(folder)], cwd=folder,
                           capture_output=True, text=True, timeout=300)
