@@ -246,15 +246,22 @@ class CoreLoop:
         return ins
 
     # -- stepping ------------------------------------------------------------------------------
-    def start(self, t0: float, h: float) -> None:
-        """Initial outputs of the sampled blocks for Jacobi (no-op under Gauss-Seidel)."""
-        if self.algorithm != Algorithm.JACOBI:
-            return
+    def initial_outputs(self, t0: float, h: float) -> dict:
+        """The sampled blocks' step-0 evaluations at t0 in Gauss-Seidel order (instance -> outputs;
+        nothing committed): what a master's initial-value propagation gives them. With the
+        integrating blocks' initial outputs they make every input's value at t0
+        (``inputs(inst, t0, view)``; fobiped_fmu.loop.starts)."""
         from fobiped_fmu.blocks.core import evaluate
         view: dict = {}
         for inst in self.sampled:
             view[inst] = evaluate(self.blocks[inst], t0, h, self.inputs(inst, t0, view))
-        self._prev = view
+        return view
+
+    def start(self, t0: float, h: float) -> None:
+        """Initial outputs of the sampled blocks for Jacobi (no-op under Gauss-Seidel)."""
+        if self.algorithm != Algorithm.JACOBI:
+            return
+        self._prev = self.initial_outputs(t0, h)
 
     def step_sampled(self, t: float, h: float) -> dict:
         """Step the sampled blocks at t; returns the view the integrating blocks read (instance ->
