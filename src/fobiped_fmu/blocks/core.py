@@ -339,10 +339,11 @@ def _snap(v, memo: dict):
         if kind == _OWN:
             s = (_OWN, v, v._snapshot())
         elif kind == _OBJ:
-            memo[key] = s = (_OBJ, v, {})   # entered first: an object reachable twice is walked once
+            saved: dict = {}
+            memo[key] = s = (_OBJ, v, saved)   # entered first: an object reachable twice is walked once
             config = _TYPE_CONFIG[t]
-            s[2].update((k, x if type(x) in _ATOMIC or k in config else _snap(x, memo))
-                        for k, x in vars(v).items())
+            for k, x in vars(v).items():
+                saved[k] = x if type(x) in _ATOMIC or k in config else _snap(x, memo)
             return s
         else:
             s = (_REF, v, None)

@@ -144,6 +144,8 @@ class ImpactBoundary:
     """
 
     _CHECKPOINT = True   # its count is state (blocks.core.checkpoint walks it)
+    #: fixed at construction (the operators are the block's own, checkpointed with the block)
+    _CONFIG = frozenset(("policy", "perm", "operators"))
 
     def __init__(self, policy: str, perm: Iterable[int] = (), operators: Iterable = ()):
         self.policy = check_memory_policy("memory_policy", policy)

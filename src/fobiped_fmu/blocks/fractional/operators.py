@@ -68,6 +68,8 @@ def _check_method(method) -> str:
 class _FractionalOperator:
     _KIND = ""
     _NAME = ""
+    #: fixed at construction: only the engine ``_impl`` is state (blocks.core.checkpoint)
+    _CONFIG = frozenset(("_alpha", "_channels", "_method", "step", "peek"))
 
     def __init__(self, alpha, channels=1, method="soe"):
         self._alpha = _check_alpha(alpha)
