@@ -114,13 +114,13 @@ def _table(where: str, value) -> dict:
     if value is None:
         return {}
     if not isinstance(value, dict):
-        raise _err(where, f"expected a table, got {type(value).__name__} ({value!r})")
+        raise _err(where, f"expected a table, got {type(value).__name__} ({_short(value)})")
     return value
 
 
 def _number(where: str, value, *, lo=None, hi=None, lo_open=False, integer=False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise _err(where, f"expected a number, got {type(value).__name__} ({value!r})")
+        raise _err(where, f"expected a number, got {type(value).__name__} ({_short(value)})")
     if integer and (not isinstance(value, int) and not float(value).is_integer()):
         raise _err(where, f"expected an integer, got {value!r}")
     v = float(value)
@@ -135,7 +135,7 @@ def _number(where: str, value, *, lo=None, hi=None, lo_open=False, integer=False
 
 def _choice(where: str, value, choices) -> str:
     if not isinstance(value, str) or value not in choices:
-        raise _err(where, f"{value!r} is not one of {choices}")
+        raise _err(where, f"{_short(value)} is not one of {choices}")
     return value
 
 
@@ -381,7 +381,7 @@ class _Problems:
 
 def _scenario_error(problems: list[str], prefix: str = "") -> ScenarioError:
     """One ScenarioError for every problem (``.problems``: one line each, naming the file and key)."""
-    lines = [p if not prefix or p.startswith(prefix + ": ") else f"{prefix}: {p}" for p in problems]
+    lines = [_cut(p if not prefix or p.startswith(prefix + ": ") else f"{prefix}: {p}") for p in problems]
     if len(lines) == 1:
         exc = ScenarioError(lines[0])
     else:
@@ -389,6 +389,15 @@ def _scenario_error(problems: list[str], prefix: str = "") -> ScenarioError:
         exc = ScenarioError(f"{head}{len(lines)} problems:\n  " + "\n  ".join(lines))
     exc.problems = lines
     return exc
+
+
+#: longest line of a problem (a long value, e.g. a 1 MB string, is cut in the message)
+PROBLEM_WIDTH = 400
+
+
+def _cut(line: str) -> str:
+    line = " ".join(line.split()) if "\n" in line else line
+    return line if len(line) <= PROBLEM_WIDTH else line[:PROBLEM_WIDTH - 3] + "..."
 
 
 def _build_problems(where: str, table: dict, build) -> list[str]:
@@ -417,8 +426,10 @@ def _check_gain(where: str, k: str, v, m: int) -> None:
     and the co-simulation must run the same scenario."""
     from fobiped_fmu.blocks.core import gain_matrix
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise _err(f"{where}.{k}", f"{v!r}: a gain is one positive number (times the identity) "
+        raise _err(f"{where}.{k}", f"{_short(v)}: a gain is one positive number (times the identity) "
                    "on every path (reference loop and FMUs)")
+    if not math.isfinite(float(v)):
+        raise _err(f"{where}.{k}", f"{v!r} is not finite: a gain is one positive number")
     try:
         gain_matrix(k, v, m)
     except (ValueError, TypeError) as exc:
@@ -491,6 +502,9 @@ def _time_grid(tt: dict) -> tuple[float, float, float]:
     if not stop > start:
         raise _err("time.stop", f"{stop!r} must be > time.start = {start!r}")
     nsteps = (stop - start) / step
+    if not nsteps <= MAX_STEPS:   # (also an infinite count: a step of 1e-300 s)
+        raise _err("time.step", f"{step!r} makes {nsteps:.3g} steps over [{start!r}, {stop!r}] "
+                   f"(at most {MAX_STEPS})")
     if abs(nsteps - round(nsteps)) > 1e-6 * max(1.0, nsteps):
         raise _err("time.step", f"{step!r} does not divide stop - start = {stop - start!r}")
     if nsteps > MAX_STEPS:
@@ -503,7 +517,7 @@ def _array_of_tables(P: _Problems, d: dict, key: str) -> list:
     """d[key] as a list ([[key]] in TOML; [] when absent or, with its problem recorded, not a list)."""
     value = d.get(key, [])
     if not isinstance(value, list):
-        P.add(key, f"expected an array of tables [[{key}]], got {value!r}")
+        P.add(key, f"expected an array of tables [[{key}]], got {_short(value)}")
         return []
     return value
 
@@ -642,7 +656,7 @@ def _required(d: dict) -> None:
     """ScenarioError naming what the scenario does not state of what defines its experiment
     (REQUIRED; [estimator_params] too with an estimator; [time] with stop and step)."""
     experiment = d.get("experiment", "closed_loop")
-    if experiment not in REQUIRED:
+    if not isinstance(experiment, str) or experiment not in REQUIRED:
         return   # (refused as such)
     need = [k for k in REQUIRED[experiment] if k not in d and k != "name"]
     if experiment == "closed_loop" and d.get("estimator", "none") not in ("none", None) \
@@ -780,7 +794,7 @@ def _closed_loop(P: _Problems, d: dict, robot: str, estimator: str, start: float
             with P.group():
                 v = plant[key]
                 if not (isinstance(v, (list, tuple)) and len(v) == n):
-                    raise _err(f"plant.{key}", f"expected a list of {n} numbers, got {v!r}")
+                    raise _err(f"plant.{key}", f"expected a list of {n} numbers, got {_short(v)}")
                 for i, x in enumerate(v):
                     _number(f"plant.{key}[{i}]", x)
     if "substep" in plant:
@@ -829,7 +843,7 @@ def _fopid_sweep(P: _Problems, sweep: dict, unused: dict) -> None:
     with P.group():
         alphas = sweep.setdefault("alpha", [0.25, 0.6, 0.9, 1.0])
         if not isinstance(alphas, list) or not alphas:
-            raise _err("sweep.alpha", f"expected a non-empty list, got {alphas!r}")
+            raise _err("sweep.alpha", f"expected a non-empty list, got {_short(alphas)}")
         for i, a in enumerate(alphas):
             a = _number(f"sweep.alpha[{i}]", a)
             if not 0.0 < a <= 1.0:

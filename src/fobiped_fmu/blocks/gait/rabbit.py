@@ -140,10 +140,19 @@ class RabbitGaitData:
 def load_rabbit_gait(path: str | None = None) -> RabbitGaitData:
     """Load a gait file; ``None`` or "" loads the packaged ``data/rabbit_gait.json``."""
     if path:
+        import os
+        import stat
+        if not isinstance(path, (str, os.PathLike)):   # (open(True) would wrap and close stdout)
+            raise ParameterError(f"gait_file = {path!r} is not a path (a string)")
         try:
+            st = os.stat(path)   # a regular file of a sane size: never a FIFO or a device that blocks
+            if not stat.S_ISREG(st.st_mode) or st.st_size > 10 << 20:
+                raise ParameterError(f"gait_file = {path!r}: not a regular file of at most 10 MB")
             with open(path, encoding="utf-8") as fh:
                 d = json.load(fh)
-        except OSError as exc:
+        except (OSError, ValueError) as exc:   # (UnicodeDecodeError, JSONDecodeError: ValueErrors)
+            if isinstance(exc, ParameterError):
+                raise
             raise ParameterError(f"gait_file = {path!r} cannot be read: {exc}") from None
     else:
         d = json.loads((files(__package__) / "data" / DEFAULT_GAIT_FILE).read_text("utf-8"))
