@@ -19,7 +19,15 @@
      - ``bad_blob_ok`` 0: a random or truncated blob that fmi2DeSerializeFMUstate accepted,
      - ``silent_failures`` 0: a Discard/Error of a live instance with no message to the logger,
      - ``bad_status`` 0: a status outside fmi2OK..fmi2Fatal; ``fatal`` 0,
+     - ``multi_line_refusals`` 0: every Discard/Error of a live instance is one log line,
+     - host misuse (issue 26, item 9): at the end of some episodes a double fmi2FreeInstance and
+       calls on the freed instance (doStep, get/setReal, getFMUstate, reset, terminate), and a
+       freed FMU state freed again and set: ``dead_ok`` / ``dead_state_ok`` 0 (every one
+       fmi2Error, no crash), and exactly one stderr line per call on a freed instance,
      - and that the fuzz did reach OK steps (the non-finite check is not vacuous).
+   Values outside a variable's range (Port.range / ParamSpec.range) are refused by the setters
+   (counted in ``refusals``); ``nonfinite_output_discards`` counts the steps refused for a
+   non-finite output (rolled back to the state before the step).
    The counts are printed (``pytest -s``).
 2. (slow) the shell + one kernel built with ``-fsanitize=address,undefined`` into the C host
    (c/host/fob_host.c) and in c/host/fuzz_fmi2.c run stand-alone on 300 generated malformed-state
@@ -93,9 +101,11 @@ class Worker:
         self.vars = list(self.md.modelVariables)
         self.nvr = len(self.vars)
         self.messages = 0
+        self.last_message = ""
 
         def logger(env, name, status, category, message):
             self.messages += 1
+            self.last_message = (message or b"").decode("utf-8", "replace")
 
         cb = fmi2CallbackFunctions()
         cb.logger = fmi2CallbackLoggerTYPE(logger)
@@ -111,7 +121,9 @@ class Worker:
         self.counts = {k: 0 for k in ("episodes", "calls", "steps_ok", "steps_discard", "steps_error",
                                       "ok_nonfinite", "wrong_order_ok", "bad_blob_ok", "silent_failures",
                                       "bad_status", "fatal", "deserialize_ok", "deserialize_refused",
-                                      "set_state_ok", "set_state_refused", "instantiate_refused")}
+                                      "set_state_ok", "set_state_refused", "instantiate_refused",
+                                      "refusals", "multi_line_refusals", "dead_calls", "dead_ok",
+                                      "dead_state_calls", "dead_state_ok", "nonfinite_output_discards")}
         self.examples: list[str] = []
         #: FOBIPED_FUZZ_TRACE=1: every call of the episode, printed on stderr at its first violation
         self.tracing = os.environ.get("FOBIPED_FUZZ_TRACE") == "1"
@@ -155,6 +167,13 @@ class Worker:
         if st in (DISCARD, ERROR) and self.messages == before and self.c is not None:
             self.counts["silent_failures"] += 1
             self.note(f"{name} returned {st} without a message")
+        if st in (DISCARD, ERROR) and self.c is not None:
+            self.counts["refusals"] += 1
+            if self.messages - before > 1:
+                self.counts["multi_line_refusals"] += 1
+                self.note(f"{name} returned {st} with {self.messages - before} log lines")
+            if name == "fmi2DoStep" and st == DISCARD and "non-finite output" in self.last_message:
+                self.counts["nonfinite_output_discards"] += 1
         return st
 
     @staticmethod
@@ -205,12 +224,37 @@ class Worker:
         self.mode = "inst"
 
     def free(self):
+        rng = self.rng
+        if self.states and rng.random() < 0.3:   # a freed FMU state freed again / set (through a copy)
+            s = self.states.pop()
+            dead = ctypes.c_void_p(s.value)
+            self.call("fmi2FreeFMUstate", self.c, ctypes.byref(s))
+            for name, args in (("fmi2FreeFMUstate", (ctypes.byref(dead),)), ("fmi2SetFMUstate", (dead,))):
+                self.counts["dead_state_calls"] += 1
+                if self.call(name, self.c, *args) != ERROR:
+                    self.counts["dead_state_ok"] += 1
+                    self.note(f"{name} of a freed FMU state did not return fmi2Error")
         for s in self.states:
             self.call("fmi2FreeFMUstate", self.c, ctypes.byref(s))
         self.states.clear()
-        self.F["fmi2FreeInstance"](self.c)
+        c = self.c
+        self.F["fmi2FreeInstance"](c)
         self.c = None
         self.mode = None
+        if rng.random() < 0.3:   # host misuse: a double free, calls on the freed instance
+            vr = self.vr_array([0])
+            val = (ctypes.c_double * 1)(rng.choice([0.0, math.nan, 1e300]))
+            s = ctypes.c_void_p()
+            misuse = [("fmi2FreeInstance", ()), ("fmi2DoStep", (0.0, 1e-3, 1)), ("fmi2GetReal", (vr, 1, val)),
+                      ("fmi2SetReal", (vr, 1, val)), ("fmi2GetFMUstate", (ctypes.byref(s),)), ("fmi2Reset", ()),
+                      ("fmi2Terminate", ())]
+            for name, args in rng.sample(misuse, k=rng.randint(1, len(misuse))):
+                self.counts["dead_calls"] += 1
+                self.counts["calls"] += 1
+                st = self.F[name](c, *args)
+                if name != "fmi2FreeInstance" and st != ERROR:
+                    self.counts["dead_ok"] += 1
+                    self.note(f"{name} on a freed instance returned {st}")
 
     def op_setup(self):
         t0 = self.rng.choice([0.0, 0.0, 0.0, 1.5, -2.0, 1e300, math.nan, math.inf])
@@ -575,14 +619,18 @@ DEFAULT_TIER = ("TwoLinkWalker", "FsmcRabbit", "FractionalEstimator2")
 def test_fuzz_fmi_entry_points(native_reports, model):
     fmu = _fmu(native_reports, model)
     seed = 24_000 + MODELS.index(model)
-    counts, _ = run_worker(fmu, seed)
+    counts, stderr = run_worker(fmu, seed)
     examples = counts.pop("examples")
     print(f"\nfuzz {model} (seed {seed}): {counts}")
     for ex in examples:
         print("   ", ex)
     bad = {k: counts[k] for k in ("ok_nonfinite", "wrong_order_ok", "bad_blob_ok", "silent_failures",
-                                   "bad_status", "fatal")}
+                                   "bad_status", "fatal", "multi_line_refusals", "dead_ok", "dead_state_ok")}
     assert all(v == 0 for v in bad.values()), (bad, examples)
+    # every call on a freed instance: one line on stderr (there is no logger left), naming the call
+    dead_lines = [ln for ln in stderr.splitlines() if ln.startswith(f"fobiped native FMU {model}: ")
+                  and " called on " in ln]
+    assert len(dead_lines) == counts["dead_calls"] >= 1, (counts["dead_calls"], stderr[-2000:])
     assert counts["episodes"] >= 10, counts
     assert counts["steps_ok"] >= 50, counts            # the non-finite check saw real steps
     assert counts["steps_discard"] >= 1, counts        # and the non-finite inputs reached the step

@@ -17,10 +17,19 @@
  *  - outputs in Initialization Mode: an integrating block's kernel outputs after create; a sampled
  *    block's step at t0 with h = init_step (1 ms) from the inputs set so far, state saved and
  *    restored (core.evaluate).
- *  - fmi2DoStep: every Real input is checked first (a non-finite one, used by this step or not, is
- *    fmi2Discard naming each, as the pythonfmu base does); then kernel->step; FOB_DISCARD -> fmi2Discard with the kernel's message logged (the
- *    kernel left its state unchanged: fix the input and step again); FOB_ERROR -> fmi2Error, steps
- *    refused until fmi2Reset or fmi2SetFMUstate.
+ *  - ranges: every input and parameter row of the model table may carry its valid range (Port.range /
+ *    ParamSpec.range, blocks.core.Range). A set of a value outside it is fmi2Error naming variable,
+ *    value and range, the value not taken (Integer variables through either accessor; a Real
+ *    parameter without a range must still be finite). A non-finite Real input is taken (as the
+ *    pythonfmu kind does) and refused by the step.
+ *  - fmi2DoStep: every Real input is checked first (non-finite or outside its range, used by this
+ *    step or not: fmi2Discard naming each); then the kernel's state bytes are saved (a buffer kept
+ *    by the instance), kernel->step runs and every Real output is checked. A step that fails
+ *    (FOB_DISCARD -> fmi2Discard, FOB_ERROR -> fmi2Error, the kernel's message logged) or gives a
+ *    non-finite output (fmi2Discard naming it) is rolled back to the saved bytes: outputs and state
+ *    as before the call, so the instance steps again as soon as its inputs and parameters are valid.
+ *    Only a rollback that the kernel refuses (a kernel bug) leaves steps refused until fmi2Reset or
+ *    fmi2SetFMUstate.
  *  - FMU state: every array, the mode and the kernel's bytes; serialised as a header (magic, format
  *    version, GUID, counts) followed by those; a malformed blob or one of another FMU is fmi2Error
  *    and the current state is kept.
@@ -43,8 +52,10 @@
  * ME instance and ME calls on a co-simulation instance are fmi2Error.
  *
  * Memory: all allocation happens in fmi2Instantiate, parameter changes, the FMU-state functions and
- * the Initialization-Mode evaluation of a sampled block; fmi2DoStep and the get/set calls allocate
- * nothing. No globals: many instances per process.
+ * the Initialization-Mode evaluation of a sampled block; fmi2DoStep allocates only its rollback
+ * buffer (at the first step, and again when the kernel's state grows: a full-memory fractional
+ * operator), the get/set calls nothing. The one global is the registry of live instances and FMU
+ * states (mutex-protected): many instances per process, from any threads.
  */
 #include "fmi2Functions.h"
 #include "fob_model.h"
