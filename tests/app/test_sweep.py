@@ -166,10 +166,21 @@ def test_local_cluster_rows_failures_kill_and_resume(tmp_path, monkeypatch, fmu_
     assert first_s < 90
 
 
+def _raising_worker(key: str, value: str):
+    """run_one, except that a run whose overrides set key to value (as written by str) reaches it
+    without a scenario, so that run_one raises inside the worker (AttributeError)."""
+    def worker(task: dict) -> dict:
+        if str(task.get("overrides", {}).get(key)) == value:
+            task = dict(task, scenario=None)
+        return run_one(task)
+    return worker
+
+
 def test_failing_run_in_worker_is_a_row(tmp_path):
-    """A run that raises inside the worker (a RABBIT gait file that does not exist: valid as a
-    scenario, fails when the gait loads) is an error row; a fall (the hip "below" a fall height of
-    5 m: fallen at the first step) is a fallen row; both with their reasons. Reference loop: no FMUs."""
+    """A run that raises inside the worker is an error row; a fall (the hip "below" a fall height of
+    5 m: fallen at the first step) is a fallen row; a RABBIT gait file that does not exist is
+    refused on the client (the scenario validation builds the gait: issue 26) as an invalid row,
+    never sent; each with its reason. Reference loop: no FMUs."""
     p = tmp_path / "fail.toml"
     p.write_text(f"""
 name = "fail"
@@ -180,13 +191,14 @@ reference = true
 "metrics.window" = [0.0, {STOP}]
 [cases.what]
 missing_gait = {{ scenario = "rabbit_fractional", "gait.gait_file" = "no_such_gait.json" }}
+raises = {{ "fopid.alpha" = 0.55 }}
 falls = {{ "plant.fall_height" = 5.0 }}
 ok = {{}}
 """)
-    table = sweep(p, out_dir=tmp_path / "o", workers=1)
+    table = sweep(p, out_dir=tmp_path / "o", workers=1, worker=_raising_worker("fopid.alpha", "0.55"))
     by = {r["what"]: r for r in table.rows}
-    assert by["missing_gait"]["status"] == "error"
-    assert "no_such_gait.json" in by["missing_gait"]["error"] and "Error" in by["missing_gait"]["error"]
+    assert by["missing_gait"]["status"] == "invalid" and "no_such_gait.json" in by["missing_gait"]["error"]
+    assert by["raises"]["status"] == "error" and by["raises"]["error"].startswith("AttributeError:"), by["raises"]
     assert by["ok"]["status"] == "ok" and by["ok"]["robot"] == "two_link", by["ok"]
     assert by["falls"]["status"] == "fallen" and by["falls"]["fallen"] is True
     assert by["falls"]["error"].startswith("fell")

@@ -31,7 +31,8 @@ One module per idea:
   the missing ones; a changed study therefore recomputes exactly its changed runs.
 * an existing ``sweep.csv`` with rows is never discarded: without ``resume`` the study refuses
   before any work (StudyError: resume to keep its finished rows, or ``force=True``); ``force=True``
-  renames it to ``sweep.<its mtime, UTC>.csv`` beside the new one and starts afresh.
+  renames it to ``sweep.<its mtime, UTC>.csv`` beside the new one and starts afresh; a resume that
+  drops rows (of runs the study no longer has) keeps the old table under that name too.
 * ``keep_runs=True`` writes each run's own results folder to ``DIR/runs/<run>_<key>/``
   (results.csv, summary.json, plots; on the worker's filesystem).
 * ``echo`` (e.g. ``print``) gets the progress lines; ``worker`` replaces :func:`run_one` as what a
@@ -71,22 +72,25 @@ def sweep(study, client=None, out_dir: str | Path | None = None, workers: int | 
     st = load_study(study)
     out = Path(out_dir) if out_dir is not None else Path("results") / "sweep" / st.name
     csv_path = out / "sweep.csv"
-    if not resume:   # before any work: an earlier table is never discarded
-        old = earlier_table(csv_path)
-        if old and not force:
-            raise StudyError(f"{csv_path} holds {old} row(s) of an earlier sweep: use --resume (resume=True) to "
-                             "keep its finished rows or --force (force=True) to start afresh (the old table is "
-                             "kept beside the new)")
-        if old:
-            say(f"{csv_path}: its {old} row(s) kept as {set_aside(csv_path).name}; starting afresh")
+    old = 0 if resume else earlier_table(csv_path)
+    if old and not force:   # before any work: an earlier table is never discarded
+        raise StudyError(f"{csv_path} holds {old} row(s) of an earlier sweep: use --resume (resume=True) to "
+                         "keep its finished rows or --force (force=True) to start afresh (the old table is "
+                         "kept beside the new)")
     runs = expand(st)
     if all(r.error for r in runs):
         raise StudyError(f"study {st.name!r}: every run is invalid; the first: {runs[0].error}")
     out.mkdir(parents=True, exist_ok=True)
     columns = table_columns(st, runs)
     kept: list[dict] = []
+    if old:
+        say(f"{csv_path}: its {old} row(s) kept as {set_aside(csv_path).name}; starting afresh")
     if resume and csv_path.exists():
         kept = finished_rows(csv_path, runs)
+        dropped = earlier_table(csv_path, count_killed=False) - len(kept)
+        if dropped > 0:   # rows of runs this study no longer has: kept in the old table, beside the new
+            say(f"resume: {dropped} row(s) of {csv_path.name} are not runs of this study; the old table "
+                f"kept as {set_aside(csv_path).name}")
     if resume:
         say(f"resume: {len(kept)} of {len(runs)} runs already finished in {csv_path}; {len(runs) - len(kept)} to run")
     kept_idx = {row["run"] for row in kept}

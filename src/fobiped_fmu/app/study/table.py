@@ -159,16 +159,19 @@ def finished_rows(csv_path: Path, runs: list[RunSpec]) -> list[dict]:
     return kept
 
 
-def earlier_table(csv_path: Path) -> int:
-    """How many rows the ``sweep.csv`` at csv_path holds (0: none, or no such file); a file that is
-    not a table with a header counts as rows (it is not ours to discard)."""
+def earlier_table(csv_path: Path, count_killed: bool = True) -> int:
+    """How many rows the ``sweep.csv`` at csv_path holds (0: none, or no such file; without the
+    ``killed`` ones unless count_killed); a file that is not a table with a header counts as rows (it
+    is not ours to discard)."""
     if not csv_path.exists() and not csv_path.is_symlink():
         return 0
     try:
         header, rows = read_table(csv_path)
     except (OSError, UnicodeDecodeError, csv.Error):
         return 1
-    return len(rows) if header and header[:2] == ["run", "key"] else max(1, len(rows))
+    if not (header and header[:2] == ["run", "key"]):
+        return max(1, len(rows))
+    return len([r for r in rows if count_killed or r.get("status") != "killed"])
 
 
 def set_aside(csv_path: Path) -> Path:
