@@ -321,3 +321,18 @@ def test_a_fall_at_once_is_named_with_the_fmus(fmu_dir):
     # the reason the plant FMU logged (the master's log), as the reference loop's plant gives it
     _check_fall(s)
     assert s["stopped_on"] == "plant.fallen" and s["stop_time"] == pytest.approx(0.001, abs=1e-12)
+
+
+def test_the_report_says_no_metric_not_nan():
+    import fobiped_fmu
+    from fobiped_fmu.app.report import Case, table_rows
+
+    smoke = fobiped_fmu.run("two_link_fractional", overrides={"time.stop": 0.2}, reference=True).summary
+    fell = fobiped_fmu.run("two_link_fractional", overrides=FALL, reference=True).summary
+    head, _, a, b = table_rows([(Case("two_link_fractional", "smoke"), smoke), (Case("two_link_fractional", "fall"), fell)])
+    cells = [[c.strip() for c in row.strip("|").split("|")] for row in (head, a, b)]
+    assert cells[1][0] == "smoke (no metric: the window [0.5, 10] s starts after the stop (t = 0.2 s))"
+    assert cells[2][0] == "fall (no metric: the robot fell at t = 0.001 s, before the window [0.5, 10] s)"
+    for row in cells[1:]:
+        assert row[2:-2] == ["-"] * (len(row) - 4) and "nan" not in " ".join(row), row
+    assert cells[1][-1] == "no" and cells[2][-1] == "yes (t = 0.001 s)"

@@ -108,13 +108,16 @@ def table_rows(results: list[tuple[Case, dict]]) -> list[str]:
         sd_txt = "-" if not est_sd else ", ".join(_fmt(est_sd[c]) for c in chans if c in est_sd)
         rec = s.get("reconstruction_time")
         rec_txt = "-" if not rec else ", ".join("never" if r["time"] is None else _fmt(r["time"], 3) for r in rec)
-        row = ([case.label, f"`{case.scenario}`" + (f" ({case.variant})" if case.variant else "")] + [_fmt(rmse.get(c)) for c in chans]
+        label = case.label + (f" (no metric: {s['no_metric']})" if s.get("no_metric") else "")
+        row = ([label, f"`{case.scenario}`" + (f" ({case.variant})" if case.variant else "")] + [_fmt(rmse.get(c)) for c in chans]
                + [_fmt(paper.get(c)) for c in paper_chans] + [est_txt, sd_txt, rec_txt]
                + [_fmt(s.get("peak_tau", {}).get(c), 3) for c in chans]
                + [_chatter(s, "rms_dtau", chans), _chatter(s, "hf_fraction", chans)]
                + [str(s.get("n_impacts", len(s.get("impacts", [])))),
                   ("yes" + (f" (t = {_fmt(s['stop_time'], 3)} s)" if s.get("stop_time") is not None else ""))
                   if s.get("fallen") else "no"])
+        if s.get("no_metric"):   # no sample in the window (results.metrics): no figures, not "nan"
+            row[2:-2] = ["-"] * (len(row) - 4)
         lines.append("| " + " | ".join(row) + " |")
     return lines
 

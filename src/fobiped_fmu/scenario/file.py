@@ -2,9 +2,11 @@
 
 A scenario names the robot, the blocks' parameters, disturbances, model error, step, stop time and
 metrics; the monolithic reference loop (``fobiped_fmu.loop.reference``) and the co-simulation master read
-the same files. Format (every section optional except where noted; units SI, angles in rad)::
+the same files. Format (units SI, angles in rad; what a scenario must state: see "Required" below)::
 
-    name = "two_link_fractional"            # required; the file stem by convention
+    name = "two_link_fractional"            # required; the file stem by convention; a safe folder
+                                            # name (the results folder): letters, digits, _ - .,
+                                            # 1 to 100 characters, not . or ..
     description = "..."
     experiment = "closed_loop"              # "closed_loop" (default) | "fopid_sweep"
     robot = "two_link"                      # "two_link" | "rabbit"            (closed_loop)
@@ -35,19 +37,37 @@ the same files. Format (every section optional except where noted; units SI, ang
     disturbance_phase = 0.0                 # rad added to omega t of every cos/sin term: A cos(omega t + phi)
                      # (applied as the two terms A cos(phi) cos(omega t) - A sin(phi) sin(omega t),
                      # so every consumer of Scenario.disturbances sees plain cos/sin terms)
-    [metrics]   window = [0.5, 10.0] (s), exclude_after_impact = 0.05 (s)
+    [metrics]   window = [0.5, 10.0] (s; ordered, not before time.start; a window past the stop, e.g.
+                of a short --stop, runs with no metric: results.metrics' ``no_metric``),
+                exclude_after_impact = 0.05 (s, at most stop - start); cosim.record_every must leave
+                10 recorded samples in the window
     [[variants]] name = "kappa_minus", description = "...", overrides = { "plant.kappa" = -0.1 }
+                # names: safe folder names as ``name``, unique
                 # checked at load for their form (name, keys, override sections); validated in full
                 # when applied (Scenario.variant, "name:variant", run(..., variant=))
     [sweep]     (experiment = "fopid_sweep") alpha = [0.25, 0.6, 0.9, 1.0], Kp, Kd, Ki, e0 = 1.0,
                 method = "soe", settle_band = 0.02 (fraction of |e0|)
 
+Required (REQUIRED; a file cut short is refused, not run on the defaults of what it lost): a closed
+loop states ``name``, ``robot``, [time] (with stop and step), [plant], [gait], [fopid], [fsmc] and,
+with an estimator, [estimator_params] (a section may be empty: its defaults); a fopid_sweep states
+``name``, ``experiment``, [time] and [sweep]. Every other key and section is optional.
+
+Files are read by :func:`read_toml`: a regular file only (a FIFO, a device, a symlink to one is
+refused without reading it), at most 1 MB, UTF-8 without BOM, no NUL, arrays and inline tables
+nested at most 32 deep, numbers of at most 100 digits; every problem, a TOML syntax error included,
+is one line naming the file, the line and the column.
+
 Names passed to :func:`load_scenario` are resolved against the shipped ``scenarios/`` folder
 (or ``$FOBIPED_SCENARIOS``; fobiped_fmu.resources). Validation reports every problem at once: one
 ScenarioError whose message has a line per problem, each naming the file and the key (also as the
 list ``exc.problems``): unknown keys (with the valid ones), wrong types, values out of range; the
-blocks' own parameter checks (ParameterError) are run too, reported with the section name (each bad
-key of a section separately).
+blocks' own parameter checks (ParameterError, the ranges of their ``RANGES`` tables) are run too,
+reported with the section name (each bad key of a section separately); when every section passes,
+every block of the closed loop is built as the reference loop and the FMUs build it
+(``BlockSpec.build`` with :meth:`Scenario.block_parameters`), and the initial state and the
+disturbance amplitudes are checked against the plant's port ranges: a scenario that loads starts.
+Each mistake is reported once.
 """
 
 from __future__ import annotations
