@@ -70,7 +70,7 @@ from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variabil
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.variables import Boolean, Integer, Real, String
 
-from fobiped_fmu.blocks.core import Port, checkpoint, rollback
+from fobiped_fmu.blocks.core import TIME as _TIME, Port, checkpoint, rollback
 from fobiped_fmu.errors import AccessError, FobipedError, InputError, ParameterError, StateError
 from fobiped_fmu.fmi import compat
 from fobiped_fmu.fmi.description import add_structure
@@ -570,6 +570,9 @@ class CoreSlave(Fmi2Slave):
                 raise StateError("do_step called before exit_initialization_mode")
             if self._terminated:
                 raise StateError("do_step called after terminate")
+            if not (_TIME.contains(current_time) and _TIME.contains(current_time + step_size) and step_size > 0.0):
+                raise InputError(f"the step [t, t + h] = [{current_time!r}, {current_time + step_size!r}] is not a "
+                                 f"step forward inside {_TIME.text()} ({_TIME.why})")
             inputs = self._read_inputs()
             if self._params_dirty:
                 try:
@@ -584,7 +587,9 @@ class CoreSlave(Fmi2Slave):
         cp = checkpoint(core)
         before = v[a:b]
         try:
-            self._write_outputs(core.step(current_time, step_size, inputs))
+            with np.errstate(all="ignore"):   # an overflow inside the core is no warning on stderr: the outputs are checked
+                out = core.step(current_time, step_size, inputs)
+            self._write_outputs(out)
             if not math.isfinite(sum(v[a:b])):   # nan/inf in an output (or a sum that overflows)
                 self._check_outputs()
         except BaseException as exc:
