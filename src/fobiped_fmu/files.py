@@ -149,6 +149,24 @@ def staging_folder(path: str | os.PathLike):
         shutil.rmtree(d, ignore_errors=True)
 
 
+#: a folder name that is safe to derive from a user's value (a scenario's or study's ``name``)
+FOLDER_NAME_MAX = 100
+_FOLDER_NAME = re.compile(r"[A-Za-z0-9_.-]{1,%d}" % FOLDER_NAME_MAX)
+
+
+def folder_name_problem(name) -> str | None:
+    """Why ``name`` is not a safe folder name (letters, digits, ``_ - .``, 1 to FOLDER_NAME_MAX
+    characters, not ``.`` or ``..``: no separator, no control character, nothing outside its parent),
+    or None when it is one."""
+    if not isinstance(name, str) or not name:
+        return f"a non-empty string is required, got {name!r}"[:200]
+    if not _FOLDER_NAME.fullmatch(name) or name in (".", ".."):
+        shown = repr(name) if len(name) <= 80 else repr(name[:77]) + "..."
+        return (f"{shown} is not a safe folder name (letters, digits, '_', '-', '.'; 1 to {FOLDER_NAME_MAX} "
+                "characters; not '.' or '..')")
+    return None
+
+
 def _exchange(a: Path, b: Path) -> bool:
     """Swap the entries ``a`` and ``b`` (same file system) in one atomic step: Linux renameat2 with
     RENAME_EXCHANGE. False where that is not available (another system, an old kernel or C library, a
@@ -198,4 +216,4 @@ def publish(src: str | os.PathLike, path: str | os.PathLike) -> Path:
 
 
 __all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text", "atomic_copy", "new_staging_folder",
-           "staging_folder", "publish", "remove_stale"]
+           "staging_folder", "publish", "remove_stale", "folder_name_problem", "FOLDER_NAME_MAX"]

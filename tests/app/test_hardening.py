@@ -150,6 +150,10 @@ def test_a_bare_name_is_the_shipped_scenario(tmp_path, monkeypatch, capsys):
     assert load_study("fopid_alpha").name == "fopid_alpha"
     with pytest.raises(StudyError, match="is a folder, not a study file"):
         load_study("./fopid_alpha")
+    # a study's name chooses results/sweep/<name>: a safe folder name, as a scenario's
+    for bad in ("../../x", "/tmp/x", "a\nb"):
+        with pytest.raises(StudyError, match="name: .* is not a safe folder name"):
+            load_study({"name": bad, "scenario": "two_link_fractional", "grid": {"fopid.alpha": [0.5]}})
 
 
 def test_sigkilled_run_leaves_a_staging_folder_that_the_next_run_removes(tmp_path):

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fobiped_fmu.errors import StudyError
+from fobiped_fmu.files import folder_name_problem
 from fobiped_fmu.resources import named_file, studies_dir
 from fobiped_fmu.scenario.file import SECTIONS, TOP_KEYS, check_keys, read_toml
 
@@ -93,8 +94,9 @@ def _study_from_dict(d: dict, source: str | None = None) -> Study:
         raise StudyError(f"a study must be a table/dict, got {type(d).__name__}")
     _check_keys("study", d, STUDY_KEYS)
     name = d.get("name")
-    if not isinstance(name, str) or not name:
-        raise _serr("name", f"a non-empty string is required, got {name!r}")
+    why = folder_name_problem(name)   # the default results folder is results/sweep/<name>
+    if why:
+        raise _serr("name", why + ("" if why.startswith("a non-empty") else ": the results folder is named after it"))
     desc = d.get("description", "")
     if not isinstance(desc, str):
         raise _serr("description", f"expected a string, got {desc!r}")
