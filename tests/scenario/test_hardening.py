@@ -143,7 +143,7 @@ def test_a_one_megabyte_name_is_refused_at_once():
 
 # ---- 6. the name chooses the results folder: a safe folder name -----------------------------------
 @pytest.mark.parametrize("name", ["../../x", "/tmp/abs", "a/b", "a\nb", "a\x00b", ".", "..", "", " x",
-                                  "x" * 101, "é", "a:b:c"])
+                                  "x" * 101, "é", "a:b"])
 def test_unsafe_names_are_refused_with_the_key(name):
     (problem,) = refusal("two_link_fractional", {"name": name})
     assert problem.startswith("two_link_fractional.toml: name: "), problem

@@ -259,9 +259,10 @@ class Scenario:
             raw["name"] = f"{self.name}:{variant}"
             where = f"variants[{i}] ({variant})"
         if not overrides:
-            return _from_dict(raw, self.source, where)
+            return _from_dict(raw, self.source, where, of_variant=True)
         try:
-            return _from_dict(overridden(raw, overrides), self.source)
+            # (a variant's Scenario, named "<name>:<variant>", keeps its name)
+            return _from_dict(overridden(raw, overrides), self.source, of_variant=bool(variant) or ":" in self.name)
         except ScenarioError:
             if variant:
                 self.derived(variant)   # error path only: a problem of the variant itself is named as such
@@ -500,11 +501,12 @@ def _scaled_and_phased(disturbances: list, d: dict) -> list:
     return out
 
 
-def _from_dict(d: dict, source: str | None = None, where: str = "") -> Scenario:
+def _from_dict(d: dict, source: str | None = None, where: str = "", of_variant: bool = False) -> Scenario:
     """_validated with the file's name (and ``where``, e.g. "variants[0] (fast)") in front of every
-    problem (problems name the file and the key)."""
+    problem (problems name the file and the key). ``of_variant``: ``d`` is a variant applied (its
+    name "<name>:<variant>")."""
     try:
-        return _validated(d, source)
+        return _validated(d, source, of_variant)
     except ScenarioError as exc:
         problems = getattr(exc, "problems", None) or [str(exc)]
         if where:
@@ -558,14 +560,14 @@ def _disturbance(where: str, dd, n: int, start: float) -> Disturbance:
                        omega=_number(f"{where}.omega", dd.get("omega", 0.0)), t_start=t_s, t_end=t_e)
 
 
-def _validated(d: dict, source: str | None = None) -> Scenario:
+def _validated(d: dict, source: str | None = None, of_variant: bool = False) -> Scenario:
     if not isinstance(d, dict):
         raise ScenarioError(f"a scenario must be a table/dict, got {type(d).__name__}")
     P = _Problems()
     P.value(check_keys, "scenario", d, TOP_KEYS)
     raw = copy.deepcopy(d)
     name = d.get("name")
-    P.value(_check_name, "name", name, variant_of=True)
+    P.value(_check_name, "name", name, variant_of=of_variant)
     P.value(_required, d)
     desc = d.get("description", "")
     if not isinstance(desc, str):
@@ -1058,7 +1060,7 @@ def _resolved(data: dict, source: str | None, variant: str | None, overrides: di
         raw = overridden({k: x for k, x in data.items() if k != "variants"}, ov)
         raw["name"] = f"{data['name']}:{variant}"
     try:
-        return _from_dict(overridden(raw, overrides or {}), source)
+        return _from_dict(overridden(raw, overrides or {}), source, of_variant=bool(variant))
     except ScenarioError:
         _from_dict(data, source).derived(variant, overrides)   # error path: names the file's, the variant's problem
         raise
