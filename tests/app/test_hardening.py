@@ -23,7 +23,7 @@ from fobiped_fmu.app import cli
 from fobiped_fmu.app.study import StudyError, load_study, read_table, sweep
 from fobiped_fmu.errors import ScenarioError
 from fobiped_fmu.files import atomic_write_text, new_staging_folder, publish, remove_stale
-from fobiped_fmu.scenario.file import load_scenario
+from fobiped_fmu.scenario.file import load_scenario, resolve_scenario, scenarios_dir
 
 STOP = 0.3
 QUICK = ["--reference", "--no-progress", "--no-animation", "--stop", str(STOP), "--set", f"metrics.window=[0,{STOP}]"]
@@ -129,10 +129,14 @@ def test_a_bare_name_is_the_shipped_scenario(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     # the case: the results folder named like the scenario (as a first run leaves it) is not
     # taken for the scenario by the second run (before: "two_link_fractional: is a folder")
+    # (the runs through such folders are test_symlinked_out_keeps_its_link's and the SIGKILL test's)
     Path("two_link_fractional").mkdir()
-    assert cli.main(["run", "two_link_fractional", "--out", "two_link_fractional", *QUICK]) == 0, \
-        capsys.readouterr().err
-    assert json.loads(Path("two_link_fractional/summary.json").read_text())["steps"] == 300
+    (Path("two_link_fractional") / "summary.json").write_text("{}")
+    sc = resolve_scenario("two_link_fractional")
+    assert sc.name == "two_link_fractional" and Path(sc.source).parent == scenarios_dir()
+    assert cli.main(["run", "two_link_fractional", "--out", "two_link_fractional", "--stop", "-1"]) == 2
+    err = capsys.readouterr().err   # the shipped scenario's refusal of the value, not "is a folder"
+    assert "time.stop" in err and "folder" not in err, err
     # the same with a variant: a folder named NAME:VARIANT does not stop the split
     Path("two_link_fractional:kappa_minus").mkdir()
     assert load_scenario("two_link_fractional:kappa_minus").name == "two_link_fractional:kappa_minus"
