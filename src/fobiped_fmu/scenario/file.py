@@ -651,21 +651,17 @@ def _validated(d: dict, source: str | None = None, of_variant: bool = False) -> 
     return sc
 
 
-#: a name that is a safe folder name (the results folder is derived from it)
-NAME_MAX = 100
-_SAFE_NAME = re.compile(r"[A-Za-z0-9_.-]{1,%d}" % NAME_MAX)
-
-
 def _check_name(where: str, name, variant_of: bool = False) -> str:
-    """``name`` when it is a safe folder name: letters, digits, ``_ - .``, 1 to NAME_MAX characters,
-    not ``.`` or ``..`` (``variant_of``: also ``<name>:<variant>``, a variant's scenario)."""
+    """``name`` when it is a safe folder name (the results folder is named after it; the one rule,
+    :func:`fobiped_fmu.files.folder_name_problem`: letters, digits, ``_ - .``, 1 to 100 characters,
+    not ``.`` or ``..``); ``variant_of``: also ``<name>:<variant>``, a variant's Scenario."""
+    from fobiped_fmu.files import folder_name_problem
     parts = name.split(":", 1) if variant_of and isinstance(name, str) else [name]
     for part in parts:
-        if not isinstance(part, str) or not part:
-            raise _err(where, f"a non-empty string is required, got {_short(name)}")
-        if not _SAFE_NAME.fullmatch(part) or part in (".", ".."):
-            raise _err(where, f"{_short(name)} is not a safe folder name (letters, digits, '_', '-', '.'; "
-                       f"1 to {NAME_MAX} characters; not '.' or '..'): the results folder is named after it")
+        problem = folder_name_problem(part)
+        if problem:
+            shown = _short(name)
+            raise _err(where, problem if part is name else f"{shown}: {problem}")
     return name
 
 
