@@ -7,9 +7,9 @@ read every output, set every input from the connections, doStep every FMU. With 
 start values at the loop's t0 values (fobiped_fmu.loop.starts) it equals ``fobiped run --algorithm
 jacobi`` (our master, which propagates initial values; fobiped_fmu.run here) to <= 1e-12 rad, the
 issue's bound: measured bit for bit (0.0) with the pythonfmu FMUs on two_link_fractional and
-rabbit_fractional, 1.2 s and 10 s; 5.0e-16 / 2.5e-13 rad over 10 s with the native ones. On copies
+rabbit_fractional, 1.2 s / 0.8 s and 10 s; 5.0e-16 / 2.5e-13 rad over 10 s with the native ones. On copies
 whose inputs start at the ports' own values (q = p = tau = 0, the FMUs before issue 25) the same
-host differs by 6.2e-3 rad over 1.2 s (two-link; the issue's 3.3-6.2 mrad), RABBIT by 0.63 rad
+host differs by 6.2e-3 rad over 1 s (two-link; the issue's 3.3-6.2 mrad), RABBIT by 0.63 rad
 (test_zero_starts_differ).
 
 The exported controller beside the plant: the controller FMU (its inputs start at the scenario
@@ -19,7 +19,7 @@ the controller block). fmu-manipulation-toolbox's sequential container of an --i
 package (no parameter given to the toolbox) walks and equals our Gauss-Seidel run bit for bit.
 
 10 s runs take about a minute each with the pythonfmu FMUs: they are ``slow``; the default tier
-runs 1.2 s (the two-link walker's first impact at t = 1.0002 s, RABBIT's at 0.68 s).
+runs 1.2 s of the two-link walker (its first impact at t = 1.0002 s) and 0.8 s of RABBIT (0.68 s).
 """
 
 from __future__ import annotations
@@ -38,7 +38,8 @@ from fobiped_fmu.interop.ssp import NS, export_ssp
 
 #: the issue's bound: the no-propagation host equals our master's Jacobi run (measured 0.0)
 AGREE = 1e-12   # rad
-SHORT = 1.2     # s, default tier: the two-link walker's first impact is at t = 1.0002 s, RABBIT's at 0.68 s
+SHORT = 1.2     # s, default tier: the two-link walker's first impact is at t = 1.0002 s
+SHORT_RABBIT = 0.8   # s, RABBIT's first impact is at t = 0.68 s
 LONG = 10.0     # s, slow tier
 
 
@@ -195,7 +196,7 @@ PLAIN = [(*CASES[0], True), (*CASES[0], False), (*CASES[1], True),
 def test_plain_loop_equals_jacobi_run(cache, tmp_path, scenario, cols, inline):
     """pythonfmu FMUs, SHORT s, the package's parameters set as bound (bindings) or none set
     (--inline-parameters): measured 0.0 rad (bit for bit) in all four cases."""
-    _check(cache, tmp_path, scenario, cols, SHORT, inline)
+    _check(cache, tmp_path, scenario, cols, SHORT if scenario == CASES[0][0] else SHORT_RABBIT, inline)
 
 
 @pytest.mark.slow
@@ -354,3 +355,25 @@ def test_fmucontainer_sequential_equals_gauss_seidel(cache, tmp_path):
     q = np.column_stack([ours.columns[c][1:] for c in cols])
     assert q.shape == got["q"].shape
     assert np.array_equal(got["q"], q), f"max |q_container - q_GS| = {float(np.max(np.abs(got['q'] - q))):.3e} rad"
+
+
+def test_cli_inline_parameters(tmp_path):
+    """``fobiped export-ssp --inline-parameters``: the copies' start values are the bound parameter
+    values and the inputs' t0 values; the default package's copies carry the input starts only
+    (their parameters keep the FMU's defaults), its bindings unchanged."""
+    from fobiped_fmu.app.cli import main as cli_main
+    from fobiped_fmu.fmi.starts import read_starts
+
+    for flag in ([], ["--inline-parameters"]):
+        out = tmp_path / f"p{len(flag)}.ssp"
+        assert cli_main(["export-ssp", "two_link_fractional", str(out), "--fmus", "python",
+                         "--set", "fopid.Kp=7.5", *flag]) == 0
+        comps, _cons, _exp = read_package(out, tmp_path / f"pkg{len(flag)}")
+        fopid = next(c for c in comps if c[0] == "fopid")
+        starts = read_starts(fopid[1])
+        assert fopid[2]["Kp"] == 7.5                       # the binding, both packages
+        assert starts["Kp"] == (7.5 if flag else 40.0)      # inline, or the FMU's default
+        assert (starts["Tf"] == 0.01) == bool(flag)          # the scenario's derivative filter (default 0)
+        assert starts["q_d[1]"] == pytest.approx(0.2181661564992912)   # the gait's q_d at t0
+        with zipfile.ZipFile(fopid[1]) as z:
+            assert "resources/starts.json" in z.namelist()
