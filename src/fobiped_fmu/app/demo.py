@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from fobiped_fmu.files import atomic_path
+
 
 def relaxation(alpha: float, h: float, stop: float, method: str = "soe") -> tuple[np.ndarray, np.ndarray]:
     """y(t_k) of D^alpha y = -y, y(0) = 1, on t_k = k h, by a fixed-point-free implicit L1 step.
@@ -70,7 +72,8 @@ def main(out_dir: str | Path = "results/demo", alphas=(0.25, 0.5, 0.75, 0.9), h:
     ax.legend()
     fig.tight_layout()
     path = out / "relaxation.png"
-    fig.savefig(path, dpi=110)
+    with atomic_path(path) as tmp:   # the previous plot or the new one, never a partial PNG
+        fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
     print(f"plot written to {path}")
     return path
