@@ -246,6 +246,36 @@ def test_native_controller_declares_the_pythonfmu_variables(exported):
     assert not [n for n in names if n.startswith("resources/")]   # no Python package inside
 
 
+def test_both_controllers_start_at_the_scenarios_first_torque(exported, tmp_path):
+    """Issue 25: the exported controller's inputs start at the scenario plant's initial outputs
+    (declared and inside), so with no input set its Initialization-Mode torque is the scenario's
+    first torque (-48.48 N m on the paper case), not the (503.7, -511.7) N m of q = p = 0: the
+    pythonfmu FMU bit for bit (the same cores), the native one within TAU_REL (the C kernels)."""
+    from fobiped_fmu.loop.starts import controller_starts, scenario_starts
+
+    sc = load_scenario("two_link_fractional")
+    tau0 = [scenario_starts(sc, "gauss-seidel")["plant"][f"tau[{i}]"] for i in (1, 2)]
+    want = controller_starts(sc)
+    for path in exported("two_link_fractional"):
+        md = read_model_description(str(path))
+        var = {v.name: v for v in md.modelVariables}
+        assert {n: float(var[n].start) for n in want} == {n: float(v) for n, v in want.items()}
+        f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path), str(tmp_path / path.parent.name)),
+                      modelIdentifier="Ctrl", instanceName="c")
+        f.instantiate()
+        f.setupExperiment(startTime=sc.start)
+        f.enterInitializationMode()
+        f.exitInitializationMode()
+        tau = f.getReal([var["tau[1]"].valueReference, var["tau[2]"].valueReference])
+        f.terminate()
+        f.freeInstance()
+        if path.parent.name == "python":
+            assert tau == tau0
+        else:
+            assert all(abs(a - b) <= TAU_REL * max(1.0, abs(b)) for a, b in zip(tau, tau0)), (tau, tau0)
+        assert tau[0] == pytest.approx(-48.48, abs=0.01)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["two_link_fractional", "rabbit_fractional"])
 def test_native_controller_torques_equal_the_pythonfmu_controller(exported, fmu_dir, tmp_path, scenario):
