@@ -259,11 +259,17 @@ def test_me_bad_parameter_and_input(me_paths):
     msgs: list = []
     fmu, vr = _instance(me_paths["TwoLinkWalkerME"], msgs)
     fmu.enterInitializationMode()
-    fmu.setFloat64([vr["a"]], [-0.5])
-    with pytest.raises(FMICallException) as exc:
-        fmu.exitInitializationMode()
+    with pytest.raises(FMICallException) as exc:   # outside its range (docs/ranges.md): refused by the setter
+        fmu.setFloat64([vr["a"]], [-0.5])
     assert exc.value.status == FATAL
-    assert any(st == 3 and "a = -0.5" in m for st, m in msgs), msgs
+    assert any(st == 3 and "parameter a = -0.5 is outside (0, 100] (a length (m))" in m for st, m in msgs), msgs
+    assert fmu.getFloat64([vr["a"]]) == [0.5]      # not taken: initialisation succeeds
+    fmu.exitInitializationMode()
+    with pytest.raises(FMICallException) as exc:   # an input outside its port's range: refused, not taken
+        fmu.setFloat64([vr["tau[1]"]], [1e300])
+    assert exc.value.status == FATAL
+    assert any(st == 3 and "input tau[1] = 1e+300 is outside |x| <= 1e+06 (a torque (N.m))" in m for st, m in msgs), msgs
+    assert fmu.getFloat64([vr["tau[1]"]]) == [0.0]
     fmu.freeInstance()
 
     msgs.clear()
@@ -351,7 +357,7 @@ def test_cs_and_me_plants_share_parameter_table_and_state_document(fmu_dir, me_p
     assert docs["cs"]["format"] == docs["me"]["format"] == 1
     assert set(docs["me"]) - set(docs["cs"]) == {"time", "x"} and set(docs["cs"]) <= set(docs["me"])
     text = "parameter a = 0.6 cannot be changed after initialisation (fixed)"
-    assert refusals["cs"] == [text], refusals  # CS: the message as is
+    assert refusals["cs"] == [f"TwoLinkWalker (bad): {text}"], refusals  # CS: after its label, once
     # ME: after its label (then once more by its Float64 accessor, fmi.params.real_accessors)
     assert refusals["me"][0] == f"TwoLinkWalkerME (bad): {text}" and all(text in m for m in refusals["me"]), refusals
 

@@ -374,7 +374,7 @@ class CoreSlave(Fmi2Slave):
         """fmi.params.ParameterTable.setter on ``_v[vr]``; a tunable one set after initialisation
         rebuilds the core at the next step."""
         return ParameterTable.setter(self._v, vr, spec, name, lambda: self._initialized,
-                                     lambda msg: self.log(f"{self._label()} {msg}", Fmi2Status.error), self._tuned)
+                                     lambda msg: self.log(f"{self._label()}: {msg}", Fmi2Status.error), self._tuned)
 
     def _tuned(self):
         self._params_dirty = True

@@ -34,8 +34,9 @@ co-simulation plant: here the importer's solver integrates). Types: Real -> Floa
 Int32. Outputs are ``initial="calculated"`` (from the parameters at initialisation).
 
 Errors (pythonfmu3 0.3.4's binary turns every Python exception into fmi3Fatal and has no other
-error status): an invalid parameter (at exitInitializationMode), a non-finite input value or
-continuous state, a fixed parameter changed after initialisation: logged with status fmi3Error
+error status): an invalid parameter (outside its range at the setter, docs/ranges.md; or refused by
+the core at exitInitializationMode), an input value non-finite or outside its port's range, a
+non-finite continuous state, a fixed parameter changed after initialisation: logged with status fmi3Error
 naming the variable and value, then the call returns fmi3Fatal. The binary's double release after
 an exception is compensated (fobiped_fmu.fmi.compat.balance_fatal: the host survives freeing the
 instance). pythonfmu3 imports the script module once per process (no re-execution per instance,
@@ -177,7 +178,7 @@ class PlantModelExchange(Fmi3SlaveBase, ModelExchange):
                 self._values[name] = float(port.start or 0.0)
                 self._reg(Float64(name, causality=C.input, variability=V.continuous, start=0.0,
                                   description=port.description, getter=lambda nm=name: self._values[nm],
-                                  setter=self._input_setter(name)), port.unit)
+                                  setter=self._input_setter(name, port.range)), port.unit)
         # the other outputs of the co-simulation plant
         for port in self._outputs:
             if port.name in ("q", "p"):
@@ -211,11 +212,15 @@ class PlantModelExchange(Fmi3SlaveBase, ModelExchange):
         self.log(f"{self._label()}: {msg}", Fmi3Status.error)
         raise exc_type(msg)
 
-    def _input_setter(self, name: str):
+    def _input_setter(self, name: str, rng=None):
+        """A non-finite value or one outside the port's range (docs/ranges.md) is refused, the
+        value not taken (an error line naming it, then fmi3Fatal: no step to refuse in ME)."""
         def setter(value):
             v = float(value)
             if not math.isfinite(v):
                 self._error(f"non-finite input: {name} = {v!r}")
+            if rng is not None and not rng.contains(v):
+                self._error(f"input {name} = {v!r} is outside {rng.text()}" + (f" ({rng.why})" if rng.why else ""))
             self._values[name] = v
 
         return setter
