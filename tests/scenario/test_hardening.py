@@ -336,3 +336,14 @@ def test_the_report_says_no_metric_not_nan():
     for row in cells[1:]:
         assert row[2:-2] == ["-"] * (len(row) - 4) and "nan" not in " ".join(row), row
     assert cells[1][-1] == "no" and cells[2][-1] == "yes (t = 0.001 s)"
+
+
+@pytest.mark.parametrize("value, needle", [
+    ("[" * 3000 + "]" * 3000, "--set fopid.Kp: line 1, column 33: arrays or inline tables nested deeper than 32"),
+    ("1" * 5000, "--set fopid.Kp: line 1, column 1: a number of 5000 digits (at most 100)"),
+], ids=["nested", "digits"])
+def test_set_values_are_bounded_like_files(capsys, value, needle):
+    # before: RecursionError / ValueError tracebacks from the --set parse
+    rc, out, err = cli(["run", "two_link_fractional", "--reference", "--no-progress", "--set", f"fopid.Kp={value}"],
+                       capsys)
+    assert rc == 2 and out == [] and len(err) == 1 and err[0].startswith(f"fobiped run: {needle}"), err

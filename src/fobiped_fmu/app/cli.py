@@ -57,6 +57,8 @@ def parse_set(items) -> dict:
         key = key.strip()
         if not key:
             raise UsageError(f"--set {item!r}: empty key")
+        from fobiped_fmu.scenario.file import check_toml_text
+        check_toml_text(f"--set {key}", text.strip(), UsageError)   # nesting and digits bounded first
         try:
             value = tomllib.loads(f"v = {text.strip()}")["v"]
         except tomllib.TOMLDecodeError:

@@ -883,7 +883,7 @@ MAX_FILE_BYTES = 1 << 20
 MAX_NESTING = 32
 #: most digits of one number in a TOML file (a float carries 17 significant ones)
 MAX_DIGITS = 100
-#: the token scan of :func:`_check_text`: strings and comments (skipped), brackets, digit runs
+#: the token scan of :func:`check_toml_text`: strings and comments (skipped), brackets, digit runs
 _TOKENS = re.compile("|".join((
     r'"""(?:[^"\\]|\\.|"(?!""))*"""',     # multi-line basic string
     r"'''(?:[^']|'(?!''))*'''",            # multi-line literal string
@@ -901,7 +901,7 @@ def _line_col(text: str, pos: int) -> tuple[int, int]:
     return line, pos - (text.rfind("\n", 0, pos) + 1) + 1
 
 
-def _check_text(name: str, text: str, error: type) -> None:
+def check_toml_text(name: str, text: str, error: type = ScenarioError) -> None:
     """``error`` (one line: file, line, column) when the text nests arrays / inline tables deeper
     than MAX_NESTING or holds a number of more than MAX_DIGITS digits: checked on the text, before
     tomllib parses it (which would raise RecursionError or ValueError)."""
@@ -914,7 +914,7 @@ def _check_text(name: str, text: str, error: type) -> None:
             if depth > MAX_NESTING:
                 line, col = _line_col(text, m.start())
                 raise error(f"{name}: line {line}, column {col}: arrays or inline tables nested deeper than "
-                            f"{MAX_NESTING} levels (not a scenario)")
+                            f"{MAX_NESTING} levels")
         elif c in "]}":
             depth = max(0, depth - 1)
         elif c.isdigit() and len(tok) > MAX_DIGITS and sum(ch.isdigit() for ch in tok) > MAX_DIGITS:
@@ -992,7 +992,7 @@ def parse_toml(data: bytes, name: str, error: type = ScenarioError) -> dict:
     if nul >= 0:
         line, col = _line_col(text, nul)
         raise error(f"{name}: line {line}, column {col}: a NUL character (not a text file)")
-    _check_text(name, text, error)
+    check_toml_text(name, text, error)
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -1005,8 +1005,8 @@ def parse_toml(data: bytes, name: str, error: type = ScenarioError) -> dict:
             head = f"{name}: at the end of the file"
         msg = msg[:m.start()] if m else msg
         raise error(f"{head}: invalid TOML: {_short(msg, 200)}") from None
-    except RecursionError:   # pragma: no cover  (_check_text bounds the nesting first)
-        raise error(f"{name}: nested too deep to be read (not a scenario)") from None
+    except RecursionError:   # pragma: no cover  (check_toml_text bounds the nesting first)
+        raise error(f"{name}: nested too deep to be read") from None
     except ValueError as exc:   # pragma: no cover  (a number tomllib cannot convert)
         raise error(f"{name}: invalid TOML: {_short(' '.join(str(exc).split()), 200)}") from None
 
@@ -1095,5 +1095,5 @@ def _short(value, width: int = 80) -> str:
     return text if len(text) <= width else text[:width - 3] + "..."
 
 
-__all__ = ["Scenario", "Disturbance", "Variant", "load_scenario", "resolve_scenario", "require_scenario",
+__all__ = ["Scenario", "Disturbance", "Variant", "load_scenario", "read_toml", "parse_toml", "check_toml_text", "resolve_scenario", "require_scenario",
            "require_closed_loop", "list_scenarios", "scenarios_dir"]
