@@ -752,7 +752,8 @@ def _built(sc: "Scenario") -> list[str]:
                 core = spec.build(sc.robot, table, model=nominal, robot_params=rp)
         except Exception as exc:   # noqa: BLE001 - any failure of a block's construction is the scenario's
             msg = " ".join(str(exc).split())
-            out.append(f"{where}: {_short(msg, 300) if isinstance(exc, ValueError) else type(exc).__name__ + ': ' + _short(msg, 300)}")
+            what = "" if isinstance(exc, ValueError) else f"{type(exc).__name__}: "   # ParameterError: as it is
+            out.append(f"{where}: {what}{_short(msg, 300, text=True)}")
             continue
         if inst == "plant":
             plant = core
@@ -1004,11 +1005,11 @@ def parse_toml(data: bytes, name: str, error: type = ScenarioError) -> dict:
         elif m:
             head = f"{name}: at the end of the file"
         msg = msg[:m.start()] if m else msg
-        raise error(f"{head}: invalid TOML: {_short(msg, 200)}") from None
+        raise error(f"{head}: invalid TOML: {_short(msg, 200, text=True)}") from None
     except RecursionError:   # pragma: no cover  (check_toml_text bounds the nesting first)
         raise error(f"{name}: nested too deep to be read") from None
     except ValueError as exc:   # pragma: no cover  (a number tomllib cannot convert)
-        raise error(f"{name}: invalid TOML: {_short(' '.join(str(exc).split()), 200)}") from None
+        raise error(f"{name}: invalid TOML: {_short(' '.join(str(exc).split()), 200, text=True)}") from None
 
 
 def load_scenario(spec: "str | os.PathLike | dict | Scenario", overrides: dict | None = None,
@@ -1089,10 +1090,11 @@ def require_closed_loop(value, where: str = "") -> Scenario:
     return sc
 
 
-def _short(value, width: int = 80) -> str:
-    """repr(value) (a str as it is) cut to ``width`` characters: a message stays one short line."""
-    text = value if isinstance(value, str) and width > 80 else repr(value)
-    return text if len(text) <= width else text[:width - 3] + "..."
+def _short(value, width: int = 80, text: bool = False) -> str:
+    """repr(value) (``text``: the str value as it is) cut to ``width`` characters: a message stays
+    one short line."""
+    shown = value if text else repr(value)
+    return shown if len(shown) <= width else shown[:width - 3] + "..."
 
 
 __all__ = ["Scenario", "Disturbance", "Variant", "load_scenario", "read_toml", "parse_toml", "check_toml_text", "resolve_scenario", "require_scenario",
