@@ -185,6 +185,18 @@ def test_real_only_host_gets_what_a_typed_host_gets(fmu_dir, name, params, steps
         assert set(col["impact_count"]) == {0.0} and set(col["stance_leg"]) == {1.0}
 
 
+def test_boolean_as_integer_refuses_other_codes(fmu_dir):
+    """use_estimate is an Integer 0/1: 2 is refused at fmi2SetInteger (pythonfmu: Fatal, which the
+    instance survives; docs/architecture.md "Statuses"), the log naming the value and the range."""
+    code = (REAL_ONLY_HOST.split("fmu.setupExperiment")[0] +
+            "fmu.setupExperiment(startTime=0.0)\nfmu.enterInitializationMode()\n"
+            "fmu.setInteger([var['use_estimate'].valueReference], [2])\n")
+    proc = subprocess.run([sys.executable, "-c", code, str(fmu_dir / "FsmcTwoLink.fmu"), "typed", "{}", "0"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode != 0
+    assert "use_estimate = 2 is outside [0, 1]" in proc.stdout + proc.stderr, proc.stdout[-1000:]
+
+
 def test_real_only_host_non_integral_integer_is_refused(fmu_dir):
     proc = _host(fmu_dir / "Fopid2.fmu", "real", {"method": 0.5}, 1)
     assert proc.returncode != 0
