@@ -1,4 +1,13 @@
-"""Shared pieces of every block core: the port description and input/parameter checks.
+"""Shared pieces of every block core: the port description, input/parameter checks, the range table
+and cheap checkpoints.
+
+    Range(lo, hi, lo_open, hi_open, why, inf)   the valid values of one parameter or input
+    Port(..., range=Range)                      every Real input carries its range
+    RANGES (class attribute of a params dataclass), ranges_of(cls), check_ranges(obj)
+    GAIN, ORDER, ANGLE, VELOCITY, ...           the ranges shared by several cores (one per meaning)
+    checkpoint(core) / rollback(core, cp)       an exact pre-step snapshot (the FMUs' rollback)
+
+docs/ranges.md is generated from these tables (fobiped_fmu.blocks.ranges_doc).
 
 A core is a plain class (no FMI) following the protocol of docs/architecture.md: a frozen parameter
 dataclass, ``input_ports()``/``output_ports()`` returning :class:`Port` lists, ``feedthrough``,
