@@ -8,8 +8,8 @@ failed step, or one with a non-finite output, is rolled back.
 For each model (default the two-link plant, Fopid2 and FsmcTwoLink) a small C driver is compiled
 with the kernel's sources (fobiped_fmu.native.toolchain.kernel_sources, the FMU's flags) and the
 FMU's default parameters (the pythonfmu FMU's ParamSpec list, native.harness.flatten_parameters);
-it runs N steps of h = 1 ms from the input start values (the plant: zero torque, a passive walk),
-wiggled a little each step, R times each
+it runs N steps of h = 1 ms from the input start values (the plant: zero torque, a passive walk
+reset every 400 steps, before it falls), wiggled a little each step, R times each
 of: ``step`` (kernel->step alone), ``save+step`` (what fmi2DoStep does now) and ``save`` (the
 snapshot alone), and prints the median per step (ns) and the state size (bytes). The snapshot
 cost is ``save``; its share is save / step.
@@ -38,13 +38,14 @@ extern const fob_kernel KERNEL;
 #ifdef ROBOT
 extern const struct fob_robot ROBOT;
 #endif
-static double now(void) { struct timespec ts; clock_gettime(CLOCK_MONOTONIC, &ts); return ts.tv_sec + 1e-9 * ts.tv_nsec; }
+static double now(void) { struct timespec ts; clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts); return ts.tv_sec + 1e-9 * ts.tv_nsec; }
 static int cmp(const void *a, const void *b) { double x = *(const double *)a, y = *(const double *)b; return (x > y) - (x < y); }
 int main(int argc, char **argv)
 {
     FILE *f = fopen(argv[1], "r");
     long steps = atol(argv[2]);
     int repeat = atoi(argv[3]);
+    long reset_every = atol(argv[4]);
     fob_dims d;
     memset(&d, 0, sizeof d);
 #ifdef ROBOT
@@ -76,6 +77,7 @@ int main(int argc, char **argv)
             K->reset(k);
             double t0 = now();
             for (long s = 0; s < steps; s++) {
+                if (reset_every && s % reset_every == 0) K->reset(k);
                 for (int i = 0; i < d.n_ureal; i++) u[i] = u0[i] + 1e-3 * sin(0.01 * (double)s + i);
                 if (mode >= 1) {   /* as fmi2DoStep: the buffer grows with the state (a growing memory) */
                     size_t sn = K->state_size(k);
@@ -105,8 +107,10 @@ def run(model: str, steps: int, repeat: int) -> tuple[int, float, float, float]:
     preal, pint, _ = flatten_parameters(itf, {})
     c = itf.counts
     ureal = [float(v.start) for v in itf.variables if v.store == "ureal"]
-    if itf.kernel == "hybrid_plant":   # a passive walk down the slope (no torque): the plant keeps stepping
+    reset_every = 0
+    if itf.kernel == "hybrid_plant":   # a passive walk down the slope (no torque), reset before it falls (0.53 s)
         ureal = [0.0] * len(ureal)
+        reset_every = 400
     uint = [int(v.start) for v in itf.variables if v.store == "uint"]
     srcs = toolchain.kernel_sources(itf.kernel, itf.robot)
     robot = f"fob_robot_{itf.robot}" if any(p.name == f"{itf.robot}.c" and p.parent.name == "generated" for p in srcs) else None
@@ -122,7 +126,7 @@ def run(model: str, steps: int, repeat: int) -> tuple[int, float, float, float]:
                + ([f"-DROBOT={robot}"] if robot else []) + [str(p) for p in srcs] + [str(tmp / "driver.c"), "-o",
                                                                                    str(tmp / "drv"), "-lm"])
         subprocess.run(cmd, check=True, capture_output=True, text=True)
-        out = subprocess.run([str(tmp / "drv"), str(tmp / "params.txt"), str(steps), str(repeat)], check=True,
+        out = subprocess.run([str(tmp / "drv"), str(tmp / "params.txt"), str(steps), str(repeat), str(reset_every)], check=True,
                              capture_output=True, text=True).stdout.split()
     return int(out[0]), float(out[1]), float(out[2]), float(out[3])
 

@@ -235,6 +235,11 @@ static int reg_remove(registry *r, const void *x)
             found = 1;
             break;
         }
+    if (r->n == 0) {   /* nothing live: the array goes too (no block left when the library is unloaded) */
+        free((void *)r->p);
+        r->p = NULL;
+        r->cap = 0;
+    }
     REG_UNLOCK();
     return found;
 }
