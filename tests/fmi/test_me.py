@@ -398,3 +398,20 @@ def test_closed_loop_me_matches_cs(fmu_dir):
 def test_closed_loop_me_matches_cs_10s(fmu_dir):
     _compare(fmu_dir, 10.0)
     _compare(fmu_dir, 3.0, "event-sync")
+
+
+def test_cs_and_me_plants_carry_the_same_min_max(fmu_dir, me_paths):
+    """The ranges (docs/ranges.md) as FMI min/max, the same in both kinds: closed finite bounds
+    only (a length's (0, 100] has a max and no min), start values inside."""
+    for cs, me in (("TwoLinkWalker", "TwoLinkWalkerME"), ("Rabbit", "RabbitME")):
+        got = {}
+        for form, path in (("cs", fmu_dir / f"{cs}.fmu"), ("me", me_paths[me])):
+            md = read_model_description(str(path))
+            got[form] = {v.name: (v.min, v.max) for v in md.modelVariables
+                         if v.causality in ("input", "parameter") and v.name != "substep"}
+            for v in md.modelVariables:
+                if v.min is not None and v.start is not None:
+                    assert float(v.min) <= float(v.start) <= float(v.max if v.max is not None else "inf"), v.name
+        assert got["cs"] == got["me"]
+        assert got["cs"]["tau[1]"] == ("-1000000.0", "1000000.0") and got["cs"]["kappa"] == ("-10.0", "10.0")
+        assert got["cs"]["g"] == (None, "100.0") and got["cs"]["stance_leg0"] == ("1", "2")

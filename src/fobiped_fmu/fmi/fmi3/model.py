@@ -59,6 +59,7 @@ from fobiped_fmu.blocks.core import to_jsonable
 from fobiped_fmu.errors import InputError, StateError
 from fobiped_fmu.fmi import compat
 from fobiped_fmu.fmi.compat import binary_call, guarded
+from fobiped_fmu.fmi.description import bounds
 from fobiped_fmu.fmi.params import DEFAULT_EXPERIMENT, ParameterTable, real_accessors
 from fobiped_fmu.fmi.state import check_state_document, state_document
 from fobiped_fmu.fmi.factories import PlantFactory
@@ -69,6 +70,21 @@ _KIND = {"Real": Float64, "Integer": Int32, "Boolean": Boolean, "String": String
 #: co-simulation plant parameters that have no meaning in Model Exchange
 SKIP_PARAMETERS = ("substep",)
 compat.require("pythonfmu3")  # the workarounds (fobiped_fmu.fmi.compat) were measured on 0.3.4 only
+
+
+def _with_bounds(var, attrs: dict) -> None:
+    """Write ``attrs`` (min/max) on the variable's element of the model description."""
+    if not attrs:
+        return
+    to_xml = var.to_xml
+
+    def with_bounds():
+        node = to_xml()
+        for key, text in attrs.items():
+            node.set(key, text)
+        return node
+
+    var.to_xml = with_bounds
 
 
 @dataclass
@@ -136,7 +152,9 @@ class PlantModelExchange(Fmi3SlaveBase, ModelExchange):
         out = self._core.outputs
         return np.concatenate([out["q"], out["p"]]).astype(float)
 
-    def _reg(self, var, unit: str = "", event: bool = False):
+    def _reg(self, var, unit: str = "", event: bool = False, rng=None):
+        if rng is not None and isinstance(var, (Float64, Int32)):   # FMI min/max (fmi.description.bounds)
+            _with_bounds(var, bounds(rng, integer=isinstance(var, Int32)))
         if unit and isinstance(var, Float64):
             var.unit = unit
             self._units.add(unit)
@@ -178,7 +196,7 @@ class PlantModelExchange(Fmi3SlaveBase, ModelExchange):
                 self._values[name] = float(port.start or 0.0)
                 self._reg(Float64(name, causality=C.input, variability=V.continuous, start=0.0,
                                   description=port.description, getter=lambda nm=name: self._values[nm],
-                                  setter=self._input_setter(name, port.range)), port.unit)
+                                  setter=self._input_setter(name, port.range)), port.unit, rng=port.range)
         # the other outputs of the co-simulation plant
         for port in self._outputs:
             if port.name in ("q", "p"):
@@ -202,7 +220,7 @@ class PlantModelExchange(Fmi3SlaveBase, ModelExchange):
                 self._reg(cls(name, causality=C.parameter, variability=var, initial=I.exact, start=v,
                               description=spec.description or None,
                               getter=lambda nm=name: self._values[nm], setter=self._param_setter(spec, name)),
-                          spec.unit if spec.kind == "Real" else "")
+                          spec.unit if spec.kind == "Real" else "", rng=spec.range)
 
     # ------------------------------------------------------------------ setters
     def _label(self) -> str:
