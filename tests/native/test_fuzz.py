@@ -14,7 +14,8 @@
      - ``ok_nonfinite`` 0: an fmi2OK fmi2DoStep after which a Real output is not finite (every
        Real output read after every OK step),
      - ``wrong_order_ok`` 0: a call that FMI 2.0 forbids in the current mode (doStep outside
-       Step Mode, terminate twice, exitInitializationMode outside it, setting an output,
+       Step Mode, terminate twice, exitInitializationMode outside it, setting an output, a set
+       through the accessor of another type (Integer/Boolean/String on a Real variable, ...),
        an unknown value reference, setupExperiment after Instantiated) that returned fmi2OK,
      - ``bad_blob_ok`` 0: a random or truncated blob that fmi2DeSerializeFMUstate accepted,
      - ``silent_failures`` 0: a Discard/Error of a live instance with no message to the logger,
@@ -303,10 +304,20 @@ class Worker:
         if not pool:
             return
         chosen = rng.sample(pool, k=min(len(pool), rng.randint(1, 6)))
-        kind = kind or rng.choice(["Real", "Real", "Integer", "Boolean", "String", "RealForInt"])
+        kind = kind or rng.choice(["Real", "Real", "Integer", "Boolean", "String", "RealForInt", "WrongType"])
         if kind == "RealForInt":   # the Real accessor on Integer/Boolean variables (served, as pythonfmu does)
             chosen = [v for v in chosen if v.type in ("Integer", "Boolean")]
             kind = "Real"
+        elif kind == "WrongType":   # an accessor of another type (Integer/Boolean/String on a Real, ...): Error
+            v = chosen[0]
+            fn, ct, val = rng.choice([c for c in (("fmi2SetInteger", ctypes.c_int, 1), ("fmi2SetBoolean", ctypes.c_int, 1),
+                                                    ("fmi2SetString", ctypes.c_char_p, b"1e300"))
+                                      if not (v.type == "Integer" and c[0] == "fmi2SetInteger")
+                                      and not (v.type == "Boolean" and c[0] == "fmi2SetBoolean")
+                                      and not (v.type == "String" and c[0] == "fmi2SetString")])
+            st = self.call(fn, self.c, self.vr_array([v.valueReference]), 1, (ct * 1)(val))
+            self.expect_not_ok(st, f"{fn} on {v.type} variable {v.name}")
+            return
         else:
             chosen = [v for v in chosen if v.type == kind]
         if not chosen:
