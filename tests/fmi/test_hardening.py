@@ -199,8 +199,19 @@ def test_tunable_change_the_core_refuses_is_discard_then_recovers(fmu_dir, unzip
     tw.set_valid(tw.t)
     tw.a.set("Ks1", -5.0)
     tw.refused_step("the parameters set since the last step are refused: Ks1 = -5.0 is not positive definite")
+    # an FMU state taken now (the refused value pending) and set back, also through its bytes:
+    # the same instance (found by the fuzz: set_fmu_state built the core from the pending value)
+    state = tw.a.fmu.getFMUstate()
+    blob = tw.a.fmu.serializeFMUstate(state)
+    tw.a.fmu.setFMUstate(state)
+    tw.refused_step("Ks1 = -5.0 is not positive definite")
+    restored = tw.a.fmu.deSerializeFMUstate(blob)
+    tw.a.fmu.setFMUstate(restored)
+    tw.refused_step("Ks1 = -5.0 is not positive definite")
     tw.a.set("Ks1", tw.b.get("Ks1"))
     tw.steps(4)
+    tw.a.fmu.freeFMUstate(state)
+    tw.a.fmu.freeFMUstate(restored)
     tw.close()
 
 

@@ -661,10 +661,18 @@ class CoreSlave(Fmi2Slave):
             self._params_dirty = False
             self._failed = None
             self._in_init = self._in_init and not self._initialized
-            if core_state is not None:
+            overrides = state.core_overrides if isinstance(state, Snapshot) else state.get("core_overrides")
+            if core_state is not None and overrides is None:
                 self._core, self._core_overrides = self._table.core_for(self._v, self.factory.build, self._core,
                                                                         self._core_overrides)
                 self._core.set_state(core_state)
+            elif core_state is not None:
+                # the core the state was taken from (its parameters), then its state; a tunable change
+                # still pending then (a step refused it) is applied, and checked, at the next step again
+                core = self._core if _same(overrides, self._core_overrides) else self.factory.build(dict(overrides))
+                core.set_state(core_state)
+                self._core, self._core_overrides = core, overrides
+                self._params_dirty = not _same(self._table.changed(self._v), overrides)
         except Exception as exc:
             if changed:  # half set: refuse steps until a good state is set
                 self._failed = f"set_fmu_state: {type(exc).__name__}: {exc}"
