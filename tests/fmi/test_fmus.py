@@ -607,7 +607,10 @@ def test_toy_variables_and_parameters(toy):
         ("Real", "tunable", "1/s", "feedthrough gain (1/s).")
     assert (float(v["y0[2]"].start), v["y0[2]"].unit) == (-0.25, "rad")
     assert [n for n in v if n.startswith("K[")] == ["K[1,1]", "K[1,2]", "K[2,1]", "K[2,2]"]
-    assert (v["mode"].type, v["mode"].start, v["enabled"].type, v["count"].type) == ("String", "add", "Boolean", "Integer")
+    # a bool field is an Integer 0/1 parameter (hosts that parse every start as a number); a free
+    # string field stays String (no FMU of the catalogue has one: tests/interop/test_fmi_hosts.py)
+    assert (v["mode"].type, v["mode"].start, v["enabled"].type, v["count"].type) == ("String", "add", "Integer", "Integer")
+    assert (v["enabled"].start, v["enabled"].min, v["enabled"].max) in (("0", "0", "1"), ("1", "0", "1"))
     assert "n" not in v  # a fixed dimension is structure, not a parameter
     assert (v["k2"].type, v["k2"].variability, v["flag"].variability) == ("Integer", "discrete", "discrete")
     deps = {u.variable.name: [d.name for d in u.dependencies] for u in md.outputs}
