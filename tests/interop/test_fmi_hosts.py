@@ -225,3 +225,123 @@ def test_me_plant_float64_accessor_serves_int32_and_boolean(fmu_dir, name):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.split() == ["[0.0,", "1.0,", "0.0]", "[1]"], proc.stdout
+
+
+# -- a host without Python (docs/other-tools.md, "What a host needs") --------------------------------
+C_HOST = r"""
+#define _POSIX_C_SOURCE 200809L
+#include <dlfcn.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include "fmi2Functions.h"
+static void logger(fmi2ComponentEnvironment e, fmi2String n, fmi2Status s, fmi2String c, fmi2String m, ...)
+{
+    (void)e; (void)c;
+    if (s == fmi2OK) return;
+    va_list ap; va_start(ap, m); fprintf(stderr, "[%s %d] ", n, (int)s); vfprintf(stderr, m, ap);
+    fprintf(stderr, "\n"); va_end(ap);
+}
+int main(int argc, char **argv)
+{
+    if (argc < 6) return 2;
+    void *h = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
+    if (!h) { fprintf(stderr, "dlopen: %s\n", dlerror()); return 2; }
+    fmi2InstantiateTYPE *inst = (fmi2InstantiateTYPE *)dlsym(h, "fmi2Instantiate");
+    fmi2SetupExperimentTYPE *setup = (fmi2SetupExperimentTYPE *)dlsym(h, "fmi2SetupExperiment");
+    fmi2EnterInitializationModeTYPE *enter = (fmi2EnterInitializationModeTYPE *)dlsym(h, "fmi2EnterInitializationMode");
+    fmi2ExitInitializationModeTYPE *exit_ = (fmi2ExitInitializationModeTYPE *)dlsym(h, "fmi2ExitInitializationMode");
+    fmi2DoStepTYPE *step = (fmi2DoStepTYPE *)dlsym(h, "fmi2DoStep");
+    fmi2GetRealTYPE *get = (fmi2GetRealTYPE *)dlsym(h, "fmi2GetReal");
+    fmi2TerminateTYPE *term = (fmi2TerminateTYPE *)dlsym(h, "fmi2Terminate");
+    fmi2FreeInstanceTYPE *freei = (fmi2FreeInstanceTYPE *)dlsym(h, "fmi2FreeInstance");
+    if (!inst || !setup || !enter || !exit_ || !step || !get || !term || !freei) return 2;
+    fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
+    fmi2Component c = inst("x", fmi2CoSimulation, argv[2], argv[3], &cb, fmi2False, fmi2True);
+    if (!c) { fprintf(stderr, "instantiate failed\n"); return 3; }
+    if (setup(c, fmi2False, 0.0, 0.0, fmi2False, 0.0) > fmi2Warning || enter(c) > fmi2Warning || exit_(c) > fmi2Warning)
+        return 3;
+    long n = atol(argv[4]);
+    fmi2ValueReference vr = (fmi2ValueReference)atol(argv[5]);
+    double t = 0.0, y = 0.0;
+    for (long k = 0; k < n; k++) {
+        if (step(c, t, 1e-3, fmi2True) > fmi2Warning) return 3;
+        t = (k + 1) * 1e-3;
+    }
+    get(c, &vr, 1, &y);
+    printf("y=%.17g\n", y);
+    fflush(stdout);
+    term(c);
+    freei(c);
+    return 0;
+}
+"""
+
+
+@pytest.mark.slow
+def test_host_without_python_needs_preload_and_home(fmu_dir, tmp_path):
+    """The pythonfmu TwoLinkWalker in a C host (no libpython linked): without LD_PRELOAD dlopen
+    fails; with LD_PRELOAD, PYTHONHOME (sys.base_prefix) and PYTHONPATH (site-packages) it runs
+    200 steps and gives the native FMU's q[1] bit for bit (both kinds, same kernel); the native
+    FMU needs none of it. The exit crash of pythonfmu's binary (docs/other-tools.md, known issue)
+    is counted, not asserted: the output before it must be complete and right in every run."""
+    import os
+    import site
+    import sysconfig
+    import zipfile
+
+    from fobiped_fmu.native import toolchain
+
+    try:
+        cc = toolchain.find_compiler()
+    except Exception as exc:
+        pytest.skip(f"no C compiler: {exc}")
+    src = tmp_path / "host.c"
+    src.write_text(C_HOST)
+    exe = tmp_path / "host"
+    proc = subprocess.run(cc.split() + ["-std=c99", "-O2", f"-I{toolchain.C_DIR / 'fmi2'}", str(src), "-o", str(exe),
+                                        "-ldl"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    nat_dir = tmp_path / "fmus"
+    proc = subprocess.run([sys.executable, "build_fmus.py", "--dest", str(nat_dir), "--fmus", "native", "TwoLinkWalker"],
+                          capture_output=True, text=True, cwd=str(__import__("pathlib").Path(__file__).resolve().parents[2]),
+                          timeout=600)
+    if proc.returncode != 0:
+        pytest.skip(f"native TwoLinkWalker not built: {proc.stdout[-300:]}{proc.stderr[-300:]}")
+
+    def unpack(fmu, name):
+        d = tmp_path / name
+        with zipfile.ZipFile(fmu) as zf:
+            zf.extractall(d)
+        md = read_model_description(str(fmu))
+        vr = next(v.valueReference for v in md.modelVariables if v.name == "q[1]")
+        return [str(d / "binaries" / "linux64" / "TwoLinkWalker.so"), md.guid, (d / "resources").as_uri(), "200", str(vr)]
+
+    py_args = unpack(fmu_dir / "TwoLinkWalker.fmu", "py")
+    nat_args = unpack(nat_dir / "native" / "TwoLinkWalker.fmu", "nat")
+    base = {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "PYTHONHOME", "PYTHONPATH")}
+
+    def run(args, **env):
+        return subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=300, env={**base, **env})
+
+    nat = run(nat_args)
+    assert nat.returncode == 0 and nat.stdout.startswith("y="), nat.stderr
+    bare = run(py_args)
+    assert bare.returncode == 2 and "undefined symbol" in bare.stderr, bare.stderr
+    lib = os.path.join(sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("INSTSONAME"))
+    full = {"LD_PRELOAD": lib, "PYTHONHOME": sys.base_prefix, "PYTHONPATH": os.pathsep.join(site.getsitepackages())}
+    other = "/usr/bin/python3"   # another python3 first on PATH: the embedded interpreter's prefix follows it
+    if os.path.exists(other) and not os.path.realpath(other).startswith(sys.base_prefix):
+        first = tmp_path / "other-python"
+        first.mkdir()
+        (first / "python3").symlink_to(other)
+        path = f"{first}{os.pathsep}{base.get('PATH', '')}"
+        preload_only = run(py_args, LD_PRELOAD=lib, PATH=path)
+        assert preload_only.returncode != 0 and "y=" not in preload_only.stdout, preload_only.stdout
+        assert run(py_args, PATH=path, **full).stdout == nat.stdout
+    crashed = 0
+    for _ in range(5):
+        r = run(py_args, **full)
+        assert r.stdout == nat.stdout, (r.returncode, r.stdout, r.stderr[-1000:])   # same q[1], bit for bit
+        crashed += r.returncode != 0
+    print(f"pythonfmu binary in a C host: {crashed} of 5 runs crashed at exit (known issue)")
