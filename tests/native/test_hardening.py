@@ -4,7 +4,8 @@
     ParamSpec.range, the generated model table) is fmi2Error at the setter naming variable, value
     and range, the value not taken (an Integer port set through fmi2SetReal too); no fmi2OK with a
     non-finite output: a step whose Real output is not finite is fmi2Discard naming it, the
-    instance rolled back to its state before the step.
+    instance rolled back to its state before the step; an input outside its range that came in
+    through an FMU state is fmi2Discard at the step.
  3. The hang: TwoLinkWalker's substep = 1e-12 is refused at the setter (range [1e-06, 1]), and the
     relative bound substep >= h / 1000 is checked at fmi2DoStep (fmi2Discard, no step taken);
     in a subprocess with a timeout.
@@ -391,3 +392,40 @@ def test_after_a_refused_input_the_instance_carries_on(native_reports, open_nati
             x.fmu.doStep(t, H)
         assert f.outputs() == twin.outputs(), k
         t += H
+
+
+def test_input_outside_its_range_from_an_fmu_state_is_a_discard_at_the_step(native_reports, open_native):
+    """An input can only get outside its range past the setter through an FMU state (a deserialised
+    blob): fmi2DoStep refuses it (fmi2Discard naming variable, value and range; outputs unchanged),
+    and a valid value set afterwards steps."""
+    import ctypes
+    f = open_native(built_fmu(native_reports, "TwoLinkWalker"))
+    f.init()
+    F, c = f.fmu._functions, f.fmu.component
+    marker = 123.456
+    f.set("tau[1]", marker)
+    s = ctypes.c_void_p()
+    F["fmi2GetFMUstate"](c, ctypes.byref(s))
+    size = ctypes.c_size_t()
+    F["fmi2SerializedFMUstateSize"](c, s, ctypes.byref(size))
+    buf = ctypes.create_string_buffer(size.value)
+    F["fmi2SerializeFMUstate"](c, s, buf, size.value)
+    blob = buf.raw
+    i = blob.find(struct.pack("d", marker))   # the inputs come before the outputs and the kernel's bytes
+    assert i > 0
+    blob = blob[:i] + struct.pack("d", 1e300) + blob[i + 8:]
+    bad = ctypes.c_void_p()
+    assert F["fmi2DeSerializeFMUstate"](c, ctypes.create_string_buffer(blob, len(blob)), len(blob),
+                                        ctypes.byref(bad)) == OK
+    assert F["fmi2SetFMUstate"](c, bad) == OK
+    assert f.get(["tau[1]"]) == [1e300]
+    before = f.outputs()
+    assert _status_of(lambda: f.fmu.doStep(0.0, H)) == DISCARD
+    msg = f.log[-1][2]
+    assert "invalid input: tau[1] = 1e+300 is outside |x| <= 1e+06" in msg and "step not taken" in msg, msg
+    assert f.outputs() == before
+    f.set("tau[1]", 0.0)
+    f.fmu.doStep(0.0, H)
+    assert all(math.isfinite(x) for x in f.get(f.names("output", "Real")))
+    F["fmi2FreeFMUstate"](c, ctypes.byref(s))
+    F["fmi2FreeFMUstate"](c, ctypes.byref(bad))
