@@ -377,7 +377,7 @@ def test_sigterm_during_a_run_removes_temporary_folders(fmu_dir, tmp_path):
     (["run", "two_link_fractional", "--set", "plant.substep=2"], "two_link_fractional.toml: plant.substep"),
     (["run", "two_link_fractional", "--set", "fopid.Kp=[40, 30]"], "fopid.Kp: [40, 30]: a gain is one positive number"),
     (["run", "two_link_fractional", "--reference", "--set", "fopid.Kp=[40, 30]"], "fopid.Kp: [40, 30]"),
-    # (a --stop before the window runs with "no metric", issue 26: tests/scenario/test_hardening.py)
+    # (a --stop before the window runs with "no metric", issue 26: tests/scenario/test_hardening_scenario.py)
     (["run", "two_link_fractional", "--set", "metrics.window=[-10, -5]"],
      "two_link_fractional.toml: metrics.window: [-10, -5] starts before time.start"),
     (["run", "BAD_UTF8"], "bad.toml: not UTF-8 text"),
