@@ -170,3 +170,28 @@ def test_errors_name_the_parameter(model):
         blk.step(0.0, 1e-3, {"q": [0, math.nan, 0, 0, 0], "qdot": np.zeros(5)})
     with pytest.raises(InputError, match="qdot"):
         blk.step(0.0, 1e-3, {"q": np.zeros(5), "qdot": np.zeros(4)})
+
+
+def test_gait_parameters_are_numbers_checked_and_a_file_fills_them(tmp_path):
+    """RabbitGaitParams holds the gait as numbers (what the FMUs carry); gait_file fills them from
+    a file (the packaged one: the defaults, bit for bit); bad numbers are refused naming them."""
+    import json
+
+    from fobiped_fmu.blocks.gait.rabbit import DEFAULT_GAIT_FILE, RabbitGaitParams, resolve_gait_file
+    from importlib.resources import files
+
+    text = (files("fobiped_fmu.blocks.gait") / "data" / DEFAULT_GAIT_FILE).read_text("utf-8")
+    path = tmp_path / "g.json"
+    path.write_text(text, "utf-8")
+    default, from_file = RabbitGaitParams(), RabbitGaitParams(gait_file=str(path))
+    for k in ("alpha", "theta_plus", "theta_minus", "q_plus", "qdot_plus"):
+        assert getattr(from_file, k) == getattr(default, k), k
+    assert resolve_gait_file({"gait_file": "", "s_margin": 0.2}) == {"s_margin": 0.2}
+    d = json.loads(text)
+    assert resolve_gait_file({"gait_file": str(path)})["alpha"][5][3] == d["alpha"][5][3]
+    for kw, needle in (({"theta_plus": "x"}, "theta_plus = 'x' is not a number"),
+                       ({"alpha": [[1.0]]}, r"alpha has shape \(1, 1\), expected \(6, 4\)"),
+                       ({"q_plus": [0.0, 0.0, 0.0, 0.0, 2e3]}, r"q_plus\[5\] = 2000.0 is outside"),
+                       ({"theta_minus": d["theta_plus"]}, "theta_plus = theta_minus")):
+        with pytest.raises(ParameterError, match=needle):
+            RabbitGaitParams(**kw)

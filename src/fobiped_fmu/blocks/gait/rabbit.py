@@ -288,6 +288,11 @@ class RabbitGaitParams:
             if arr.shape != shape:
                 raise ParameterError(f"{k} has shape {arr.shape}, expected {shape}")
             object.__setattr__(self, k, _matrix(arr) if arr.ndim == 2 else _vector(arr))
+        for k in ("theta_plus", "theta_minus"):
+            x = getattr(self, k)
+            if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.integer, np.floating)):
+                raise ParameterError(f"{k} = {x!r} is not a number")
+            object.__setattr__(self, k, float(x))
         check_ranges(self)
         if not self.theta_minus != self.theta_plus:
             raise ParameterError(f"gait data: theta_plus = theta_minus = {self.theta_plus}")
