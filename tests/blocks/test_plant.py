@@ -74,7 +74,7 @@ def test_several_impacts_in_one_step():
     """One 1.5 s communication step (1000 substeps of 1.5 ms, the most one step may take) contains
     two impacts and ends where 1.5 ms steps end; 1500 substeps of 1 ms in one step are refused."""
     model = two_link(slope=0.05)
-    with pytest.raises(InputError, match=r"substep = 0.001 is outside \[h/1000, 1\] for the step h = 1.5"):
+    with pytest.raises(InputError, match=r"substep = 0.001 is below h / 1000 = 0.0015 s"):
         HybridPlant(model, **WALK).step(0.0, 1.5, ZERO2)
     t1, o1 = run(HybridPlant(model, substep=1.5e-3, **WALK), 1.5e-3, 1.5, ZERO2)
     big = HybridPlant(model, substep=1.5e-3, **WALK)

@@ -78,7 +78,7 @@ def test_cores_refuse_nonsense_values(build, text):
 def test_plant_refuses_more_than_1000_substeps_per_step():
     plant = _plant(substep=1e-6)
     before = plant.get_state()
-    with pytest.raises(InputError, match=r"substep = 1e-06 is outside \[h/1000, 1\] for the step h = 0.01"):
+    with pytest.raises(InputError, match=r"substep = 1e-06 is below h / 1000 = 1e-05 s"):
         plant.step(0.0, 1e-2, {"tau": np.zeros(2)})
     assert plant.get_state() == before   # refused before any work
     plant.step(0.0, 1e-3, {"tau": np.zeros(2)})   # 1000 substeps: the largest step allowed

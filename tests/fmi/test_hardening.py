@@ -165,7 +165,7 @@ def test_walker_tiny_substep_is_refused_not_a_hang(fmu_dir):
     assert "substep 1e-12 refused 4 value now 0.001" in out and "substep 1e-08 refused 4 value now 0.001" in out
     assert "step 0.01 refused 2" in out and "step 0.001 ok" in out
     assert "parameter substep = 1e-12 is outside [1e-06, 1] (an RK4 substep (s), also >= step/1000)" in out
-    assert "substep = 1e-06 is outside [h/1000, 1] for the step h = 0.01" in out
+    assert "substep = 1e-06 is below h / 1000 = 1e-05 s" in out
     assert "Traceback" not in proc.stderr
 
 

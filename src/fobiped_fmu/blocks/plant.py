@@ -209,9 +209,10 @@ class HybridPlant:
             raise InputError("inputs: 'tau' is missing")
         tau = check_vector("tau", inputs["tau"], m)
         d_ext = check_vector("d_ext", inputs["d_ext"], n) if "d_ext" in inputs else self._zeros_n
-        if h > MAX_SUBSTEPS * self.params.substep:
-            raise InputError(f"substep = {self.params.substep!r} is outside [h/{MAX_SUBSTEPS}, 1] for the step "
-                             f"h = {h!r} (at most {MAX_SUBSTEPS} RK4 substeps per step)")
+        if not self.params.substep >= h / MAX_SUBSTEPS:   # the same rule and message as the native kernel
+            raise InputError(f"substep = {self.params.substep!r} is below h / {MAX_SUBSTEPS} = {h / MAX_SUBSTEPS!r} s "
+                             f"(at most {MAX_SUBSTEPS} RK4 substeps per communication step: a larger substep or "
+                             "a shorter step)")
         if self._fallen:
             return self.outputs
         f = (self.model.B @ tau + d_ext).tolist()
