@@ -66,7 +66,8 @@ def test_rabbit_adaptive_wiring(fmu_dir):
 def test_no_estimator_leaves_d_hat_at_its_start(fmu_dir):
     system = system_from_scenario(load_scenario("two_link_no_estimate"), fmu_dir)
     assert [c.name for c in system.components] == ["plant", "gait", "fopid", "fsmc"]
-    assert system.component("fsmc").parameters["use_estimate"] is False
+    use = system.component("fsmc").parameters["use_estimate"]   # a Boolean field: the Integer 0/1 the FMU declares
+    assert use == 0 and type(use) is int
     warnings = system.validate()
     assert warnings == ["input 'fsmc.d_hat[1]' is unconnected (start value 0.0 used)",
                         "input 'fsmc.d_hat[2]' is unconnected (start value 0.0 used)",
