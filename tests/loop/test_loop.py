@@ -35,7 +35,7 @@ def test_every_input_is_fed(name, latency):
 
 def test_controlled_coordinates_feed_the_fopid():
     """RABBIT's FOPID reads the controlled coordinates plant.q[c_i] (not the torso angle)."""
-    sc = load_scenario("rabbit_fractional", {"time.stop": 0.01})
+    sc = load_scenario("rabbit_fractional", {"time.stop": 0.1})
     lay = robot_layout("rabbit")
     assert lay.n == 5 and lay.m == 4 and len(set(lay.controlled)) == 4
     loop = core_loop(sc)
