@@ -9,7 +9,8 @@ The fuzz: per case a fresh instance; before initialisation, after it, and betwee
 values (normal ones, +-1e300, NaN, +-inf, non-whole and out-of-range Integers through setReal,
 wrong-type calls: setInteger/setBoolean/setString on a Real, setReal on an output) on every input
 and tunable parameter (fixed parameters too, before initialisation), random step sizes (also 0,
-negative, NaN, 1e300), FMU state get/set, in random orders. Counted: each call's status, and the
+negative, NaN, 1e300), FMU state get/set, calls out of order (doStep before initialisation,
+enter/exitInitializationMode and setupExperiment after it), in random orders. Counted: each call's status, and the
 anomalies: an OK step with a non-finite Real output, a refused call (non-OK) without a new
 error-status log line of the FMU's own, one of those lines holding a line break, any other
 exception than fmpy's FMICallException. The last line printed is ``counts {json}``.
@@ -181,6 +182,11 @@ class Fuzz:
                     state = st
             elif r < 0.6 and state is not None:
                 self.call("setFMUstate", fmu.setFMUstate, state)
+            elif r < 0.63:   # a call out of order (after initialisation): refused, the instance usable
+                label, f = rng.choice([("enterInitializationMode", fmu.enterInitializationMode),
+                                       ("exitInitializationMode", fmu.exitInitializationMode),
+                                       ("setupExperiment", lambda: fmu.setupExperiment(None, 0.0))])
+                self.call(f"{label} after initialisation", f)
             else:
                 h = 1e-3 if rng.random() < 0.85 else rng.choice([1e-4, 1e-2, 0.0, -1e-3, math.nan, 1e300])
                 ok, _ = self.call(f"doStep(t = {t}, h = {h})", fmu.doStep, t, h)
