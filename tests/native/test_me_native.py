@@ -35,7 +35,10 @@ OK, WARNING, DISCARD, ERROR = 0, 1, 2, 3
 SLOPE = 0.0504
 Q1, QD1, QD2 = 0.21714329367205334, -1.0854128896102242, -0.3945852632439673
 PERIOD = 0.7327432898233871
-PASSIVE = {"slope": SLOPE, "q0[1]": Q1, "q0[2]": -Q1 - 2 * SLOPE, "qdot0[1]": QD1, "qdot0[2]": QD2}
+# passive: the torque inputs are set to 0 explicitly, since the FMU's declared start values are the
+# default loop's t0 torque (issue 25, fobiped_fmu.loop.starts; tau[1] ~ -204 N m), not 0
+PASSIVE = {"slope": SLOPE, "q0[1]": Q1, "q0[2]": -Q1 - 2 * SLOPE, "qdot0[1]": QD1, "qdot0[2]": QD2,
+           "tau[1]": 0.0, "tau[2]": 0.0}
 FIXED_POINT = np.array([Q1, -Q1 - 2 * SLOPE, QD1, QD2])
 
 
@@ -400,14 +403,20 @@ def test_me_fmu_state_round_trip(plants):
 
 def test_rabbit_derivatives_are_the_core(plants):
     """RabbitME's derivatives at the initial state with inputs = HybridPlant.dynamics (the generated
-    rhs in C and in Python: the same expressions, the same floats)."""
+    rhs in C and in Python: the same expressions, the same floats). tau[2..4] and d_ext[1..4] are
+    not set: the core gets the start values the FMU declares for them (tau: the default loop's t0
+    torque, issue 25)."""
     f = MeFmu(plants["Rabbit"])
     f.init({"kappa": 0.1})
     f.fmu.setReal([f.vr["tau[1]"], f.vr["d_ext[5]"]], [3.0, -2.0])
     core = HybridPlant(get_robot("rabbit"), kappa=0.1)
     x = np.concatenate([core.outputs["q"], core.outputs["p"]])
     np.testing.assert_array_equal(f.x(), x)
-    force = core.model.B @ np.array([3.0, 0, 0, 0]) + np.array([0, 0, 0, 0, -2.0])
+    start = {n: float(v.start or 0.0) for n, v in f.var.items() if v.causality == "input"}
+    tau = np.array([3.0, *(start[f"tau[{i}]"] for i in range(2, 5))])
+    d_ext = np.array([*(start[f"d_ext[{i}]"] for i in range(1, 5)), -2.0])
+    assert np.abs(tau[1:]).min() > 1.0   # the declared torques are not 0: this checks their use
+    force = core.model.B @ tau + d_ext
     np.testing.assert_array_equal(f.dx(), core.dynamics(x, force))
     np.testing.assert_array_equal(f.real(*[f"der({n})" for n in [f"q[{i}]" for i in range(1, 6)]
                                             + [f"p[{i}]" for i in range(1, 6)]]), f.dx())

@@ -89,8 +89,11 @@ def _cmake_available() -> str:
     return ""
 
 
-#: the passive walker of tests/native/test_plant_native.py (0.05 rad slope): an impact every ~0.7 s
-WALK = {"slope": 0.05, "q0[1]": 0.2, "q0[2]": -0.3, "qdot0[1]": -1.0, "qdot0[2]": 0.0}
+#: the passive walker of tests/native/test_plant_native.py (0.05 rad slope): an impact every ~0.7 s.
+#: Passive: the torques are 0 explicitly (the FMU declares the default loop's t0 torque as their
+#: start, issue 25), and _simulate wiggles them around 0
+WALK = {"slope": 0.05, "q0[1]": 0.2, "q0[2]": -0.3, "qdot0[1]": -1.0, "qdot0[2]": 0.0,
+        "tau[1]": 0.0, "tau[2]": 0.0}
 
 
 def _simulate(path, md, steps, h, start_values, amplitude):
@@ -103,8 +106,10 @@ def _simulate(path, md, steps, h, start_values, amplitude):
         signals = np.zeros(len(t), dtype=dtype)
         signals["time"] = t
         for j, v in enumerate(ins):
-            # a wiggle around the start value, large enough to exercise the kernel's arithmetic
-            signals[v.name] = float(v.start or 0.0) + amplitude * np.sin(7.3 * t + j)
+            # a wiggle around the start value (the caller's, else the declared one), large enough
+            # to exercise the kernel's arithmetic
+            center = float(start_values.get(v.name, v.start or 0.0))
+            signals[v.name] = center + amplitude * np.sin(7.3 * t + j)
     outs = [v.name for v in md.modelVariables if v.causality == "output"]
     res = simulate_fmu(str(path), fmi_type="CoSimulation", start_time=0.0, stop_time=steps * h,
                        step_size=h, output_interval=h, input=signals, output=outs,

@@ -43,15 +43,18 @@ def _drive(f, k):
     return vals
 
 
-def _harness_inputs(core, vals):
+def _harness_inputs(core, vals, f):
+    """The harness's input dict: the driven Real values, and every Integer input at the start value
+    the FMU declares (its default loop's t0 value, fobiped_fmu.loop.starts), which the FMU holds
+    when the host sets none."""
     out = {}
     for p in core.input_ports():
         names = p.element_names()
         if p.kind == "Real":
             arr = np.array([vals[n] for n in names]) if p.size else vals[names[0]]
         else:
-            start = int(p.start)
-            arr = np.full(p.size, start) if p.size else start
+            starts = [int(f.var[n].start) for n in names]
+            arr = np.array(starts) if p.size else starts[0]
         out[p.name] = arr
     return out
 
@@ -124,7 +127,7 @@ def test_steps_equal_the_harness(native_reports, open_native, model):
     assert f.outputs() == init
     if core.sampled:   # step-0 evaluation at t0 with h = 1 ms, nothing committed
         blob = core.get_state()
-        expect = dict(core.step(0.0, H, _harness_inputs(core, vals)))
+        expect = dict(core.step(0.0, H, _harness_inputs(core, vals, f)))
         core.set_state(blob)
     else:
         expect = core.outputs
@@ -135,7 +138,7 @@ def test_steps_equal_the_harness(native_reports, open_native, model):
         for n, x in vals.items():
             f.set(n, x)
         f.fmu.doStep(t, H)
-        out = core.step(t, H, _harness_inputs(core, vals))
+        out = core.step(t, H, _harness_inputs(core, vals, f))
         assert f.outputs() == _flat(core, out), k
         t += H
 
@@ -301,7 +304,9 @@ def test_wrong_call_order_is_an_error(native_reports, open_native):
     fm.terminate()
     assert "fmi2DoStep: not allowed in Terminated" in error(fm.doStep, H, H)
     assert "fmi2SetReal: not allowed in Terminated" in error(fm.setReal, [0], [1.0])
-    assert fm.getReal([2, 3]) == [0.0, 0.0]   # reading after terminate is allowed
+    # reading after terminate is allowed: one step of samples = 1 delays the inputs, never set, so
+    # held at the start values the FMU declares (the default loop's t0 values, not 0)
+    assert fm.getReal([2, 3]) == [float(f.var["u[1]"].start), float(f.var["u[2]"].start)]
     fm.reset()   # back to Instantiated, starts reloaded: a full run again
     f.init({"samples": 2})
     fm.setReal([0], [5.0])
@@ -332,18 +337,21 @@ def test_access_errors_name_the_variable(native_reports, open_native):
     # a refused multi-set changes nothing (checked in full first)
     with pytest.raises(FMICallException):
         fm.setReal([0, 4], [7.0, 2.5])
-    assert fm.getReal([0]) == [0.0]
+    assert fm.getReal([0]) == [float(f.var["u[1]"].start)]   # still its declared start value
     f.init()
     assert "parameter samples = 4 cannot be changed after initialisation (fixed)" in error(fm.setInteger, [4], [4])
     fm.setInteger([4], [3])   # the value it holds: accepted (no-op)
-    # a refused parameter at exitInitializationMode: Error, instance alive, fixable
+    # a parameter out of its range in Initialization Mode: the setter refuses it (Error naming the
+    # value and the range, not set; issue 26's range checks, before the kernel's own check at
+    # exitInitializationMode), the instance alive and fixable
     g = open_native(built_fmu(native_reports, "Delay2"), instance_name="g")
     g.fmu.setupExperiment(startTime=0.0)
     g.fmu.enterInitializationMode()
-    g.fmu.setInteger([4], [0])
-    with pytest.raises(FMICallException):
-        g.fmu.exitInitializationMode()
-    assert "samples = 0 must be an integer in [1, 50]" in g.log[-1][2]
+    with pytest.raises(FMICallException) as exc:
+        g.fmu.setInteger([4], [0])
+    assert _status(exc) == 3
+    assert "fmi2SetInteger: parameter samples = 0 is outside [1, 50]" in g.log[-1][2] and "not set" in g.log[-1][2]
+    assert g.fmu.getInteger([4]) == [int(g.var["samples"].start)]
     g.fmu.setInteger([4], [1])
     g.fmu.exitInitializationMode()
     g.fmu.doStep(0.0, H)
