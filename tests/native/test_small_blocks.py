@@ -32,7 +32,9 @@ def _disturbance_cases(n):
             omega=_mat(n, k, {(0, 0): 2 * math.pi, (n - 1, 0): 3.0, (n - 1, 3): 50.0}),
             kind=_mat(n, k, {(0, 0): 1, (0, 1): 0, (n - 1, 0): 2, (n - 1, 3): 1}, 0),
             t_start=_mat(n, k, {(0, 0): 0.5, (0, 1): 1.0, (n - 1, 0): 0.0, (n - 1, 3): 2.0}),
-            t_end=_mat(n, k, {(0, 0): 3.0, (0, 1): INF, (n - 1, 0): 2.0, (n - 1, 3): 1.7976931348623157e308})),
+            # a finite t_end far beyond the run at the top of its range (|t| <= 1e9 or inf,
+            # blocks.core's time range; DBL_MAX is refused since the ranges of issue 26)
+            t_end=_mat(n, k, {(0, 0): 3.0, (0, 1): INF, (n - 1, 0): 2.0, (n - 1, 3): 1e9})),
     }
 
 
