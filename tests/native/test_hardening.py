@@ -173,7 +173,7 @@ def test_misuse_clean_under_address_sanitizer(native_reports, tmp_path, model):
     check_misuse(model, out, stderr)
 
 
-# -- item 2: out-of-range values refused at the setter, no OK with a non-finite output ---------
+# -- item 2: out-of-range inputs refused by the step, no OK with a non-finite output ----------
 def _first_real_input(f):
     return next(n for n in f.names("input", "Real"))
 
@@ -185,17 +185,33 @@ def _first_real_input(f):
     ("TwoLinkWalker", "tau[1]", 1e300),
     ("Fopid2", "q_d[2]", 1e300),
 ])
-def test_input_outside_its_range_is_refused_at_the_setter(native_reports, open_native, model, name, value):
+def test_input_outside_its_range_is_refused_by_the_step(native_reports, open_native, model, name, value):
+    """A Real input is taken by the setter whatever its value (as the pythonfmu kind takes it); the
+    step refuses it with fmi2Discard naming variable, value and range, leaves outputs and state as
+    they were, and steps again once the host has put the value back (compared with a twin that never
+    saw the bad value: equal bit for bit)."""
     f = open_native(built_fmu(native_reports, model))
+    twin = open_native(built_fmu(native_reports, model), instance_name="twin")
     f.init()
+    twin.init()
     before = f.get([name])
-    assert _status_of(lambda: f.set(name, value)) == ERROR
+    outs = f.names("output", "Real")
+    f.fmu.doStep(0.0, H)
+    twin.fmu.doStep(0.0, H)
+    y = f.get(outs)
+    n_log = len(f.log)
+    f.set(name, value)   # taken: no status other than OK, nothing logged
+    assert len(f.log) == n_log
+    assert _status_of(lambda: f.fmu.doStep(H, H)) == DISCARD
     st, _, msg = f.log[-1]
-    assert st == ERROR and f"input {name} = {value!r} is outside" in msg and "not set" in msg, msg
-    assert f.get([name]) == before
-    for k in range(5):
+    assert st == DISCARD and f"{name} = {value!r}" in msg and "is outside" in msg, msg
+    assert f.get(outs) == y
+    f.set(name, before[0])
+    for k in range(1, 6):
         f.fmu.doStep(k * H, H)
-        assert all(math.isfinite(x) for x in f.get(f.names("output", "Real")))
+        twin.fmu.doStep(k * H, H)
+        assert f.get(outs) == twin.get(outs)
+        assert all(math.isfinite(x) for x in f.get(outs))
 
 
 def _models_with(port):
@@ -224,26 +240,44 @@ def test_integer_port_through_set_real_is_range_checked(native_reports, open_nat
 
 @pytest.mark.parametrize("model", MODELS)
 def test_every_parameter_and_input_refuses_1e300_and_nan_parameters(native_reports, open_native, model):
-    """Every ranged Real parameter and input of every native FMU: 1e300 is refused at the setter
-    (Initialization Mode) with one log line naming it; a parameter = NaN too; the FMU then
-    initialises and steps with finite outputs."""
+    """Every ranged Real parameter of every native FMU: 1e300, -1e300 and NaN are refused at the
+    setter (Initialization Mode) with one log line naming it. Every ranged Real input: 1e300 is
+    taken by the setter and refused by the step (one fmi2Discard line naming each such input);
+    with the start values put back, the FMU steps with finite outputs."""
     f = open_native(built_fmu(native_reports, model))
     ranges = variable_ranges(interface(model))
     f.fmu.setupExperiment(startTime=0.0)
     f.fmu.enterInitializationMode()
     checked = 0
+    inputs = []
     for v in f.md.modelVariables:
         if v.type != "Real" or v.causality not in ("input", "parameter") or v.name not in ranges:
             continue
-        for bad in (1e300, -1e300) + ((math.nan,) if v.causality == "parameter" else ()):
+        if v.causality == "input":
+            if not ranges[v.name].contains(1e300):
+                inputs.append(v)
+            continue
+        for bad in (1e300, -1e300, math.nan):
             if ranges[v.name].contains(bad):
                 continue
             n = len(f.log)
             assert _status_of(lambda: f.set(v.name, bad)) == ERROR, (v.name, bad)
             assert len(f.log) == n + 1 and v.name in f.log[-1][2], (v.name, f.log[n:])
             checked += 1
-    assert checked >= 1
     f.fmu.exitInitializationMode()
+    if inputs:
+        for v in inputs:
+            f.set(v.name, 1e300)
+        n = len(f.log)
+        assert _status_of(lambda: f.fmu.doStep(0.0, H)) == DISCARD
+        # one line, naming the inputs in order (the shell's message buffer may cut a long list)
+        msg = f.log[-1][2]
+        assert len(f.log) == n + 1 and "invalid input" in msg and f"{inputs[0].name} = 1e+300 is outside" in msg, \
+            f.log[n:]
+        for v in inputs:
+            f.set(v.name, float(v.start))
+        checked += len(inputs)
+    assert checked >= 1
     for k in range(5):
         f.fmu.doStep(k * H, H)
     assert all(math.isfinite(x) for x in f.get(f.names("output", "Real")))
@@ -374,8 +408,8 @@ def test_nan_tunable_parameter_is_refused_and_the_instance_carries_on(native_rep
 
 @pytest.mark.parametrize("model", ["FsmcTwoLink", "Fopid2", "AdaptiveEstimatorTwoLink", "TwoLinkWalker"])
 def test_after_a_refused_input_the_instance_carries_on(native_reports, open_native, model):
-    """An input that overflowed (1e300: refused at the setter; NaN: taken, the step Discarded)
-    leaves the instance as it was: with valid inputs again, outputs equal a twin's bit for bit."""
+    """An input that overflowed (1e300, then NaN: taken by the setter, each step Discarded) leaves
+    the instance as it was: with valid inputs again, outputs equal a twin's bit for bit."""
     path = built_fmu(native_reports, model)
     f, twin = open_native(path), open_native(path, instance_name="twin")
     f.init()
@@ -384,9 +418,9 @@ def test_after_a_refused_input_the_instance_carries_on(native_reports, open_nati
     t = 0.0
     for k in range(20):
         if k == 5:
-            assert _status_of(lambda: f.set(name, 1e300)) == ERROR
-            f.set(name, math.nan)
-            assert _status_of(lambda: f.fmu.doStep(t, H)) == DISCARD
+            for bad in (1e300, math.nan):
+                f.set(name, bad)
+                assert _status_of(lambda: f.fmu.doStep(t, H)) == DISCARD
             f.set(name, twin.get([name])[0])
         for x in (f, twin):
             x.fmu.doStep(t, H)

@@ -18,10 +18,11 @@
  *    block's step at t0 with h = init_step (1 ms) from the inputs set so far, state saved and
  *    restored (core.evaluate).
  *  - ranges: every input and parameter row of the model table may carry its valid range (Port.range /
- *    ParamSpec.range, blocks.core.Range). A set of a value outside it is fmi2Error naming variable,
- *    value and range, the value not taken (Integer variables through either accessor; a Real
- *    parameter without a range must still be finite). A non-finite Real input is taken (as the
- *    pythonfmu kind does) and refused by the step.
+ *    ParamSpec.range, blocks.core.Range). A parameter or an Integer input set outside it is fmi2Error
+ *    naming variable, value and range, the value not taken (Integer variables through either
+ *    accessor; a Real parameter without a range must still be finite). A Real input is taken
+ *    whatever its value, as the pythonfmu kind takes it, and a non-finite or out-of-range one is
+ *    refused by the step (fmi2Discard naming it): the host may correct it and step again.
  *  - fmi2DoStep: every Real input is checked first (non-finite or outside its range, used by this
  *    step or not: fmi2Discard naming each); then the kernel's state bytes are saved (a buffer kept
  *    by the instance), kernel->step runs and every Real output is checked. A step that fails
@@ -849,8 +850,8 @@ static fmi2Status set_values(inst *I, const char *call, const fmi2ValueReference
         }
         if (v->type == FOB_T_REAL || v->type == FOB_T_INTEGER) {   /* the variable's range (fob_model.h) */
             double x = acc == ACC_REAL ? real[i] : (double)ints[i];
-            int nonfinite_input = v->causality == FOB_C_INPUT && v->type == FOB_T_REAL && !isfinite(x);
-            if (!nonfinite_input && !in_range(v, x)) {   /* a non-finite Real input: fmi2Discard at fmi2DoStep */
+            int real_input = v->causality == FOB_C_INPUT && v->type == FOB_T_REAL;
+            if (!real_input && !in_range(v, x)) {   /* a Real input is taken: fmi2Discard at fmi2DoStep */
                 log_range(I, fmi2Error, call, v, x, "not set");
                 return fmi2Error;
             }
