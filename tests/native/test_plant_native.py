@@ -281,3 +281,32 @@ def test_parameter_errors_match_python(override):
     with pytest.raises(ParameterError) as info:
         NativeCore("TwoLinkWalker", **override)
     assert str(info.value) == expected
+
+
+@pytest.mark.parametrize("model", ["TwoLinkWalker", "Rabbit"])
+def test_the_fall_log_gives_the_kernels_reason(native_reports, open_native, model):
+    """A native CS plant that falls (no torque: it collapses) logs one warning with the time and the
+    kernel's own reason, which is the Python core's ``fall_reason`` for the same inputs, word for
+    word (before, the native log only said that the fallen output is true)."""
+    from .conftest import built_fmu
+    f = open_native(built_fmu(native_reports, model))
+    core = python_core(model)
+    zero = {n: 0.0 for n in f.names("input", "Real")}
+    f.fmu.setupExperiment(startTime=0.0)
+    f.fmu.enterInitializationMode()
+    for n, x in zero.items():
+        f.set(n, x)
+    f.fmu.exitInitializationMode()
+    inputs = {p.name: (np.zeros(p.size) if p.size else 0.0) for p in core.input_ports()}
+    t, h = 0.0, 1e-3
+    for _ in range(5000):
+        f.fmu.doStep(t, h)
+        out = core.step(t, h, inputs)
+        t += h
+        if f.get(["fallen"])[0]:
+            break
+    assert f.get(["fallen"])[0] and out["fallen"], "the plant with no torque did not fall within 5 s"
+    falls = [m for st, _, m in f.log if "has fallen" in m]
+    assert len(falls) == 1, f.log
+    assert core.fall_reason and falls[0].endswith(f"the robot has fallen by t = {t!r}: {core.fall_reason}"), \
+        (falls[0], core.fall_reason)

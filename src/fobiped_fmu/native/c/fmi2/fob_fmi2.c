@@ -1026,6 +1026,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
         I->snap_cap = sn;
     }
     K->save(I->k, I->snap);
+    I->msg.text[0] = '\0';   /* a kernel may explain an OK step (the plant: why it fell) */
     int st = K->step(I->k, t, h, I->ureal, I->uint_, &I->msg);
     const fob_var *bad_out = NULL;
     double bad_x = 0.0;
@@ -1061,7 +1062,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
     I->last_time = t + h;
     if (I->m->fallen_yint >= 0 && I->yint[I->m->fallen_yint] && !I->fallen_logged) {
         I->fallen_logged = 1;
-        log_msg(I, fmi2Warning, "the robot has fallen by t = %s: the plant's fallen output is true", fmt(t + h).s);
+        log_msg(I, fmi2Warning, "the robot has fallen by t = %s: %s", fmt(t + h).s,
+                I->msg.text[0] ? I->msg.text : "the plant's fallen output is true");
     }
     return fmi2OK;
 }

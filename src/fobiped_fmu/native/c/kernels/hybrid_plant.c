@@ -577,6 +577,7 @@ static int plant_step(void *self, double t, double h, const double *ureal, const
         refresh(P);
         return fob_fail(msg, FOB_DISCARD, "non-finite output: %s = %s", v, val);
     }
+    if (P->s.fallen) return fob_fail(msg, FOB_OK, "%s", P->s.reason);   /* why, for the shell's fall log */
     return FOB_OK;
 }
 
