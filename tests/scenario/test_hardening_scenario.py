@@ -180,7 +180,7 @@ def test_a_name_in_the_command_line_is_checked_before_any_work(tmp_path, capsys,
     ({"fsmc.beta": 1e300}, "fsmc: beta = 1e+300 is outside"),
     ({"fsmc.Phi": 1e300}, "fsmc: Phi = 1e+300 is outside"),
     ({"estimator_params.rho": 1e300}, "estimator_params: rho = 1e+300 is outside"),
-    ({"metrics.exclude_after_impact": 1e9}, "metrics.exclude_after_impact: 1000000000.0 s is longer than the run"),
+    ({"metrics.exclude_after_impact": 1e9}, "metrics.exclude_after_impact: 1000000000.0 s is longer than the metrics window"),
     ({"cosim.record_every": 1_000_000}, "cosim.record_every: 1000000 is more than the run's 10000 steps"),
     ({"cosim.record_every": 2000}, "cosim.record_every: 2000 leaves 5 recorded sample(s) in the metrics window [0.5, 10] s"),
     # refused only by an FMU at start-up before (exit 1, FmuStepError)
@@ -347,3 +347,13 @@ def test_set_values_are_bounded_like_files(capsys, value, needle):
     rc, out, err = cli(["run", "two_link_fractional", "--reference", "--no-progress", "--set", f"fopid.Kp={value}"],
                        capsys)
     assert rc == 2 and out == [] and len(err) == 1 and err[0].startswith(f"fobiped run: {needle}"), err
+
+
+def test_a_short_run_keeps_the_default_exclusion():
+    """A smoke run shorter than the default exclusion after impacts (0.05 s) is valid: the default is
+    never refused, and a stated exclusion is bounded by the metrics window, not by the stop."""
+    from fobiped_fmu.scenario.file import load_scenario
+    sc = load_scenario("two_link_fractional", overrides={"time.stop": 0.01})
+    assert sc.stop == 0.01 and sc.metrics["exclude_after_impact"] == 0.05
+    sc = load_scenario("two_link_fractional", overrides={"time.stop": 0.01, "metrics.exclude_after_impact": 5.0})
+    assert sc.metrics["exclude_after_impact"] == 5.0     # inside the window [0.5, 10]

@@ -39,7 +39,8 @@ the same files. Format (units SI, angles in rad; what a scenario must state: see
                      # so every consumer of Scenario.disturbances sees plain cos/sin terms)
     [metrics]   window = [0.5, 10.0] (s; ordered, not before time.start; a window past the stop, e.g.
                 of a short --stop, runs with no metric: results.metrics' ``no_metric``),
-                exclude_after_impact = 0.05 (s, at most stop - start); cosim.record_every must leave
+                exclude_after_impact = 0.05 (s; a stated value at most the window's length);
+                cosim.record_every must leave
                 10 recorded samples in the window
     [[variants]] name = "kappa_minus", description = "...", overrides = { "plant.kappa" = -0.1 }
                 # names: safe folder names as ``name``, unique
@@ -595,8 +596,12 @@ def _validated(d: dict, source: str | None = None, of_variant: bool = False) -> 
     with P.group():
         metrics.setdefault("window", [min(0.5, start + 0.5 * (stop - start)), stop])
         win = metrics["window"] = _window(metrics["window"], start if grid else None)
+    # a stated exclusion is bounded by the window it thins out (the default 0.05 s is never refused:
+    # a short --stop, whose window shrinks or lies past the stop, still runs)
+    stated = "exclude_after_impact" in metrics
     metrics["exclude_after_impact"] = P.value(_exclusion, metrics.get("exclude_after_impact", 0.05),
-                                              (stop - start) if grid else None, default=0.05)
+                                              (win[1] - win[0]) if stated and win is not None else None,
+                                              default=0.05)
     if grid and every is not None and win is not None:
         P.value(_check_record_every, every, win, start, stop, step)
 
@@ -705,11 +710,12 @@ def _window(win, start: float | None) -> list[float]:
 
 
 def _exclusion(value, length: float | None) -> float:
-    """metrics.exclude_after_impact: seconds >= 0, at most the run's length (``length``: stop - start)."""
+    """metrics.exclude_after_impact: seconds >= 0, at most the metrics window's length (``length``:
+    window end - start; an exclusion longer than that leaves no sample after any impact)."""
     x = _number("metrics.exclude_after_impact", value, lo=0.0)
     if length is not None and x > length:
-        raise _err("metrics.exclude_after_impact", f"{value!r} s is longer than the run "
-                   f"(time.stop - time.start = {length:g} s)")
+        raise _err("metrics.exclude_after_impact", f"{value!r} s is longer than the metrics window "
+                   f"({length:g} s)")
     return x
 
 
