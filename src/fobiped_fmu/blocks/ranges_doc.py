@@ -30,10 +30,14 @@ Who reads it:
 
 * the cores: a parameter dataclass refuses a value outside (`ParameterError` naming the field, the
   value and the range), so the scenario layer, which builds the cores, refuses it before any work;
-* the pythonfmu FMUs: a parameter setter refuses a value outside (fmi2Error log naming the
-  variable and value; the value is not taken); an input outside its range or non-finite makes the
-  next `doStep` fmi2Discard naming it, with the instance untouched; every Real input and parameter
-  with a closed finite bound carries FMI `min`/`max` in the model description;
+* the FMUs, both kinds: a parameter setter refuses a value outside (one Error-status log line
+  naming the variable and value; the value is not taken; the call returns fmi2Error from the native
+  FMUs and fmi2Fatal from the pythonfmu ones, the only failure pythonfmu 0.7.0 lets a setter
+  return, with the instance still usable); a Real input outside its range or non-finite is taken
+  and makes the next `doStep` fmi2Discard naming it, with the instance untouched (the native FMUs
+  refuse an Integer input outside its range at the setter, the pythonfmu ones at the step); every
+  Real input and parameter with a closed finite bound carries FMI `min`/`max` in the model
+  description;
 * relative bounds are checked where both values are known: the plant refuses a step that needs more
   than 1000 RK4 substeps (`substep >= h/1000`, at each step; the scenario layer checks it against
   `time.step` first).
