@@ -259,3 +259,17 @@ def test_export_me_plant_variant(fmu_dir, tmp_path):
     for c, k in (("plant.q[1]", "q1"), ("plant.q[2]", "q2")):
         assert len(pkg.columns[c]) == len(ref[k])
         assert np.max(np.abs(pkg.columns[c] - ref[k])) <= 1e-12, c
+
+
+def test_parameters_for_an_unknown_component_are_refused_before_any_fmu_is_built(tmp_path):
+    """export_ssp(parameters={"nosuch": ...}) names the bad component and the package's components
+    before any FMU is built (the FMU folder stays empty; before, about 14 s of building came first);
+    with a latency the delay instances are components too."""
+    fmu_dir = tmp_path / "fmus"
+    fmu_dir.mkdir()
+    with pytest.raises(SystemError_, match=r"unknown component\(s\) \['nosuch'\].*'fopid'.*'plant'"):
+        export_ssp("two_link_fractional", tmp_path / "x.ssp", fmu_dir=fmu_dir, parameters={"nosuch": {"Kd": 1.0}})
+    assert list(fmu_dir.iterdir()) == [] and not (tmp_path / "x.ssp").exists()
+    from fobiped_fmu.loop.fmu_system import fmu_names
+    sc = load_scenario("two_link_fractional", overrides={"cosim.latency": 1, "fsmc.horizon": 0})
+    assert any(m.startswith("Delay") for m in fmu_names(sc).values())

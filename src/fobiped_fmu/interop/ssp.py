@@ -323,8 +323,14 @@ def export_ssp(scenario, out_path: str | Path, fmu_dir: str | Path | None = None
     from fobiped_fmu.loop.fmu_system import check_scenario
     from fobiped_fmu.scenario.file import SECTIONS, resolve_scenario
 
+    from fobiped_fmu.loop.fmu_system import fmu_names
+
     sc = resolve_scenario(scenario, overrides)   # the boundary: resolved and checked once
     check_scenario(sc)
+    instances = {*fmu_names(sc), DISTURBANCE_INSTANCE}   # the package's components, before any FMU is built
+    unknown = sorted(set(parameters or {}) - instances)
+    if unknown:
+        raise SystemError_(f"parameters for unknown component(s) {unknown} (the components: {sorted(instances)})")
     kind = run_kind(fmus, sc.plant_form)
     # parameters of blocks that stay the scenario's are validated as `fobiped run --set` does
     section = {"estimator": "estimator_params"}
@@ -347,9 +353,6 @@ def export_ssp(scenario, out_path: str | Path, fmu_dir: str | Path | None = None
         comps = []
         for c in system.components:
             comps.append(replace(c, parameters={**c.parameters, **encode_parameters(parameters.get(c.name, {}))}))
-        unknown = sorted(set(parameters) - {c.name for c in comps})
-        if unknown:
-            raise SystemError_(f"parameters for unknown component(s) {unknown}")
         system = _same_kind(system, comps, system.connections)
     starts = package_starts(system, sc, swapped=tuple(swap or ()), inline_parameters=inline_parameters)
     return export_system_ssp(system, out_path, name=sc.name, start=sc.start, stop=sc.stop, step=sc.step,
