@@ -134,6 +134,16 @@ def open_native():
         f.close()
 
 
+def status_of(call):
+    """The fmi2Status of an fmpy call: OK (0) when it returns, else the status fmpy raised with."""
+    from fmpy.fmi1 import FMICallException
+    try:
+        call()
+    except FMICallException as exc:
+        return exc.status
+    return 0
+
+
 def built_fmu(native_reports, model):
     """The native FMU of ``model``, or pytest.skip when its kernel is missing or does not compile
     (another helper's kernel in progress: its own tests report it)."""

@@ -594,6 +594,8 @@ from fobiped_fmu.fmi.table import FMU_NAMES  # noqa: E402
 from fobiped_fmu.native import toolchain  # noqa: E402
 from fobiped_fmu.native.build import buildable_models  # noqa: E402
 
+from .conftest import status_of as _status_of  # noqa: E402
+
 MODELS = buildable_models(FMU_NAMES)
 
 
@@ -762,15 +764,6 @@ def test_libfuzzer_deserialize_set_step(native_reports, tmp_path, model):
 
 
 # -- regressions of what the fuzz found ----------------------------------------------------------
-def _status_of(call):
-    from fmpy.fmi1 import FMICallException
-    try:
-        call()
-    except FMICallException as exc:
-        return exc.status
-    return OK
-
-
 @pytest.mark.parametrize("model, name, value", [
     ("TwoLinkWalker", "a", 1e300),          # M(q0) overflows: qdot = M^-1 p is NaN
     ("TwoLinkWalker", "t0", math.nan),      # last_impact_time = t0 was not checked

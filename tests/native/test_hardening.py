@@ -36,21 +36,12 @@ from fobiped_fmu.fmi.table import FMU_NAMES
 from fobiped_fmu.native.build import buildable_models
 from fobiped_fmu.native.modeldesc import interface, variable_ranges
 
-from .conftest import built_fmu
+from .conftest import built_fmu, status_of as _status_of
 
 MODELS = buildable_models(FMU_NAMES)
 H = 1e-3
 OK, WARNING, DISCARD, ERROR = 0, 1, 2, 3
 HERE = Path(__file__).resolve().parent
-
-
-def _status_of(call):
-    from fmpy.fmi1 import FMICallException
-    try:
-        call()
-    except FMICallException as exc:
-        return exc.status
-    return OK
 
 
 # -- item 9: double free, calls on freed instances and states -------------------------------------
